@@ -1,0 +1,524 @@
+"""Settings: TOML files and ``--set`` overrides into validated, frozen objects.
+
+Every tunable of the simulator is a field of one section below, with its
+default documented beside it. Defaults are the paper's Table I for the single
+leader; :func:`paper_config` gives the dual leader's Table I column too. A file
+may give only some fields; the rest keep their defaults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import sys
+import typing
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from formation_mpc.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """Receding-horizon settings.
+
+    Attributes
+    ----------
+    horizon : int
+        Prediction horizon ``T`` in steps (Table I: 5).
+    dt : float
+        Sampling time and simulation step (s) (Table I: 0.05).
+    max_iterations : int
+        Largest number of re-linearizations per control step (authors' scripts: 5).
+    du_tolerance : float
+        Stop iterating when the summed absolute input change is below this
+        (m/s^2 and rad/s added) (authors' scripts: 0.01).
+    """
+
+    horizon: int = 5
+    dt: float = 0.05
+    max_iterations: int = 5
+    du_tolerance: float = 0.01
+
+
+@dataclass(frozen=True)
+class WeightSettings:
+    """Cost weights of eq. 8 (Table I).
+
+    Attributes
+    ----------
+    q : tuple of 4 floats
+        State tracking weights on ``x, y, theta, v`` for steps 1..T-1.
+    qf : tuple of 4 floats
+        Terminal state weights (Table I: same as ``q``).
+    r : tuple of 2 floats
+        Input weights on ``a, omega``.
+    rd : tuple of 2 floats
+        Input-rate weights on the change of ``a, omega`` between steps.
+    formation_x, formation_y : float
+        Formation weights ``w_x``, ``w_y`` on the global x and y components
+        (eqs. 16-18).
+    formation_theta : float
+        Yaw alignment weight ``w_theta`` (eq. 16, single leader only).
+    lateral : float
+        Extra penalty on the cross-track error to the robot's own path.
+    velocity : float
+        Velocity tracking weight on ``v - v_ref``.
+    """
+
+    q: tuple[float, ...] = (500.0, 500.0, 20.0, 1.0)
+    qf: tuple[float, ...] = (500.0, 500.0, 20.0, 1.0)
+    r: tuple[float, ...] = (0.1, 0.1)
+    rd: tuple[float, ...] = (0.5, 1.0)
+    formation_x: float = 1000.0
+    formation_y: float = 3000.0
+    formation_theta: float = 500.0
+    lateral: float = 300.0
+    velocity: float = 5.0
+
+
+@dataclass(frozen=True)
+class LimitSettings:
+    """Bounds of eqs. 10-13.
+
+    Attributes
+    ----------
+    v_min : float
+        Lowest speed (m/s); 0 because a loaded robot does not reverse.
+    v_max : float
+        Highest speed (m/s) (Table I: 5.0).
+    a_max : float
+        Largest acceleration magnitude (m/s^2) (Table I: 5.0).
+    omega_max : float
+        Largest yaw rate (rad/s) (Table I: 120 deg/s).
+    domega_max : float
+        Largest yaw acceleration (rad/s^2) (Table I: 5.0); the change of
+        ``omega`` between steps is bounded by ``domega_max * dt``.
+    """
+
+    v_min: float = 0.0
+    v_max: float = 5.0
+    a_max: float = 5.0
+    omega_max: float = math.radians(120.0)
+    domega_max: float = 5.0
+
+
+@dataclass(frozen=True)
+class PathSettings:
+    """Reference path construction.
+
+    Attributes
+    ----------
+    ds : float
+        Arc-length sampling of every path (m) (authors' scripts: 0.1).
+    spline_bc : str
+        Boundary condition of the cubic spline, ``"natural"`` (default; the
+        authors' choice) or ``"not-a-knot"`` (scipy's default).
+    search_window : int
+        Samples searched ahead of the last nearest index, never back (10).
+    """
+
+    ds: float = 0.1
+    spline_bc: str = "natural"
+    search_window: int = 10
+
+
+@dataclass(frozen=True)
+class SpeedSettings:
+    """Curvature speed profile (eq. 19).
+
+    Attributes
+    ----------
+    cruise : float
+        Target speed on straight stretches (m/s) (authors' scripts: 3.0).
+    k_curv : float
+        Curvature constant ``k_curv`` of eq. 19 (m/s * 1/m) (0.5).
+    epsilon : float
+        Regularization of eq. 19 (1/m) (1e-4).
+    min_speed : float
+        Floor of the profile before the end taper (m/s) (0.5).
+    taper_samples : int
+        The profile falls to 0 along a cosine over this many final samples (10).
+    """
+
+    cruise: float = 3.0
+    k_curv: float = 0.5
+    epsilon: float = 1e-4
+    min_speed: float = 0.5
+    taper_samples: int = 10
+
+
+@dataclass(frozen=True)
+class FormationSettings:
+    """Formation geometry and curvature relaxation (eqs. 20-21).
+
+    Attributes
+    ----------
+    shape : str
+        ``"square"``: four robots, 0 front-left, 1 front-right, 2 rear-left,
+        3 rear-right.
+    spacing : float
+        Side length of the square (m) (0.5).
+    relax_sx, relax_sy : float
+        Curvature sensitivities ``s_x``, ``s_y`` of eqs. 20-21 (m) (0.3, 0.5).
+    """
+
+    shape: str = "square"
+    spacing: float = 0.5
+    relax_sx: float = 0.3
+    relax_sy: float = 0.5
+
+
+@dataclass(frozen=True)
+class StrategySettings:
+    """Coordination strategy and its reference mechanisms.
+
+    Attributes
+    ----------
+    name : str
+        ``"single"`` (robots 1-3 follow robot 0) or ``"dual"`` (robots 0 and 1
+        lead, 2 follows 0 and 3 follows 1).
+    peer_coupling : str
+        Dual-leader front coupling: ``"paper"`` (eq. 18, the y-component only)
+        or ``"full"`` (both components of the path-frame offset).
+    boost_gain : float
+        Speed boost per metre of along-track lag behind the leader (1/s) (1.5).
+    boost_cap : float
+        Largest speed boost (m/s) (1.0).
+    unlock_gap_m : float
+        A rear robot's reference may reach at most to its leader's progress
+        minus this gap along the path (m) (0.4).
+    unlock_curvature_gain : float
+        The unlock limit moves forward by ``gain * |kappa|`` metres in curves
+        (m^2), at most by ``unlock_gap_m`` (0.2).
+    lookahead_speed : str
+        Speed that spaces the reference points over the horizon:
+        ``"measured"`` (the robot's speed, as in the authors' scripts) or
+        ``"reference"`` (the speed profile).
+    lookahead_max_samples : int
+        The horizon's reference reaches at most this many samples beyond the
+        nearest point.
+    """
+
+    name: str = "single"
+    peer_coupling: str = "paper"
+    boost_gain: float = 1.5
+    boost_cap: float = 1.0
+    unlock_gap_m: float = 0.4
+    unlock_curvature_gain: float = 0.2
+    lookahead_speed: str = "measured"
+    lookahead_max_samples: int = 10
+
+
+@dataclass(frozen=True)
+class GoalSettings:
+    """When a run ends.
+
+    Attributes
+    ----------
+    tolerance : float
+        Every robot within this distance of its own path end (m) (0.2).
+    stop_speed : float
+        ... and slower than this (m/s) (0.2).
+    max_time_s : float
+        Simulated time after which the run ends as ``timeout`` (s) (60).
+    """
+
+    tolerance: float = 0.2
+    stop_speed: float = 0.2
+    max_time_s: float = 60.0
+
+
+@dataclass(frozen=True)
+class Settings:
+    """All sections of a run's configuration."""
+
+    mpc: MpcSettings = field(default_factory=MpcSettings)
+    weights: WeightSettings = field(default_factory=WeightSettings)
+    limits: LimitSettings = field(default_factory=LimitSettings)
+    path: PathSettings = field(default_factory=PathSettings)
+    speed: SpeedSettings = field(default_factory=SpeedSettings)
+    formation: FormationSettings = field(default_factory=FormationSettings)
+    strategy: StrategySettings = field(default_factory=StrategySettings)
+    goal: GoalSettings = field(default_factory=GoalSettings)
+
+
+STRATEGIES = ("single", "dual")
+_VECTOR_LENGTHS = {("weights", "q"): 4, ("weights", "qf"): 4, ("weights", "r"): 2, ("weights", "rd"): 2}
+_CHOICES = {
+    ("path", "spline_bc"): ("natural", "not-a-knot"),
+    ("formation", "shape"): ("square",),
+    ("strategy", "name"): STRATEGIES,
+    ("strategy", "peer_coupling"): ("paper", "full"),
+    ("strategy", "lookahead_speed"): ("measured", "reference"),
+}
+
+
+def paper_config(strategy: str = "single") -> Settings:
+    """The paper's Table I settings for ``strategy`` (``"single"`` or ``"dual"``)."""
+    if strategy not in STRATEGIES:
+        raise ConfigError(f"strategy.name: expected one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    base = Settings()
+    if strategy == "single":
+        return base
+    q = (1000.0, 1000.0, 20.0, 1.0)
+    return replace(
+        base,
+        weights=replace(base.weights, q=q, qf=q, formation_x=8000.0, formation_theta=1000.0),
+        strategy=replace(base.strategy, name="dual"),
+    )
+
+
+def _suggest(word: str, options: list[str]) -> str:
+    close = difflib.get_close_matches(word, options, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
+    label = f"{where}{section}.{name}"
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{label}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{label}: expected a finite number, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{label}: expected a whole number, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{label}: expected a string, got {value!r}")
+        choices = _CHOICES.get((section, name))
+        if choices and value not in choices:
+            raise ConfigError(
+                f"{label}: expected one of {', '.join(choices)}, got {value!r}"
+                + _suggest(value, list(choices))
+            )
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{label}: expected true or false, got {value!r}")
+        return value
+    if typing.get_origin(kind) is tuple:
+        length = _VECTOR_LENGTHS.get((section, name))
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{label}: expected a list of {length} numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{label}: expected {length} numbers, got {len(value)}")
+        return tuple(_coerce(section, name, float, v, where) for v in value)
+    raise ConfigError(f"{label}: unsupported field type {kind!r}")  # pragma: no cover
+
+
+def _section_class(name: str) -> type:
+    return typing.get_type_hints(Settings)[name]
+
+
+def apply_overrides(settings: Settings, data: dict[str, Any], where: str = "") -> Settings:
+    """``settings`` with the fields of nested mapping ``data`` replaced.
+
+    Parameters
+    ----------
+    data : dict
+        ``{section: {field: value}}`` as read from TOML.
+    where : str
+        Prefix for error messages, such as ``"run.toml: "``.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown section or field (with the nearest valid name), a
+        value of the wrong type, or settings that contradict each other.
+    """
+    section_names = [f.name for f in fields(Settings)]
+    changes: dict[str, Any] = {}
+    for section, values in data.items():
+        if section not in section_names:
+            raise ConfigError(f"{where}unknown section [{section}]" + _suggest(section, section_names))
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}[{section}] must be a table of fields, got {values!r}")
+        cls = _section_class(section)
+        hints = typing.get_type_hints(cls)
+        current = changes.get(section, getattr(settings, section))
+        updates = {}
+        for name, value in values.items():
+            if name not in hints:
+                raise ConfigError(
+                    f"{where}unknown key {section}.{name}"
+                    + _suggest(name, list(hints))
+                )
+            updates[name] = _coerce(section, name, hints[name], value, where)
+        changes[section] = replace(current, **updates)
+    result = replace(settings, **changes)
+    validate(result, where)
+    return result
+
+
+def validate(settings: Settings, where: str = "") -> None:
+    """Check value ranges and consistency; raise :class:`ConfigError` naming the field."""
+    s = settings
+
+    def need(ok: bool, name: str, what: str) -> None:
+        if not ok:
+            section, key = name.split(".")
+            value = getattr(getattr(s, section), key)
+            raise ConfigError(f"{where}{name}: expected {what}, got {value!r}")
+
+    need(s.mpc.horizon >= 1, "mpc.horizon", "at least 1")
+    need(s.mpc.horizon <= 200, "mpc.horizon", "at most 200")
+    need(s.mpc.dt > 0, "mpc.dt", "a positive step (s)")
+    need(s.mpc.dt <= 1.0, "mpc.dt", "at most 1 s")
+    need(s.mpc.max_iterations >= 1, "mpc.max_iterations", "at least 1")
+    need(s.mpc.du_tolerance >= 0, "mpc.du_tolerance", "a non-negative number")
+    for name in ("q", "qf", "r", "rd"):
+        need(all(w >= 0 for w in getattr(s.weights, name)), f"weights.{name}", "non-negative weights")
+    need(all(w > 0 for w in s.weights.r), "weights.r", "positive weights (they keep the QP strictly convex)")
+    for name in ("formation_x", "formation_y", "formation_theta", "lateral", "velocity"):
+        need(getattr(s.weights, name) >= 0, f"weights.{name}", "a non-negative weight")
+    lim = s.limits
+    need(lim.v_max > 0, "limits.v_max", "a positive speed (m/s)")
+    need(lim.v_min <= lim.v_max, "limits.v_min", f"at most limits.v_max = {lim.v_max}")
+    need(lim.a_max > 0, "limits.a_max", "a positive acceleration (m/s^2)")
+    need(lim.omega_max > 0, "limits.omega_max", "a positive yaw rate (rad/s)")
+    need(lim.domega_max > 0, "limits.domega_max", "a positive yaw acceleration (rad/s^2)")
+    need(0 < s.path.ds <= 5.0, "path.ds", "a sample spacing in (0, 5] m")
+    need(s.path.search_window >= 1, "path.search_window", "at least 1 sample")
+    sp = s.speed
+    need(sp.cruise > 0, "speed.cruise", "a positive speed (m/s)")
+    need(sp.cruise <= lim.v_max, "speed.cruise", f"at most limits.v_max = {lim.v_max}")
+    need(sp.k_curv > 0, "speed.k_curv", "a positive number")
+    need(sp.epsilon > 0, "speed.epsilon", "a positive number")
+    need(0 <= sp.min_speed <= sp.cruise, "speed.min_speed", f"between 0 and speed.cruise = {sp.cruise}")
+    need(sp.taper_samples >= 0, "speed.taper_samples", "a non-negative number of samples")
+    need(s.formation.spacing > 0, "formation.spacing", "a positive distance (m)")
+    st = s.strategy
+    need(st.boost_gain >= 0, "strategy.boost_gain", "a non-negative gain")
+    need(st.boost_cap >= 0, "strategy.boost_cap", "a non-negative speed (m/s)")
+    need(st.unlock_gap_m >= 0, "strategy.unlock_gap_m", "a non-negative distance (m)")
+    need(st.unlock_curvature_gain >= 0, "strategy.unlock_curvature_gain", "a non-negative number")
+    need(st.lookahead_max_samples >= 0, "strategy.lookahead_max_samples", "a non-negative number")
+    g = s.goal
+    need(g.tolerance > 0, "goal.tolerance", "a positive distance (m)")
+    need(g.stop_speed > 0, "goal.stop_speed", "a positive speed (m/s)")
+    need(g.max_time_s > 0, "goal.max_time_s", "a positive time (s)")
+
+
+def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:
+    """``["section.field=value", ...]`` into a nested mapping.
+
+    Values are read as TOML (``3``, ``0.5``, ``"full"``, ``[1, 2]``, ``true``);
+    a bare word that is not valid TOML is taken as a string.
+    """
+    data: dict[str, dict[str, Any]] = {}
+    for item in assignments:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected section.field=value")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        if key.count(".") != 1 or not all(key.split(".")):
+            raise ConfigError(f"--set {item!r}: expected a key of the form section.field")
+        section, name = key.split(".")
+        raw = raw.strip()
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        data.setdefault(section, {})[name] = value
+    return data
+
+
+def load_toml(path: Path) -> dict[str, Any]:
+    """Read a TOML file, turning every failure into a one-line :class:`ConfigError`."""
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text file (expected TOML)") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+
+
+def resolve_settings(
+    strategy: str | None = None,
+    config_file: Path | None = None,
+    overrides: list[str] | None = None,
+) -> Settings:
+    """Settings from the paper defaults, a config file and ``--set`` overrides.
+
+    The paper's Table I column of the chosen strategy is the base; a config
+    file, then the overrides, replace fields of it. ``strategy`` (the CLI's
+    ``--strategy``) wins over a strategy named in the file.
+    """
+    file_data = load_toml(config_file) if config_file is not None else {}
+    set_data = parse_set(overrides or [])
+    chosen = strategy
+    if chosen is None:
+        for source in (set_data, file_data):
+            name = source.get("strategy", {}).get("name") if isinstance(source.get("strategy"), dict) else None
+            if name is not None:
+                chosen = name
+                break
+    if chosen is not None and chosen not in STRATEGIES:
+        raise ConfigError(
+            f"strategy: expected one of {', '.join(STRATEGIES)}, got {chosen!r}"
+            + _suggest(str(chosen), list(STRATEGIES))
+        )
+    settings = paper_config(chosen or "single")
+    if file_data:
+        settings = apply_overrides(settings, file_data, where=f"{config_file}: ")
+    if set_data:
+        settings = apply_overrides(settings, set_data, where="--set ")
+    if strategy is not None and settings.strategy.name != strategy:
+        settings = replace(settings, strategy=replace(settings.strategy, name=strategy))
+    validate(settings)
+    return settings
+
+
+def to_dict(settings: Settings) -> dict[str, dict[str, Any]]:
+    """Nested plain mapping of ``settings`` (lists for vectors), for TOML or JSON."""
+    out: dict[str, dict[str, Any]] = {}
+    for section in fields(settings):
+        values = dataclasses.asdict(getattr(settings, section.name))
+        out[section.name] = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+    return out
+
+
+def to_toml(settings: Settings) -> str:
+    """``settings`` as TOML text that :func:`resolve_settings` reads back unchanged."""
+    lines: list[str] = []
+    for section, values in to_dict(settings).items():
+        lines.append(f"[{section}]")
+        for name, value in values.items():
+            lines.append(f"{name} = {_toml_value(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+

@@ -1,0 +1,165 @@
+"""One robot's iteratively linearized MPC with warm starts (section IV-C)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_mpc.config import Settings
+from formation_mpc.model import linearize, rollout
+from formation_mpc.mpc import Backend, Bounds, MpcProblem, StateTerms
+
+
+@dataclass
+class ControlResult:
+    """What one control step of one robot produced.
+
+    Attributes
+    ----------
+    u : ndarray, shape (T, 2)
+        Planned inputs; ``u[0]`` is applied.
+    prediction : ndarray, shape (T + 1, 4)
+        Nonlinear rollout of ``u`` from the measured state.
+    iterations : int
+        QP solves made.
+    qp_failures : int
+        QP solves that failed.
+    fallback : str or None
+        ``None`` when an optimal plan was found, else ``"shifted"`` (the
+        previous plan moved by one step) or ``"brake"``.
+    qp_times_s : list of float
+        Time of each QP solve (s).
+    step_time_s : float
+        Wall time of the whole control step (s).
+    """
+
+    u: np.ndarray
+    prediction: np.ndarray
+    iterations: int
+    qp_failures: int
+    fallback: str | None
+    qp_times_s: list[float]
+    step_time_s: float
+
+
+def braking_plan(
+    x0: np.ndarray, u_prev: np.ndarray, bounds: Bounds, horizon: int, dt: float
+) -> np.ndarray:
+    """Inputs that brake as hard as allowed and bring the yaw rate to zero within its rate bound."""
+    u = np.zeros((horizon, 2))
+    v = float(x0[3])
+    omega = float(u_prev[1])
+    for k in range(horizon):
+        a = float(np.clip(-v / dt, -bounds.a_max, bounds.a_max))
+        omega = float(np.clip(0.0, omega - bounds.domega_step_max, omega + bounds.domega_step_max))
+        u[k] = (a, omega)
+        v += a * dt
+    return u
+
+
+class RobotController:
+    """Iterative linear MPC of one robot.
+
+    Parameters
+    ----------
+    settings : Settings
+        Horizon, step, iterations, weights and limits.
+    backend : Backend
+        The QP solver (one instance per robot, so it may keep a workspace).
+    """
+
+    def __init__(self, settings: Settings, backend: Backend) -> None:
+        self.settings = settings
+        self.backend = backend
+        lim = settings.limits
+        self.bounds = Bounds(
+            a_max=lim.a_max,
+            omega_max=lim.omega_max,
+            v_min=lim.v_min,
+            v_max=lim.v_max,
+            domega_step_max=lim.domega_max * settings.mpc.dt,
+        )
+        self.r = np.asarray(settings.weights.r, dtype=float)
+        self.rd = np.asarray(settings.weights.rd, dtype=float)
+        self.plan: np.ndarray | None = None
+        self.consecutive_fallbacks = 0
+
+    def warm_start(self) -> np.ndarray:
+        """The previous plan shifted by one step (last input repeated), or zeros."""
+        horizon = self.settings.mpc.horizon
+        if self.plan is None:
+            return np.zeros((horizon, 2))
+        return np.vstack([self.plan[1:], self.plan[-1:]])
+
+    def solve(self, x0: np.ndarray, u_prev: np.ndarray, terms: StateTerms) -> ControlResult:
+        """Plan inputs from state ``x0`` for the cost ``terms``.
+
+        Re-linearizes around the rollout of the current inputs until the summed
+        absolute input change is below ``du_tolerance`` or ``max_iterations``
+        QPs were solved. A failed QP keeps the last good iterate; when none
+        succeeded, the shifted previous plan is used, or a braking plan when
+        there is none or the plan has been shifted ``T - 1`` times in a row.
+        """
+        start = time.perf_counter()
+        mpc = self.settings.mpc
+        dt = mpc.dt
+        u_bar = self.warm_start()
+        x_bar = rollout(x0, u_bar, dt)
+        qp_times: list[float] = []
+        failures = 0
+        solved = False
+        iterations = 0
+        for _ in range(mpc.max_iterations):
+            A, B, C = linearize(x_bar[:-1], u_bar, dt)
+            problem = MpcProblem(
+                x0=x0, A=A, B=B, C=C, state_terms=terms, r=self.r, rd=self.rd,
+                u_prev=u_prev, bounds=self.bounds, u_guess=u_bar,
+            )
+            solution = self.backend.solve(problem)
+            iterations += 1
+            qp_times.append(solution.solve_time_s)
+            if not solution.ok:
+                failures += 1
+                break
+            du = float(np.sum(np.abs(solution.u - u_bar)))
+            u_bar = solution.u
+            x_bar = rollout(x0, u_bar, dt)
+            solved = True
+            if du < mpc.du_tolerance:
+                break
+        fallback = None
+        if solved:
+            self.consecutive_fallbacks = 0
+        else:
+            self.consecutive_fallbacks += 1
+            if self.plan is not None and self.consecutive_fallbacks < mpc.horizon:
+                fallback = "shifted"
+                u_bar = self._clip(self.warm_start(), u_prev)
+            else:
+                fallback = "brake"
+                u_bar = braking_plan(x0, u_prev, self.bounds, mpc.horizon, dt)
+            x_bar = rollout(x0, u_bar, dt)
+        self.plan = u_bar
+        return ControlResult(
+            u=u_bar,
+            prediction=x_bar,
+            iterations=iterations,
+            qp_failures=failures,
+            fallback=fallback,
+            qp_times_s=qp_times,
+            step_time_s=time.perf_counter() - start,
+        )
+
+    def _clip(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """Inputs held inside the input bounds and the yaw-rate change bound."""
+        b = self.bounds
+        out = u.copy()
+        out[:, 0] = np.clip(out[:, 0], -b.a_max, b.a_max)
+        omega = float(u_prev[1])
+        for k in range(out.shape[0]):
+            omega = float(np.clip(out[k, 1], omega - b.domega_step_max, omega + b.domega_step_max))
+            omega = float(np.clip(omega, -b.omega_max, b.omega_max))
+            out[k, 1] = omega
+        return out

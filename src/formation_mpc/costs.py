@@ -1,0 +1,87 @@
+"""The cost terms of eq. 8 as weighted least-squares rows on the predicted states.
+
+Each function returns :class:`StateTerms` over the horizon's states
+``x_1 .. x_T``; a robot's cost is their concatenation plus the input terms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation_mpc.mpc.problem import STATE_SIZE, StateTerms
+
+
+def tracking_terms(reference: np.ndarray, q: np.ndarray, qf: np.ndarray) -> StateTerms:
+    """``||x_k - x_ref_k||_Q^2`` for ``k < T`` and ``||x_T - x_ref_T||_Qf^2``.
+
+    Parameters
+    ----------
+    reference : ndarray, shape (T, 4)
+        Reference states.
+    q, qf : ndarray, shape (4,)
+        Diagonal stage and terminal weights.
+    """
+    horizon = reference.shape[0]
+    rows = np.broadcast_to(np.eye(STATE_SIZE), (horizon, STATE_SIZE, STATE_SIZE)).copy()
+    weights = np.tile(np.asarray(q, dtype=float), (horizon, 1))
+    weights[-1] = qf
+    return StateTerms(rows=rows, targets=reference.copy(), weights=weights)
+
+
+def lateral_terms(reference: np.ndarray, path_yaw: np.ndarray, weight: float) -> StateTerms:
+    """Cross-track error ``-sin(psi) (x - x_ref) + cos(psi) (y - y_ref)``, squared and weighted.
+
+    Parameters
+    ----------
+    reference : ndarray, shape (T, 4)
+        Reference states (positions used).
+    path_yaw : ndarray, shape (T,)
+        Path tangent ``psi`` at each reference (rad).
+    weight : float
+        Lateral error weight (1/m^2).
+    """
+    horizon = reference.shape[0]
+    rows = np.zeros((horizon, 1, STATE_SIZE))
+    rows[:, 0, 0] = -np.sin(path_yaw)
+    rows[:, 0, 1] = np.cos(path_yaw)
+    targets = np.einsum("kj,kj->k", rows[:, 0, :2], reference[:, :2])[:, None]
+    return StateTerms(rows=rows, targets=targets, weights=np.full((horizon, 1), float(weight)))
+
+
+def velocity_terms(reference_speed: np.ndarray, weight: float) -> StateTerms:
+    """``w (v_k - v_ref_k)^2`` (m/s)."""
+    horizon = reference_speed.shape[0]
+    rows = np.zeros((horizon, 1, STATE_SIZE))
+    rows[:, 0, 3] = 1.0
+    return StateTerms(
+        rows=rows,
+        targets=np.asarray(reference_speed, dtype=float)[:, None].copy(),
+        weights=np.full((horizon, 1), float(weight)),
+    )
+
+
+def formation_terms(
+    target_xy: np.ndarray,
+    target_theta: np.ndarray,
+    w_x: float,
+    w_y: float,
+    w_theta: float,
+) -> StateTerms:
+    """``w_x (x - x_t)^2 + w_y (y - y_t)^2 + w_theta (theta - theta_t)^2`` (eqs. 16-18).
+
+    Parameters
+    ----------
+    target_xy : ndarray, shape (T, 2)
+        Where the robot should be: the other robot's predicted position plus
+        the rotated, relaxed offset (m).
+    target_theta : ndarray, shape (T,)
+        The other robot's predicted heading (rad), used when ``w_theta > 0``.
+    """
+    horizon = target_xy.shape[0]
+    rows = np.zeros((horizon, 3, STATE_SIZE))
+    rows[:, 0, 0] = 1.0
+    rows[:, 1, 1] = 1.0
+    rows[:, 2, 2] = 1.0
+    targets = np.column_stack([target_xy, target_theta])
+    weights = np.tile([w_x, w_y, w_theta], (horizon, 1)).astype(float)
+    return StateTerms(rows=rows, targets=targets, weights=weights)

@@ -1,0 +1,110 @@
+"""Condensing: the MPC problem as a dense QP over the inputs alone.
+
+Eliminating the states with ``x = G u + h`` turns :class:`MpcProblem` into
+
+    minimize    0.5 u' H u + f' u
+    subject to  lower <= u <= upper            (input bounds)
+                lower_g <= A_g u <= upper_g    (speed and yaw-rate-change rows)
+
+with ``u = [a_0, omega_0, a_1, omega_1, ...]``. The constant part of the cost
+is kept as ``constant`` so that ``0.5 u'Hu + f'u + constant`` equals
+:meth:`MpcProblem.cost` exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_mpc.mpc.problem import INPUT_SIZE, STATE_SIZE, MpcProblem
+
+
+@dataclass
+class DenseQp:
+    """A condensed QP (see the module docstring)."""
+
+    H: np.ndarray
+    f: np.ndarray
+    constant: float
+    lower: np.ndarray
+    upper: np.ndarray
+    A_g: np.ndarray
+    lower_g: np.ndarray
+    upper_g: np.ndarray
+
+
+def state_map(problem: MpcProblem) -> tuple[np.ndarray, np.ndarray]:
+    """Affine map from inputs to predicted states.
+
+    Returns
+    -------
+    G : ndarray, shape (T, 4, 2T)
+    h : ndarray, shape (T, 4)
+        ``x_{k+1} = G[k] @ u + h[k]`` with ``u`` the flattened inputs.
+    """
+    horizon = problem.horizon
+    n_u = INPUT_SIZE * horizon
+    G = np.zeros((horizon, STATE_SIZE, n_u))
+    h = np.empty((horizon, STATE_SIZE))
+    g_prev = np.zeros((STATE_SIZE, n_u))
+    h_prev = problem.x0
+    for k in range(horizon):
+        G[k] = problem.A[k] @ g_prev
+        G[k][:, INPUT_SIZE * k : INPUT_SIZE * (k + 1)] += problem.B[k]
+        h[k] = problem.A[k] @ h_prev + problem.C[k]
+        g_prev, h_prev = G[k], h[k]
+    return G, h
+
+
+def condense(problem: MpcProblem) -> DenseQp:
+    """Condense ``problem`` into a :class:`DenseQp`."""
+    horizon = problem.horizon
+    n_u = INPUT_SIZE * horizon
+    G, h = state_map(problem)
+    st = problem.state_terms
+    # residual = L u + e, one entry per least-squares row
+    L = np.einsum("kjs,ksn->kjn", st.rows, G).reshape(-1, n_u)
+    e = (np.einsum("kjs,ks->kj", st.rows, h) - st.targets).ravel()
+    w = st.weights.ravel()
+    Lw = L * w[:, None]
+    H = L.T @ Lw
+    f = Lw.T @ e
+    constant = float(e @ (w * e))
+
+    # input cost and input-rate cost: (D u + d)' diag(rd) (D u + d)
+    r = np.tile(problem.r, horizon)
+    rd = np.tile(problem.rd, horizon)
+    D = np.eye(n_u) - np.eye(n_u, k=-INPUT_SIZE)
+    d = np.zeros(n_u)
+    d[:INPUT_SIZE] = -problem.u_prev
+    H += np.diag(r) + D.T @ (D * rd[:, None])
+    f += D.T @ (rd * d)
+    constant += float(d @ (rd * d))
+
+    b = problem.bounds
+    upper = np.tile([b.a_max, b.omega_max], horizon).astype(float)
+    lower = -upper
+    # speed rows: v_{k+1} = G[k, 3] u + h[k, 3]
+    A_v = G[:, 3, :]
+    # yaw-rate change rows: omega_k - omega_{k-1}, k = 1..T-1; k = 0 against u_prev
+    A_w = np.zeros((horizon, n_u))
+    for k in range(horizon):
+        A_w[k, INPUT_SIZE * k + 1] = 1.0
+        if k > 0:
+            A_w[k, INPUT_SIZE * (k - 1) + 1] = -1.0
+    w_offset = np.zeros(horizon)
+    w_offset[0] = problem.u_prev[1]
+    A_g = np.vstack([A_v, A_w])
+    lower_g = np.concatenate([b.v_min - h[:, 3], w_offset - b.domega_step_max])
+    upper_g = np.concatenate([b.v_max - h[:, 3], w_offset + b.domega_step_max])
+    return DenseQp(
+        H=2.0 * H,
+        f=2.0 * f,
+        constant=constant,
+        lower=lower,
+        upper=upper,
+        A_g=A_g,
+        lower_g=lower_g,
+        upper_g=upper_g,
+    )

@@ -1,0 +1,179 @@
+"""The MPC problem of one robot as plain data.
+
+A backend sees only this: linear time-varying dynamics, weighted least-squares
+terms on the predicted states and inputs, and bounds. Every cost of the paper's
+eq. 8 (path tracking, lateral error, velocity tracking, formation, input and
+input-rate costs) is such a term, which keeps every backend provably solving
+the same problem.
+
+Notation (horizon ``T``, state size 4, input size 2):
+
+* decision variables ``u_0 .. u_{T-1}`` (``u_k = [a_k, omega_k]``);
+* predicted states ``x_1 .. x_T`` with ``x_{k+1} = A_k x_k + B_k u_k + C_k``
+  from the measured ``x_0``;
+* state cost ``sum_k sum_j w[k, j] * (M[k, j] @ x_{k+1} - t[k, j])**2``;
+* input cost ``sum_k u_k' diag(r) u_k + sum_k (u_k - u_{k-1})' diag(rd) (u_k - u_{k-1})``
+  with ``u_{-1}`` the input applied last;
+* bounds ``|a_k| <= a_max``, ``|omega_k| <= omega_max``,
+  ``v_min <= v_{k+1} <= v_max``, ``|omega_k - omega_{k-1}| <= domega_max * dt``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+STATE_SIZE = 4
+INPUT_SIZE = 2
+
+
+@dataclass
+class StateTerms:
+    """Weighted least-squares rows on the predicted states ``x_1 .. x_T``.
+
+    Attributes
+    ----------
+    rows : ndarray, shape (T, m, 4)
+        Row ``rows[k, j]`` selects a linear function of state ``x_{k+1}``.
+    targets : ndarray, shape (T, m)
+        The value each row should take (m, rad or m/s, as the row selects).
+    weights : ndarray, shape (T, m)
+        Non-negative weight of each row (a zero weight switches it off).
+    """
+
+    rows: np.ndarray
+    targets: np.ndarray
+    weights: np.ndarray
+
+    @staticmethod
+    def stack(parts: list[StateTerms]) -> StateTerms:
+        """Concatenate several term groups along the row axis."""
+        return StateTerms(
+            rows=np.concatenate([p.rows for p in parts], axis=1),
+            targets=np.concatenate([p.targets for p in parts], axis=1),
+            weights=np.concatenate([p.weights for p in parts], axis=1),
+        )
+
+
+@dataclass
+class Bounds:
+    """Bounds on inputs, speed and yaw-rate change.
+
+    Attributes
+    ----------
+    a_max : float
+        Largest acceleration magnitude (m/s^2).
+    omega_max : float
+        Largest yaw-rate magnitude (rad/s).
+    v_min, v_max : float
+        Speed window of the predicted states (m/s).
+    domega_step_max : float
+        Largest change of yaw rate between consecutive inputs (rad/s per step),
+        that is ``domega_max * dt``.
+    """
+
+    a_max: float
+    omega_max: float
+    v_min: float
+    v_max: float
+    domega_step_max: float
+
+
+@dataclass
+class MpcProblem:
+    """One robot's linearized MPC problem at one control step.
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (4,)
+        Measured state ``[x, y, theta, v]`` (m, m, rad, m/s).
+    A, B, C : ndarray, shapes (T, 4, 4), (T, 4, 2), (T, 4)
+        Linearized dynamics ``x_{k+1} = A_k x_k + B_k u_k + C_k``.
+    state_terms : StateTerms
+        Least-squares terms on ``x_1 .. x_T``.
+    r, rd : ndarray, shape (2,)
+        Diagonal input and input-rate weights.
+    u_prev : ndarray, shape (2,)
+        Input applied at the previous control step.
+    bounds : Bounds
+        Constraints.
+    u_guess : ndarray, shape (T, 2) or None
+        A warm start (the linearization inputs); backends may ignore it.
+    """
+
+    x0: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    state_terms: StateTerms
+    r: np.ndarray
+    rd: np.ndarray
+    u_prev: np.ndarray
+    bounds: Bounds
+    u_guess: np.ndarray | None = None
+
+    @property
+    def horizon(self) -> int:
+        """Number of inputs ``T``."""
+        return int(self.A.shape[0])
+
+    def predict(self, u: np.ndarray) -> np.ndarray:
+        """States ``x_0 .. x_T`` of the linear model under inputs ``u`` (T, 2)."""
+        x = np.empty((self.horizon + 1, STATE_SIZE))
+        x[0] = self.x0
+        for k in range(self.horizon):
+            x[k + 1] = self.A[k] @ x[k] + self.B[k] @ u[k] + self.C[k]
+        return x
+
+    def cost(self, u: np.ndarray) -> float:
+        """Objective value of inputs ``u`` (T, 2), evaluated term by term."""
+        x = self.predict(u)[1:]
+        st = self.state_terms
+        residual = np.einsum("kjs,ks->kj", st.rows, x) - st.targets
+        value = float(np.sum(st.weights * residual**2))
+        value += float(np.sum(self.r * u**2))
+        du = np.diff(np.vstack([self.u_prev, u]), axis=0)
+        value += float(np.sum(self.rd * du**2))
+        return value
+
+    def constraint_violation(self, u: np.ndarray) -> float:
+        """Largest violation of any bound by inputs ``u`` (0 when feasible)."""
+        b = self.bounds
+        v = self.predict(u)[1:, 3]
+        domega = np.diff(np.concatenate([[self.u_prev[1]], u[:, 1]]))
+        parts = [
+            np.abs(u[:, 0]) - b.a_max,
+            np.abs(u[:, 1]) - b.omega_max,
+            b.v_min - v,
+            v - b.v_max,
+            np.abs(domega) - b.domega_step_max,
+        ]
+        return float(max(0.0, max(float(np.max(p)) for p in parts)))
+
+
+@dataclass
+class QpSolution:
+    """What a backend returns.
+
+    Attributes
+    ----------
+    u : ndarray, shape (T, 2) or None
+        Optimal inputs, or None when the solve failed.
+    status : str
+        ``"optimal"`` or a backend-specific failure word.
+    solve_time_s : float
+        Time spent inside the solver call (s).
+    iterations : int
+        Solver iterations (active-set changes or interior-point steps).
+    """
+
+    u: np.ndarray | None
+    status: str
+    solve_time_s: float
+    iterations: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """True when the backend found an optimal solution."""
+        return self.u is not None and self.status == "optimal"

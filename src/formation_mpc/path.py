@@ -1,0 +1,152 @@
+"""Reference paths: a cubic spline through waypoints, sampled by arc length.
+
+A :class:`Path` holds samples ``x, y`` (m), ``yaw`` (rad, continuous: no
+``2 pi`` jumps), signed ``curvature`` (1/m, positive turning left) and the
+arc length ``s`` (m) of each sample. Offset paths keep the sample index of the
+centerline they come from, so index ``i`` of every robot's path lies on the
+same normal of the centerline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from formation_mpc.errors import InputError
+
+
+@dataclass(frozen=True)
+class Path:
+    """A sampled planar path.
+
+    Attributes
+    ----------
+    x, y : ndarray, shape (N,)
+        Sample positions (m).
+    yaw : ndarray, shape (N,)
+        Tangent direction, unwrapped (rad).
+    curvature : ndarray, shape (N,)
+        Signed curvature (1/m); positive where the path turns left.
+    s : ndarray, shape (N,)
+        Arc length from the first sample (m).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    curvature: np.ndarray
+    s: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.x.size)
+
+    @property
+    def length(self) -> float:
+        """Total arc length (m)."""
+        return float(self.s[-1])
+
+    @property
+    def points(self) -> np.ndarray:
+        """Sample positions as an (N, 2) array (m)."""
+        return np.column_stack([self.x, self.y])
+
+    def offset(self, lateral: float) -> Path:
+        """The path shifted ``lateral`` metres to the left of its tangent.
+
+        Sample ``i`` of the result lies on the normal through sample ``i``.
+        Curvature of the offset curve is ``kappa / (1 - kappa * lateral)``.
+        """
+        nx, ny = -np.sin(self.yaw), np.cos(self.yaw)
+        x = self.x + lateral * nx
+        y = self.y + lateral * ny
+        scale = 1.0 - self.curvature * lateral
+        with np.errstate(divide="ignore", invalid="ignore"):
+            curvature = np.where(np.abs(scale) > 1e-9, self.curvature / scale, np.inf)
+        steps = np.hypot(np.diff(x), np.diff(y))
+        s = np.concatenate([[0.0], np.cumsum(steps)])
+        return Path(x=x, y=y, yaw=self.yaw.copy(), curvature=curvature, s=s)
+
+    def truncated(self, last_index: int) -> Path:
+        """The samples ``0 .. last_index`` of this path."""
+        end = int(last_index) + 1
+        return Path(self.x[:end], self.y[:end], self.yaw[:end], self.curvature[:end], self.s[:end])
+
+
+def spline_path(waypoints: np.ndarray, ds: float = 0.1, bc_type: str = "natural") -> Path:
+    """Cubic spline through ``waypoints``, resampled every ``ds`` metres of arc length.
+
+    The spline is built over cumulative chord length (scipy ``CubicSpline``
+    for ``x(t)`` and ``y(t)``), then its true arc length is integrated and
+    inverted so the samples are ``ds`` apart along the curve (the last one is
+    the final waypoint).
+
+    Parameters
+    ----------
+    waypoints : ndarray, shape (n, 2)
+        At least two distinct consecutive points (m).
+    ds : float
+        Sample spacing along the curve (m).
+    bc_type : str
+        Spline boundary condition (``"natural"`` or ``"not-a-knot"``).
+    """
+    pts = np.asarray(waypoints, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
+        raise InputError(f"waypoints: expected at least 2 points of (x, y), got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise InputError("waypoints: every coordinate must be a finite number")
+    chord = np.hypot(*np.diff(pts, axis=0).T)
+    if np.any(chord <= 0):
+        raise InputError("waypoints: consecutive waypoints must differ")
+    t = np.concatenate([[0.0], np.cumsum(chord)])
+    if pts.shape[0] == 2 and bc_type == "not-a-knot":
+        bc_type = "natural"
+    sx = CubicSpline(t, pts[:, 0], bc_type=bc_type)
+    sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
+    # arc length s(t) by trapezoidal quadrature on a fine grid
+    fine = np.linspace(0.0, t[-1], max(2001, int(t[-1] / ds) * 20 + 1))
+    speed = np.hypot(sx(fine, 1), sy(fine, 1))
+    s_fine = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(fine))])
+    length = s_fine[-1]
+    count = int(np.floor(length / ds + 1e-9))
+    s = np.arange(count + 1) * ds
+    if length - s[-1] > 1e-6 * ds:
+        s = np.append(s, length)
+    tt = np.interp(s, s_fine, fine)
+    dx, dy = sx(tt, 1), sy(tt, 1)
+    ddx, ddy = sx(tt, 2), sy(tt, 2)
+    yaw = np.unwrap(np.arctan2(dy, dx))
+    curvature = (dx * ddy - dy * ddx) / np.power(dx * dx + dy * dy, 1.5)
+    return Path(x=sx(tt), y=sy(tt), yaw=yaw, curvature=curvature, s=s)
+
+
+def nearest_index(path: Path, point: np.ndarray, start: int, window: int) -> int:
+    """Index of the sample nearest ``point`` among ``start .. start + window``.
+
+    The search never looks back, so its cost does not grow with path length.
+    """
+    stop = min(len(path), start + window + 1)
+    dx = path.x[start:stop] - point[0]
+    dy = path.y[start:stop] - point[1]
+    return start + int(np.argmin(dx * dx + dy * dy))
+
+
+def distance_to_polyline(path: Path, points: np.ndarray) -> np.ndarray:
+    """Distance (m) from each of ``points`` (n, 2) to the path's sample polyline."""
+    from scipy.spatial import cKDTree
+
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    samples = path.points
+    if len(samples) == 1:
+        return np.hypot(*(pts - samples[0]).T)
+    _, idx = cKDTree(samples).query(pts)
+    best = np.full(len(pts), np.inf)
+    for offset in (-1, 0):
+        seg = np.clip(idx + offset, 0, len(samples) - 2)
+        a, b = samples[seg], samples[seg + 1]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", pts - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+        proj = a + t[:, None] * ab
+        best = np.minimum(best, np.hypot(*(pts - proj).T))
+    return best

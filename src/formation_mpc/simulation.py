@@ -1,0 +1,269 @@
+"""Algorithm 1: every robot plans, then all advance together; the run is logged.
+
+Within a step, robots are solved in the strategy's order (leaders first). A
+robot reads the latest prediction of each robot it couples to: this step's
+when that robot was already solved, else last step's shifted by one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_mpc.controller import RobotController
+from formation_mpc.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
+from formation_mpc.formation import path_to_global, relax_offset
+from formation_mpc.model import rollout, step
+from formation_mpc.mpc import Backend, StateTerms, make_backend
+from formation_mpc.reference import (
+    along_track_lag,
+    progress_index,
+    reference_indices,
+    reference_states,
+    speed_boost,
+    unlock_limits,
+)
+from formation_mpc.scenarios import Scenario
+
+
+@dataclass
+class RunLog:
+    """Everything a run recorded, one entry per control step.
+
+    Attributes
+    ----------
+    t : ndarray, shape (S + 1,)
+        Time of each state (s); ``t[0] = 0``.
+    states : ndarray, shape (S + 1, n, 4)
+        Robot states ``[x, y, theta, v]`` at each time.
+    inputs : ndarray, shape (S, n, 2)
+        Applied inputs ``[a, omega]``.
+    references : ndarray, shape (S, n, 4)
+        First reference state of each robot's horizon.
+    predictions : ndarray, shape (S, n, T + 1, 4)
+        Each robot's predicted trajectory.
+    progress : ndarray, shape (S, n)
+        Nearest sample index of each robot on its own path.
+    step_times_s : ndarray, shape (S, n)
+        Wall time of each robot's control step (s).
+    iterations : ndarray, shape (S, n)
+        QP solves per robot step.
+    fallbacks : ndarray, shape (S, n)
+        True where a robot used a fallback plan.
+    qp_times_s : ndarray, shape (Q,)
+        Time of every QP solve (s).
+    qp_failures : int
+        QP solves that failed.
+    outcome : str
+        ``"goal"``, ``"timeout"`` or ``"aborted"``.
+    abort_reason : str or None
+        Why the run was aborted.
+    time_to_goal_s : float or None
+        Simulated time when every robot had reached its goal (s).
+    wall_time_s : float
+        Wall time of the whole simulation (s).
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    references: np.ndarray
+    predictions: np.ndarray
+    progress: np.ndarray
+    step_times_s: np.ndarray
+    iterations: np.ndarray
+    fallbacks: np.ndarray
+    qp_times_s: np.ndarray
+    qp_failures: int
+    outcome: str
+    abort_reason: str | None
+    time_to_goal_s: float | None
+    wall_time_s: float
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps."""
+        return int(self.inputs.shape[0])
+
+
+@dataclass
+class _Shared:
+    """Latest prediction and reference samples of every robot within a step."""
+
+    predictions: np.ndarray
+    indices: np.ndarray
+    plans: np.ndarray
+
+
+class Simulation:
+    """A formation run that can be stepped or run to the end.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Paths, formation, strategy and settings.
+    backend : str
+        Solver backend name for every robot (``"dense"`` or ``"cvxpy"``).
+    duration_s : float, optional
+        Cap on simulated time (s); the run ends as ``timeout`` there.
+    backends : list of Backend, optional
+        Ready backend instances, one per robot (overrides ``backend``).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        backend: str = "dense",
+        duration_s: float | None = None,
+        backends: list[Backend] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        s = scenario.settings
+        self.settings = s
+        n = scenario.formation.size
+        backends = backends or [make_backend(backend) for _ in range(n)]
+        self.controllers = [RobotController(s, b) for b in backends]
+        self.max_time_s = s.goal.max_time_s if duration_s is None else min(duration_s, s.goal.max_time_s)
+        self.state = scenario.initial_states.copy()
+        self.u_prev = np.zeros((n, 2))
+        self.nearest = np.zeros(n, dtype=int)
+        horizon = s.mpc.horizon
+        self.shared = _Shared(
+            predictions=np.stack([rollout(x, np.zeros((horizon, 2)), s.mpc.dt) for x in self.state]),
+            indices=np.zeros((n, horizon), dtype=int),
+            plans=np.zeros((n, horizon, 2)),
+        )
+
+    # -- one robot -------------------------------------------------------------------------
+
+    def robot_terms(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now."""
+        sc = self.scenario
+        s = self.settings
+        st = s.strategy
+        track = sc.tracks[i]
+        x = self.state[i]
+        self.nearest[i] = progress_index(track, x[:2], int(self.nearest[i]), s.path.search_window)
+        nearest = int(self.nearest[i])
+        speed = x[3] if st.lookahead_speed == "measured" else track.speed[nearest]
+        limit = None
+        leader = sc.strategy.unlock_leader.get(i)
+        if leader is not None:
+            lead_idx = self.shared.indices[leader]
+            limit = unlock_limits(
+                lead_idx,
+                sc.tracks[leader].center_curvature[np.minimum(lead_idx, sc.tracks[leader].last_index)],
+                st.unlock_gap_m,
+                st.unlock_curvature_gain,
+                s.path.ds,
+            )
+        idx = reference_indices(
+            nearest, float(speed), s.mpc.horizon, s.mpc.dt, s.path.ds,
+            st.lookahead_max_samples, track.last_index, limit,
+        )
+        boost = 0.0
+        boost_leader = sc.strategy.boost_leader.get(i)
+        if boost_leader is not None:
+            yaw = float(track.center_yaw[nearest])
+            offset = path_to_global(sc.formation.relative_offset(i, boost_leader)[None, :], np.array([yaw]))[0]
+            lag = along_track_lag(x[:2], self.state[boost_leader, :2] + offset, yaw)
+            boost = speed_boost(lag, st.boost_gain, st.boost_cap)
+        ref = reference_states(track, idx, float(x[2]), boost, s.limits.v_max)
+        w = s.weights
+        yaw_ref = track.center_yaw[idx]
+        kappa = track.center_curvature[idx]
+        parts = [
+            tracking_terms(ref, np.asarray(w.q), np.asarray(w.qf)),
+            lateral_terms(ref, yaw_ref, w.lateral),
+            velocity_terms(ref[:, 3], w.velocity),
+        ]
+        for c in sc.strategy.couplings_of(i):
+            other = self.shared.predictions[c.other]
+            relaxed = relax_offset(
+                sc.formation.relative_offset(i, c.other), kappa, s.formation.relax_sx, s.formation.relax_sy
+            )
+            target_xy = other[1:, :2] + path_to_global(relaxed, yaw_ref)
+            theta = other[1:, 2]
+            theta = theta - 2.0 * np.pi * np.round((theta[0] - x[2]) / (2.0 * np.pi))
+            parts.append(formation_terms(target_xy, theta, c.w_x, c.w_y, c.w_theta))
+        return StateTerms.stack(parts), ref, idx
+
+    # -- the loop --------------------------------------------------------------------------
+
+    def run(self, progress: bool = False) -> RunLog:
+        """Simulate until every robot is at its goal or time runs out."""
+        sc = self.scenario
+        s = self.settings
+        dt = s.mpc.dt
+        n = sc.formation.size
+        horizon = s.mpc.horizon
+        max_steps = int(np.floor(self.max_time_s / dt + 1e-9))
+        states = [self.state.copy()]
+        inputs, refs, preds, progress_log = [], [], [], []
+        step_times, iterations, fallbacks = [], [], []
+        qp_times: list[float] = []
+        qp_failures = 0
+        outcome, time_to_goal = "timeout", None
+        wall_start = time.perf_counter()
+        goals = np.array([tr.goal for tr in sc.tracks])
+        for k in range(max_steps):
+            # shift everyone's last prediction by one step: read until re-solved
+            last = self.shared.predictions
+            ext = np.array([step(last[i, -1], self.shared.plans[i, -1], dt) for i in range(n)])
+            self.shared.predictions = np.concatenate([last[:, 1:], ext[:, None, :]], axis=1)
+            u_now = np.zeros((n, 2))
+            ref_now = np.zeros((n, 4))
+            pred_now = np.zeros((n, horizon + 1, 4))
+            times = np.zeros(n)
+            its = np.zeros(n, dtype=int)
+            fb = np.zeros(n, dtype=bool)
+            for i in sc.strategy.solve_order:
+                terms, ref, idx = self.robot_terms(i)
+                result = self.controllers[i].solve(self.state[i], self.u_prev[i], terms)
+                self.shared.predictions[i] = result.prediction
+                self.shared.indices[i] = idx
+                self.shared.plans[i] = result.u
+                u_now[i] = result.u[0]
+                ref_now[i] = ref[0]
+                pred_now[i] = result.prediction
+                times[i] = result.step_time_s
+                its[i] = result.iterations
+                fb[i] = result.fallback is not None
+                qp_times.extend(result.qp_times_s)
+                qp_failures += result.qp_failures
+            self.state = step(self.state, u_now, dt)
+            self.u_prev = u_now
+            states.append(self.state.copy())
+            inputs.append(u_now)
+            refs.append(ref_now)
+            preds.append(pred_now)
+            progress_log.append(self.nearest.copy())
+            step_times.append(times)
+            iterations.append(its)
+            fallbacks.append(fb)
+            at_goal = np.hypot(*(self.state[:, :2] - goals).T) <= s.goal.tolerance
+            stopped = self.state[:, 3] < s.goal.stop_speed
+            if np.all(at_goal & stopped):
+                outcome, time_to_goal = "goal", (k + 1) * dt
+                break
+        wall = time.perf_counter() - wall_start
+        steps = len(inputs)
+        return RunLog(
+            t=np.arange(steps + 1) * dt,
+            states=np.array(states),
+            inputs=np.array(inputs).reshape(steps, n, 2),
+            references=np.array(refs).reshape(steps, n, 4),
+            predictions=np.array(preds).reshape(steps, n, horizon + 1, 4),
+            progress=np.array(progress_log, dtype=int).reshape(steps, n),
+            step_times_s=np.array(step_times).reshape(steps, n),
+            iterations=np.array(iterations, dtype=int).reshape(steps, n),
+            fallbacks=np.array(fallbacks, dtype=bool).reshape(steps, n),
+            qp_times_s=np.array(qp_times),
+            qp_failures=qp_failures,
+            outcome=outcome,
+            abort_reason=None,
+            time_to_goal_s=time_to_goal,
+            wall_time_s=wall,
+        )
