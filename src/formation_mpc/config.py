@@ -146,6 +146,11 @@ class SpeedSettings:
         Floor of the profile before the end taper (m/s) (0.5).
     taper_samples : int
         The profile falls to 0 along a cosine over this many final samples (10).
+    max_decel : float
+        Braking limit of the profile (m/s^2): targets are lowered so none needs
+        harder braking than this, before corners and the path end (2.0; the
+        paper gives none; 0 switches it off). The speed boost is capped by
+        the same limit towards the goal.
     """
 
     cruise: float = 3.0
@@ -153,6 +158,7 @@ class SpeedSettings:
     epsilon: float = 1e-4
     min_speed: float = 0.5
     taper_samples: int = 10
+    max_decel: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -400,6 +406,7 @@ def validate(settings: Settings, where: str = "") -> None:
     need(sp.epsilon > 0, "speed.epsilon", "a positive number")
     need(0 <= sp.min_speed <= sp.cruise, "speed.min_speed", f"between 0 and speed.cruise = {sp.cruise}")
     need(sp.taper_samples >= 0, "speed.taper_samples", "a non-negative number of samples")
+    need(0 <= sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
     need(s.formation.spacing > 0, "formation.spacing", "a positive distance (m)")
     st = s.strategy
     need(st.boost_gain >= 0, "strategy.boost_gain", "a non-negative gain")

@@ -28,6 +28,9 @@ class RobotTrack:
     center_yaw, center_curvature : ndarray, shape (N,)
         Heading (rad) and signed curvature (1/m) of the centerline at the
         same samples: they orient and relax the formation offsets.
+    speed_cap : ndarray, shape (N,)
+        Highest target speed, boost included, at each sample (m/s): the speed
+        from which the robot can still brake to a stop at its goal.
     goal : ndarray, shape (2,)
         Where the robot should stop (m): the last sample of ``path``.
     """
@@ -36,6 +39,7 @@ class RobotTrack:
     speed: np.ndarray
     center_yaw: np.ndarray
     center_curvature: np.ndarray
+    speed_cap: np.ndarray
 
     @property
     def goal(self) -> np.ndarray:
@@ -131,12 +135,12 @@ def reference_states(
 
     The reference headings are shifted by the multiple of ``2 pi`` that brings
     the first within ``pi`` of ``heading`` (the robot's current heading), so
-    no ``2 pi`` jump enters the cost. The speed
-    boost applies where the profile is not in its end taper at zero.
+    no ``2 pi`` jump enters the cost. The speed boost
+    never lifts a target above ``track.speed_cap`` (nor ``v_max``).
     """
     path = track.path
     yaw = path.yaw[indices]
     yaw = yaw - 2.0 * np.pi * np.round((yaw[0] - heading) / (2.0 * np.pi))
     v = track.speed[indices]
-    v = np.minimum(np.where(v > 0.0, v + boost, v), v_max)
+    v = np.minimum(np.maximum(np.minimum(v + boost, track.speed_cap[indices]), v), v_max)
     return np.column_stack([path.x[indices], path.y[indices], yaw, v])

@@ -16,7 +16,7 @@ from formation_mpc.errors import InputError
 from formation_mpc.formation import Formation, make_formation, path_to_global
 from formation_mpc.path import Path, spline_path
 from formation_mpc.reference import RobotTrack
-from formation_mpc.speed import speed_profile
+from formation_mpc.speed import speed_profile, stop_cap
 from formation_mpc.strategies import LeaderGraph, make_strategy
 
 BUILTIN_WAYPOINTS: dict[str, list[tuple[float, float]]] = {
@@ -174,9 +174,10 @@ def build_scenario(
         tracks.append(
             RobotTrack(
                 path=own,
-                speed=speed_profile(own.curvature, settings.speed),
+                speed=speed_profile(own.curvature, settings.speed, own.s),
                 center_yaw=centerline.yaw[: goal_index + 1],
                 center_curvature=centerline.curvature[: goal_index + 1],
+                speed_cap=stop_cap(own.s, settings.speed.max_decel, settings.limits.v_max),
             )
         )
     yaw0 = float(centerline.yaw[0])

@@ -173,7 +173,6 @@ class Simulation:
         ref = reference_states(track, idx, float(x[2]), boost, s.limits.v_max)
         w = s.weights
         yaw_ref = track.center_yaw[idx]
-        kappa = track.center_curvature[idx]
         parts = [
             tracking_terms(ref, np.asarray(w.q), np.asarray(w.qf)),
             lateral_terms(ref, yaw_ref, w.lateral),
@@ -181,10 +180,16 @@ class Simulation:
         ]
         for c in sc.strategy.couplings_of(i):
             other = self.shared.predictions[c.other]
+            # the pair's chord is oriented like the path midway between the two robots
+            mid = (idx + np.minimum(self.shared.indices[c.other], sc.tracks[c.other].last_index)) // 2
+            mid = np.minimum(mid, track.last_index)
             relaxed = relax_offset(
-                sc.formation.relative_offset(i, c.other), kappa, s.formation.relax_sx, s.formation.relax_sy
+                sc.formation.relative_offset(i, c.other),
+                track.center_curvature[mid],
+                s.formation.relax_sx,
+                s.formation.relax_sy,
             )
-            target_xy = other[1:, :2] + path_to_global(relaxed, yaw_ref)
+            target_xy = other[1:, :2] + path_to_global(relaxed, track.center_yaw[mid])
             theta = other[1:, 2]
             theta = theta - 2.0 * np.pi * np.round((theta[0] - x[2]) / (2.0 * np.pi))
             parts.append(formation_terms(target_xy, theta, c.w_x, c.w_y, c.w_theta))

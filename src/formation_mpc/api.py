@@ -1,0 +1,84 @@
+"""The Python API: build a scenario from settings, simulate it, get a result.
+
+Example
+-------
+>>> from formation_mpc import simulate
+>>> result = simulate(strategy="dual", path="turn")      # doctest: +SKIP
+>>> result.metrics["formation_deviation_mean_m"]          # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formation_mpc.config import Settings, resolve_settings, to_toml
+from formation_mpc.metrics import run_metrics
+from formation_mpc.scenarios import Scenario, build_scenario
+from formation_mpc.simulation import RunLog, Simulation
+
+
+@dataclass
+class RunResult:
+    """A finished run.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        What was simulated.
+    log : RunLog
+        States, inputs, references, predictions, timings.
+    metrics : dict
+        The ``metrics.json`` mapping.
+    backend : str
+        Solver backend used.
+    """
+
+    scenario: Scenario
+    log: RunLog
+    metrics: dict[str, Any]
+    backend: str
+
+    def save(self, out_dir: str | Path) -> None:
+        """Write ``trajectory.csv``, ``metrics.json`` and ``config.toml`` into ``out_dir``."""
+        from formation_mpc.io import write_run
+
+        write_run(Path(out_dir), self.log, self.metrics, to_toml(self.scenario.settings))
+
+
+def simulate(
+    strategy: str | None = None,
+    path: str | np.ndarray = "straight",
+    settings: Settings | None = None,
+    config_file: str | Path | None = None,
+    overrides: list[str] | None = None,
+    backend: str = "dense",
+    duration_s: float | None = None,
+) -> RunResult:
+    """Simulate one run and compute its metrics.
+
+    Parameters
+    ----------
+    strategy : str, optional
+        ``"single"`` or ``"dual"``; the paper's Table I column of it is the base
+        settings (ignored when ``settings`` is given, unless it differs).
+    path : str or ndarray
+        Built-in path name, waypoint CSV file, or waypoints (n, 2) in m.
+    settings : Settings, optional
+        Ready settings; otherwise resolved from ``strategy``, ``config_file``
+        and ``overrides`` (``["section.field=value", ...]``).
+    backend : str
+        ``"dense"`` (DAQP, default) or ``"cvxpy"`` (the oracle).
+    duration_s : float, optional
+        Cap on simulated time (s).
+    """
+    if settings is None:
+        settings = resolve_settings(
+            strategy, Path(config_file) if config_file is not None else None, overrides
+        )
+    scenario = build_scenario(settings, path)
+    log = Simulation(scenario, backend=backend, duration_s=duration_s).run()
+    return RunResult(scenario, log, run_metrics(log, scenario, backend), backend)

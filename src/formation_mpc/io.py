@@ -1,0 +1,91 @@
+"""Writing runs to disk: trajectory CSV, metrics JSON, resolved config TOML.
+
+Every file is written to a temporary name in the same folder and renamed when
+complete, so an interrupted or failed run leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TRAJECTORY_COLUMNS = ("t", "robot", "x", "y", "theta", "v", "a", "omega", "ref_x", "ref_y")
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def trajectory_csv(log: Any) -> str:
+    """The run as long-format CSV: one row per robot per step (see ``TRAJECTORY_COLUMNS``).
+
+    Row ``k`` holds the state at ``t[k]``, the input applied from it and the
+    first reference of that step's horizon.
+    """
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(TRAJECTORY_COLUMNS)
+    steps = log.steps
+    n = log.states.shape[1]
+    for k in range(steps):
+        for i in range(n):
+            x = log.states[k, i]
+            u = log.inputs[k, i]
+            ref = log.references[k, i]
+            writer.writerow(
+                [f"{log.t[k]:.4f}", i, *(f"{v:.6f}" for v in (*x, *u, ref[0], ref[1]))]
+            )
+    return out.getvalue()
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def metrics_json(metrics: dict[str, Any]) -> str:
+    """Metrics as indented JSON (non-finite numbers become null)."""
+    return json.dumps(_jsonable(metrics), indent=2) + "\n"
+
+
+def write_run(out_dir: Path, log: Any, metrics: dict[str, Any], config_toml: str) -> None:
+    """Write ``trajectory.csv``, ``config.toml`` and, last, ``metrics.json`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
+    write_atomic(out_dir / "config.toml", config_toml)
+    write_atomic(out_dir / "metrics.json", metrics_json(metrics))
+
+
+def read_trajectory(path: Path) -> dict[str, np.ndarray]:
+    """Read a ``trajectory.csv`` back as columns of floats."""
+    with open(path, newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    return {c: np.array([float(r[c]) for r in rows]) for c in TRAJECTORY_COLUMNS}
