@@ -91,7 +91,10 @@ class LimitSettings:
     Attributes
     ----------
     v_min : float
-        Lowest speed (m/s); 0 because a loaded robot does not reverse.
+        Lowest speed (m/s) (-0.5: a slow creep backwards, so a robot that
+        overshoots its goal can return; with 0 the dual-leader turn's rear
+        robot stops 0.3 m past its goal for good; the authors' scripts used
+        ``-v_max``).
     v_max : float
         Highest speed (m/s) (Table I: 5.0).
     a_max : float
@@ -103,7 +106,7 @@ class LimitSettings:
         ``omega`` between steps is bounded by ``domega_max * dt``.
     """
 
-    v_min: float = 0.0
+    v_min: float = -0.5
     v_max: float = 5.0
     a_max: float = 5.0
     omega_max: float = math.radians(120.0)
@@ -206,11 +209,16 @@ class StrategySettings:
         (m^2), at most by ``unlock_gap_m`` (0.2).
     lookahead_speed : str
         Speed that spaces the reference points over the horizon:
-        ``"measured"`` (the robot's speed, as in the authors' scripts) or
-        ``"reference"`` (the speed profile).
+        ``"reference"`` (the speed profile at the nearest sample; default) or
+        ``"measured"`` (the robot's own speed, as in the authors' scripts,
+        which bunches the references of a robot that has slowed down at its
+        own position and holds it back: rear robots stall in the turn).
     lookahead_max_samples : int
         The horizon's reference reaches at most this many samples beyond the
-        nearest point.
+        nearest point (10: 1 m, more than the 0.75 m a robot at 3 m/s covers
+        in the 0.25 s horizon, so it binds only above cruise speed; the
+        authors' scripts clamp to 2 (single) or 5 (dual) samples, which caps
+        the formation's speed well below the profile).
     """
 
     name: str = "single"
@@ -219,7 +227,7 @@ class StrategySettings:
     boost_cap: float = 1.0
     unlock_gap_m: float = 0.4
     unlock_curvature_gain: float = 0.2
-    lookahead_speed: str = "measured"
+    lookahead_speed: str = "reference"
     lookahead_max_samples: int = 10
 
 

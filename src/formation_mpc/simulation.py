@@ -251,12 +251,12 @@ class Simulation:
             at_goal = np.hypot(*(self.state[:, :2] - goals).T) <= s.goal.tolerance
             stopped = self.state[:, 3] < s.goal.stop_speed
             if np.all(at_goal & stopped):
-                outcome, time_to_goal = "goal", (k + 1) * dt
+                outcome, time_to_goal = "goal", round((k + 1) * dt, 9)
                 break
         wall = time.perf_counter() - wall_start
         steps = len(inputs)
         return RunLog(
-            t=np.arange(steps + 1) * dt,
+            t=np.round(np.arange(steps + 1) * dt, 9),
             states=np.array(states),
             inputs=np.array(inputs).reshape(steps, n, 2),
             references=np.array(refs).reshape(steps, n, 4),
