@@ -57,6 +57,7 @@ def simulate(
     overrides: list[str] | None = None,
     backend: str = "dense",
     duration_s: float | None = None,
+    seed: int | None = None,
 ) -> RunResult:
     """Simulate one run and compute its metrics.
 
@@ -74,11 +75,15 @@ def simulate(
         ``"dense"`` (DAQP, default) or ``"cvxpy"`` (the oracle).
     duration_s : float, optional
         Cap on simulated time (s).
+    seed : int, optional
+        Seed of the run's random generator (the ``[noise]`` draws).
     """
     if settings is None:
         settings = resolve_settings(
             strategy, Path(config_file) if config_file is not None else None, overrides
         )
     scenario = build_scenario(settings, path)
-    log = Simulation(scenario, backend=backend, duration_s=duration_s).run()
-    return RunResult(scenario, log, run_metrics(log, scenario, backend), backend)
+    log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()
+    metrics = run_metrics(log, scenario, backend)
+    metrics["seed"] = seed
+    return RunResult(scenario, log, metrics, backend)

@@ -251,6 +251,65 @@ class GoalSettings:
 
 
 @dataclass(frozen=True)
+class NoiseSettings:
+    """Noise and disturbances, all drawn from one generator seeded per run.
+
+    Attributes
+    ----------
+    initial_position_std : float
+        Standard deviation of each robot's start position, per axis (m) (0).
+    initial_heading_std : float
+        Standard deviation of each robot's start heading (rad) (0).
+    measurement_position_std, measurement_heading_std, measurement_speed_std : float
+        Standard deviations of the state each controller measures (m, rad,
+        m/s) (0); the robots move by their true state.
+    actuation_std : float
+        Standard deviation added to each applied acceleration (m/s^2) and
+        yaw rate (rad/s) (0).
+    control_delay_steps : int
+        Steps between planning an input and applying it (0).
+    """
+
+    initial_position_std: float = 0.0
+    initial_heading_std: float = 0.0
+    measurement_position_std: float = 0.0
+    measurement_heading_std: float = 0.0
+    measurement_speed_std: float = 0.0
+    actuation_std: float = 0.0
+    control_delay_steps: int = 0
+
+
+@dataclass(frozen=True)
+class FaultSettings:
+    """Injected faults and the team's reaction to a formation break.
+
+    Attributes
+    ----------
+    stop_robot : int
+        Robot that stops dead (speed 0, no more motion) at ``stop_time_s``;
+        -1 for none.
+    stop_time_s : float
+        When it stops (s).
+    slow_robot : int
+        Robot with a lower speed limit than the rest; -1 for none.
+    slow_v_max : float
+        That robot's speed limit (m/s).
+    break_tolerance_m : float
+        A side pair further than this from its nominal distance is a
+        formation break: every robot brakes at up to ``a_max`` and the run
+        ends ``aborted`` once all are at rest (1.2 m: above the largest
+        deviation the paper's own scenarios reach in the sharp turn, so only
+        a real break trips it; 0 switches the monitor off).
+    """
+
+    stop_robot: int = -1
+    stop_time_s: float = 0.0
+    slow_robot: int = -1
+    slow_v_max: float = 1.0
+    break_tolerance_m: float = 1.2
+
+
+@dataclass(frozen=True)
 class Settings:
     """All sections of a run's configuration."""
 
@@ -262,6 +321,8 @@ class Settings:
     formation: FormationSettings = field(default_factory=FormationSettings)
     strategy: StrategySettings = field(default_factory=StrategySettings)
     goal: GoalSettings = field(default_factory=GoalSettings)
+    noise: NoiseSettings = field(default_factory=NoiseSettings)
+    faults: FaultSettings = field(default_factory=FaultSettings)
 
 
 STRATEGIES = ("single", "dual")
@@ -426,6 +487,18 @@ def validate(settings: Settings, where: str = "") -> None:
     need(g.tolerance > 0, "goal.tolerance", "a positive distance (m)")
     need(g.stop_speed > 0, "goal.stop_speed", "a positive speed (m/s)")
     need(g.max_time_s > 0, "goal.max_time_s", "a positive time (s)")
+    for name in (
+        "initial_position_std", "initial_heading_std", "measurement_position_std",
+        "measurement_heading_std", "measurement_speed_std", "actuation_std",
+    ):
+        need(0 <= getattr(s.noise, name) <= 100, f"noise.{name}", "a standard deviation in [0, 100]")
+    need(0 <= s.noise.control_delay_steps <= 100, "noise.control_delay_steps", "0 to 100 steps")
+    fa = s.faults
+    need(fa.stop_robot >= -1, "faults.stop_robot", "a robot index, or -1 for none")
+    need(fa.stop_time_s >= 0, "faults.stop_time_s", "a non-negative time (s)")
+    need(fa.slow_robot >= -1, "faults.slow_robot", "a robot index, or -1 for none")
+    need(0 < fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
+    need(fa.break_tolerance_m >= 0, "faults.break_tolerance_m", "a non-negative distance (m)")
 
 
 def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:

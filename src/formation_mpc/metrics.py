@@ -71,7 +71,7 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
     """The ``metrics.json`` mapping of a run (see the CLI contract)."""
     s = scenario.settings
     geometric = summarize(log.states[:, :, :2], scenario.formation, scenario.centerline)
-    sim_time = float(log.steps * s.mpc.dt)
+    sim_time = round(float(log.steps * s.mpc.dt), 9)
     qp_us = log.qp_times_s * 1e6
     step_us = log.step_times_s * 1e6
     out: dict[str, object] = {

@@ -8,11 +8,12 @@ when that robot was already solved, else last step's shifted by one.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from formation_mpc.controller import RobotController
+from formation_mpc.errors import InputError
 from formation_mpc.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
 from formation_mpc.formation import path_to_global, relax_offset
 from formation_mpc.model import rollout, step
@@ -110,6 +111,9 @@ class Simulation:
         Cap on simulated time (s); the run ends as ``timeout`` there.
     backends : list of Backend, optional
         Ready backend instances, one per robot (overrides ``backend``).
+    seed : int, optional
+        Seed of the run's one random generator (noise); a run is reproducible
+        from it.
     """
 
     def __init__(
@@ -118,15 +122,28 @@ class Simulation:
         backend: str = "dense",
         duration_s: float | None = None,
         backends: list[Backend] | None = None,
+        seed: int | None = None,
     ) -> None:
         self.scenario = scenario
         s = scenario.settings
         self.settings = s
         n = scenario.formation.size
+        for name in ("stop_robot", "slow_robot"):
+            robot = getattr(s.faults, name)
+            if robot >= n:
+                raise InputError(f"faults.{name}: robot {robot} does not exist in a team of {n} (0..{n - 1})")
+        self.rng = np.random.default_rng(seed)
         backends = backends or [make_backend(backend) for _ in range(n)]
-        self.controllers = [RobotController(s, b) for b in backends]
+        slow = replace(s, limits=replace(s.limits, v_max=s.faults.slow_v_max))
+        self.controllers = [
+            RobotController(slow if i == s.faults.slow_robot else s, b) for i, b in enumerate(backends)
+        ]
         self.max_time_s = s.goal.max_time_s if duration_s is None else min(duration_s, s.goal.max_time_s)
+        noise = s.noise
         self.state = scenario.initial_states.copy()
+        self.state[:, :2] += self.rng.normal(0.0, noise.initial_position_std, (n, 2))
+        self.state[:, 2] += self.rng.normal(0.0, noise.initial_heading_std, n)
+        self.measured = self.state.copy()
         self.u_prev = np.zeros((n, 2))
         self.nearest = np.zeros(n, dtype=int)
         horizon = s.mpc.horizon
@@ -144,7 +161,7 @@ class Simulation:
         s = self.settings
         st = s.strategy
         track = sc.tracks[i]
-        x = self.state[i]
+        x = self.measured[i]
         self.nearest[i] = progress_index(track, x[:2], int(self.nearest[i]), s.path.search_window)
         nearest = int(self.nearest[i])
         speed = x[3] if st.lookahead_speed == "measured" else track.speed[nearest]
@@ -168,7 +185,7 @@ class Simulation:
         if boost_leader is not None:
             yaw = float(track.center_yaw[nearest])
             offset = path_to_global(sc.formation.relative_offset(i, boost_leader)[None, :], np.array([yaw]))[0]
-            lag = along_track_lag(x[:2], self.state[boost_leader, :2] + offset, yaw)
+            lag = along_track_lag(x[:2], self.measured[boost_leader, :2] + offset, yaw)
             boost = speed_boost(lag, st.boost_gain, st.boost_cap)
         ref = reference_states(track, idx, float(x[2]), boost, s.limits.v_max)
         w = s.weights
@@ -197,8 +214,26 @@ class Simulation:
 
     # -- the loop --------------------------------------------------------------------------
 
+    def measure(self) -> np.ndarray:
+        """The states the controllers see: the true states plus measurement noise."""
+        noise = self.settings.noise
+        n = self.state.shape[0]
+        std = np.array([
+            noise.measurement_position_std, noise.measurement_position_std,
+            noise.measurement_heading_std, noise.measurement_speed_std,
+        ])
+        return self.state + self.rng.normal(0.0, 1.0, (n, 4)) * std
+
+    def braking_inputs(self) -> np.ndarray:
+        """Inputs that brake every robot at up to ``a_max`` and bring its yaw rate to 0."""
+        lim = self.settings.limits
+        step_w = lim.domega_max * self.settings.mpc.dt
+        a = np.clip(-self.state[:, 3] / self.settings.mpc.dt, -lim.a_max, lim.a_max)
+        omega = np.clip(0.0, self.u_prev[:, 1] - step_w, self.u_prev[:, 1] + step_w)
+        return np.column_stack([a, omega])
+
     def run(self, progress: bool = False) -> RunLog:
-        """Simulate until every robot is at its goal or time runs out."""
+        """Simulate until every robot is at its goal, the run is aborted or time runs out."""
         sc = self.scenario
         s = self.settings
         dt = s.mpc.dt
@@ -213,7 +248,14 @@ class Simulation:
         outcome, time_to_goal = "timeout", None
         wall_start = time.perf_counter()
         goals = np.array([tr.goal for tr in sc.tracks])
+        faults = s.faults
+        delay: list[np.ndarray] = [np.zeros((n, 2))] * s.noise.control_delay_steps
+        nominal = np.array([sc.formation.nominal_distance(i, j) for i, j in sc.formation.side_pairs])
+        braking, abort_reason = False, None
         for k in range(max_steps):
+            t_now = k * dt
+            stopped_robot = faults.stop_robot if 0 <= faults.stop_robot and t_now >= faults.stop_time_s else -1
+            self.measured = self.measure()
             # shift everyone's last prediction by one step: read until re-solved
             last = self.shared.predictions
             ext = np.array([step(last[i, -1], self.shared.plans[i, -1], dt) for i in range(n)])
@@ -225,8 +267,10 @@ class Simulation:
             its = np.zeros(n, dtype=int)
             fb = np.zeros(n, dtype=bool)
             for i in sc.strategy.solve_order:
+                if braking:
+                    break
                 terms, ref, idx = self.robot_terms(i)
-                result = self.controllers[i].solve(self.state[i], self.u_prev[i], terms)
+                result = self.controllers[i].solve(self.measured[i], self.u_prev[i], terms)
                 self.shared.predictions[i] = result.prediction
                 self.shared.indices[i] = idx
                 self.shared.plans[i] = result.u
@@ -238,7 +282,20 @@ class Simulation:
                 fb[i] = result.fallback is not None
                 qp_times.extend(result.qp_times_s)
                 qp_failures += result.qp_failures
-            self.state = step(self.state, u_now, dt)
+            if braking:
+                u_now = self.braking_inputs()
+            elif delay:
+                delay.append(u_now)
+                u_now = delay.pop(0)
+            applied = u_now + self.rng.normal(0.0, s.noise.actuation_std, (n, 2)) * (not braking)
+            if stopped_robot >= 0:
+                applied[stopped_robot] = 0.0
+                self.state[stopped_robot, 3] = 0.0
+                u_now[stopped_robot] = 0.0
+            self.state = step(self.state, applied, dt)
+            if stopped_robot >= 0:
+                self.state[stopped_robot] = states[-1][stopped_robot]
+                self.state[stopped_robot, 3] = 0.0
             self.u_prev = u_now
             states.append(self.state.copy())
             inputs.append(u_now)
@@ -248,11 +305,28 @@ class Simulation:
             step_times.append(times)
             iterations.append(its)
             fallbacks.append(fb)
+            if braking:
+                if np.all(np.abs(self.state[:, 3]) < 1e-3):
+                    outcome = "aborted"
+                    break
+                continue
             at_goal = np.hypot(*(self.state[:, :2] - goals).T) <= s.goal.tolerance
-            stopped = self.state[:, 3] < s.goal.stop_speed
+            stopped = np.abs(self.state[:, 3]) < s.goal.stop_speed
             if np.all(at_goal & stopped):
                 outcome, time_to_goal = "goal", round((k + 1) * dt, 9)
                 break
+            if faults.break_tolerance_m > 0:
+                pos = self.state[:, :2]
+                dist = np.array([np.hypot(*(pos[i] - pos[j])) for i, j in sc.formation.side_pairs])
+                worst = int(np.argmax(np.abs(dist - nominal)))
+                if abs(dist[worst] - nominal[worst]) > faults.break_tolerance_m:
+                    i, j = sc.formation.side_pairs[worst]
+                    braking = True
+                    abort_reason = (
+                        f"formation break: robots {i}-{j} {abs(dist[worst] - nominal[worst]):.2f} m from "
+                        f"their {nominal[worst]:.2f} m at t = {(k + 1) * dt:.2f} s "
+                        f"(tolerance {faults.break_tolerance_m:.2f} m); all robots braked"
+                    )
         wall = time.perf_counter() - wall_start
         steps = len(inputs)
         return RunLog(
@@ -268,7 +342,7 @@ class Simulation:
             qp_times_s=np.array(qp_times),
             qp_failures=qp_failures,
             outcome=outcome,
-            abort_reason=None,
+            abort_reason=abort_reason,
             time_to_goal_s=time_to_goal,
             wall_time_s=wall,
         )
