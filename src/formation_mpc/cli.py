@@ -7,7 +7,9 @@ commands, so ``formation-mpc --help`` starts quickly.
 from __future__ import annotations
 
 import math
+import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -63,10 +65,38 @@ def _check_duration(duration: float | None) -> float | None:
     return duration
 
 
-def _check_out(out: Path | None) -> Path | None:
-    if out is not None and out.exists() and not out.is_dir():
-        raise InputError(f"--out: {out} exists and is not a folder")
+def _check_out(out: Path | None, option: str = "--out") -> Path | None:
+    """``out`` if it is a folder, or can be made one, that this process may write into."""
+    if out is None:
+        return None
+    if not str(out).strip():
+        raise InputError(f"{option}: expected a folder name, got {str(out)!r}")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{option}: {out} exists and is not a folder")
+    existing = out
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise InputError(f"{option}: cannot make the folder {out}: {existing} is a file")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(f"{option}: cannot write into {existing} (permission denied)")
     return out
+
+
+def _check_seed(seed: int | None, option: str = "--seed") -> int | None:
+    if seed is not None and not 0 <= seed < 2**63:
+        raise InputError(f"{option}: expected a whole number from 0 to 2**63 - 1, got {seed}")
+    return seed
+
+
+def _save_run(result: object, out: Path) -> None:
+    """Write a run's folder; ``metrics.json`` exists afterwards only if everything was written."""
+    try:
+        # a stale metrics.json must not vouch for the files this run is about to replace
+        (out / "metrics.json").unlink(missing_ok=True)
+        result.save(out)  # type: ignore[attr-defined]
+    except OSError as exc:
+        raise InputError(f"--out: cannot write into {out} ({exc.strerror or exc})") from None
 
 
 def _split(value: str, option: str, allowed: tuple[str, ...] | None) -> list[str]:
@@ -91,6 +121,55 @@ def _short(metrics: dict) -> str:
     )
 
 
+def _check_outputs(
+    out: Path | None, plot: bool, animate: bool, animation_format: str, export: str | None
+) -> list[str]:
+    """Validate ``--plot``, ``--animate``, ``--animation-format`` and ``--export`` before simulating."""
+    exports = _split(export, "--export", ("mcap",)) if export is not None else []
+    for flag, wanted in (("--plot", plot), ("--animate", animate), ("--export", bool(exports))):
+        if wanted and out is None:
+            raise InputError(f"{flag}: needs --out DIR to write into")
+    if animation_format not in ("gif", "mp4"):
+        raise InputError(f"--animation-format: expected gif or mp4, got {animation_format!r}")
+    if plot or animate:
+        from formation_mpc.plots import require_matplotlib
+
+        require_matplotlib()
+    if animate and animation_format == "mp4":
+        from formation_mpc.animation import ffmpeg_executable
+
+        if ffmpeg_executable() is None:
+            raise InputError("--animation-format mp4: needs ffmpeg (or pip install imageio-ffmpeg)")
+    if "mcap" in exports:
+        from formation_mpc.export_mcap import require_mcap
+
+        require_mcap()
+    return exports
+
+
+def _write_outputs(
+    result: object, out: Path, plot: bool, animate: bool, animation_format: str, exports: list[str]
+) -> None:
+    """Write the figure, animation and exports a ``run`` asked for into ``out``."""
+    scenario, log = result.scenario, result.log  # type: ignore[attr-defined]
+    if plot:
+        from formation_mpc.plots import run_figure, save_figure
+
+        save_figure(run_figure(scenario, log, result.metrics), out / "figure.png")  # type: ignore[attr-defined]
+        typer.echo(f"wrote {out / 'figure.png'}", err=True)
+    if animate:
+        from formation_mpc.animation import write_animation
+
+        target = out / f"animation.{animation_format}"
+        frames = write_animation(scenario, log, target)
+        typer.echo(f"wrote {target} ({frames} frames)", err=True)
+    if "mcap" in exports:
+        from formation_mpc.export_mcap import write_mcap
+
+        write_mcap(scenario, log, out / "run.mcap")
+        typer.echo(f"wrote {out / 'run.mcap'}", err=True)
+
+
 @app.command()
 def run(
     strategy: StrategyOpt = None,
@@ -99,22 +178,38 @@ def run(
     set_: SetOpt = None,
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the run's noise draws.")] = None,
     out: Annotated[
         Optional[Path], typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
+    ] = None,
+    plot: Annotated[
+        bool, typer.Option("--plot", help="Also write OUT/figure.png: tracking, speeds, formation.")
+    ] = False,
+    animate: Annotated[
+        bool, typer.Option("--animate", help="Also write OUT/animation.gif (or .mp4: --animation-format).")
+    ] = False,
+    animation_format: Annotated[
+        str, typer.Option("--animation-format", help="gif (default) or mp4 (needs ffmpeg).")
+    ] = "gif",
+    export: Annotated[
+        str | None, typer.Option("--export", help="Also write the run as: mcap (OUT/run.mcap, Foxglove).")
     ] = None,
 ) -> None:
     """Simulate one strategy on one path."""
     backend = _check_backend(backend)
     duration = _check_duration(duration)
+    seed = _check_seed(seed)
     out = _check_out(out)
+    exports = _check_outputs(out, plot, animate, animation_format, export)
     from formation_mpc.api import simulate
 
     result = simulate(
         strategy=strategy, path=path, config_file=config, overrides=set_ or [], backend=backend,
-        duration_s=duration,
+        duration_s=duration, seed=seed,
     )
     if out is not None:
-        result.save(out)
+        _save_run(result, out)
+        _write_outputs(result, out, plot, animate, animation_format, exports)
     typer.echo(_short(result.metrics))
     if result.metrics["solver_failures"]:
         typer.echo(f"warning: {result.metrics['solver_failures']} robot steps used a fallback plan", err=True)
@@ -153,16 +248,208 @@ def compare(
     typer.echo(f"wrote {out / 'summary.csv'} and {out / 'comparison.md'}", err=True)
 
 
+@app.command()
+def bench(
+    json_file: Annotated[
+        Optional[Path], typer.Option("--json", help="Also write the measurements to this JSON file.")
+    ] = None,
+    quick: Annotated[bool, typer.Option("--quick", help="A short version (about 20 s).")] = False,
+) -> None:
+    """Solver and simulation speed: QP, robot and simulation step times, real-time margin, scaling."""
+    if json_file is not None and json_file.is_dir():
+        raise InputError(f"--json: {json_file} is a folder, expected a file name")
+    if json_file is not None and not json_file.parent.exists():
+        raise InputError(f"--json: folder {json_file.parent} does not exist")
+    import json
+
+    from formation_mpc.bench import format_report, run_bench
+
+    report = run_bench(quick=quick, progress=lambda message: typer.echo(f"bench: {message}", err=True))
+    typer.echo(format_report(report))
+    if json_file is not None:
+        json_file.write_text(json.dumps(report.to_dict(), indent=2) + "\n", encoding="utf-8")
+        typer.echo(f"wrote {json_file}", err=True)
+
+
+@app.command()
+def reproduce(
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for report.md, figures, animations and one folder per run.")
+    ] = Path("reproduction"),
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    backend: BackendOpt = "dense",
+    duration: DurationOpt = None,
+    plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Write the figures.")] = True,
+    animate: Annotated[bool, typer.Option("--animate/--no-animate", help="Write one GIF per run.")] = True,
+) -> None:
+    """The paper's experiment grid: Tables II and III beside ours, its findings checked, figures."""
+    backend = _check_backend(backend)
+    duration = _check_duration(duration)
+    out = _check_out(out)
+    from formation_mpc.report import reproduce as run_reproduction
+
+    _, _, findings = run_reproduction(
+        out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
+        plot=plot, animate=animate, echo=lambda line: typer.echo(line, err=True),
+    )
+    for f in findings:
+        typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
+    typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
+               f"report: {out / 'report.md'}")
+
+
+class _Progress:
+    """Sweep progress on stderr: a bar redrawn in place on a terminal, else one line per run."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, done: int, total: int, row: dict) -> None:
+        ttg = row.get("time_to_goal_s")
+        outcome = f"goal in {ttg:.2f} s" if ttg is not None else row.get("outcome", "?")
+        what = f"run {row['run']} {row['strategy']} {row['path']}: {outcome}"
+        if self.tty:
+            filled = int(30 * done / total)
+            bar = "#" * filled + "." * (30 - filled)
+            sys.stderr.write(f"\rsweep [{bar}] {done}/{total} {what:<50.50}")
+            if done == total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        else:
+            typer.echo(f"sweep: {done}/{total} {what}", err=True)
+
+
+@app.command()
+def sweep(
+    strategies: Annotated[str, typer.Option("--strategies", help="Comma-separated strategies.")],
+    paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
+    runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, sweep.partial.csv.")
+    ],
+    seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    backend: BackendOpt = "dense",
+    duration: DurationOpt = None,
+    engine: Annotated[
+        str | None,
+        typer.Option("--engine", help="local (process pool, default) or dask (default with --scheduler)."),
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786.")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Worker processes (default: the number of CPUs).")
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Skip the runs already in OUT/sweep.partial.csv.")
+    ] = False,
+) -> None:
+    """Every strategy on every path, --runs times with per-run seeds; means and 95% intervals."""
+    from formation_mpc.config import STRATEGIES
+
+    backend = _check_backend(backend)
+    duration = _check_duration(duration)
+    seed = _check_seed(seed)
+    out = _check_out(out)
+    if not 1 <= runs <= 1_000_000:
+        raise InputError(f"--runs: expected 1 to 1000000 runs, got {runs}")
+    if engine is None:
+        engine = "dask" if scheduler is not None else "local"
+    if engine not in ("local", "dask"):
+        raise InputError(f"--engine: expected local or dask, got {engine!r}")
+    if scheduler is not None and engine != "dask":
+        raise InputError("--scheduler: a Dask scheduler needs --engine dask")
+    if scheduler is not None and workers is not None:
+        raise InputError("--workers: not used with --scheduler (the cluster has its own workers)")
+    if workers is not None and not 1 <= workers <= 4096:
+        raise InputError(f"--workers: expected 1 to 4096 worker processes, got {workers}")
+    strategy_list = _split(strategies, "--strategies", STRATEGIES)
+    path_list = _split(paths, "--paths", None)
+    from formation_mpc.sweep import plan_sweep, run_sweep
+    from formation_mpc.sweep_results import summary_table
+
+    tasks = plan_sweep(
+        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=set_ or [],
+        backend=backend, duration_s=duration,
+    )
+    partial = out / "sweep.partial.csv"
+    try:
+        result = run_sweep(
+            tasks, out, engine_name=engine, workers=workers, scheduler=scheduler, resume=resume,
+            progress=_Progress(),
+        )
+    except KeyboardInterrupt:
+        typer.echo(
+            f"sweep: interrupted; finished runs are in {partial}: run the same command with --resume",
+            err=True,
+        )
+        raise
+    except OSError as exc:
+        raise InputError(f"--out: cannot write into {out} ({exc.strerror or exc})") from None
+    if result.resumed:
+        typer.echo(f"sweep: {result.resumed} of {len(tasks)} runs taken from {partial}", err=True)
+    typer.echo(summary_table(result.summary), nl=False)
+    typer.echo(f"wrote {', '.join(str(f) for f in result.files)}", err=True)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+    """Library warnings (repaired input) as ``warning: ...`` lines; others as Python shows them."""
+    if category.__module__.startswith("formation_mpc"):
+        typer.echo(f"warning: {message}", err=True)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+def _click_errors() -> tuple[type[Exception], type[Exception], tuple[type[Exception], ...]]:
+    """Click's ``UsageError``, ``ClickException`` and ``NoArgsIsHelpError`` as typer raises them.
+
+    Typer may vendor its own copy of click, so the classes are found from
+    ``typer.BadParameter`` rather than imported from ``click``.
+    """
+    by_name = {c.__name__: c for c in typer.BadParameter.__mro__}
+    usage = by_name["UsageError"]
+    no_args = getattr(sys.modules[usage.__module__], "NoArgsIsHelpError", None)
+    return usage, by_name["ClickException"], (no_args,) if no_args is not None else ()
+
+
+def _usage_error(exc: Exception) -> str:
+    """A click usage error as one line naming the command and where to find help."""
+    message = " ".join(exc.format_message().split())
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path if ctx is not None else "formation-mpc"
+    return f"error: {command}: {message} (see {command} --help)"
+
+
 def main() -> None:
     """Entry point: bad input becomes one ``error:`` line and exit status 2."""
-    try:
-        app()
-    except InputError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
-    except KeyboardInterrupt:
+    usage_error, click_exception, no_args_is_help = _click_errors()
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            code = app(standalone_mode=False)
+        except no_args_is_help as exc:
+            ctx = getattr(exc, "ctx", None)
+            typer.echo(ctx.get_help() if ctx is not None else str(exc))
+            sys.exit(2)
+        except usage_error as exc:
+            typer.echo(_usage_error(exc), err=True)
+            sys.exit(2)
+        except click_exception as exc:
+            typer.echo(f"error: {' '.join(exc.format_message().split())}", err=True)
+            sys.exit(getattr(exc, "exit_code", 1) or 1)
+        except InputError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+        except (KeyboardInterrupt, typer.Abort):
+            typer.echo("error: interrupted", err=True)
+            sys.exit(130)
+    if code == 130:  # typer turns Ctrl-C into exit status 130
         typer.echo("error: interrupted", err=True)
-        sys.exit(130)
+    if isinstance(code, int) and code:
+        sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

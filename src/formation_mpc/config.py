@@ -192,8 +192,9 @@ class StrategySettings:
     Attributes
     ----------
     name : str
-        ``"single"`` (robots 1-3 follow robot 0) or ``"dual"`` (robots 0 and 1
-        lead, 2 follows 0 and 3 follows 1).
+        ``"single"`` (robots 1-3 follow robot 0), ``"dual"`` (robots 0 and 1
+        lead, 2 follows 0 and 3 follows 1) or ``"hybrid"`` (dual on straight
+        stretches, single through sharp turns; the dual column of Table I).
     peer_coupling : str
         Dual-leader front coupling: ``"paper"`` (eq. 18, the y-component only)
         or ``"full"`` (both components of the path-frame offset).
@@ -213,6 +214,22 @@ class StrategySettings:
         ``"measured"`` (the robot's own speed, as in the authors' scripts,
         which bunches the references of a robot that has slowed down at its
         own position and holds it back: rear robots stall in the turn).
+    hybrid_enter_curvature : float
+        Hybrid: switch to the single leader when the centerline curvature
+        ahead exceeds this (1/m) (0.6, a radius below 1.7 m: above the curved
+        path's gentle bends, 0.40 at most, below the turn's corner, 1.24).
+    hybrid_exit_curvature : float
+        Hybrid: back to the dual leader when the curvature ahead falls below
+        this (1/m) (0.3; the gap to the enter threshold is the hysteresis).
+    hybrid_lookahead_m : float
+        Hybrid: distance ahead of the front row over which curvature is read
+        (m) (2.0: at the 0.5 m/s the profile asks in a sharp corner, 4 s ahead,
+        and at cruise the braking distance to it).
+    hybrid_min_dwell_s : float
+        Hybrid: least time between two switches (s) (1.0).
+    hybrid_blend_s : float
+        Hybrid: time over which formation weights move from one graph to the
+        other after a switch (s) (0.5).
     lookahead_max_samples : int
         The horizon's reference reaches at most this many samples beyond the
         nearest point (10: 1 m, more than the 0.75 m a robot at 3 m/s covers
@@ -229,6 +246,11 @@ class StrategySettings:
     unlock_curvature_gain: float = 0.2
     lookahead_speed: str = "reference"
     lookahead_max_samples: int = 10
+    hybrid_enter_curvature: float = 0.6
+    hybrid_exit_curvature: float = 0.3
+    hybrid_lookahead_m: float = 2.0
+    hybrid_min_dwell_s: float = 1.0
+    hybrid_blend_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -325,11 +347,10 @@ class Settings:
     faults: FaultSettings = field(default_factory=FaultSettings)
 
 
-STRATEGIES = ("single", "dual")
+STRATEGIES = ("single", "dual", "hybrid")
 _VECTOR_LENGTHS = {("weights", "q"): 4, ("weights", "qf"): 4, ("weights", "r"): 2, ("weights", "rd"): 2}
 _CHOICES = {
     ("path", "spline_bc"): ("natural", "not-a-knot"),
-    ("formation", "shape"): ("square",),
     ("strategy", "name"): STRATEGIES,
     ("strategy", "peer_coupling"): ("paper", "full"),
     ("strategy", "lookahead_speed"): ("measured", "reference"),
@@ -347,7 +368,7 @@ def paper_config(strategy: str = "single") -> Settings:
     return replace(
         base,
         weights=replace(base.weights, q=q, qf=q, formation_x=8000.0, formation_theta=1000.0),
-        strategy=replace(base.strategy, name="dual"),
+        strategy=replace(base.strategy, name=strategy),
     )
 
 
@@ -364,12 +385,17 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
         value = float(value)
         if not math.isfinite(value):
             raise ConfigError(f"{label}: expected a finite number, got {value!r}")
+        if abs(value) > 1e12:
+            raise ConfigError(f"{label}: expected a number of magnitude at most 1e12, got {value!r}")
         return value
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{label}: expected a whole number, got {value!r}")
+                value = int(value)
+            else:
+                raise ConfigError(f"{label}: expected a whole number, got {value!r}")
+        if abs(value) > 10**9:
+            raise ConfigError(f"{label}: expected a whole number of magnitude at most 1e9, got {value!r}")
         return value
     if kind is str:
         if not isinstance(value, str):
@@ -454,39 +480,67 @@ def validate(settings: Settings, where: str = "") -> None:
     need(s.mpc.dt > 0, "mpc.dt", "a positive step (s)")
     need(s.mpc.dt <= 1.0, "mpc.dt", "at most 1 s")
     need(s.mpc.max_iterations >= 1, "mpc.max_iterations", "at least 1")
+    need(s.mpc.max_iterations <= 100, "mpc.max_iterations", "at most 100")
     need(s.mpc.du_tolerance >= 0, "mpc.du_tolerance", "a non-negative number")
     for name in ("q", "qf", "r", "rd"):
         need(all(w >= 0 for w in getattr(s.weights, name)), f"weights.{name}", "non-negative weights")
     need(all(w > 0 for w in s.weights.r), "weights.r", "positive weights (they keep the QP strictly convex)")
     for name in ("formation_x", "formation_y", "formation_theta", "lateral", "velocity"):
         need(getattr(s.weights, name) >= 0, f"weights.{name}", "a non-negative weight")
+    # Table I's largest weight is 8000; far larger ones only make the QP ill-conditioned
+    for name in ("q", "qf", "r", "rd"):
+        need(max(getattr(s.weights, name)) <= 1e9, f"weights.{name}", "weights of at most 1e9")
+    for name in ("formation_x", "formation_y", "formation_theta", "lateral", "velocity"):
+        need(getattr(s.weights, name) <= 1e9, f"weights.{name}", "a weight of at most 1e9")
     lim = s.limits
     need(lim.v_max > 0, "limits.v_max", "a positive speed (m/s)")
-    need(lim.v_min <= lim.v_max, "limits.v_min", f"at most limits.v_max = {lim.v_max}")
-    need(lim.a_max > 0, "limits.a_max", "a positive acceleration (m/s^2)")
-    need(lim.omega_max > 0, "limits.omega_max", "a positive yaw rate (rad/s)")
-    need(lim.domega_max > 0, "limits.domega_max", "a positive yaw acceleration (rad/s^2)")
-    need(0 < s.path.ds <= 5.0, "path.ds", "a sample spacing in (0, 5] m")
-    need(s.path.search_window >= 1, "path.search_window", "at least 1 sample")
+    need(lim.v_max <= 100, "limits.v_max", "at most 100 m/s")
+    need(lim.v_min < lim.v_max, "limits.v_min", f"below limits.v_max = {lim.v_max}")
+    need(lim.v_min >= -lim.v_max, "limits.v_min", f"at least -limits.v_max = {-lim.v_max}")
+    need(
+        lim.v_min < s.goal.stop_speed, "limits.v_min",
+        f"below goal.stop_speed = {s.goal.stop_speed} (else no robot can ever stop at its goal)",
+    )
+    need(0 < lim.a_max <= 1000, "limits.a_max", "an acceleration in (0, 1000] m/s^2")
+    need(0 < lim.omega_max <= 100, "limits.omega_max", "a yaw rate in (0, 100] rad/s")
+    need(0 < lim.domega_max <= 1e4, "limits.domega_max", "a yaw acceleration in (0, 1e4] rad/s^2")
+    need(1e-3 <= s.path.ds <= 1.0, "path.ds", "a sample spacing in [0.001, 1] m")
+    need(1 <= s.path.search_window <= 10_000, "path.search_window", "1 to 10000 samples")
     sp = s.speed
     need(sp.cruise > 0, "speed.cruise", "a positive speed (m/s)")
     need(sp.cruise <= lim.v_max, "speed.cruise", f"at most limits.v_max = {lim.v_max}")
-    need(sp.k_curv > 0, "speed.k_curv", "a positive number")
-    need(sp.epsilon > 0, "speed.epsilon", "a positive number")
+    need(0 < sp.k_curv <= 1e3, "speed.k_curv", "a number in (0, 1000] (m/s^2)")
+    need(0 < sp.epsilon <= 1e3, "speed.epsilon", "a number in (0, 1000] (1/m)")
     need(0 <= sp.min_speed <= sp.cruise, "speed.min_speed", f"between 0 and speed.cruise = {sp.cruise}")
-    need(sp.taper_samples >= 0, "speed.taper_samples", "a non-negative number of samples")
+    need(0 <= sp.taper_samples <= 100_000, "speed.taper_samples", "0 to 100000 samples")
     need(0 <= sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
-    need(s.formation.spacing > 0, "formation.spacing", "a positive distance (m)")
+    need(0 < s.formation.spacing <= 100, "formation.spacing", "a distance in (0, 100] m")
+    for name in ("relax_sx", "relax_sy"):
+        need(abs(getattr(s.formation, name)) <= 100, f"formation.{name}", "a sensitivity in [-100, 100] m")
     st = s.strategy
-    need(st.boost_gain >= 0, "strategy.boost_gain", "a non-negative gain")
-    need(st.boost_cap >= 0, "strategy.boost_cap", "a non-negative speed (m/s)")
-    need(st.unlock_gap_m >= 0, "strategy.unlock_gap_m", "a non-negative distance (m)")
-    need(st.unlock_curvature_gain >= 0, "strategy.unlock_curvature_gain", "a non-negative number")
-    need(st.lookahead_max_samples >= 0, "strategy.lookahead_max_samples", "a non-negative number")
+    need(0 <= st.boost_gain <= 1e3, "strategy.boost_gain", "a gain in [0, 1000] (1/s)")
+    need(0 <= st.boost_cap <= 100, "strategy.boost_cap", "a speed in [0, 100] m/s")
+    need(0 <= st.unlock_gap_m <= 1e3, "strategy.unlock_gap_m", "a distance in [0, 1000] m")
+    need(
+        0 <= st.unlock_curvature_gain <= 1e3, "strategy.unlock_curvature_gain", "a number in [0, 1000] (m^2)"
+    )
+    need(st.hybrid_enter_curvature > 0, "strategy.hybrid_enter_curvature", "a positive curvature (1/m)")
+    need(
+        0 <= st.hybrid_exit_curvature <= st.hybrid_enter_curvature, "strategy.hybrid_exit_curvature",
+        f"between 0 and strategy.hybrid_enter_curvature = {st.hybrid_enter_curvature}",
+    )
+    need(0 < st.hybrid_lookahead_m <= 1e3, "strategy.hybrid_lookahead_m", "a distance in (0, 1000] m")
+    need(0 <= st.hybrid_min_dwell_s <= 1e3, "strategy.hybrid_min_dwell_s", "a time in [0, 1000] s")
+    need(0 <= st.hybrid_blend_s <= 1e3, "strategy.hybrid_blend_s", "a time in [0, 1000] s")
+    need(0 <= st.lookahead_max_samples <= 10_000, "strategy.lookahead_max_samples", "0 to 10000 samples")
     g = s.goal
-    need(g.tolerance > 0, "goal.tolerance", "a positive distance (m)")
-    need(g.stop_speed > 0, "goal.stop_speed", "a positive speed (m/s)")
-    need(g.max_time_s > 0, "goal.max_time_s", "a positive time (s)")
+    need(0 < g.tolerance <= 1e3, "goal.tolerance", "a distance in (0, 1000] m")
+    need(0 < g.stop_speed <= 100, "goal.stop_speed", "a speed in (0, 100] m/s")
+    need(0 < g.max_time_s <= 1e6, "goal.max_time_s", "a time in (0, 1e6] s")
+    need(
+        g.max_time_s / s.mpc.dt <= 1e6, "goal.max_time_s",
+        f"at most 1e6 steps of mpc.dt = {s.mpc.dt} s, i.e. at most {1e6 * s.mpc.dt:g} s",
+    )
     for name in (
         "initial_position_std", "initial_heading_std", "measurement_position_std",
         "measurement_heading_std", "measurement_speed_std", "actuation_std",
@@ -507,6 +561,10 @@ def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:
     Values are read as TOML (``3``, ``0.5``, ``"full"``, ``[1, 2]``, ``true``);
     a bare word that is not valid TOML is taken as a string.
     """
+    if not isinstance(assignments, (list, tuple)) or not all(isinstance(a, str) for a in assignments):
+        raise ConfigError(
+            f"overrides: expected a list of 'section.field=value' strings, got {assignments!r}"
+        )
     data: dict[str, dict[str, Any]] = {}
     for item in assignments:
         if "=" not in item:
@@ -559,7 +617,8 @@ def resolve_settings(
     chosen = strategy
     if chosen is None:
         for source in (set_data, file_data):
-            name = source.get("strategy", {}).get("name") if isinstance(source.get("strategy"), dict) else None
+            section = source.get("strategy")
+            name = section.get("name") if isinstance(section, dict) else None
             if name is not None:
                 chosen = name
                 break

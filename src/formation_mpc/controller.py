@@ -44,6 +44,71 @@ class ControlResult:
     step_time_s: float
 
 
+class ReferenceNumerics:
+    """The readable model functions a control step calls: :func:`rollout`, :func:`linearize`."""
+
+    def rollout(self, x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """States ``x_0 .. x_T`` (T + 1, 4) under inputs ``u`` (T, 2); see :func:`rollout`."""
+        return rollout(x0, u, dt)
+
+    def linearize(
+        self, x_bar: np.ndarray, u_bar: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``A, B, C`` around ``(x_bar, u_bar)``; see :func:`linearize`."""
+        return linearize(x_bar, u_bar, dt)
+
+    def change(self, u_new: np.ndarray, u_old: np.ndarray) -> float:
+        """Summed absolute input change between two plans (T, 2)."""
+        return float(np.sum(np.abs(u_new - u_old)))
+
+
+class CompiledNumerics:
+    """The same functions through the compiled kernels of :mod:`formation_mpc.kernels`.
+
+    ``B`` does not depend on the linearization point, so one read-only array
+    per horizon and step is shared by every problem.
+    """
+
+    def __init__(self) -> None:
+        from formation_mpc import kernels
+
+        self._kernels = kernels
+        self._B: np.ndarray | None = None
+        self._B_dt = 0.0
+
+    def rollout(self, x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """Same as :meth:`ReferenceNumerics.rollout`."""
+        out = np.empty((u.shape[0] + 1, 4))
+        self._kernels.rollout_into(x0, u, dt, out)
+        return out
+
+    def linearize(
+        self, x_bar: np.ndarray, u_bar: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Same as :meth:`ReferenceNumerics.linearize`."""
+        horizon = u_bar.shape[0]
+        A = np.empty((horizon, 4, 4))
+        C = np.empty((horizon, 4))
+        self._kernels.linearize_into(x_bar, dt, A, C)
+        B = self._B
+        if B is None or B.shape[0] != horizon or self._B_dt != dt:
+            B = self._B = self._kernels.input_jacobian(horizon, dt)
+            self._B_dt = dt
+        return A, B, C
+
+    def change(self, u_new: np.ndarray, u_old: np.ndarray) -> float:
+        """Same as :meth:`ReferenceNumerics.change`."""
+        return self._kernels.input_change(u_new, u_old)
+
+
+def _contiguous(terms: StateTerms) -> StateTerms:
+    """``terms`` with C-contiguous float arrays (itself when they already are)."""
+    arrays = (terms.rows, terms.targets, terms.weights)
+    if all(a.flags.c_contiguous and a.dtype == np.float64 for a in arrays):
+        return terms
+    return StateTerms(*(np.ascontiguousarray(a, dtype=float) for a in arrays))
+
+
 def braking_plan(
     x0: np.ndarray, u_prev: np.ndarray, bounds: Bounds, horizon: int, dt: float
 ) -> np.ndarray:
@@ -68,11 +133,39 @@ class RobotController:
         Horizon, step, iterations, weights and limits.
     backend : Backend
         The QP solver (one instance per robot, so it may keep a workspace).
+    fast : bool, optional
+        Linearize and roll out with :class:`CompiledNumerics` instead of
+        :class:`ReferenceNumerics`. Default: whatever ``backend.fast`` says (``False``
+        for a backend without that attribute), so ``DenseBackend(fast=False)``
+        runs the readable reference path end to end.
+    keep_problems : bool
+        Keep every :class:`MpcProblem` solved in :attr:`problems` (for
+        re-solving them with another backend, e.g. in ``formation-mpc bench``).
+
+    Attributes
+    ----------
+    plan : ndarray, shape (T, 2) or None
+        The last plan, the warm start of the next step.
+    problems : list of MpcProblem
+        The problems solved so far when ``keep_problems`` is on.
     """
 
-    def __init__(self, settings: Settings, backend: Backend) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        backend: Backend,
+        *,
+        fast: bool | None = None,
+        keep_problems: bool = False,
+    ) -> None:
         self.settings = settings
         self.backend = backend
+        self.fast = bool(getattr(backend, "fast", False)) if fast is None else bool(fast)
+        self.keep_problems = keep_problems
+        self.problems: list[MpcProblem] = []
+        self.numerics: ReferenceNumerics | CompiledNumerics = (
+            CompiledNumerics() if self.fast else ReferenceNumerics()
+        )
         lim = settings.limits
         self.bounds = Bounds(
             a_max=lim.a_max,
@@ -91,7 +184,7 @@ class RobotController:
         horizon = self.settings.mpc.horizon
         if self.plan is None:
             return np.zeros((horizon, 2))
-        return np.vstack([self.plan[1:], self.plan[-1:]])
+        return np.concatenate((self.plan[1:], self.plan[-1:]))
 
     def solve(self, x0: np.ndarray, u_prev: np.ndarray, terms: StateTerms) -> ControlResult:
         """Plan inputs from state ``x0`` for the cost ``terms``.
@@ -105,27 +198,34 @@ class RobotController:
         start = time.perf_counter()
         mpc = self.settings.mpc
         dt = mpc.dt
+        numerics = self.numerics
+        if self.fast:
+            x0 = np.ascontiguousarray(x0, dtype=float)
+            u_prev = np.ascontiguousarray(u_prev, dtype=float)
+            terms = _contiguous(terms)
         u_bar = self.warm_start()
-        x_bar = rollout(x0, u_bar, dt)
+        x_bar = numerics.rollout(x0, u_bar, dt)
         qp_times: list[float] = []
         failures = 0
         solved = False
         iterations = 0
         for _ in range(mpc.max_iterations):
-            A, B, C = linearize(x_bar[:-1], u_bar, dt)
+            A, B, C = numerics.linearize(x_bar[:-1], u_bar, dt)
             problem = MpcProblem(
                 x0=x0, A=A, B=B, C=C, state_terms=terms, r=self.r, rd=self.rd,
                 u_prev=u_prev, bounds=self.bounds, u_guess=u_bar,
             )
+            if self.keep_problems:
+                self.problems.append(problem)
             solution = self.backend.solve(problem)
             iterations += 1
             qp_times.append(solution.solve_time_s)
             if not solution.ok:
                 failures += 1
                 break
-            du = float(np.sum(np.abs(solution.u - u_bar)))
+            du = numerics.change(solution.u, u_bar)
             u_bar = solution.u
-            x_bar = rollout(x0, u_bar, dt)
+            x_bar = numerics.rollout(x0, u_bar, dt)
             solved = True
             if du < mpc.du_tolerance:
                 break
@@ -140,7 +240,7 @@ class RobotController:
             else:
                 fallback = "brake"
                 u_bar = braking_plan(x0, u_prev, self.bounds, mpc.horizon, dt)
-            x_bar = rollout(x0, u_bar, dt)
+            x_bar = numerics.rollout(x0, u_bar, dt)
         self.plan = u_bar
         return ControlResult(
             u=u_bar,

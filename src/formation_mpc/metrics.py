@@ -67,6 +67,12 @@ def summarize(
     }
 
 
+def _time_in(log, mode: str, dt: float) -> float:
+    if log.modes is None:
+        return 0.0
+    return round(float(np.sum(log.modes == mode)) * dt, 9)
+
+
 def run_metrics(log, scenario, backend: str) -> dict[str, object]:
     """The ``metrics.json`` mapping of a run (see the CLI contract)."""
     s = scenario.settings
@@ -92,6 +98,9 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
         "solve_time_median_us": float(np.median(qp_us)) if qp_us.size else None,
         "robot_step_time_median_us": float(np.median(step_us)) if step_us.size else None,
         "iterations_mean": float(np.mean(log.iterations)) if log.steps else 0.0,
+        "time_in_single_s": _time_in(log, "single", s.mpc.dt),
+        "time_in_dual_s": _time_in(log, "dual", s.mpc.dt),
+        "mode_switches": int(log.mode_switches),
         "wall_time_s": float(log.wall_time_s),
         "realtime_factor": float(sim_time / log.wall_time_s) if log.wall_time_s > 0 else None,
     }

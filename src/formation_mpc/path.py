@@ -74,7 +74,13 @@ class Path:
         return Path(self.x[:end], self.y[:end], self.yaw[:end], self.curvature[:end], self.s[:end])
 
 
-def spline_path(waypoints: np.ndarray, ds: float = 0.1, bc_type: str = "natural") -> Path:
+def spline_path(
+    waypoints: np.ndarray,
+    ds: float = 0.1,
+    bc_type: str = "natural",
+    max_turn_deg: float = 170.0,
+    max_samples: int = 200_000,
+) -> Path:
     """Cubic spline through ``waypoints``, resampled every ``ds`` metres of arc length.
 
     The spline is built over cumulative chord length (scipy ``CubicSpline``
@@ -90,30 +96,85 @@ def spline_path(waypoints: np.ndarray, ds: float = 0.1, bc_type: str = "natural"
         Sample spacing along the curve (m).
     bc_type : str
         Spline boundary condition (``"natural"`` or ``"not-a-knot"``).
+    max_turn_deg : float
+        Largest change of direction between consecutive waypoint segments
+        (deg); a sharper one doubles the path back on itself.
+    max_samples : int
+        Largest number of samples the path may need (its chord length over
+        ``ds``).
+
+    Raises
+    ------
+    InputError
+        For waypoints that are not an (n, 2) array of at least two finite
+        points, equal consecutive waypoints, a path that doubles back at a
+        waypoint, one that needs more than ``max_samples`` samples, or a
+        spline with a cusp or loop: one that turns by more than 90 degrees
+        between two consecutive samples.
     """
     pts = np.asarray(waypoints, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
         raise InputError(f"waypoints: expected at least 2 points of (x, y), got shape {pts.shape}")
-    if not np.all(np.isfinite(pts)):
-        raise InputError("waypoints: every coordinate must be a finite number")
-    chord = np.hypot(*np.diff(pts, axis=0).T)
-    if np.any(chord <= 0):
-        raise InputError("waypoints: consecutive waypoints must differ")
+    bad = np.flatnonzero(~np.all(np.isfinite(pts), axis=1))
+    if bad.size:
+        raise InputError(f"waypoints: every coordinate must be a finite number; waypoint {bad[0] + 1} is not")
+    if not (np.isfinite(ds) and ds > 0):
+        raise InputError(f"path.ds: expected a positive sample spacing (m), got {ds!r}")
+    if bc_type not in ("natural", "not-a-knot"):
+        raise InputError(f"path.spline_bc: expected natural or not-a-knot, got {bc_type!r}")
+    legs = np.diff(pts, axis=0)
+    chord = np.hypot(*legs.T)
+    same = np.flatnonzero(chord <= 0)
+    if same.size:
+        raise InputError(
+            f"waypoints: consecutive waypoints must differ; waypoints {same[0] + 1} and {same[0] + 2} "
+            f"are both ({pts[same[0], 0]:g}, {pts[same[0], 1]:g})"
+        )
+    if pts.shape[0] > 2:
+        cross = legs[:-1, 0] * legs[1:, 1] - legs[:-1, 1] * legs[1:, 0]
+        dot = np.einsum("ij,ij->i", legs[:-1], legs[1:])
+        turn = np.degrees(np.abs(np.arctan2(cross, dot)))
+        back = np.flatnonzero(turn > max_turn_deg)
+        if back.size:
+            i = back[0] + 1
+            raise InputError(
+                f"waypoints: the path doubles back at waypoint {i + 1} ({pts[i, 0]:g}, {pts[i, 1]:g}): "
+                f"it turns by {turn[back[0]]:.0f} deg there, more than {max_turn_deg:g} deg"
+            )
     t = np.concatenate([[0.0], np.cumsum(chord)])
+    if t[-1] / ds > max_samples:
+        raise InputError(
+            f"waypoints: the path is at least {t[-1]:.6g} m long; at path.ds = {ds:g} m that is more "
+            f"than {max_samples} samples"
+        )
     if pts.shape[0] == 2 and bc_type == "not-a-knot":
         bc_type = "natural"
     sx = CubicSpline(t, pts[:, 0], bc_type=bc_type)
     sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
     # arc length s(t) by trapezoidal quadrature on a fine grid
     fine = np.linspace(0.0, t[-1], max(2001, int(t[-1] / ds) * 20 + 1))
-    speed = np.hypot(sx(fine, 1), sy(fine, 1))
+    dx_fine, dy_fine = sx(fine, 1), sy(fine, 1)
+    speed = np.hypot(dx_fine, dy_fine)
     s_fine = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(fine))])
     length = s_fine[-1]
     count = int(np.floor(length / ds + 1e-9))
     s = np.arange(count + 1) * ds
     if length - s[-1] > 1e-6 * ds:
         s = np.append(s, length)
+    if s.size < 2:
+        raise InputError(f"waypoints: the path is only {length:.3g} m long, less than one sample")
     tt = np.interp(s, s_fine, fine)
+    # total turning of the tangent between consecutive samples, measured on the fine grid:
+    # a cusp (the spline stops and reverses) or a small loop shows as a large turn
+    turning = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(np.unwrap(np.arctan2(dy_fine, dx_fine)))))])
+    per_sample = np.diff(np.interp(tt, fine, turning))
+    worst = int(np.argmax(per_sample))
+    if per_sample[worst] > 0.5 * np.pi:
+        raise InputError(
+            f"waypoints: the spline turns by {np.degrees(per_sample[worst]):.0f} deg within one sample "
+            f"near s = {s[worst]:.2f} m ({float(sx(tt[worst])):.2f}, {float(sy(tt[worst])):.2f}): the "
+            f"waypoints make a cusp or a loop there (or path.ds = {ds:g} m is too coarse for the turn)"
+        )
     dx, dy = sx(tt, 1), sy(tt, 1)
     ddx, ddy = sx(tt, 2), sy(tt, 2)
     yaw = np.unwrap(np.arctan2(dy, dx))

@@ -13,9 +13,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from formation_mpc.controller import RobotController
-from formation_mpc.errors import InputError
 from formation_mpc.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
+from formation_mpc.errors import InputError
 from formation_mpc.formation import path_to_global, relax_offset
+from formation_mpc.hybrid import HybridState, blended_couplings, curvature_ahead
+from formation_mpc.hybrid import update as hybrid_update
 from formation_mpc.model import rollout, step
 from formation_mpc.mpc import Backend, StateTerms, make_backend
 from formation_mpc.reference import (
@@ -27,6 +29,7 @@ from formation_mpc.reference import (
     unlock_limits,
 )
 from formation_mpc.scenarios import Scenario
+from formation_mpc.strategies import dual_leader, single_leader
 
 
 @dataclass
@@ -65,6 +68,12 @@ class RunLog:
         Simulated time when every robot had reached its goal (s).
     wall_time_s : float
         Wall time of the whole simulation (s).
+    modes : ndarray, shape (S,)
+        Strategy graph in force at each step (``"single"`` or ``"dual"``).
+    blend : ndarray, shape (S,)
+        Weight of the single-leader graph at each step (0 to 1).
+    mode_switches : int
+        Number of hybrid mode switches.
     """
 
     t: np.ndarray
@@ -82,6 +91,9 @@ class RunLog:
     abort_reason: str | None
     time_to_goal_s: float | None
     wall_time_s: float
+    modes: np.ndarray | None = None
+    blend: np.ndarray | None = None
+    mode_switches: int = 0
 
     @property
     def steps(self) -> int:
@@ -144,6 +156,19 @@ class Simulation:
         self.state[:, :2] += self.rng.normal(0.0, noise.initial_position_std, (n, 2))
         self.state[:, 2] += self.rng.normal(0.0, noise.initial_heading_std, n)
         self.measured = self.state.copy()
+        # hybrid: both graphs, blended by the mode state
+        self.graph = scenario.strategy
+        self.hybrid: HybridState | None = None
+        if s.strategy.name == "hybrid":
+            self.dual_graph = dual_leader(s, scenario.formation)
+            self.single_graph = single_leader(s, scenario.formation)
+            self.hybrid = HybridState()
+        sp = scenario.formation.row_spacing
+        self.unlock_gap = {
+            i: s.strategy.unlock_gap_m
+            + float(scenario.formation.offsets[j, 0] - scenario.formation.offsets[i, 0]) - sp
+            for graph in self._graphs() for i, j in graph.unlock_leader.items()
+        }
         self.u_prev = np.zeros((n, 2))
         self.nearest = np.zeros(n, dtype=int)
         horizon = s.mpc.horizon
@@ -152,6 +177,30 @@ class Simulation:
             indices=np.zeros((n, horizon), dtype=int),
             plans=np.zeros((n, horizon, 2)),
         )
+
+    def _graphs(self) -> list:
+        if self.hybrid is None:
+            return [self.scenario.strategy]
+        return [self.dual_graph, self.single_graph]
+
+    def couplings_of(self, i: int) -> tuple:
+        """Robot ``i``'s formation terms now (blended between graphs in a hybrid run)."""
+        if self.hybrid is None:
+            return self.graph.couplings_of(i)
+        return blended_couplings(self.dual_graph, self.single_graph, self.hybrid.blend, i)
+
+    def update_mode(self) -> None:
+        """Hybrid: read the curvature ahead of the front row and switch or blend."""
+        if self.hybrid is None:
+            return
+        sc = self.scenario
+        s = self.settings
+        front = sc.formation.front_row()
+        index = int(max(self.nearest[i] for i in front))
+        ahead = int(round(s.strategy.hybrid_lookahead_m / s.path.ds))
+        kappa = curvature_ahead(sc.centerline.curvature, index, ahead)
+        self.hybrid = hybrid_update(self.hybrid, kappa, s.strategy, s.mpc.dt)
+        self.graph = self.single_graph if self.hybrid.blend >= 0.5 else self.dual_graph
 
     # -- one robot -------------------------------------------------------------------------
 
@@ -166,13 +215,13 @@ class Simulation:
         nearest = int(self.nearest[i])
         speed = x[3] if st.lookahead_speed == "measured" else track.speed[nearest]
         limit = None
-        leader = sc.strategy.unlock_leader.get(i)
+        leader = self.graph.unlock_leader.get(i)
         if leader is not None:
             lead_idx = self.shared.indices[leader]
             limit = unlock_limits(
                 lead_idx,
                 sc.tracks[leader].center_curvature[np.minimum(lead_idx, sc.tracks[leader].last_index)],
-                st.unlock_gap_m,
+                self.unlock_gap[i],
                 st.unlock_curvature_gain,
                 s.path.ds,
             )
@@ -181,10 +230,11 @@ class Simulation:
             st.lookahead_max_samples, track.last_index, limit,
         )
         boost = 0.0
-        boost_leader = sc.strategy.boost_leader.get(i)
+        boost_leader = self.graph.boost_leader.get(i)
         if boost_leader is not None:
             yaw = float(track.center_yaw[nearest])
-            offset = path_to_global(sc.formation.relative_offset(i, boost_leader)[None, :], np.array([yaw]))[0]
+            rel = sc.formation.relative_offset(i, boost_leader)[None, :]
+            offset = path_to_global(rel, np.array([yaw]))[0]
             lag = along_track_lag(x[:2], self.measured[boost_leader, :2] + offset, yaw)
             boost = speed_boost(lag, st.boost_gain, st.boost_cap)
         ref = reference_states(track, idx, float(x[2]), boost, s.limits.v_max)
@@ -195,7 +245,7 @@ class Simulation:
             lateral_terms(ref, yaw_ref, w.lateral),
             velocity_terms(ref[:, 3], w.velocity),
         ]
-        for c in sc.strategy.couplings_of(i):
+        for c in self.couplings_of(i):
             other = self.shared.predictions[c.other]
             # the pair's chord is oriented like the path midway between the two robots
             mid = (idx + np.minimum(self.shared.indices[c.other], sc.tracks[c.other].last_index)) // 2
@@ -252,10 +302,16 @@ class Simulation:
         delay: list[np.ndarray] = [np.zeros((n, 2))] * s.noise.control_delay_steps
         nominal = np.array([sc.formation.nominal_distance(i, j) for i, j in sc.formation.side_pairs])
         braking, abort_reason = False, None
+        modes: list[str] = []
+        blends: list[float] = []
         for k in range(max_steps):
             t_now = k * dt
-            stopped_robot = faults.stop_robot if 0 <= faults.stop_robot and t_now >= faults.stop_time_s else -1
+            stopping = 0 <= faults.stop_robot and t_now >= faults.stop_time_s
+            stopped_robot = faults.stop_robot if stopping else -1
             self.measured = self.measure()
+            self.update_mode()
+            modes.append(self.graph.name if self.hybrid is None else self.hybrid.mode)
+            blends.append(float(self.graph.name == "single") if self.hybrid is None else self.hybrid.blend)
             # shift everyone's last prediction by one step: read until re-solved
             last = self.shared.predictions
             ext = np.array([step(last[i, -1], self.shared.plans[i, -1], dt) for i in range(n)])
@@ -266,7 +322,7 @@ class Simulation:
             times = np.zeros(n)
             its = np.zeros(n, dtype=int)
             fb = np.zeros(n, dtype=bool)
-            for i in sc.strategy.solve_order:
+            for i in self.graph.solve_order:
                 if braking:
                     break
                 terms, ref, idx = self.robot_terms(i)
@@ -343,6 +399,9 @@ class Simulation:
             qp_failures=qp_failures,
             outcome=outcome,
             abort_reason=abort_reason,
+            modes=np.array(modes[:steps], dtype=object),
+            blend=np.array(blends[:steps]),
+            mode_switches=0 if self.hybrid is None else self.hybrid.switches,
             time_to_goal_s=time_to_goal,
             wall_time_s=wall,
         )

@@ -1,11 +1,22 @@
-"""Coordination strategies as leader graphs: who couples to whom, with which weights."""
+"""Coordination strategies as leader graphs: who couples to whom, with which weights.
+
+* **single leader** (eq. 16): every robot couples to robot 0 (position and
+  heading); robots behind robot 0's row are unlocked by robot 0.
+* **dual leader** (eqs. 17-18, generalized): the front row leads, each front
+  robot on its own offset path and coupled to its front-row neighbours
+  (eq. 18, ``peer_coupling``); every other robot follows the robot ahead of it
+  in its column (eq. 17) and is unlocked by it, so none overtakes.
+* **hybrid**: the dual graph on straight stretches and the single graph
+  through sharp turns (see :mod:`formation_mpc.hybrid`).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from formation_mpc.config import Settings
 from formation_mpc.errors import InputError
+from formation_mpc.formation import Formation
 
 
 @dataclass(frozen=True)
@@ -27,6 +38,10 @@ class Coupling:
     w_x: float
     w_y: float
     w_theta: float = 0.0
+
+    def scaled(self, factor: float) -> Coupling:
+        """The same coupling with every weight multiplied by ``factor``."""
+        return replace(self, w_x=self.w_x * factor, w_y=self.w_y * factor, w_theta=self.w_theta * factor)
 
 
 @dataclass(frozen=True)
@@ -59,46 +74,60 @@ class LeaderGraph:
         return tuple(c for c in self.couplings if c.robot == robot)
 
 
-def single_leader(settings: Settings) -> LeaderGraph:
-    """Robots 1-3 follow robot 0 (eq. 16, with the heading term)."""
+def _front_to_back(formation: Formation) -> tuple[int, ...]:
+    return tuple(sorted(range(formation.size), key=lambda i: (-formation.offsets[i, 0], i)))
+
+
+def single_leader(settings: Settings, formation: Formation) -> LeaderGraph:
+    """Every robot follows robot 0 (eq. 16, with the heading term)."""
     w = settings.weights
+    others = [i for i in range(formation.size) if i != 0]
+    behind = [i for i in others if formation.offsets[i, 0] < formation.offsets[0, 0] - 1e-6]
     return LeaderGraph(
         name="single",
-        couplings=tuple(
-            Coupling(i, 0, w.formation_x, w.formation_y, w.formation_theta) for i in (1, 2, 3)
-        ),
-        solve_order=(0, 1, 2, 3),
-        unlock_leader={2: 0, 3: 0},
-        boost_leader={1: 0, 2: 0, 3: 0},
+        couplings=tuple(Coupling(i, 0, w.formation_x, w.formation_y, w.formation_theta) for i in others),
+        solve_order=(0, *[i for i in _front_to_back(formation) if i != 0]),
+        unlock_leader={i: 0 for i in behind},
+        boost_leader={i: 0 for i in others},
     )
 
 
-def dual_leader(settings: Settings) -> LeaderGraph:
-    """Robots 0 and 1 lead as peers (eq. 18); 2 follows 0 and 3 follows 1 (eq. 17)."""
+def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
+    """The front row leads as peers (eq. 18); the rest follow the robot ahead in their column (eq. 17)."""
     w = settings.weights
     if settings.strategy.peer_coupling == "paper":
         peer_x, peer_y = 0.0, w.formation_y
     else:
         peer_x, peer_y = w.formation_y, w.formation_y
+    front = formation.front_row()
+    couplings = []
+    for a, b in zip(front, front[1:]):
+        couplings += [Coupling(a, b, peer_x, peer_y), Coupling(b, a, peer_x, peer_y)]
+    follows = {}
+    for i in range(formation.size):
+        if i in front:
+            continue
+        leader = formation.ahead_in_column(i)
+        if leader is None:  # pragma: no cover - every robot off the front row has one ahead
+            raise InputError(f"formation: robot {i} has no robot ahead of it to follow")
+        follows[i] = leader
+        couplings.append(Coupling(i, leader, w.formation_x, w.formation_y))
+    couplings.sort(key=lambda c: (c.robot, c.other))
     return LeaderGraph(
         name="dual",
-        couplings=(
-            Coupling(0, 1, peer_x, peer_y),
-            Coupling(1, 0, peer_x, peer_y),
-            Coupling(2, 0, w.formation_x, w.formation_y),
-            Coupling(3, 1, w.formation_x, w.formation_y),
-        ),
-        solve_order=(0, 1, 2, 3),
-        unlock_leader={2: 0, 3: 1},
-        boost_leader={2: 0, 3: 1},
+        couplings=tuple(couplings),
+        solve_order=_front_to_back(formation),
+        unlock_leader=dict(follows),
+        boost_leader=dict(follows),
     )
 
 
-def make_strategy(settings: Settings) -> LeaderGraph:
-    """The leader graph named by ``settings.strategy.name``."""
+def make_strategy(settings: Settings, formation: Formation) -> LeaderGraph:
+    """The leader graph named by ``settings.strategy.name`` (hybrid starts as dual)."""
     name = settings.strategy.name
     if name == "single":
-        return single_leader(settings)
-    if name == "dual":
-        return dual_leader(settings)
+        return single_leader(settings, formation)
+    if name in ("dual", "hybrid"):
+        graph = dual_leader(settings, formation)
+        return replace(graph, name=name)
     raise InputError(f"strategy.name: unknown strategy {name!r}")

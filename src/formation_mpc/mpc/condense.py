@@ -9,6 +9,11 @@ Eliminating the states with ``x = G u + h`` turns :class:`MpcProblem` into
 with ``u = [a_0, omega_0, a_1, omega_1, ...]``. The constant part of the cost
 is kept as ``constant`` so that ``0.5 u'Hu + f'u + constant`` equals
 :meth:`MpcProblem.cost` exactly.
+
+:func:`condense` is the readable reference. :func:`condense_fast` builds the
+same QP with the compiled kernel of :mod:`formation_mpc.mpc.condense_kernels`
+into the reusable buffers of a :class:`DenseWorkspace`; the two agree to
+rounding (``tests/test_fast_path.py``).
 """
 
 from __future__ import annotations
@@ -107,4 +112,90 @@ def condense(problem: MpcProblem) -> DenseQp:
         A_g=A_g,
         lower_g=lower_g,
         upper_g=upper_g,
+    )
+
+
+@dataclass
+class DenseWorkspace:
+    """Buffers of one horizon's condensed QP, filled in place by :func:`condense_fast`.
+
+    Attributes
+    ----------
+    G : ndarray, shape (T, 4, 2T)
+        The state map (scratch).
+    H : ndarray, shape (2T, 2T)
+        Hessian.
+    f : ndarray, shape (2T,)
+        Linear term.
+    A_g : ndarray, shape (2T, 2T)
+        Speed rows, then yaw-rate change rows.
+    upper, lower : ndarray, shape (4T,)
+        Input bounds followed by the bounds of the ``A_g`` rows, the layout
+        DAQP takes (simple bounds first).
+    """
+
+    G: np.ndarray
+    H: np.ndarray
+    f: np.ndarray
+    A_g: np.ndarray
+    upper: np.ndarray
+    lower: np.ndarray
+
+    @classmethod
+    def for_horizon(cls, horizon: int) -> DenseWorkspace:
+        """Zeroed buffers for horizon ``T``."""
+        n_u = INPUT_SIZE * horizon
+        return cls(
+            G=np.zeros((horizon, STATE_SIZE, n_u)),
+            H=np.zeros((n_u, n_u)),
+            f=np.zeros(n_u),
+            A_g=np.zeros((2 * horizon, n_u)),
+            upper=np.zeros(n_u + 2 * horizon),
+            lower=np.zeros(n_u + 2 * horizon),
+        )
+
+    @property
+    def horizon(self) -> int:
+        """Number of inputs ``T`` the buffers hold."""
+        return int(self.G.shape[0])
+
+
+def condense_fast(problem: MpcProblem, workspace: DenseWorkspace | None = None) -> DenseQp:
+    """Condense ``problem`` with the compiled kernel; same QP as :func:`condense`.
+
+    Parameters
+    ----------
+    problem : MpcProblem
+        The problem to condense.
+    workspace : DenseWorkspace, optional
+        Buffers to fill (a fresh one when omitted or of another horizon).
+
+    Returns
+    -------
+    DenseQp
+        Views into the workspace buffers: valid until the workspace is filled again.
+    """
+    from formation_mpc.mpc.condense_kernels import condense_into
+
+    if workspace is None or workspace.horizon != problem.horizon:
+        workspace = DenseWorkspace.for_horizon(problem.horizon)
+    ws = workspace
+    st = problem.state_terms
+    b = problem.bounds
+    constant = condense_into(
+        problem.A, problem.B, problem.C, problem.x0, st.rows, st.targets, st.weights,
+        problem.r, problem.rd, problem.u_prev,
+        b.a_max, b.omega_max, b.v_min, b.v_max, b.domega_step_max,
+        ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
+    )
+    n_u = ws.f.size
+    return DenseQp(
+        H=ws.H,
+        f=ws.f,
+        constant=float(constant),
+        lower=ws.lower[:n_u],
+        upper=ws.upper[:n_u],
+        A_g=ws.A_g,
+        lower_g=ws.lower[n_u:],
+        upper_g=ws.upper[n_u:],
     )

@@ -1,12 +1,21 @@
-"""The default backend: the condensed QP solved with DAQP (dual active set)."""
+"""The default backend: the condensed QP solved with DAQP (dual active set).
+
+Two paths solve the same QP. The readable one condenses with
+:func:`~formation_mpc.mpc.condense.condense` and calls ``daqp.solve`` afresh.
+The fast one (the default when numba is installed) condenses with the compiled
+:func:`~formation_mpc.mpc.condense.condense_fast` into buffers it keeps, and
+reuses one ``daqp.Model`` workspace per horizon, updated in place; its active
+set of the previous solve is the warm start of the next.
+"""
 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
-from formation_mpc.mpc.condense import condense
+from formation_mpc.mpc.condense import DenseWorkspace, condense
 from formation_mpc.mpc.problem import INPUT_SIZE, MpcProblem, QpSolution
 
 _DAQP_STATUS = {
@@ -30,22 +39,59 @@ class DenseBackend:
         DAQP's primal feasibility tolerance.
     iter_limit : int
         Largest number of active-set iterations before DAQP gives up.
+    fast : bool, optional
+        Use the compiled condensing and a reused DAQP workspace. Default:
+        when numba is installed (see :mod:`formation_mpc.jit`). ``False``
+        selects the readable reference path.
+    warm_start : bool
+        On the fast path, start DAQP from the previous solve's active set
+        (default ``True``); otherwise every solve starts cold.
+
+    Attributes
+    ----------
+    fast : bool
+        Which path this backend takes; a :class:`~formation_mpc.controller.RobotController`
+        follows it for its own linearization and rollouts.
     """
 
     name = "dense"
 
-    def __init__(self, primal_tol: float = 1e-9, iter_limit: int = 1000) -> None:
+    def __init__(
+        self,
+        primal_tol: float = 1e-9,
+        iter_limit: int = 1000,
+        fast: bool | None = None,
+        warm_start: bool = True,
+    ) -> None:
         import daqp
+
+        from formation_mpc.jit import jit_available
 
         self._daqp = daqp
         self.primal_tol = primal_tol
         self.iter_limit = iter_limit
+        self.fast = jit_available() if fast is None else bool(fast)
+        self.warm_start = warm_start
+        self._workspace: DenseWorkspace | None = None
+        if self.fast:
+            from formation_mpc.kernels import copy_checked
+            from formation_mpc.mpc.condense_kernels import condense_into
+
+            self._condense_into = condense_into
+            self._copy_checked = copy_checked
+        self._model: Any = None
+        self._sense: np.ndarray | None = None
 
     def solve(self, problem: MpcProblem) -> QpSolution:
         """Solve ``problem``; never raises on a solver failure."""
+        if self.fast:
+            return self._solve_fast(problem)
+        return self._solve_reference(problem)
+
+    def _solve_reference(self, problem: MpcProblem) -> QpSolution:
+        """Condense with :func:`condense` and call ``daqp.solve`` (the readable path)."""
         start = time.perf_counter()
         qp = condense(problem)
-        n_u = qp.f.size
         bupper = np.ascontiguousarray(np.concatenate([qp.upper, qp.upper_g]))
         blower = np.ascontiguousarray(np.concatenate([qp.lower, qp.lower_g]))
         sense = np.zeros(bupper.size, dtype=np.int32)
@@ -62,14 +108,68 @@ class DenseBackend:
             )
         except Exception as exc:  # a solver error is a result, not a crash
             return QpSolution(None, f"error: {exc}", time.perf_counter() - start)
-        elapsed = time.perf_counter() - start
-        status = _DAQP_STATUS.get(int(exitflag), f"daqp_exitflag_{int(exitflag)}")
-        iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
-        if status != "optimal" or not np.all(np.isfinite(u)):
-            return QpSolution(None, status, elapsed, iterations)
-        return QpSolution(
-            np.asarray(u, dtype=float).reshape(n_u // INPUT_SIZE, INPUT_SIZE).copy(),
-            status,
-            elapsed,
-            iterations,
+        return _solution(u, exitflag, info, problem.horizon, time.perf_counter() - start)
+
+    def _solve_fast(self, problem: MpcProblem) -> QpSolution:
+        """Condense into the kept buffers and solve with the kept DAQP workspace."""
+        start = time.perf_counter()
+        ws = self._workspace
+        if ws is None or ws.horizon != problem.horizon:
+            ws = self._workspace = DenseWorkspace.for_horizon(problem.horizon)
+            self._model = None
+        st = problem.state_terms
+        b = problem.bounds
+        self._condense_into(
+            problem.A, problem.B, problem.C, problem.x0, st.rows, st.targets, st.weights,
+            problem.r, problem.rd, problem.u_prev,
+            b.a_max, b.omega_max, b.v_min, b.v_max, b.domega_step_max,
+            ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
         )
+        try:
+            if self._model is None:
+                self._model = self._new_model(ws)
+            elif self.warm_start:
+                self._model.update(H=ws.H, f=ws.f, A=ws.A_g, bupper=ws.upper, blower=ws.lower)
+            else:
+                self._model.update(
+                    H=ws.H, f=ws.f, A=ws.A_g, bupper=ws.upper, blower=ws.lower, sense=self._sense
+                )
+            u, _fval, exitflag, info = self._model.solve()
+        except Exception as exc:  # a solver error is a result, not a crash
+            self._model = None
+            return QpSolution(None, f"error: {exc}", time.perf_counter() - start)
+        exitflag = int(exitflag)
+        status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
+        iterations = int(info["iterations"])
+        if status != "optimal":
+            self._model = None  # do not warm start from a failed solve
+            return QpSolution(None, status, time.perf_counter() - start, iterations)
+        plan = np.empty((problem.horizon, INPUT_SIZE))
+        if not self._copy_checked(u, plan):
+            self._model = None
+            return QpSolution(None, "not_finite", time.perf_counter() - start, iterations)
+        return QpSolution(plan, status, time.perf_counter() - start, iterations)
+
+    def _new_model(self, ws: DenseWorkspace) -> Any:
+        """A DAQP workspace set up with the buffers' current QP and this backend's settings."""
+        model = self._daqp.Model()
+        self._sense = np.zeros(ws.upper.size, dtype=np.int32)
+        settings = model.settings
+        settings["primal_tol"] = self.primal_tol
+        settings["iter_limit"] = self.iter_limit
+        model.settings = settings
+        exitflag, _setup_time = model.setup(ws.H, ws.f, ws.A_g, ws.upper, ws.lower, self._sense.copy())
+        if int(exitflag) < 0:
+            raise RuntimeError(f"daqp setup failed with exit flag {int(exitflag)}")
+        return model
+
+
+def _solution(u: np.ndarray, exitflag: int, info: Any, horizon: int, elapsed: float) -> QpSolution:
+    """DAQP's output as a :class:`QpSolution` (inputs copied, failures as ``u=None``)."""
+    status = _DAQP_STATUS.get(int(exitflag), f"daqp_exitflag_{int(exitflag)}")
+    iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+    if status != "optimal" or not np.all(np.isfinite(u)):
+        return QpSolution(None, status, elapsed, iterations)
+    return QpSolution(
+        np.asarray(u, dtype=float).reshape(horizon, INPUT_SIZE).copy(), status, elapsed, iterations
+    )

@@ -1,0 +1,57 @@
+"""The dense DAQP backend against the CVXPY oracle: same QP solutions, same short simulations.
+
+Part (b) simulates the first 40 steps (2 s at dt = 0.05 s) of each of the six
+paper scenarios once with each backend; the CVXPY runs take about 15-20 s each.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_mpc.config import paper_config
+from formation_mpc.mpc.cvxpy_ import CvxpyBackend
+from formation_mpc.mpc.dense import DenseBackend
+from formation_mpc.scenarios import PAPER_PATHS, build_scenario
+from formation_mpc.simulation import Simulation
+from problem_factory import random_problem
+from test_condense import demanding_problem
+
+PROBLEMS = [(seed, horizon) for seed in range(8) for horizon in (3, 5, 10)]
+
+
+@pytest.fixture(scope="module")
+def oracle() -> CvxpyBackend:
+    return CvxpyBackend()
+
+
+@pytest.mark.parametrize("fast", [False, None], ids=["reference", "default"])
+@pytest.mark.parametrize(("seed", "horizon"), PROBLEMS)
+def test_random_problems_same_controls(
+    oracle: CvxpyBackend, fast: bool | None, seed: int, horizon: int
+) -> None:
+    dense = DenseBackend(fast=fast)
+    for problem in (random_problem(np.random.default_rng(seed), horizon), demanding_problem(seed, horizon)):
+        expected = oracle.solve(problem)
+        got = dense.solve(problem)
+        assert expected.ok, expected.status
+        assert got.ok, got.status
+        np.testing.assert_allclose(got.u, expected.u, rtol=0, atol=1e-5)
+
+
+def test_enough_problem_instances() -> None:
+    assert len(PROBLEMS) >= 20
+
+
+@pytest.mark.parametrize("path", PAPER_PATHS)
+@pytest.mark.parametrize("strategy", ["single", "dual"])
+def test_short_simulations_agree(strategy: str, path: str) -> None:
+    scenario = build_scenario(paper_config(strategy), path)
+    dense = Simulation(scenario, backend="dense", duration_s=2.0).run()
+    oracle = Simulation(scenario, backend="cvxpy", duration_s=2.0).run()
+    assert dense.steps == oracle.steps == 40
+    assert not dense.fallbacks.any() and not oracle.fallbacks.any()
+    np.testing.assert_allclose(dense.inputs, oracle.inputs, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(dense.states[..., :2], oracle.states[..., :2], rtol=0, atol=1e-3)
+    # the robots did move, so agreement is not trivial
+    assert np.min(np.hypot(*(dense.states[-1, :, :2] - dense.states[0, :, :2]).T)) > 0.5

@@ -1,0 +1,152 @@
+"""MCAP export: read the file back with the mcap reader and compare every message with the log."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import Counter, defaultdict
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mcap")
+from mcap.reader import make_reader  # noqa: E402
+
+from formation_mpc import simulate  # noqa: E402
+from formation_mpc.cli import main  # noqa: E402
+from formation_mpc.errors import InputError  # noqa: E402
+from formation_mpc.export_mcap import SCHEMAS, require_mcap, write_mcap  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def run():
+    return simulate(strategy="single", path="curved", duration_s=1.0)
+
+
+@pytest.fixture(scope="module")
+def messages(run, tmp_path_factory):
+    path = tmp_path_factory.mktemp("mcap") / "run.mcap"
+    counts = write_mcap(run.scenario, run.log, path)
+    by_topic: dict[str, list] = defaultdict(list)
+    schema_names = {}
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            by_topic[channel.topic].append((message.log_time, json.loads(message.data)))
+            schema_names[channel.topic] = (schema.name, schema.encoding, channel.message_encoding)
+    return counts, by_topic, schema_names, summary
+
+
+def yaw_of(q: dict) -> float:
+    """Rotation about z (rad) of a unit quaternion."""
+    sin_part = 2.0 * (q["w"] * q["z"] + q["x"] * q["y"])
+    cos_part = 1.0 - 2.0 * (q["y"] ** 2 + q["z"] ** 2)
+    return float(np.arctan2(sin_part, cos_part))
+
+
+def test_one_pose_message_per_robot_per_step(run, messages):
+    counts, by_topic, schema_names, summary = messages
+    steps, n = run.log.steps, run.log.states.shape[1]
+    assert steps == 20 and n == 4
+    for i in range(n):
+        for kind in ("pose", "reference", "prediction", "state"):
+            assert len(by_topic[f"/robot_{i}/{kind}"]) == steps
+    assert len(by_topic["/payload"]) == steps
+    assert len(by_topic["/paths"]) == 1
+    assert summary.statistics.message_count == n * 4 * steps + steps + 1
+    assert dict(Counter({t: len(m) for t, m in by_topic.items()})) == counts
+
+
+def test_poses_are_the_logged_states(run, messages):
+    _, by_topic, schema_names, _ = messages
+    log = run.log
+    for i in range(log.states.shape[1]):
+        assert schema_names[f"/robot_{i}/pose"] == ("foxglove.PoseInFrame", "jsonschema", "json")
+        for k, (log_time, msg) in enumerate(by_topic[f"/robot_{i}/pose"]):
+            assert log_time == round(log.t[k] * 1e9)
+            assert msg["timestamp"]["sec"] * 10**9 + msg["timestamp"]["nsec"] == log_time
+            assert msg["frame_id"] == "world"
+            pos, q = msg["pose"]["position"], msg["pose"]["orientation"]
+            expected = [*log.states[k, i, :2], 0.0]
+            np.testing.assert_allclose([pos["x"], pos["y"], pos["z"]], expected, atol=1e-12)
+            assert np.hypot(np.hypot(q["x"], q["y"]), np.hypot(q["z"], q["w"])) == pytest.approx(1.0)
+            wrapped = np.angle(np.exp(1j * (yaw_of(q) - log.states[k, i, 2])))
+            assert abs(wrapped) < 1e-9
+
+
+def test_references_predictions_and_states(run, messages):
+    _, by_topic, schema_names, _ = messages
+    log = run.log
+    k, i = 7, 2
+    ref = by_topic[f"/robot_{i}/reference"][k][1]["pose"]["position"]
+    np.testing.assert_allclose([ref["x"], ref["y"]], log.references[k, i, :2], atol=1e-12)
+    assert schema_names[f"/robot_{i}/prediction"][0] == "foxglove.PosesInFrame"
+    poses = by_topic[f"/robot_{i}/prediction"][k][1]["poses"]
+    assert len(poses) == log.predictions.shape[2]
+    xy = np.array([[p["position"]["x"], p["position"]["y"]] for p in poses])
+    np.testing.assert_allclose(xy, log.predictions[k, i, :, :2], atol=1e-12)
+    state = by_topic[f"/robot_{i}/state"][k][1]
+    np.testing.assert_allclose([state["v"], state["a"], state["omega"]],
+                               [log.states[k, i, 3], *log.inputs[k, i]], atol=1e-12)
+
+
+def test_payload_polygon_passes_through_the_robots(run, messages):
+    _, by_topic, schema_names, _ = messages
+    assert schema_names["/payload"][0] == "foxglove.SceneUpdate"
+    k = 12
+    entity = by_topic["/payload"][k][1]["entities"][0]
+    line = entity["lines"][0]
+    assert line["type"] == 1  # LINE_LOOP: a closed polygon
+    corners = {(round(p["x"], 9), round(p["y"], 9)) for p in line["points"]}
+    assert corners == {(round(x, 9), round(y, 9)) for x, y in run.log.states[k, :, :2]}
+    p = run.log.states[k, :, :2]
+    spacing = run.scenario.settings.formation.spacing
+    worst = max(abs(np.hypot(*(p[a] - p[b])) - spacing) for a, b in run.scenario.formation.side_pairs)
+    meta = {m["key"]: m["value"] for m in entity["metadata"]}
+    assert float(meta["formation_deviation_m"]) == pytest.approx(worst, abs=1e-6)
+    paths = by_topic["/paths"][0][1]["entities"][0]["lines"]
+    assert len(paths) == 1 + len(run.scenario.tracks)
+    assert len(paths[0]["points"]) == len(run.scenario.centerline)
+
+
+def test_messages_satisfy_their_json_schemas(messages):
+    jsonschema = pytest.importorskip("jsonschema")
+    _, by_topic, schema_names, _ = messages
+    for topic, msgs in by_topic.items():
+        schema = SCHEMAS[schema_names[topic][0]]
+        jsonschema.Draft7Validator.check_schema(schema)
+        for _, msg in msgs[:3]:
+            jsonschema.validate(msg, schema)
+
+
+def test_missing_mcap_is_an_input_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mcap", None)
+    with pytest.raises(InputError, match=r"formation-mpc\[mcap\]"):
+        require_mcap()
+
+
+def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str]:
+    monkeypatch.setattr(sys, "argv", ["formation-mpc", *args])
+    code = 0
+    try:
+        main()
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    return code, capsys.readouterr().err
+
+
+def test_cli_export(monkeypatch, capsys, tmp_path):
+    code, err = run_cli(monkeypatch, capsys, "run", "--export", "mcap", "--duration", "0.5")
+    assert code == 2 and err.startswith("error: --export") and "--out" in err
+    code, err = run_cli(monkeypatch, capsys, "run", "--export", "csv", "--out", str(tmp_path / "x"))
+    assert code == 2 and "mcap" in err
+    assert not (tmp_path / "x").exists()
+    out = tmp_path / "run"
+    code, err = run_cli(
+        monkeypatch, capsys, "run", "--duration", "0.5", "--export", "mcap", "--out", str(out)
+    )
+    assert code == 0, err
+    with open(out / "run.mcap", "rb") as stream:
+        stats = make_reader(stream).get_summary().statistics
+    assert stats.message_count == 10 * 4 * 4 + 10 + 1

@@ -1,0 +1,155 @@
+"""Run metrics on hand-made trajectories whose answers are known in closed form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_mpc.config import paper_config
+from formation_mpc.formation import square_formation
+from formation_mpc.metrics import (
+    formation_deviation,
+    min_pair_distance,
+    run_metrics,
+    summarize,
+    tracking_error,
+)
+from formation_mpc.path import spline_path
+from formation_mpc.scenarios import build_scenario
+from formation_mpc.simulation import RunLog
+
+SQUARE = square_formation(0.5)
+# robots 0 front-left, 1 front-right, 2 rear-left, 3 rear-right, heading +x, centred at the origin
+NOMINAL = np.array([[0.25, 0.25], [0.25, -0.25], [-0.25, 0.25], [-0.25, -0.25]])
+
+
+def rotated(points: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return points @ np.array([[c, s], [-s, c]])
+
+
+def test_perfect_square_has_zero_deviation_anywhere() -> None:
+    positions = np.stack([NOMINAL, NOMINAL + [3.0, -1.0], rotated(NOMINAL, 0.7) + [5.0, 2.0]])
+    dev = formation_deviation(positions, SQUARE)
+    assert dev.shape == (3, 4)
+    np.testing.assert_allclose(dev, 0.0, atol=1e-15)
+
+
+def test_stretched_side_gives_known_mean_and_max() -> None:
+    # the right side moves 0.1 m further right: front and rear sides become 0.6 m long
+    stretched = NOMINAL.copy()
+    stretched[[1, 3], 1] -= 0.1
+    dev = formation_deviation(stretched[None], SQUARE)[0]
+    pairs = SQUARE.side_pairs
+    expected = {(0, 1): 0.1, (2, 3): 0.1, (0, 2): 0.0, (1, 3): 0.0}
+    np.testing.assert_allclose(dev, [expected[p] for p in pairs], atol=1e-15)
+    # one robot moved 0.1 m outward: (0, 1) grows to 0.6, (1, 3) to hypot(0.5, 0.1)
+    single = NOMINAL.copy()
+    single[1, 1] -= 0.1
+    centerline = spline_path(np.array([[-5.0, 0.0], [5.0, 0.0]]))
+    start = NOMINAL[None]
+    out = summarize(np.concatenate([start, stretched[None], single[None]]), SQUARE, centerline)
+    side = np.hypot(0.5, 0.1) - 0.5
+    assert out["formation_deviation_mean_m"] == pytest.approx((0.2 + 0.1 + side) / 8, abs=1e-15)
+    assert out["formation_deviation_max_m"] == pytest.approx(0.1, abs=1e-15)
+
+
+def test_summary_skips_the_start_row() -> None:
+    centerline = spline_path(np.array([[-5.0, 0.0], [5.0, 0.0]]))
+    broken = NOMINAL * 3.0  # a 1.5 m square at the start only
+    out = summarize(np.stack([broken, NOMINAL, NOMINAL]), SQUARE, centerline)
+    assert out["formation_deviation_max_m"] == pytest.approx(0.0, abs=1e-15)
+    # the minimum pair distance does look at every recorded time, the start included
+    assert out["min_pair_distance_m"] == pytest.approx(0.5, abs=1e-15)
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.3, -0.45])
+def test_tracking_error_of_a_displaced_centroid(shift: float) -> None:
+    centerline = spline_path(np.array([[0.0, 0.0], [10.0, 0.0]]))
+    along = np.linspace(1.0, 9.0, 5)
+    positions = np.stack([NOMINAL + [x, shift] for x in along])
+    np.testing.assert_allclose(tracking_error(positions, centerline), abs(shift), atol=1e-12)
+
+
+def test_tracking_error_on_a_rotated_centerline() -> None:
+    heading = np.pi / 3
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    normal = np.array([-np.sin(heading), np.cos(heading)])
+    centerline = spline_path(np.array([[0.0, 0.0], 8.0 * direction]))
+    positions = np.stack([rotated(NOMINAL, heading) + d * direction + 0.2 * normal for d in (2.0, 4.0)])
+    np.testing.assert_allclose(tracking_error(positions, centerline), 0.2, atol=1e-9)
+
+
+def test_min_pair_distance() -> None:
+    positions = np.stack([NOMINAL, NOMINAL, NOMINAL])
+    positions[1, 2] = [0.2, 0.25]  # robot 2 drifts to 0.05 m from robot 0 at the middle time
+    assert min_pair_distance(positions) == pytest.approx(0.05, abs=1e-15)
+    positions[2, 3] = [0.25, -0.22]  # robot 3 comes to 0.03 m from robot 1 at the last time
+    assert min_pair_distance(positions) == pytest.approx(0.03, abs=1e-15)
+
+
+def hand_built_log(states: np.ndarray, outcome: str, time_to_goal: float | None) -> RunLog:
+    """A RunLog of ``S = len(states) - 1`` steps with hand-picked timing and fallbacks."""
+    steps, n = states.shape[0] - 1, states.shape[1]
+    fallbacks = np.zeros((steps, n), dtype=bool)
+    fallbacks[0, 1] = True
+    fallbacks[-1, 3] = True
+    return RunLog(
+        t=np.arange(steps + 1) * 0.05,
+        states=states,
+        inputs=np.zeros((steps, n, 2)),
+        references=np.zeros((steps, n, 4)),
+        predictions=np.zeros((steps, n, 6, 4)),
+        progress=np.zeros((steps, n), dtype=int),
+        step_times_s=np.full((steps, n), 1e-3),
+        iterations=np.full((steps, n), 2),
+        fallbacks=fallbacks,
+        qp_times_s=np.array([1e-4, 3e-4, 2e-4, 5e-4, 4e-4]),
+        qp_failures=3,
+        outcome=outcome,
+        abort_reason=None,
+        time_to_goal_s=time_to_goal,
+        wall_time_s=0.015,
+    )
+
+
+@pytest.fixture(scope="module")
+def straight_scenario():
+    return build_scenario(paper_config("single"), "straight")
+
+
+def test_run_metrics_of_a_hand_built_goal_run(straight_scenario) -> None:
+    start = straight_scenario.initial_states
+    states = np.stack([start + [0.1 * k, 0.0, 0.0, 0.0] for k in range(4)])  # 3 steps, rigid square
+    metrics = run_metrics(hand_built_log(states, "goal", 0.15), straight_scenario, "dense")
+    assert metrics["strategy"] == "single"
+    assert metrics["path"] == "straight"
+    assert metrics["backend"] == "dense"
+    assert metrics["outcome"] == "goal"
+    assert metrics["reached_goal"] is True
+    assert metrics["abort_reason"] is None
+    assert metrics["time_to_goal_s"] == 0.15
+    assert metrics["steps"] == 3
+    assert metrics["sim_time_s"] == pytest.approx(0.15)
+    assert metrics["solver_failures"] == 2
+    assert metrics["qp_failures"] == 3
+    assert metrics["qp_solves"] == 5
+    assert metrics["solve_time_median_us"] == pytest.approx(300.0)
+    assert metrics["iterations_mean"] == pytest.approx(2.0)
+    assert metrics["wall_time_s"] == pytest.approx(0.015)
+    assert metrics["realtime_factor"] == pytest.approx(10.0)
+    assert metrics["formation_deviation_mean_m"] == pytest.approx(0.0, abs=1e-12)
+    assert metrics["tracking_error_max_m"] == pytest.approx(0.0, abs=1e-12)
+    assert metrics["min_pair_distance_m"] == pytest.approx(0.5, abs=1e-12)
+
+
+def test_run_metrics_of_a_hand_built_timeout(straight_scenario) -> None:
+    start = straight_scenario.initial_states
+    states = np.stack([start, start + [0.0, 0.2, 0.0, 0.0]])
+    metrics = run_metrics(hand_built_log(states, "timeout", None), straight_scenario, "cvxpy")
+    assert metrics["outcome"] == "timeout"
+    assert metrics["reached_goal"] is False
+    assert metrics["time_to_goal_s"] is None
+    assert metrics["steps"] == 1
+    assert metrics["backend"] == "cvxpy"
+    assert metrics["tracking_error_mean_m"] == pytest.approx(0.2, abs=1e-12)
