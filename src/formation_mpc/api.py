@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_mpc.config import Settings, resolve_settings, to_toml
+from formation_mpc.config import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
 from formation_mpc.metrics import run_metrics
 from formation_mpc.scenarios import Scenario, build_scenario
 from formation_mpc.simulation import RunLog, Simulation
@@ -64,8 +64,9 @@ def simulate(
     Parameters
     ----------
     strategy : str, optional
-        ``"single"`` or ``"dual"``; the paper's Table I column of it is the base
-        settings (ignored when ``settings`` is given, unless it differs).
+        ``"single"``, ``"dual"``, ``"hybrid"`` or a variant such as
+        ``"dual-full"``; the paper's Table I column of it is the base settings
+        (ignored when ``settings`` is given).
     path : str or ndarray
         Built-in path name, waypoint CSV file, or waypoints (n, 2) in m.
     settings : Settings, optional
@@ -85,5 +86,7 @@ def simulate(
     scenario = build_scenario(settings, path)
     log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()
     metrics = run_metrics(log, scenario, backend)
+    if strategy in STRATEGY_VARIANTS:
+        metrics["strategy"] = strategy
     metrics["seed"] = seed
     return RunResult(scenario, log, metrics, backend)

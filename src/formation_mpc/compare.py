@@ -13,9 +13,11 @@ from formation_mpc.paper_results import PAPER_DEVIATION_M, PAPER_TIME_TO_GOAL_S
 SUMMARY_COLUMNS = (
     "strategy", "path", "backend", "robots", "outcome", "abort_reason", "reached_goal",
     "time_to_goal_s", "sim_time_s", "steps", "formation_deviation_mean_m",
-    "formation_deviation_max_m", "tracking_error_mean_m", "tracking_error_max_m",
+    "formation_deviation_max_m", "shape_error_mean_m", "shape_error_max_m", "payload_margin_m",
+    "tracking_error_mean_m", "tracking_error_max_m",
     "min_pair_distance_m", "solver_failures", "qp_failures", "qp_solves", "solve_time_median_us",
-    "robot_step_time_median_us", "iterations_mean", "wall_time_s", "realtime_factor",
+    "robot_step_time_median_us", "iterations_mean", "time_in_single_s", "time_in_dual_s", "mode_switches",
+    "wall_time_s", "realtime_factor",
 )
 
 
@@ -43,6 +45,7 @@ def run_grid(
     for strategy in strategies:
         for p in paths:
             result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s)
+            result.metrics["strategy"] = strategy  # the label asked for, e.g. a variant
             results.append(result)
             if progress is not None:
                 progress(result.metrics)

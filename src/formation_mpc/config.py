@@ -171,18 +171,25 @@ class FormationSettings:
     Attributes
     ----------
     shape : str
-        ``"square"``: four robots, 0 front-left, 1 front-right, 2 rear-left,
-        3 rear-right.
+        ``"square"`` (four robots, 0 front-left, 1 front-right, 2 rear-left,
+        3 rear-right), ``"grid:RxC:SPACING"`` (R rows front to back, C columns
+        left to right, numbered row by row from the front-left) or a TOML file
+        with ``offsets = [[along, lateral], ...]`` (m).
     spacing : float
-        Side length of the square (m) (0.5).
+        Side length of the square (m) (0.5); a grid's spacing when it names none.
     relax_sx, relax_sy : float
         Curvature sensitivities ``s_x``, ``s_y`` of eqs. 20-21 (m) (0.3, 0.5).
+    payload_tolerance_m : float
+        Largest shape error (any pair, sides and diagonals) the payload
+        tolerates (m) (0.1: a fifth of the side); the payload margin metric is
+        this minus the run's largest shape error.
     """
 
     shape: str = "square"
     spacing: float = 0.5
     relax_sx: float = 0.3
     relax_sy: float = 0.5
+    payload_tolerance_m: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -348,6 +355,10 @@ class Settings:
 
 
 STRATEGIES = ("single", "dual", "hybrid")
+# named variants: a strategy plus settings, e.g. for `compare --strategies dual-full`
+STRATEGY_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "dual-full": ("dual", {"strategy": {"peer_coupling": "full"}}),
+}
 _VECTOR_LENGTHS = {("weights", "q"): 4, ("weights", "qf"): 4, ("weights", "r"): 2, ("weights", "rd"): 2}
 _CHOICES = {
     ("path", "spline_bc"): ("natural", "not-a-knot"),
@@ -515,6 +526,7 @@ def validate(settings: Settings, where: str = "") -> None:
     need(0 <= sp.taper_samples <= 100_000, "speed.taper_samples", "0 to 100000 samples")
     need(0 <= sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
     need(0 < s.formation.spacing <= 100, "formation.spacing", "a distance in (0, 100] m")
+    need(0 < s.formation.payload_tolerance_m <= 100, "formation.payload_tolerance_m", "a distance in (0, 100] m")
     for name in ("relax_sx", "relax_sy"):
         need(abs(getattr(s.formation, name)) <= 100, f"formation.{name}", "a sensitivity in [-100, 100] m")
     st = s.strategy
@@ -608,12 +620,16 @@ def resolve_settings(
 ) -> Settings:
     """Settings from the paper defaults, a config file and ``--set`` overrides.
 
-    The paper's Table I column of the chosen strategy is the base; a config
-    file, then the overrides, replace fields of it. ``strategy`` (the CLI's
-    ``--strategy``) wins over a strategy named in the file.
+    The paper's Table I column of the chosen strategy is the base (a variant
+    such as ``"dual-full"`` adds its settings to it); a config file, then the
+    overrides, replace fields of it. ``strategy`` (the CLI's ``--strategy``)
+    wins over a strategy named in the file.
     """
     file_data = load_toml(config_file) if config_file is not None else {}
     set_data = parse_set(overrides or [])
+    variant: dict[str, Any] = {}
+    if strategy in STRATEGY_VARIANTS:
+        strategy, variant = STRATEGY_VARIANTS[strategy]
     chosen = strategy
     if chosen is None:
         for source in (set_data, file_data):
@@ -623,11 +639,13 @@ def resolve_settings(
                 chosen = name
                 break
     if chosen is not None and chosen not in STRATEGIES:
+        names = [*STRATEGIES, *STRATEGY_VARIANTS]
         raise ConfigError(
-            f"strategy: expected one of {', '.join(STRATEGIES)}, got {chosen!r}"
-            + _suggest(str(chosen), list(STRATEGIES))
+            f"strategy: expected one of {', '.join(names)}, got {chosen!r}" + _suggest(str(chosen), names)
         )
     settings = paper_config(chosen or "single")
+    if variant:
+        settings = apply_overrides(settings, variant)
     if file_data:
         settings = apply_overrides(settings, file_data, where=f"{config_file}: ")
     if set_data:

@@ -8,6 +8,8 @@ Definitions (all distances in m):
   start and every side pair (the paper's Table III);
 * tracking error: distance of the formation centroid (mean robot position)
   from the centerline polyline, mean and max over the same steps;
+* shape error: the same over every pair, sides and diagonals, each against its
+  own nominal distance; the payload margin is a tolerance minus its maximum;
 * minimum pair distance: smallest distance between any two robots at any
   recorded time;
 * time to goal: simulated time when every robot was within the goal
@@ -37,6 +39,17 @@ def formation_deviation(positions: np.ndarray, formation: Formation) -> np.ndarr
     return np.abs(pair_distances(positions, formation.side_pairs) - nominal)
 
 
+def shape_error(positions: np.ndarray, formation: Formation) -> np.ndarray:
+    """``| d_ij - nominal_ij |`` of every pair, sides and diagonals, at each time (S, pairs), m.
+
+    Four side lengths can all be right while the square shears into a rhombus;
+    the diagonals see that.
+    """
+    pairs = formation.all_pairs
+    nominal = np.array([formation.nominal_distance(i, j) for i, j in pairs])
+    return np.abs(pair_distances(positions, pairs) - nominal)
+
+
 def tracking_error(positions: np.ndarray, centerline: Path) -> np.ndarray:
     """Distance of the formation centroid from the centerline at each time (S,), m."""
     return distance_to_polyline(centerline, positions.mean(axis=1))
@@ -53,14 +66,24 @@ def summarize(
     positions: np.ndarray,
     formation: Formation,
     centerline: Path,
+    payload_tolerance_m: float = 0.1,
 ) -> dict[str, float]:
-    """Geometric metrics of a trajectory (S + 1, n, 2); the first (start) row is skipped."""
+    """Geometric metrics of a trajectory (S + 1, n, 2); the first (start) row is skipped.
+
+    ``payload_margin_m`` is ``payload_tolerance_m`` minus the largest shape
+    error: negative when the formation distorted beyond what the payload tolerates.
+    """
     moving = positions[1:] if positions.shape[0] > 1 else positions
     dev = formation_deviation(moving, formation)
+    shape = shape_error(moving, formation)
     track = tracking_error(moving, centerline)
     return {
         "formation_deviation_mean_m": float(np.mean(dev)),
         "formation_deviation_max_m": float(np.max(dev)),
+        "shape_error_mean_m": float(np.mean(shape)),
+        "shape_error_max_m": float(np.max(shape)),
+        "payload_tolerance_m": float(payload_tolerance_m),
+        "payload_margin_m": float(payload_tolerance_m - np.max(shape)),
         "tracking_error_mean_m": float(np.mean(track)),
         "tracking_error_max_m": float(np.max(track)),
         "min_pair_distance_m": min_pair_distance(positions),
@@ -76,7 +99,9 @@ def _time_in(log, mode: str, dt: float) -> float:
 def run_metrics(log, scenario, backend: str) -> dict[str, object]:
     """The ``metrics.json`` mapping of a run (see the CLI contract)."""
     s = scenario.settings
-    geometric = summarize(log.states[:, :, :2], scenario.formation, scenario.centerline)
+    geometric = summarize(
+        log.states[:, :, :2], scenario.formation, scenario.centerline, s.formation.payload_tolerance_m
+    )
     sim_time = round(float(log.steps * s.mpc.dt), 9)
     qp_us = log.qp_times_s * 1e6
     step_us = log.step_times_s * 1e6

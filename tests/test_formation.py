@@ -1,0 +1,99 @@
+"""Formations of any size and the leader graphs built on them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_mpc import simulate
+from formation_mpc.config import paper_config
+from formation_mpc.errors import InputError
+from formation_mpc.formation import grid_formation, make_formation, square_formation
+from formation_mpc.strategies import dual_leader, single_leader
+
+
+def test_grid_2x2_is_the_paper_square() -> None:
+    square = square_formation(0.5)
+    grid = make_formation("grid:2x2:0.5")
+    np.testing.assert_allclose(grid.offsets, square.offsets)
+    assert set(grid.side_pairs) == set(square.side_pairs)
+
+
+def test_grid_numbering_front_left_row_by_row() -> None:
+    f = grid_formation(3, 2, 0.5)
+    # robot 0 front-left, 1 front-right, 4 rear-left
+    assert f.offsets[0, 0] > f.offsets[2, 0] > f.offsets[4, 0]
+    assert f.offsets[0, 1] > 0 > f.offsets[1, 1]
+    np.testing.assert_allclose(f.offsets.mean(axis=0), 0.0, atol=1e-12)
+    # neighbours: 3 row pairs + 4 column pairs
+    assert sorted(f.side_pairs) == sorted([(0, 1), (2, 3), (4, 5), (0, 2), (2, 4), (1, 3), (3, 5)])
+    assert f.front_row() == (0, 1)
+    assert f.ahead_in_column(4) == 2 and f.ahead_in_column(3) == 1 and f.ahead_in_column(0) is None
+
+
+def test_formation_file(tmp_path) -> None:
+    file = tmp_path / "tri.toml"
+    file.write_text("offsets = [[0.5, 0.0], [0.0, 0.4], [0.0, -0.4]]\n")
+    f = make_formation(str(file))
+    assert f.size == 3
+    # nominal distances: 0-1 and 0-2 are 0.640 m, 1-2 is 0.8 m: all below 1.5 x 0.640
+    assert set(f.side_pairs) == {(0, 1), (0, 2), (1, 2)}
+    np.testing.assert_allclose(f.offsets.mean(axis=0), 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("offsets = [[0.0, 0.0]]\n", "at least 2"),
+        ("offsets = [[0.0, 0.0], [0.0, 0.01]]\n", "closer than"),
+        ("offset = [[0.0, 0.0], [1.0, 0.0]]\n", "unknown key"),
+        ("offsets = [[0.0, 'a'], [1.0, 0.0]]\n", "number pairs"),
+    ],
+)
+def test_bad_formation_files(tmp_path, text: str, words: str) -> None:
+    file = tmp_path / "bad.toml"
+    file.write_text(text)
+    with pytest.raises(InputError, match=words):
+        make_formation(str(file))
+
+
+@pytest.mark.parametrize("shape", ["grid:0x3:0.5", "grid:3:0.5", "grid:1x1:0.5", "grid:2x2:-1", "hexagon"])
+def test_bad_formation_names(shape: str) -> None:
+    with pytest.raises(InputError):
+        make_formation(shape)
+
+
+def test_dual_graph_on_a_grid_follows_columns() -> None:
+    f = grid_formation(3, 2, 0.5)
+    graph = dual_leader(paper_config("dual"), f)
+    pairs = {(c.robot, c.other) for c in graph.couplings}
+    assert pairs == {(0, 1), (1, 0), (2, 0), (3, 1), (4, 2), (5, 3)}
+    assert graph.unlock_leader == {2: 0, 3: 1, 4: 2, 5: 3}
+    # leaders are solved before their followers
+    order = graph.solve_order
+    for robot, leader in graph.unlock_leader.items():
+        assert order.index(leader) < order.index(robot)
+
+
+def test_single_graph_on_a_grid_couples_everyone_to_robot_0() -> None:
+    f = grid_formation(3, 2, 0.5)
+    graph = single_leader(paper_config("single"), f)
+    assert {c.robot for c in graph.couplings} == {1, 2, 3, 4, 5}
+    assert {c.other for c in graph.couplings} == {0}
+    assert set(graph.unlock_leader) == {2, 3, 4, 5}
+
+
+@pytest.mark.parametrize("strategy", ["single", "dual"])
+def test_square_and_grid_2x2_give_the_same_run(strategy: str) -> None:
+    a = simulate(strategy=strategy, path="curved", duration_s=3.0)
+    b = simulate(
+        strategy=strategy, path="curved", duration_s=3.0, overrides=['formation.shape="grid:2x2:0.5"']
+    )
+    np.testing.assert_array_equal(a.log.states, b.log.states)
+
+
+def test_six_robots_run_and_keep_their_spacing_on_a_straight() -> None:
+    r = simulate(strategy="dual", path="straight", overrides=['formation.shape="grid:3x2:0.5"'])
+    assert r.metrics["robots"] == 6
+    assert r.metrics["outcome"] == "goal"
+    assert r.metrics["min_pair_distance_m"] > 0.45

@@ -1,0 +1,83 @@
+"""The hybrid strategy's switching logic and its runs."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from formation_mpc import simulate
+from formation_mpc.config import StrategySettings
+from formation_mpc.hybrid import HybridState, blended_couplings, curvature_ahead, update
+from formation_mpc.strategies import Coupling, LeaderGraph
+
+SETTINGS = replace(
+    StrategySettings(), hybrid_enter_curvature=0.6, hybrid_exit_curvature=0.3,
+    hybrid_min_dwell_s=1.0, hybrid_blend_s=0.5,
+)
+
+
+def test_curvature_ahead_reads_the_window() -> None:
+    kappa = np.zeros(100)
+    kappa[50] = -0.9
+    assert curvature_ahead(kappa, 30, 19) == 0.0
+    assert curvature_ahead(kappa, 30, 20) == pytest.approx(0.9)
+    assert curvature_ahead(kappa, 99, 20) == 0.0
+
+
+def test_hysteresis_and_dwell() -> None:
+    dt = 0.05
+    state = HybridState()
+    state = update(state, 0.7, SETTINGS, dt)
+    assert state.mode == "single" and state.switches == 1
+    # between the thresholds: stays single
+    for _ in range(40):
+        state = update(state, 0.45, SETTINGS, dt)
+    assert state.mode == "single" and state.switches == 1
+    # below the exit threshold but inside the dwell time after a fresh switch: no switch back
+    state = update(HybridState(), 0.7, SETTINGS, dt)
+    for _ in range(5):
+        state = update(state, 0.1, SETTINGS, dt)
+    assert state.mode == "single"
+    for _ in range(20):
+        state = update(state, 0.1, SETTINGS, dt)
+    assert state.mode == "dual" and state.switches == 2
+
+
+def test_blend_ramps_over_the_transition_time() -> None:
+    dt = 0.05
+    state = update(HybridState(), 1.0, SETTINGS, dt)
+    assert state.blend == pytest.approx(dt / SETTINGS.hybrid_blend_s)
+    for _ in range(8):
+        state = update(state, 1.0, SETTINGS, dt)
+    assert state.blend == pytest.approx(9 * dt / SETTINGS.hybrid_blend_s)
+    state = update(state, 1.0, SETTINGS, dt)
+    assert state.blend == pytest.approx(1.0)
+    state = update(state, 1.0, SETTINGS, dt)
+    assert state.blend == 1.0
+
+
+def test_blended_couplings_scale_both_graphs() -> None:
+    dual = LeaderGraph("dual", (Coupling(2, 0, 8.0, 3.0),), (0, 1, 2), {}, {})
+    single = LeaderGraph("single", (Coupling(2, 0, 1.0, 3.0, 5.0),), (0, 1, 2), {}, {})
+    mix = blended_couplings(dual, single, 0.25, 2)
+    assert [(c.w_x, c.w_y, c.w_theta) for c in mix] == [(6.0, 2.25, 0.0), (0.25, 0.75, 1.25)]
+    assert blended_couplings(dual, single, 0.0, 2) == (Coupling(2, 0, 8.0, 3.0),)
+
+
+def test_hybrid_switches_on_the_turn_and_logs_its_modes() -> None:
+    r = simulate(strategy="hybrid", path="turn")
+    modes = r.log.modes
+    assert set(modes) == {"dual", "single"}
+    assert r.metrics["mode_switches"] >= 2
+    assert r.metrics["time_in_single_s"] + r.metrics["time_in_dual_s"] == pytest.approx(r.metrics["sim_time_s"])
+    # blend moves by at most dt / blend time per step: the controls see no jump in weights
+    assert np.max(np.abs(np.diff(r.log.blend))) <= 0.05 / 0.5 + 1e-12
+
+
+def test_hybrid_stays_dual_on_the_gentle_curves() -> None:
+    r = simulate(strategy="hybrid", path="curved")
+    d = simulate(strategy="dual", path="curved")
+    assert r.metrics["mode_switches"] == 0
+    np.testing.assert_array_equal(r.log.states, d.log.states)
