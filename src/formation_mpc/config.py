@@ -205,6 +205,11 @@ class StrategySettings:
     peer_coupling : str
         Dual-leader front coupling: ``"paper"`` (eq. 18, the y-component only)
         or ``"full"`` (both components of the path-frame offset).
+    formation_frame : str
+        Frame of the formation weights ``w_x``, ``w_y``: ``"global"`` (the
+        paper's eqs. 16-17: global x and y, so after a 90-degree turn the
+        strong ``w_x`` acts sideways) or ``"path"`` (``w_x`` along the path,
+        ``w_y`` across it, whatever the heading).
     boost_gain : float
         Speed boost per metre of along-track lag behind the leader (1/s) (1.5).
     boost_cap : float
@@ -247,6 +252,7 @@ class StrategySettings:
 
     name: str = "single"
     peer_coupling: str = "paper"
+    formation_frame: str = "global"
     boost_gain: float = 1.5
     boost_cap: float = 1.0
     unlock_gap_m: float = 0.4
@@ -364,6 +370,7 @@ _CHOICES = {
     ("path", "spline_bc"): ("natural", "not-a-knot"),
     ("strategy", "name"): STRATEGIES,
     ("strategy", "peer_coupling"): ("paper", "full"),
+    ("strategy", "formation_frame"): ("global", "path"),
     ("strategy", "lookahead_speed"): ("measured", "reference"),
 }
 

@@ -66,6 +66,7 @@ def formation_terms(
     w_x: float,
     w_y: float,
     w_theta: float,
+    frame_yaw: np.ndarray | None = None,
 ) -> StateTerms:
     """``w_x (x - x_t)^2 + w_y (y - y_t)^2 + w_theta (theta - theta_t)^2`` (eqs. 16-18).
 
@@ -76,11 +77,23 @@ def formation_terms(
         the rotated, relaxed offset (m).
     target_theta : ndarray, shape (T,)
         The other robot's predicted heading (rad), used when ``w_theta > 0``.
+    frame_yaw : ndarray, shape (T,), optional
+        When given, ``w_x`` weighs the along-track and ``w_y`` the cross-track
+        component of the deviation in a frame turned by this heading (rad),
+        instead of the global x and y components the paper weighs.
     """
     horizon = target_xy.shape[0]
     rows = np.zeros((horizon, 3, STATE_SIZE))
-    rows[:, 0, 0] = 1.0
-    rows[:, 1, 1] = 1.0
+    if frame_yaw is None:
+        rows[:, 0, 0] = 1.0
+        rows[:, 1, 1] = 1.0
+    else:
+        c, s = np.cos(frame_yaw), np.sin(frame_yaw)
+        rows[:, 0, 0], rows[:, 0, 1] = c, s
+        rows[:, 1, 0], rows[:, 1, 1] = -s, c
+        target_xy = np.column_stack(
+            [c * target_xy[:, 0] + s * target_xy[:, 1], -s * target_xy[:, 0] + c * target_xy[:, 1]]
+        )
     rows[:, 2, 2] = 1.0
     targets = np.column_stack([target_xy, target_theta])
     weights = np.tile([w_x, w_y, w_theta], (horizon, 1)).astype(float)

@@ -259,7 +259,8 @@ class Simulation:
             target_xy = other[1:, :2] + path_to_global(relaxed, track.center_yaw[mid])
             theta = other[1:, 2]
             theta = theta - 2.0 * np.pi * np.round((theta[0] - x[2]) / (2.0 * np.pi))
-            parts.append(formation_terms(target_xy, theta, c.w_x, c.w_y, c.w_theta))
+            frame = track.center_yaw[mid] if st.formation_frame == "path" else None
+            parts.append(formation_terms(target_xy, theta, c.w_x, c.w_y, c.w_theta, frame))
         return StateTerms.stack(parts), ref, idx
 
     # -- the loop --------------------------------------------------------------------------
