@@ -533,7 +533,8 @@ def validate(settings: Settings, where: str = "") -> None:
     need(0 <= sp.taper_samples <= 100_000, "speed.taper_samples", "0 to 100000 samples")
     need(0 <= sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
     need(0 < s.formation.spacing <= 100, "formation.spacing", "a distance in (0, 100] m")
-    need(0 < s.formation.payload_tolerance_m <= 100, "formation.payload_tolerance_m", "a distance in (0, 100] m")
+    tol = s.formation.payload_tolerance_m
+    need(0 < tol <= 100, "formation.payload_tolerance_m", "a distance in (0, 100] m")
     for name in ("relax_sx", "relax_sy"):
         need(abs(getattr(s.formation, name)) <= 100, f"formation.{name}", "a sensitivity in [-100, 100] m")
     st = s.strategy
