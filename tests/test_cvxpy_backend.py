@@ -14,11 +14,11 @@ import sys
 
 import numpy as np
 import pytest
-from problem_factory import random_problem
 from scipy.optimize import minimize
 
 from formation_mpc.mpc.cvxpy_ import CvxpyBackend
 from formation_mpc.mpc.problem import Bounds, MpcProblem
+from problem_factory import random_problem
 
 HORIZONS = (3, 5, 8)
 SEEDS = (0, 1, 2, 3)

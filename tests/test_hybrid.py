@@ -13,8 +13,11 @@ from formation_mpc.hybrid import HybridState, blended_couplings, curvature_ahead
 from formation_mpc.strategies import Coupling, LeaderGraph
 
 SETTINGS = replace(
-    StrategySettings(), hybrid_enter_curvature=0.6, hybrid_exit_curvature=0.3,
-    hybrid_min_dwell_s=1.0, hybrid_blend_s=0.5,
+    StrategySettings(),
+    hybrid_enter_curvature=0.6,
+    hybrid_exit_curvature=0.3,
+    hybrid_min_dwell_s=1.0,
+    hybrid_blend_s=0.5,
 )
 
 
@@ -71,7 +74,9 @@ def test_hybrid_switches_on_the_turn_and_logs_its_modes() -> None:
     modes = r.log.modes
     assert set(modes) == {"dual", "single"}
     assert r.metrics["mode_switches"] >= 2
-    assert r.metrics["time_in_single_s"] + r.metrics["time_in_dual_s"] == pytest.approx(r.metrics["sim_time_s"])
+    assert r.metrics["time_in_single_s"] + r.metrics["time_in_dual_s"] == pytest.approx(
+        r.metrics["sim_time_s"]
+    )
     # blend moves by at most dt / blend time per step: the controls see no jump in weights
     assert np.max(np.abs(np.diff(r.log.blend))) <= 0.05 / 0.5 + 1e-12
 

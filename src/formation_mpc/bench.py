@@ -92,6 +92,7 @@ class OracleComparison:
     cvxpy: TimeStats
     speed_ratio: float
     max_input_diff: float
+    dense_back_to_back: TimeStats
 
 
 @dataclass
@@ -153,6 +154,8 @@ class ScenarioBench:
                 "cvxpy_us": asdict(o.cvxpy),
                 "speed_ratio": o.speed_ratio,
                 "max_input_diff": o.max_input_diff,
+                "dense_back_to_back_us": asdict(o.dense_back_to_back),
+                "speed_ratio_back_to_back": _ratio(o.cvxpy.median_us, o.dense_back_to_back.median_us),
             }
         return out
 
@@ -192,11 +195,12 @@ class BenchReport:
     scenarios: list[ScenarioBench]
     horizon_scaling: list[ScalingPoint]
     path_length_scaling: list[ScalingPoint]
+    robots_scaling: list[ScalingPoint]
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON layout: ``machine``, ``options``, ``scenarios``, ``horizon_scaling``,
-        ``path_length_scaling`` and ``path_length_cost_ratio`` (median simulation step on the
-        longest aisle over the shortest)."""
+        ``path_length_scaling``, ``path_length_cost_ratio`` (median simulation step on the
+        longest aisle over the shortest) and ``robots_scaling``."""
         lengths = self.path_length_scaling
         ratio = None
         if len(lengths) >= 2:
@@ -208,6 +212,7 @@ class BenchReport:
             "horizon_scaling": [p.to_dict() for p in self.horizon_scaling],
             "path_length_scaling": [p.to_dict() for p in lengths],
             "path_length_cost_ratio": ratio,
+            "robots_scaling": [p.to_dict() for p in self.robots_scaling],
         }
 
 
@@ -223,8 +228,6 @@ def _input_diff(a: np.ndarray, b: np.ndarray) -> float | None:
 def machine_info() -> dict[str, Any]:
     """CPU, core count and library versions of this machine (for the report)."""
     import os
-
-    import daqp  # noqa: F401
 
     from formation_mpc.jit import jit_available
 
@@ -324,7 +327,9 @@ def compare_oracle(problems: list[MpcProblem], samples: int) -> OracleComparison
 
     Returns None when CVXPY is not installed. Times are wall times of each
     backend's ``solve`` call (CVXPY's includes building the problem, as it does
-    in a simulation).
+    in a simulation). Interleaved with CVXPY, each DAQP solve starts with caches
+    CVXPY has just flushed, so it is slower than in a simulation loop; the same
+    sample solved back to back by DAQP alone is reported beside it.
     """
     try:
         from formation_mpc.mpc.cvxpy_ import CvxpyBackend
@@ -349,6 +354,12 @@ def compare_oracle(problems: list[MpcProblem], samples: int) -> OracleComparison
         t_oracle.append(time.perf_counter() - start)
         if a.ok and b.ok:
             diffs.append(float(np.max(np.abs(a.u - b.u))))
+    t_alone = []
+    for _ in range(3):
+        for i in picks:
+            start = time.perf_counter()
+            dense.solve(problems[int(i)])
+            t_alone.append(time.perf_counter() - start)
     d, c = TimeStats.of(t_dense), TimeStats.of(t_oracle)
     return OracleComparison(
         samples=len(picks),
@@ -356,6 +367,7 @@ def compare_oracle(problems: list[MpcProblem], samples: int) -> OracleComparison
         cvxpy=c,
         speed_ratio=float(c.median_us / d.median_us) if d.median_us > 0 else float("nan"),
         max_input_diff=max(diffs) if diffs else float("nan"),
+        dense_back_to_back=TimeStats.of(t_alone),
     )
 
 
@@ -437,6 +449,31 @@ def scale_path_length(
     ]
 
 
+def scale_robots(
+    grids: tuple[tuple[int, int], ...], duration_s: float, repeats: int, strategy: str = "dual"
+) -> list[ScalingPoint]:
+    """Speed of ``rows x cols`` grid teams (0.5 m apart) on the straight path over ``duration_s``.
+
+    The runs of all team sizes alternate so that they see the same machine load.
+    """
+    scenarios = []
+    for rows, cols in grids:
+        settings = resolve_settings(strategy, None, [f"formation.shape=grid:{rows}x{cols}:0.5"])
+        scenarios.append(build_scenario(settings, "straight"))
+    runs: list[list[RunTiming]] = [[] for _ in grids]
+    for _ in range(max(1, repeats)):
+        for j, scenario in enumerate(scenarios):
+            runs[j].append(time_run(scenario, duration_s=duration_s))
+    points = []
+    for j, (rows, cols) in enumerate(grids):
+        timing = best_of(runs[j])
+        n = rows * cols
+        points.append(
+            ScalingPoint("robots", n, timing, {"sim_step_per_robot_us": timing.sim_step.median_us / n})
+        )
+    return points
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel before anything is timed."""
     settings = resolve_settings("dual", None, [])
@@ -453,7 +490,8 @@ def run_bench(
     ----------
     quick : bool
         A short version: one repeat, a few oracle samples, horizons 5 and 10,
-        1 s runs for scaling, no reference path except on one scenario.
+        teams of 4 and 8, 1 s runs for scaling, no reference path except on
+        one scenario.
     progress : callable, optional
         Called with a short message before each measurement.
     """
@@ -475,6 +513,8 @@ def run_bench(
     horizon_points = scale_horizon(horizons, scaling_s, repeats)
     say("path length scaling")
     length_points = scale_path_length(lengths, scaling_s, repeats)
+    say("team size scaling")
+    robot_points = scale_robots(((2, 2), (2, 4)) if quick else ((2, 2), (2, 4), (4, 4)), scaling_s, repeats)
     return BenchReport(
         machine=machine_info(),
         options={
@@ -486,6 +526,7 @@ def run_bench(
         scenarios=scenarios,
         horizon_scaling=horizon_points,
         path_length_scaling=length_points,
+        robots_scaling=robot_points,
     )
 
 
@@ -519,7 +560,7 @@ def format_report(report: BenchReport) -> str:
         "",
         "margin: control budget (dt) over the slowest robot's slowest control step;",
         "vs ref: median robot step of the readable reference path over the fast path (same run);",
-        "vs cvxpy: median solve time of the CVXPY oracle over DAQP on the same logged problems.",
+        "vs cvxpy: median solve time of the CVXPY oracle over DAQP on the same logged problems, interleaved.",
     ]
     checks = [
         (s, s["reference_path"], s["dense_vs_cvxpy"]) for s in data["scenarios"]
@@ -537,6 +578,11 @@ def format_report(report: BenchReport) -> str:
     lines.append(
         f"cost per step, longest over shortest aisle: {_fmt(data['path_length_cost_ratio'], 2)}x"
     )
+    lines += ["", "team size scaling (dual, grid teams 0.5 m apart, straight)", _scaling_header("robots")]
+    lines += [
+        _scaling_row(str(p["robots"]), p) + f"   {p['sim_step_per_robot_us']:.0f} us per robot"
+        for p in data["robots_scaling"]
+    ]
     return "\n".join(lines)
 
 

@@ -11,7 +11,7 @@ import os
 import sys
 import warnings
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -25,23 +25,39 @@ app = typer.Typer(
 )
 
 StrategyOpt = Annotated[
-    Optional[str],
-    typer.Option("--strategy", help="single or dual (default: the config's, else single)."),
+    str | None,
+    typer.Option(
+        "--strategy", help="single, dual, hybrid or dual-full (default: the config's, else single)."
+    ),
+]
+FormationOpt = Annotated[
+    str | None,
+    typer.Option("--formation", help="square (default), grid:RxC:SPACING, or a TOML file of offsets."),
 ]
 PathOpt = Annotated[
     str, typer.Option("--path", help="straight, turn, curved, or a waypoint CSV file (header x,y).")
 ]
 ConfigOpt = Annotated[
-    Optional[Path], typer.Option("--config", help="TOML file with some or all settings.")
+    Path | None, typer.Option("--config", help="TOML file with some or all settings.")
 ]
 SetOpt = Annotated[
-    Optional[list[str]],
+    list[str] | None,
     typer.Option("--set", help="Override one setting, e.g. --set mpc.horizon=10 (repeatable)."),
 ]
 BackendOpt = Annotated[str, typer.Option("--backend", help="dense (DAQP, default) or cvxpy (oracle).")]
 DurationOpt = Annotated[
-    Optional[float], typer.Option("--duration", help="Cap on simulated time (s).")
+    float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
+
+
+def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
+    """``--set`` overrides plus ``formation.shape`` from ``--formation``."""
+    items = list(overrides or [])
+    if formation is not None:
+        import json
+
+        items.append(f"formation.shape={json.dumps(formation)}")
+    return items
 
 
 def _check_backend(name: str) -> str:
@@ -174,13 +190,14 @@ def _write_outputs(
 def run(
     strategy: StrategyOpt = None,
     path: PathOpt = "straight",
+    formation: FormationOpt = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
-    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the run's noise draws.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed of the run's noise draws.")] = None,
     out: Annotated[
-        Optional[Path], typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
+        Path | None, typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
     ] = None,
     plot: Annotated[
         bool, typer.Option("--plot", help="Also write OUT/figure.png: tracking, speeds, formation.")
@@ -204,8 +221,8 @@ def run(
     from formation_mpc.api import simulate
 
     result = simulate(
-        strategy=strategy, path=path, config_file=config, overrides=set_ or [], backend=backend,
-        duration_s=duration, seed=seed,
+        strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
+        backend=backend, duration_s=duration, seed=seed,
     )
     if out is not None:
         _save_run(result, out)
@@ -217,10 +234,13 @@ def run(
 
 @app.command()
 def compare(
-    strategies: Annotated[str, typer.Option("--strategies", help="Comma-separated strategies.")] = "single,dual",
+    strategies: Annotated[
+        str, typer.Option("--strategies", help="Comma-separated strategies.")
+    ] = "single,dual",
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")] = (
         "straight,turn,curved"
     ),
+    formation: FormationOpt = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     backend: BackendOpt = "dense",
@@ -230,17 +250,18 @@ def compare(
     ] = Path("results"),
 ) -> None:
     """Run every strategy on every path; print and write the comparison with the paper's tables."""
-    from formation_mpc.config import STRATEGIES
+    from formation_mpc.config import STRATEGIES, STRATEGY_VARIANTS
 
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
-    strategy_list = _split(strategies, "--strategies", STRATEGIES)
+    strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.compare import run_grid, write_comparison
 
     results = run_grid(
-        strategy_list, path_list, config_file=config, overrides=set_ or [], backend=backend,
+        strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
+        backend=backend,
         duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True),
     )
     table = write_comparison(results, out)
@@ -251,9 +272,9 @@ def compare(
 @app.command()
 def bench(
     json_file: Annotated[
-        Optional[Path], typer.Option("--json", help="Also write the measurements to this JSON file.")
+        Path | None, typer.Option("--json", help="Also write the measurements to this JSON file.")
     ] = None,
-    quick: Annotated[bool, typer.Option("--quick", help="A short version (about 20 s).")] = False,
+    quick: Annotated[bool, typer.Option("--quick", help="A short version (a few seconds).")] = False,
 ) -> None:
     """Solver and simulation speed: QP, robot and simulation step times, real-time margin, scaling."""
     if json_file is not None and json_file.is_dir():
@@ -326,7 +347,7 @@ def sweep(
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, sweep.partial.csv.")
+        Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, the journal.")
     ],
     seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
     config: ConfigOpt = None,
@@ -429,7 +450,7 @@ def main() -> None:
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
-            code = app(standalone_mode=False)
+            code = app(standalone_mode=False, prog_name="formation-mpc")
         except no_args_is_help as exc:
             ctx = getattr(exc, "ctx", None)
             typer.echo(ctx.get_help() if ctx is not None else str(exc))

@@ -75,6 +75,9 @@ class CompiledNumerics:
         self._kernels = kernels
         self._B: np.ndarray | None = None
         self._B_dt = 0.0
+        self.rollout(np.zeros(4), np.zeros((1, 2)), 1.0)  # compile or load now, not in the first step
+        self.linearize(np.zeros((1, 4)), np.zeros((1, 2)), 1.0)
+        self.change(np.zeros((1, 2)), np.zeros((1, 2)))
 
     def rollout(self, x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """Same as :meth:`ReferenceNumerics.rollout`."""

@@ -22,10 +22,13 @@ def tracking_terms(reference: np.ndarray, q: np.ndarray, qf: np.ndarray) -> Stat
         Diagonal stage and terminal weights.
     """
     horizon = reference.shape[0]
-    rows = np.broadcast_to(np.eye(STATE_SIZE), (horizon, STATE_SIZE, STATE_SIZE)).copy()
-    weights = np.tile(np.asarray(q, dtype=float), (horizon, 1))
+    rows = np.zeros((horizon, STATE_SIZE, STATE_SIZE))
+    diagonal = np.arange(STATE_SIZE)
+    rows[:, diagonal, diagonal] = 1.0
+    weights = np.empty((horizon, STATE_SIZE))
+    weights[:] = q
     weights[-1] = qf
-    return StateTerms(rows=rows, targets=reference.copy(), weights=weights)
+    return StateTerms(rows=rows, targets=np.array(reference, dtype=float), weights=weights)
 
 
 def lateral_terms(reference: np.ndarray, path_yaw: np.ndarray, weight: float) -> StateTerms:
@@ -42,9 +45,10 @@ def lateral_terms(reference: np.ndarray, path_yaw: np.ndarray, weight: float) ->
     """
     horizon = reference.shape[0]
     rows = np.zeros((horizon, 1, STATE_SIZE))
-    rows[:, 0, 0] = -np.sin(path_yaw)
-    rows[:, 0, 1] = np.cos(path_yaw)
-    targets = np.einsum("kj,kj->k", rows[:, 0, :2], reference[:, :2])[:, None]
+    normal_x, normal_y = -np.sin(path_yaw), np.cos(path_yaw)
+    rows[:, 0, 0] = normal_x
+    rows[:, 0, 1] = normal_y
+    targets = (normal_x * reference[:, 0] + normal_y * reference[:, 1])[:, None]
     return StateTerms(rows=rows, targets=targets, weights=np.full((horizon, 1), float(weight)))
 
 
@@ -55,7 +59,7 @@ def velocity_terms(reference_speed: np.ndarray, weight: float) -> StateTerms:
     rows[:, 0, 3] = 1.0
     return StateTerms(
         rows=rows,
-        targets=np.asarray(reference_speed, dtype=float)[:, None].copy(),
+        targets=np.array(reference_speed, dtype=float).reshape(horizon, 1),
         weights=np.full((horizon, 1), float(weight)),
     )
 
@@ -84,17 +88,19 @@ def formation_terms(
     """
     horizon = target_xy.shape[0]
     rows = np.zeros((horizon, 3, STATE_SIZE))
+    targets = np.empty((horizon, 3))
     if frame_yaw is None:
         rows[:, 0, 0] = 1.0
         rows[:, 1, 1] = 1.0
+        targets[:, :2] = target_xy
     else:
         c, s = np.cos(frame_yaw), np.sin(frame_yaw)
         rows[:, 0, 0], rows[:, 0, 1] = c, s
         rows[:, 1, 0], rows[:, 1, 1] = -s, c
-        target_xy = np.column_stack(
-            [c * target_xy[:, 0] + s * target_xy[:, 1], -s * target_xy[:, 0] + c * target_xy[:, 1]]
-        )
+        targets[:, 0] = c * target_xy[:, 0] + s * target_xy[:, 1]
+        targets[:, 1] = -s * target_xy[:, 0] + c * target_xy[:, 1]
     rows[:, 2, 2] = 1.0
-    targets = np.column_stack([target_xy, target_theta])
-    weights = np.tile([w_x, w_y, w_theta], (horizon, 1)).astype(float)
+    targets[:, 2] = target_theta
+    weights = np.empty((horizon, 3))
+    weights[:] = (w_x, w_y, w_theta)
     return StateTerms(rows=rows, targets=targets, weights=weights)

@@ -101,7 +101,11 @@ def grid_formation(rows: int, cols: int, spacing: float) -> Formation:
     if not (np.isfinite(spacing) and 0 < spacing <= 100):
         raise InputError(f"formation: grid spacing must be in (0, 100] m, got {spacing}")
     offsets = np.array(
-        [[((rows - 1) / 2 - r) * spacing, ((cols - 1) / 2 - c) * spacing] for r in range(rows) for c in range(cols)]
+        [
+            [((rows - 1) / 2 - r) * spacing, ((cols - 1) / 2 - c) * spacing]
+            for r in range(rows)
+            for c in range(cols)
+        ]
     )
     pairs = []
     for r in range(rows):
@@ -130,7 +134,7 @@ def offsets_formation(offsets: np.ndarray, name: str = "file") -> Formation:
         i, j = pairs[int(np.argmin(dist))]
         raise InputError(f"{name}: robots {i} and {j} are {np.min(dist):.3f} m apart, closer than 0.05 m")
     smallest = float(np.min(dist))
-    side = tuple(p for p, d in zip(pairs, dist) if d < 1.5 * smallest)
+    side = tuple(p for p, d in zip(pairs, dist, strict=True) if d < 1.5 * smallest)
     centred = offsets - offsets.mean(axis=0)
     return Formation(offsets=centred, side_pairs=side, name=name)
 
@@ -146,7 +150,9 @@ def load_formation_toml(path: str | Path) -> Formation:
         raise InputError(f"{path}: {what}; expected only offsets = [[along, lateral], ...]")
     rows = data["offsets"]
     if not isinstance(rows, list) or not all(
-        isinstance(r, list) and len(r) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r)
+        isinstance(r, list)
+        and len(r) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r)
         for r in rows
     ):
         raise InputError(f"{path}: offsets must be a list of [along, lateral] number pairs (m)")

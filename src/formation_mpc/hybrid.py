@@ -64,7 +64,9 @@ def update(state: HybridState, kappa_ahead: float, settings: StrategySettings, d
     return HybridState(mode=mode, blend=blend, since_switch_s=since, switches=switches)
 
 
-def blended_couplings(dual: LeaderGraph, single: LeaderGraph, blend: float, robot: int) -> tuple[Coupling, ...]:
+def blended_couplings(
+    dual: LeaderGraph, single: LeaderGraph, blend: float, robot: int
+) -> tuple[Coupling, ...]:
     """``robot``'s couplings: the dual graph's scaled by ``1 - blend``, the single graph's by ``blend``."""
     parts = []
     if blend < 1.0:

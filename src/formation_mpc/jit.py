@@ -16,8 +16,14 @@ F = TypeVar("F", bound=Callable)
 
 
 def jit_available() -> bool:
-    """True when numba is installed, so the kernels run compiled."""
-    return find_spec("numba") is not None
+    """True when numba is installed and imports, so the kernels run compiled."""
+    if find_spec("numba") is None:
+        return False
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # installed but unusable (e.g. built for another numpy)
+        return False
+    return True
 
 
 def njit(function: F) -> F:

@@ -80,6 +80,7 @@ def spline_path(
     bc_type: str = "natural",
     max_turn_deg: float = 170.0,
     max_samples: int = 200_000,
+    min_leg_m: float = 1e-6,
 ) -> Path:
     """Cubic spline through ``waypoints``, resampled every ``ds`` metres of arc length.
 
@@ -102,15 +103,18 @@ def spline_path(
     max_samples : int
         Largest number of samples the path may need (its chord length over
         ``ds``).
+    min_leg_m : float
+        Smallest distance between consecutive waypoints (m); closer ones are
+        a repeat in all but name and make the spline numerically degenerate.
 
     Raises
     ------
     InputError
         For waypoints that are not an (n, 2) array of at least two finite
-        points, equal consecutive waypoints, a path that doubles back at a
-        waypoint, one that needs more than ``max_samples`` samples, or a
-        spline with a cusp or loop: one that turns by more than 90 degrees
-        between two consecutive samples.
+        points, consecutive waypoints closer than ``min_leg_m``, a path
+        that doubles back at a waypoint, one that needs more than
+        ``max_samples`` samples, or a spline with a cusp or loop: one that
+        turns by more than 90 degrees between two consecutive samples.
     """
     pts = np.asarray(waypoints, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
@@ -129,6 +133,14 @@ def spline_path(
         raise InputError(
             f"waypoints: consecutive waypoints must differ; waypoints {same[0] + 1} and {same[0] + 2} "
             f"are both ({pts[same[0], 0]:g}, {pts[same[0], 1]:g})"
+        )
+    close = np.flatnonzero(chord < min_leg_m)
+    if close.size:
+        i = close[0]
+        raise InputError(
+            f"waypoints: waypoints {i + 1} and {i + 2} are only {chord[i]:.3g} m apart "
+            f"(at ({pts[i, 0]:g}, {pts[i, 1]:g})); consecutive waypoints must be at least "
+            f"{min_leg_m:g} m apart"
         )
     if pts.shape[0] > 2:
         cross = legs[:-1, 0] * legs[1:, 1] - legs[:-1, 1] * legs[1:, 0]
@@ -153,10 +165,11 @@ def spline_path(
     sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
     # arc length s(t) by trapezoidal quadrature on a fine grid
     fine = np.linspace(0.0, t[-1], max(2001, int(t[-1] / ds) * 20 + 1))
-    dx_fine, dy_fine = sx(fine, 1), sy(fine, 1)
-    speed = np.hypot(dx_fine, dy_fine)
+    speed = np.hypot(sx(fine, 1), sy(fine, 1))
     s_fine = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(fine))])
     length = s_fine[-1]
+    if not np.isfinite(length):  # pragma: no cover - guarded by the checks above
+        raise InputError("waypoints: the spline through them is numerically degenerate")
     count = int(np.floor(length / ds + 1e-9))
     s = np.arange(count + 1) * ds
     if length - s[-1] > 1e-6 * ds:
@@ -164,16 +177,21 @@ def spline_path(
     if s.size < 2:
         raise InputError(f"waypoints: the path is only {length:.3g} m long, less than one sample")
     tt = np.interp(s, s_fine, fine)
-    # total turning of the tangent between consecutive samples, measured on the fine grid:
-    # a cusp (the spline stops and reverses) or a small loop shows as a large turn
-    turning = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(np.unwrap(np.arctan2(dy_fine, dx_fine)))))])
-    per_sample = np.diff(np.interp(tt, fine, turning))
+    # total turning of the tangent between consecutive samples, on a grid that resolves every
+    # leg however short: a cusp (the spline stops and reverses) or a small loop turns a lot
+    check = np.unique(np.concatenate([
+        np.linspace(t[i], t[i + 1], max(20, int(np.ceil(chord[i] / ds * 20))) + 1) for i in range(chord.size)
+    ]))
+    heading = np.unwrap(np.arctan2(sy(check, 1), sx(check, 1)))
+    turning = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(heading)))])
+    per_sample = np.diff(np.interp(tt, check, turning))
     worst = int(np.argmax(per_sample))
     if per_sample[worst] > 0.5 * np.pi:
         raise InputError(
             f"waypoints: the spline turns by {np.degrees(per_sample[worst]):.0f} deg within one sample "
             f"near s = {s[worst]:.2f} m ({float(sx(tt[worst])):.2f}, {float(sy(tt[worst])):.2f}): the "
             f"waypoints make a cusp or a loop there (or path.ds = {ds:g} m is too coarse for the turn)"
+            + ("; the natural spline (path.spline_bc) may not hook" if bc_type == "not-a-knot" else "")
         )
     dx, dy = sx(tt, 1), sy(tt, 1)
     ddx, ddy = sx(tt, 2), sy(tt, 2)

@@ -101,7 +101,7 @@ def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
         peer_x, peer_y = w.formation_y, w.formation_y
     front = formation.front_row()
     couplings = []
-    for a, b in zip(front, front[1:]):
+    for a, b in zip(front, front[1:], strict=False):
         couplings += [Coupling(a, b, peer_x, peer_y), Coupling(b, a, peer_x, peer_y)]
     follows = {}
     for i in range(formation.size):

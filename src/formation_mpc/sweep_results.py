@@ -38,7 +38,7 @@ def format_cell(value: Any) -> str:
     if value is None:
         return ""
     if isinstance(value, float):
-        return repr(value)
+        return repr(float(value))  # float() so numpy floats print as plain numbers
     return str(value)
 
 

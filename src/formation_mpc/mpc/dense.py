@@ -79,8 +79,20 @@ class DenseBackend:
 
             self._condense_into = condense_into
             self._copy_checked = copy_checked
+            self._compile()
         self._model: Any = None
         self._sense: np.ndarray | None = None
+
+    def _compile(self) -> None:
+        """Compile the kernels (or load them from numba's cache) now, not inside the first solve."""
+        ws = DenseWorkspace.for_horizon(1)
+        one = np.zeros(1)
+        self._condense_into(
+            np.zeros((1, 4, 4)), np.zeros((1, 4, 2)), np.zeros((1, 4)), np.zeros(4),
+            np.zeros((1, 1, 4)), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros(2), np.zeros(2), np.zeros(2),
+            1.0, 1.0, 0.0, 1.0, 1.0, ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
+        )
+        self._copy_checked(one, np.zeros((1, 1)))
 
     def solve(self, problem: MpcProblem) -> QpSolution:
         """Solve ``problem``; never raises on a solver failure."""
@@ -126,15 +138,7 @@ class DenseBackend:
             ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
         )
         try:
-            if self._model is None:
-                self._model = self._new_model(ws)
-            elif self.warm_start:
-                self._model.update(H=ws.H, f=ws.f, A=ws.A_g, bupper=ws.upper, blower=ws.lower)
-            else:
-                self._model.update(
-                    H=ws.H, f=ws.f, A=ws.A_g, bupper=ws.upper, blower=ws.lower, sense=self._sense
-                )
-            u, _fval, exitflag, info = self._model.solve()
+            u, _fval, exitflag, info = self._daqp_solve(ws)
         except Exception as exc:  # a solver error is a result, not a crash
             self._model = None
             return QpSolution(None, f"error: {exc}", time.perf_counter() - start)
@@ -149,6 +153,26 @@ class DenseBackend:
             self._model = None
             return QpSolution(None, "not_finite", time.perf_counter() - start, iterations)
         return QpSolution(plan, status, time.perf_counter() - start, iterations)
+
+    def _daqp_solve(self, ws: DenseWorkspace) -> tuple[np.ndarray, float, int, dict]:
+        """DAQP on the workspace's QP: the kept ``daqp.Model`` updated in place, set up on first use.
+
+        Without a warm start, the constraint senses are reset to all-inactive
+        at each update. A daqp older than ``daqp.Model`` solves afresh.
+        """
+        if not hasattr(self._daqp, "Model"):
+            sense = np.zeros(ws.upper.size, dtype=np.int32)
+            return self._daqp.solve(
+                ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense,
+                primal_tol=self.primal_tol, iter_limit=self.iter_limit,
+            )
+        if self._model is None:
+            self._model = self._new_model(ws)
+        elif self.warm_start:
+            self._model.update(H=ws.H, f=ws.f, A=ws.A_g, bupper=ws.upper, blower=ws.lower)
+        else:
+            self._model.update(H=ws.H, f=ws.f, A=ws.A_g, bupper=ws.upper, blower=ws.lower, sense=self._sense)
+        return self._model.solve()
 
     def _new_model(self, ws: DenseWorkspace) -> Any:
         """A DAQP workspace set up with the buffers' current QP and this backend's settings."""
