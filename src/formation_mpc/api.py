@@ -9,6 +9,7 @@ Example
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,9 @@ from typing import Any
 import numpy as np
 
 from formation_mpc.config import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
+from formation_mpc.errors import InputError
 from formation_mpc.metrics import run_metrics
+from formation_mpc.mpc import BACKEND_NAMES
 from formation_mpc.scenarios import Scenario, build_scenario
 from formation_mpc.simulation import RunLog, Simulation
 
@@ -79,6 +82,12 @@ def simulate(
     seed : int, optional
         Seed of the run's random generator (the ``[noise]`` draws).
     """
+    if backend not in BACKEND_NAMES:
+        raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
+    if duration_s is not None and not (
+        isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0
+    ):
+        raise InputError(f"duration_s: expected a positive number of seconds, got {duration_s!r}")
     if settings is None:
         settings = resolve_settings(
             strategy, Path(config_file) if config_file is not None else None, overrides

@@ -81,8 +81,13 @@ def metrics_json(metrics: dict[str, Any]) -> str:
 
 
 def write_run(out_dir: Path, log: Any, metrics: dict[str, Any], config_toml: str) -> None:
-    """Write ``trajectory.csv``, ``config.toml`` and, last, ``metrics.json`` into ``out_dir``."""
+    """Write ``trajectory.csv``, ``config.toml`` and, last, ``metrics.json`` into ``out_dir``.
+
+    A ``metrics.json`` left by an earlier run is removed first, so a folder
+    holds a ``metrics.json`` only beside the files of the same, complete run.
+    """
     out_dir = Path(out_dir)
+    (out_dir / "metrics.json").unlink(missing_ok=True)
     write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
     write_atomic(out_dir / "config.toml", config_toml)
     write_atomic(out_dir / "metrics.json", metrics_json(metrics))
