@@ -183,6 +183,10 @@ class FormationSettings:
         Largest shape error (any pair, sides and diagonals) the payload
         tolerates (m) (0.1: a fifth of the side); the payload margin metric is
         this minus the run's largest shape error.
+    deadband_m : float
+        Half-width of the allowed window on each formation x/y row (m): a
+        deviation within it costs nothing, beyond it only the excess is
+        penalized (0: off, the paper's plain squares; at most 10).
     """
 
     shape: str = "square"
@@ -190,6 +194,7 @@ class FormationSettings:
     relax_sx: float = 0.3
     relax_sy: float = 0.5
     payload_tolerance_m: float = 0.1
+    deadband_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -537,6 +542,7 @@ def validate(settings: Settings, where: str = "") -> None:
     need(0 < tol <= 100, "formation.payload_tolerance_m", "a distance in (0, 100] m")
     for name in ("relax_sx", "relax_sy"):
         need(abs(getattr(s.formation, name)) <= 100, f"formation.{name}", "a sensitivity in [-100, 100] m")
+    need(0 <= s.formation.deadband_m <= 10, "formation.deadband_m", "a half-width in [0, 10] m")
     st = s.strategy
     need(0 <= st.boost_gain <= 1e3, "strategy.boost_gain", "a gain in [0, 1000] (1/s)")
     need(0 <= st.boost_cap <= 100, "strategy.boost_cap", "a speed in [0, 100] m/s")

@@ -71,6 +71,7 @@ def formation_terms(
     w_y: float,
     w_theta: float,
     frame_yaw: np.ndarray | None = None,
+    deadband_m: float = 0.0,
 ) -> StateTerms:
     """``w_x (x - x_t)^2 + w_y (y - y_t)^2 + w_theta (theta - theta_t)^2`` (eqs. 16-18).
 
@@ -85,7 +86,20 @@ def formation_terms(
         When given, ``w_x`` weighs the along-track and ``w_y`` the cross-track
         component of the deviation in a frame turned by this heading (rad),
         instead of the global x and y components the paper weighs.
+    deadband_m : float, optional
+        Half-width of the allowed window on the x and y rows (m; default 0,
+        off): a deviation within ``deadband_m`` costs nothing, beyond it only
+        the excess is squared (see :class:`StateTerms`). The window is a box
+        in the rows' frame (global, or the ``frame_yaw`` frame), per component;
+        the heading row never has one.
+
+    Raises
+    ------
+    ValueError
+        When ``deadband_m`` is negative or not finite.
     """
+    if not (np.isfinite(deadband_m) and deadband_m >= 0):
+        raise ValueError(f"deadband_m must be a finite half-width >= 0 m, got {deadband_m!r}")
     horizon = target_xy.shape[0]
     rows = np.zeros((horizon, 3, STATE_SIZE))
     targets = np.empty((horizon, 3))
@@ -103,4 +117,8 @@ def formation_terms(
     targets[:, 2] = target_theta
     weights = np.empty((horizon, 3))
     weights[:] = (w_x, w_y, w_theta)
-    return StateTerms(rows=rows, targets=targets, weights=weights)
+    deadband = None
+    if deadband_m > 0:
+        deadband = np.zeros((horizon, 3))
+        deadband[:, :2] = deadband_m
+    return StateTerms(rows=rows, targets=targets, weights=weights, deadband=deadband)

@@ -163,6 +163,17 @@ class Simulation:
             self.dual_graph = dual_leader(s, scenario.formation)
             self.single_graph = single_leader(s, scenario.formation)
             self.hybrid = HybridState()
+        # the compiled term builder follows the controllers (numba present and a fast backend)
+        plain = getattr(s.formation, "deadband_m", 0.0) == 0.0
+        self.fast_terms = all(c.fast for c in self.controllers) and plain
+        if self.fast_terms:
+            from formation_mpc.terms_kernel import fill_robot_terms
+
+            self._fill_terms = fill_robot_terms
+        self._last_index = np.array([tr.last_index for tr in scenario.tracks])
+        self._coupling_arrays: dict[int, tuple] = {}
+        self._q = np.asarray(s.weights.q, dtype=float)
+        self._qf = np.asarray(s.weights.qf, dtype=float)
         sp = scenario.formation.row_spacing
         self.unlock_gap = {
             i: s.strategy.unlock_gap_m
@@ -206,6 +217,66 @@ class Simulation:
 
     def robot_terms(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
         """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now."""
+        if self.fast_terms:
+            return self._robot_terms_compiled(i)
+        return self.robot_terms_reference(i)
+
+    def _couplings_as_arrays(self, i: int) -> tuple:
+        """Robot ``i``'s couplings as arrays: others, their offsets and weights (cached unless hybrid)."""
+        cached = self._coupling_arrays.get(i) if self.hybrid is None else None
+        if cached is not None:
+            return cached
+        couplings = self.couplings_of(i)
+        others = np.array([c.other for c in couplings], dtype=np.int64)
+        offsets = self.scenario.formation.offsets
+        rel = (offsets[i] - offsets[others]) if others.size else np.zeros((0, 2))
+        w = np.array([[c.w_x, c.w_y, c.w_theta] for c in couplings], dtype=float).reshape(-1, 3)
+        arrays = (others, np.ascontiguousarray(rel, dtype=float), w, self._last_index[others])
+        if self.hybrid is None:
+            self._coupling_arrays[i] = arrays
+        return arrays
+
+    def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.terms_kernel`)."""
+        sc = self.scenario
+        s = self.settings
+        st = s.strategy
+        w = s.weights
+        track = sc.tracks[i]
+        path = track.path
+        horizon = s.mpc.horizon
+        others, rel, cw, others_last = self._couplings_as_arrays(i)
+        m = 6 + 3 * others.size
+        rows = np.empty((horizon, m, 4))
+        targets = np.empty((horizon, m))
+        weights = np.empty((horizon, m))
+        ref = np.empty((horizon, 4))
+        idx = np.empty(horizon, dtype=np.int64)
+        leader = self.graph.unlock_leader.get(i)
+        boost_leader = self.graph.boost_leader.get(i)
+        has_boost = boost_leader is not None
+        self.nearest[i] = self._fill_terms(
+            self.measured[i], path.x, path.y, path.yaw, track.speed, track.speed_cap,
+            sc.centerline.yaw, sc.centerline.curvature,
+            int(self.nearest[i]), s.path.search_window, s.mpc.dt, s.path.ds,
+            st.lookahead_speed == "measured", st.lookahead_max_samples,
+            leader is not None,
+            self.shared.indices[leader if leader is not None else i],
+            int(self._last_index[leader if leader is not None else i]),
+            self.unlock_gap.get(i, 0.0), st.unlock_curvature_gain,
+            has_boost,
+            self.measured[boost_leader if has_boost else i, :2],
+            sc.formation.relative_offset(i, boost_leader if has_boost else i),
+            st.boost_gain, st.boost_cap, s.limits.v_max,
+            self._q, self._qf, w.lateral, w.velocity,
+            self.shared.predictions[others], self.shared.indices[others], others_last, rel, cw,
+            s.formation.relax_sx, s.formation.relax_sy, st.formation_frame == "path",
+            rows, targets, weights, ref, idx,
+        )
+        return StateTerms(rows=rows, targets=targets, weights=weights), ref, idx
+
+    def robot_terms_reference(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """The readable definition of :meth:`robot_terms`, function by function."""
         sc = self.scenario
         s = self.settings
         st = s.strategy
@@ -273,6 +344,8 @@ class Simulation:
             noise.measurement_position_std, noise.measurement_position_std,
             noise.measurement_heading_std, noise.measurement_speed_std,
         ])
+        if not np.any(std):  # no draw at all: a noise-free run uses no random numbers
+            return self.state.copy()
         return self.state + self.rng.normal(0.0, 1.0, (n, 4)) * std
 
     def braking_inputs(self) -> np.ndarray:
@@ -302,6 +375,8 @@ class Simulation:
         faults = s.faults
         delay: list[np.ndarray] = [np.zeros((n, 2))] * s.noise.control_delay_steps
         nominal = np.array([sc.formation.nominal_distance(i, j) for i, j in sc.formation.side_pairs])
+        side_i = np.array([p[0] for p in sc.formation.side_pairs])
+        side_j = np.array([p[1] for p in sc.formation.side_pairs])
         braking, abort_reason = False, None
         modes: list[str] = []
         blends: list[float] = []
@@ -315,7 +390,7 @@ class Simulation:
             blends.append(float(self.graph.name == "single") if self.hybrid is None else self.hybrid.blend)
             # shift everyone's last prediction by one step: read until re-solved
             last = self.shared.predictions
-            ext = np.array([step(last[i, -1], self.shared.plans[i, -1], dt) for i in range(n)])
+            ext = step(last[:, -1], self.shared.plans[:, -1], dt)
             self.shared.predictions = np.concatenate([last[:, 1:], ext[:, None, :]], axis=1)
             u_now = np.zeros((n, 2))
             ref_now = np.zeros((n, 4))
@@ -344,7 +419,9 @@ class Simulation:
             elif delay:
                 delay.append(u_now)
                 u_now = delay.pop(0)
-            applied = u_now + self.rng.normal(0.0, s.noise.actuation_std, (n, 2)) * (not braking)
+            applied = u_now.copy()
+            if s.noise.actuation_std > 0 and not braking:
+                applied += self.rng.normal(0.0, s.noise.actuation_std, (n, 2))
             if stopped_robot >= 0:
                 applied[stopped_robot] = 0.0
                 self.state[stopped_robot, 3] = 0.0
@@ -374,7 +451,7 @@ class Simulation:
                 break
             if faults.break_tolerance_m > 0:
                 pos = self.state[:, :2]
-                dist = np.array([np.hypot(*(pos[i] - pos[j])) for i, j in sc.formation.side_pairs])
+                dist = np.hypot(*(pos[side_i] - pos[side_j]).T)
                 worst = int(np.argmax(np.abs(dist - nominal)))
                 if abs(dist[worst] - nominal[worst]) > faults.break_tolerance_m:
                     i, j = sc.formation.side_pairs[worst]

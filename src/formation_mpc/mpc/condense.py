@@ -10,15 +10,33 @@ with ``u = [a_0, omega_0, a_1, omega_1, ...]``. The constant part of the cost
 is kept as ``constant`` so that ``0.5 u'Hu + f'u + constant`` equals
 :meth:`MpcProblem.cost` exactly.
 
+Dead-band rows (:attr:`StateTerms.deadband`) add one slack variable each, so
+the decision vector becomes ``y = [u, z]``. With the residuals ``L u + e`` of
+all least-squares rows (weights ``W``), ``S`` the selection of the dead-band
+rows and ``R`` the input and input-rate terms,
+
+    cost = (L u + e - S z)' W (L u + e - S z) + (input terms)
+
+    H = 2 [[L'WL + R,  -L'WS],      f = 2 [L'We + (rate offset),
+           [-S'WL,      S'WS]]             -S'We]
+
+with the simple bounds ``-b <= z <= b`` after the input bounds and the
+general rows padded with zeros in the ``z`` columns. Minimizing over ``z``
+gives back :meth:`MpcProblem.cost`: the optimal slack is ``clip(L u + e, -b, b)``
+row by row. A slack is made only for a row with ``b > 0`` and ``w > 0`` (a
+zero-weight row costs nothing, and its slack would leave ``H`` singular), so
+``H`` stays positive definite whenever the input weights ``r`` are positive.
+
 :func:`condense` is the readable reference. :func:`condense_fast` builds the
 same QP with the compiled kernel of :mod:`formation_mpc.mpc.condense_kernels`
 into the reusable buffers of a :class:`DenseWorkspace`; the two agree to
-rounding (``tests/test_fast_path.py``).
+rounding (``tests/test_fast_path.py``). The kernel knows no dead-bands:
+:func:`condense_fast` hands a problem with one to :func:`condense`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,7 +45,22 @@ from formation_mpc.mpc.problem import INPUT_SIZE, STATE_SIZE, MpcProblem
 
 @dataclass
 class DenseQp:
-    """A condensed QP (see the module docstring)."""
+    """A condensed QP (see the module docstring).
+
+    Attributes
+    ----------
+    H, f : ndarray, shapes (n, n), (n,)
+        Hessian and linear term over ``y = [u, z]``, ``n = 2T + n_z``.
+    constant : float
+        Constant part of the cost.
+    lower, upper : ndarray, shape (n,)
+        Simple bounds: the input bounds, then ``-b``, ``b`` of the slacks.
+    A_g, lower_g, upper_g : ndarray, shapes (2T, n), (2T,), (2T,)
+        Speed rows, then yaw-rate change rows, and their bounds.
+    slack_rows : ndarray of int, shape (n_z,)
+        Row of each slack in the flattened ``(T, m)`` state terms
+        (``k * m + j``); empty without dead-band.
+    """
 
     H: np.ndarray
     f: np.ndarray
@@ -37,6 +70,12 @@ class DenseQp:
     A_g: np.ndarray
     lower_g: np.ndarray
     upper_g: np.ndarray
+    slack_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+
+    @property
+    def n_slack(self) -> int:
+        """Number of slack variables ``n_z`` after the inputs."""
+        return int(self.slack_rows.size)
 
 
 def state_map(problem: MpcProblem) -> tuple[np.ndarray, np.ndarray]:
@@ -103,6 +142,19 @@ def condense(problem: MpcProblem) -> DenseQp:
     A_g = np.vstack([A_v, A_w])
     lower_g = np.concatenate([b.v_min - h[:, 3], w_offset - b.domega_step_max])
     upper_g = np.concatenate([b.v_max - h[:, 3], w_offset + b.domega_step_max])
+
+    slack_rows = np.zeros(0, dtype=np.intp)
+    if st.deadband is not None:
+        half_width = np.asarray(st.deadband, dtype=float).ravel()
+        slack_rows = np.flatnonzero((half_width > 0) & (w > 0))
+    if slack_rows.size:
+        # residual L u + e - S z: S picks the slack rows, so L'WS = (W L)[slack]' and S'WS = diag(w[slack])
+        cross = -Lw[slack_rows].T
+        H = np.block([[H, cross], [cross.T, np.diag(w[slack_rows])]])
+        f = np.concatenate([f, -w[slack_rows] * e[slack_rows]])
+        lower = np.concatenate([lower, -half_width[slack_rows]])
+        upper = np.concatenate([upper, half_width[slack_rows]])
+        A_g = np.hstack([A_g, np.zeros((A_g.shape[0], slack_rows.size))])
     return DenseQp(
         H=2.0 * H,
         f=2.0 * f,
@@ -112,6 +164,7 @@ def condense(problem: MpcProblem) -> DenseQp:
         A_g=A_g,
         lower_g=lower_g,
         upper_g=upper_g,
+        slack_rows=slack_rows,
     )
 
 
@@ -174,9 +227,13 @@ def condense_fast(problem: MpcProblem, workspace: DenseWorkspace | None = None) 
     -------
     DenseQp
         Views into the workspace buffers: valid until the workspace is filled again.
+        A problem with a dead-band (slack variables, which the kernel does not
+        build) is condensed by :func:`condense` instead, into fresh arrays.
     """
     from formation_mpc.mpc.condense_kernels import condense_into
 
+    if problem.state_terms.has_deadband():
+        return condense(problem)
     if workspace is None or workspace.horizon != problem.horizon:
         workspace = DenseWorkspace.for_horizon(problem.horizon)
     ws = workspace

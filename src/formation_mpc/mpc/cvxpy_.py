@@ -3,7 +3,9 @@
 Every piece of :class:`~formation_mpc.mpc.problem.MpcProblem` appears here as
 written in that module's docstring: the predicted states ``x_0 .. x_T`` are
 decision variables tied to the inputs by one equality constraint per step, each
-cost term is summed as stated, and each bound is its own constraint. The problem
+cost term is summed as stated (a dead-band row as the squared distance of its
+residual to the window, in closed form, not with the slack variables the
+dense backend uses), and each bound is its own constraint. The problem
 is built afresh at every solve and handed to Clarabel at tight tolerances, so
 the result agrees with an exact QP solver to about ``1e-7`` in the inputs.
 
@@ -128,7 +130,13 @@ class CvxpyBackend:
             constraints.append(x[k + 1] == problem.A[k] @ x[k] + problem.B[k] @ u[k] + problem.C[k])
             # State cost sum_j w[k, j] * (M[k, j] @ x_{k+1} - t[k, j])**2.
             residual = st.rows[k] @ x[k + 1] - st.targets[k]
-            cost_terms.append(cp.sum(cp.multiply(st.weights[k], cp.square(residual))))
+            if st.deadband is None:
+                cost_terms.append(cp.sum(cp.multiply(st.weights[k], cp.square(residual))))
+            else:
+                # With a dead-band of half-width b: w * dist(residual, [-b, b])**2
+                # = w * max(|residual| - b, 0)**2 (b = 0: the plain square).
+                beyond = cp.pos(cp.abs(residual) - st.deadband[k])
+                cost_terms.append(cp.sum(cp.multiply(st.weights[k], cp.square(beyond))))
             # Input cost u_k' diag(r) u_k.
             cost_terms.append(cp.sum(cp.multiply(problem.r, cp.square(u[k]))))
             # Input-rate cost (u_k - u_{k-1})' diag(rd) (u_k - u_{k-1}), u_{-1} = u_prev.

@@ -6,6 +6,12 @@ The fast one (the default when numba is installed) condenses with the compiled
 :func:`~formation_mpc.mpc.condense.condense_fast` into buffers it keeps, and
 reuses one ``daqp.Model`` workspace per horizon, updated in place; its active
 set of the previous solve is the warm start of the next.
+
+A problem with a dead-band (:attr:`~formation_mpc.mpc.problem.StateTerms.deadband`)
+has slack variables after the inputs (see :mod:`formation_mpc.mpc.condense`);
+the compiled kernel does not build them, so the fast path hands such a problem
+to the readable path (its kept DAQP workspace is left as it was). The returned
+:attr:`QpSolution.u` holds the inputs alone on either path.
 """
 
 from __future__ import annotations
@@ -123,7 +129,12 @@ class DenseBackend:
         return _solution(u, exitflag, info, problem.horizon, time.perf_counter() - start)
 
     def _solve_fast(self, problem: MpcProblem) -> QpSolution:
-        """Condense into the kept buffers and solve with the kept DAQP workspace."""
+        """Condense into the kept buffers and solve with the kept DAQP workspace.
+
+        A problem with a dead-band goes to :meth:`_solve_reference` instead.
+        """
+        if problem.state_terms.has_deadband():
+            return self._solve_reference(problem)
         start = time.perf_counter()
         ws = self._workspace
         if ws is None or ws.horizon != problem.horizon:
@@ -189,11 +200,10 @@ class DenseBackend:
 
 
 def _solution(u: np.ndarray, exitflag: int, info: Any, horizon: int, elapsed: float) -> QpSolution:
-    """DAQP's output as a :class:`QpSolution` (inputs copied, failures as ``u=None``)."""
+    """DAQP's output as a :class:`QpSolution` (inputs copied, slacks dropped, failures as ``u=None``)."""
     status = _DAQP_STATUS.get(int(exitflag), f"daqp_exitflag_{int(exitflag)}")
     iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
     if status != "optimal" or not np.all(np.isfinite(u)):
         return QpSolution(None, status, elapsed, iterations)
-    return QpSolution(
-        np.asarray(u, dtype=float).reshape(horizon, INPUT_SIZE).copy(), status, elapsed, iterations
-    )
+    inputs = np.asarray(u, dtype=float)[: horizon * INPUT_SIZE]
+    return QpSolution(inputs.reshape(horizon, INPUT_SIZE).copy(), status, elapsed, iterations)

@@ -12,6 +12,10 @@ Notation (horizon ``T``, state size 4, input size 2):
 * predicted states ``x_1 .. x_T`` with ``x_{k+1} = A_k x_k + B_k u_k + C_k``
   from the measured ``x_0``;
 * state cost ``sum_k sum_j w[k, j] * (M[k, j] @ x_{k+1} - t[k, j])**2``;
+  a row with a dead-band half-width ``b[k, j] > 0`` costs instead
+  ``w[k, j] * dist(M[k, j] @ x_{k+1} - t[k, j], [-b[k, j], b[k, j]])**2``, which
+  is ``min_{|z| <= b} w * (M x - t - z)**2``: the part of the error beyond the
+  window, squared (a QP with one slack variable ``z`` per such row);
 * input cost ``sum_k u_k' diag(r) u_k + sum_k (u_k - u_{k-1})' diag(rd) (u_k - u_{k-1})``
   with ``u_{-1}`` the input applied last;
 * bounds ``|a_k| <= a_max``, ``|omega_k| <= omega_max``,
@@ -40,20 +44,50 @@ class StateTerms:
         The value each row should take (m, rad or m/s, as the row selects).
     weights : ndarray, shape (T, m)
         Non-negative weight of each row (a zero weight switches it off).
+    deadband : ndarray, shape (T, m), or None
+        Half-width ``b >= 0`` of each row's allowed window, in the row's unit
+        (m, rad or m/s). A row with ``b > 0`` costs ``w * dist(M x - t, [-b, b])**2``:
+        nothing inside the window, the squared excess beyond it. ``b = 0``
+        is an ordinary least-squares row; ``None`` (the default) means all zeros.
     """
 
     rows: np.ndarray
     targets: np.ndarray
     weights: np.ndarray
+    deadband: np.ndarray | None = None
+
+    def has_deadband(self) -> bool:
+        """True when some row has a positive dead-band half-width."""
+        return self.deadband is not None and bool(np.any(self.deadband > 0))
 
     @staticmethod
     def stack(parts: list[StateTerms]) -> StateTerms:
-        """Concatenate several term groups along the row axis."""
+        """Concatenate several term groups along the row axis.
+
+        The dead-bands are concatenated too, a part without one counting as
+        zeros; the result has ``deadband=None`` when no part has one.
+        """
+        deadband = None
+        if any(p.deadband is not None for p in parts):
+            deadband = np.concatenate(
+                [np.zeros(p.targets.shape) if p.deadband is None else p.deadband for p in parts], axis=1
+            )
         return StateTerms(
             rows=np.concatenate([p.rows for p in parts], axis=1),
             targets=np.concatenate([p.targets for p in parts], axis=1),
             weights=np.concatenate([p.weights for p in parts], axis=1),
+            deadband=deadband,
         )
+
+    def excess(self, residual: np.ndarray) -> np.ndarray:
+        """The part of each row's ``residual`` (T, m) outside its dead-band window.
+
+        ``sign(r) * max(|r| - b, 0)``: the residual itself on rows without a
+        dead-band, so the state cost is ``sum(weights * excess**2)``.
+        """
+        if self.deadband is None:
+            return residual
+        return np.sign(residual) * np.maximum(np.abs(residual) - self.deadband, 0.0)
 
 
 @dataclass
@@ -127,11 +161,15 @@ class MpcProblem:
         return x
 
     def cost(self, u: np.ndarray) -> float:
-        """Objective value of inputs ``u`` (T, 2), evaluated term by term."""
+        """Objective value of inputs ``u`` (T, 2), evaluated term by term.
+
+        A dead-band row counts in closed form, ``w * max(|r| - b, 0)**2``,
+        that is with its slack variable at its optimum.
+        """
         x = self.predict(u)[1:]
         st = self.state_terms
         residual = np.einsum("kjs,ks->kj", st.rows, x) - st.targets
-        value = float(np.sum(st.weights * residual**2))
+        value = float(np.sum(st.weights * st.excess(residual) ** 2))
         value += float(np.sum(self.r * u**2))
         du = np.diff(np.vstack([self.u_prev, u]), axis=0)
         value += float(np.sum(self.rd * du**2))
