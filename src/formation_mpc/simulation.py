@@ -74,6 +74,8 @@ class RunLog:
         Weight of the single-leader graph at each step (0 to 1).
     mode_switches : int
         Number of hybrid mode switches.
+    sim_step_times_s : ndarray, shape (S,)
+        Wall time of each pass of the loop, the whole team (s).
     """
 
     t: np.ndarray
@@ -94,6 +96,7 @@ class RunLog:
     modes: np.ndarray | None = None
     blend: np.ndarray | None = None
     mode_switches: int = 0
+    sim_step_times_s: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -380,7 +383,9 @@ class Simulation:
         braking, abort_reason = False, None
         modes: list[str] = []
         blends: list[float] = []
+        sim_step_times: list[float] = []
         for k in range(max_steps):
+            step_start = time.perf_counter()
             t_now = k * dt
             stopping = 0 <= faults.stop_robot and t_now >= faults.stop_time_s
             stopped_robot = faults.stop_robot if stopping else -1
@@ -439,6 +444,7 @@ class Simulation:
             step_times.append(times)
             iterations.append(its)
             fallbacks.append(fb)
+            sim_step_times.append(time.perf_counter() - step_start)
             if braking:
                 if np.all(np.abs(self.state[:, 3]) < 1e-3):
                     outcome = "aborted"
@@ -478,6 +484,7 @@ class Simulation:
             outcome=outcome,
             abort_reason=abort_reason,
             modes=np.array(modes[:steps], dtype=object),
+            sim_step_times_s=np.array(sim_step_times),
             blend=np.array(blends[:steps]),
             mode_switches=0 if self.hybrid is None else self.hybrid.switches,
             time_to_goal_s=time_to_goal,
