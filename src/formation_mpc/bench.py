@@ -514,7 +514,8 @@ def run_bench(
     say("path length scaling")
     length_points = scale_path_length(lengths, scaling_s, repeats)
     say("team size scaling")
-    robot_points = scale_robots(((2, 2), (2, 4)) if quick else ((2, 2), (2, 4), (4, 4)), scaling_s, repeats)
+    teams = ((2, 2), (2, 4)) if quick else ((2, 2), (2, 4), (4, 4), (8, 8))
+    robot_points = scale_robots(teams, scaling_s, repeats)
     return BenchReport(
         machine=machine_info(),
         options={

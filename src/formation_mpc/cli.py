@@ -35,7 +35,8 @@ FormationOpt = Annotated[
     typer.Option("--formation", help="square (default), grid:RxC:SPACING, or a TOML file of offsets."),
 ]
 PathOpt = Annotated[
-    str, typer.Option("--path", help="straight, turn, curved, or a waypoint CSV file (header x,y).")
+    str,
+    typer.Option("--path", help="straight, turn, curved, composite, or a waypoint CSV file (header x,y)."),
 ]
 ConfigOpt = Annotated[
     Path | None, typer.Option("--config", help="TOML file with some or all settings.")
@@ -359,7 +360,7 @@ def sweep(
         typer.Option("--engine", help="local (process pool, default) or dask (default with --scheduler)."),
     ] = None,
     scheduler: Annotated[
-        str | None, typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786.")
+        str | None, typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786.")
     ] = None,
     workers: Annotated[
         int | None, typer.Option("--workers", help="Worker processes (default: the number of CPUs).")
@@ -369,7 +370,7 @@ def sweep(
     ] = False,
 ) -> None:
     """Every strategy on every path, --runs times with per-run seeds; means and 95% intervals."""
-    from formation_mpc.config import STRATEGIES
+    from formation_mpc.config import STRATEGIES, STRATEGY_VARIANTS
 
     backend = _check_backend(backend)
     duration = _check_duration(duration)
@@ -387,7 +388,7 @@ def sweep(
         raise InputError("--workers: not used with --scheduler (the cluster has its own workers)")
     if workers is not None and not 1 <= workers <= 4096:
         raise InputError(f"--workers: expected 1 to 4096 worker processes, got {workers}")
-    strategy_list = _split(strategies, "--strategies", STRATEGIES)
+    strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.sweep import plan_sweep, run_sweep
     from formation_mpc.sweep_results import summary_table

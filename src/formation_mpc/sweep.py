@@ -284,7 +284,7 @@ def engine(name: str = "local", workers: int | None = None, scheduler: str | Non
         Worker processes (default: the number of CPUs); not used with a
         scheduler address.
     scheduler : str, optional
-        Address of a Dask scheduler, such as ``tcp://10.0.0.5:8786``.
+        Address of a Dask scheduler, such as ``tcp://127.0.0.1:8786``.
 
     Raises
     ------
