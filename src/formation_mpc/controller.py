@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -109,7 +109,8 @@ def _contiguous(terms: StateTerms) -> StateTerms:
     arrays = (terms.rows, terms.targets, terms.weights)
     if all(a.flags.c_contiguous and a.dtype == np.float64 for a in arrays):
         return terms
-    return StateTerms(*(np.ascontiguousarray(a, dtype=float) for a in arrays))
+    rows, targets, weights = (np.ascontiguousarray(a, dtype=float) for a in arrays)
+    return replace(terms, rows=rows, targets=targets, weights=weights)
 
 
 def braking_plan(

@@ -62,6 +62,16 @@ def min_pair_distance(positions: np.ndarray) -> float:
     return float(np.min(pair_distances(positions, pairs)))
 
 
+def control_effort(inputs: np.ndarray) -> float:
+    """Summed absolute input change ``sum |a_k - a_{k-1}| + |omega_k - omega_{k-1}|`` over robots and steps.
+
+    In m/s^2 plus rad/s; the dead-band is meant to lower it.
+    """
+    if inputs.shape[0] < 2:
+        return 0.0
+    return float(np.sum(np.abs(np.diff(inputs, axis=0))))
+
+
 def summarize(
     positions: np.ndarray,
     formation: Formation,
@@ -117,6 +127,7 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
         "sim_time_s": sim_time,
         "steps": log.steps,
         **geometric,
+        "control_effort": control_effort(log.inputs),
         "solver_failures": int(np.sum(log.fallbacks)),
         "qp_failures": int(log.qp_failures),
         "qp_solves": int(qp_us.size),

@@ -167,7 +167,7 @@ class Simulation:
             self.single_graph = single_leader(s, scenario.formation)
             self.hybrid = HybridState()
         # the compiled term builder follows the controllers (numba present and a fast backend)
-        plain = getattr(s.formation, "deadband_m", 0.0) == 0.0
+        plain = s.formation.deadband_m == 0.0
         self.fast_terms = all(c.fast for c in self.controllers) and plain
         if self.fast_terms:
             from formation_mpc.terms_kernel import fill_robot_terms
@@ -334,7 +334,11 @@ class Simulation:
             theta = other[1:, 2]
             theta = theta - 2.0 * np.pi * np.round((theta[0] - x[2]) / (2.0 * np.pi))
             frame = track.center_yaw[mid] if st.formation_frame == "path" else None
-            parts.append(formation_terms(target_xy, theta, c.w_x, c.w_y, c.w_theta, frame))
+            parts.append(
+                formation_terms(
+                    target_xy, theta, c.w_x, c.w_y, c.w_theta, frame, deadband_m=s.formation.deadband_m
+                )
+            )
         return StateTerms.stack(parts), ref, idx
 
     # -- the loop --------------------------------------------------------------------------
