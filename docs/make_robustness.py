@@ -1,8 +1,9 @@
 """The robustness study of docs/robustness.md: `python docs/make_robustness.py [--runs 200]`.
 
-For each noise level, one `formation-mpc sweep` of single, dual and hybrid on the turn and
-curved paths, then one table of success rate, deviation and time to goal per cell.
-Writes the sweeps to results/robustness/LEVEL/ and the table to docs/robustness_table.md.
+For each horizon (the paper's 5 steps, and 10) and noise level, one `formation-mpc sweep`
+of single, dual and hybrid on the turn and curved paths, then one table of success rate,
+deviation and time to goal per cell. Writes the sweeps under results/robustness/ (a
+rerun resumes them) and the table to docs/robustness_table.md.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from pathlib import Path
 # noise level sigma -> settings: sigma in m for positions, rad for headings, m/s for speed,
 # 2 sigma in m/s^2 and rad/s for the actuation
 LEVELS = (0.005, 0.02, 0.05)
+# the paper's Table I, and the same with a 0.5 s horizon
+SETUPS = {"5": [], "10": ["mpc.horizon=10"]}
 
 
 def overrides(sigma: float) -> list[str]:
@@ -35,23 +38,24 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("results/robustness"))
     args = parser.parse_args()
     rows = []
-    for sigma in LEVELS:
-        out = args.out / f"sigma_{sigma}"
-        command = [
-            "formation-mpc", "sweep", "--strategies", "single,dual,hybrid", "--paths", "turn,curved",
-            "--runs", str(args.runs), "--seed", "2026", "--out", str(out),
-        ]
-        for item in overrides(sigma):
-            command += ["--set", item]
-        print(" ".join(command), file=sys.stderr)
-        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
-        with open(out / "summary.csv", newline="") as handle:
-            for row in csv.DictReader(handle):
-                rows.append((sigma, row))
+    for horizon, extra in SETUPS.items():
+        for sigma in LEVELS:
+            out = args.out / (f"sigma_{sigma}" if not extra else f"T{horizon}_sigma_{sigma}")
+            command = [
+                "formation-mpc", "sweep", "--strategies", "single,dual,hybrid", "--paths", "turn,curved",
+                "--runs", str(args.runs), "--seed", "2026", "--out", str(out), "--resume",
+            ]
+            for item in overrides(sigma) + extra:
+                command += ["--set", item]
+            print(" ".join(command), file=sys.stderr)
+            subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+            with open(out / "summary.csv", newline="") as handle:
+                for row in csv.DictReader(handle):
+                    rows.append((horizon, sigma, row))
     lines = [
-        "| noise sigma | path | strategy | runs | success rate [95%] | deviation mean (m) [95%] "
+        "| horizon T | noise sigma | path | strategy | runs | success rate [95%] | deviation mean (m) [95%] "
         "| deviation max (m) [95%] | time to goal (s) [95%] |",
-        "|---:|---|---|---:|---|---|---|---|",
+        "|---:|---:|---|---|---:|---|---|---|---|",
     ]
 
     def cell(row: dict, key: str, digits: int) -> str:
@@ -64,9 +68,9 @@ def main() -> None:
             return f"{float(mean):.{digits}f}"
         return f"{float(mean):.{digits}f} [{float(low):.{digits}f}, {float(high):.{digits}f}]"
 
-    for sigma, row in sorted(rows, key=lambda r: (r[1]["path"], r[0], r[1]["strategy"])):
+    for horizon, sigma, row in sorted(rows, key=lambda r: (r[2]["path"], int(r[0]), r[1], r[2]["strategy"])):
         lines.append(
-            f"| {sigma} | {row['path']} | {row['strategy']} | {row['runs']} | "
+            f"| {horizon} | {sigma} | {row['path']} | {row['strategy']} | {row['runs']} | "
             f"{cell(row, 'success_rate', 2)} | "
             f"{cell(row, 'formation_deviation_mean_m', 4)} | {cell(row, 'formation_deviation_max_m', 3)} | "
             f"{cell(row, 'time_to_goal_s', 2)} |"
