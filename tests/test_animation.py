@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 import pytest
 from PIL import Image, ImageSequence
 
 from formation_mpc import simulate
 from formation_mpc.animation import FormationAnimator, footprint, frame_indices, write_animation
-from formation_mpc.cli import main
 from formation_mpc.errors import InputError
 
 
@@ -19,15 +16,6 @@ def run():
     return simulate(strategy="dual", path="turn", duration_s=2.0)
 
 
-def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["formation-mpc", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 def test_gif_has_one_frame_per_tenth_of_a_second(run, tmp_path):
@@ -105,11 +93,11 @@ def test_bad_file_name_and_missing_ffmpeg_are_input_errors(run, tmp_path, monkey
     assert list(tmp_path.iterdir()) == []
 
 
-def test_cli_animate_writes_a_gif_and_needs_out(monkeypatch, capsys, tmp_path):
-    code, _, err = run_cli(monkeypatch, capsys, "run", "--animate", "--duration", "0.5")
+def test_cli_animate_writes_a_gif_and_needs_out(cli, tmp_path):
+    code, _, err = cli("run", "--animate", "--duration", "0.5")
     assert code == 2 and err.startswith("error: --animate")
     out = tmp_path / "run"
-    code, _, err = run_cli(monkeypatch, capsys, "run", "--duration", "1", "--animate", "--out", str(out))
+    code, _, err = cli("run", "--duration", "1", "--animate", "--out", str(out))
     assert code == 0, err
     with Image.open(out / "animation.gif") as gif:
         assert gif.n_frames == 11

@@ -13,7 +13,6 @@ pytest.importorskip("mcap")
 from mcap.reader import make_reader  # noqa: E402
 
 from formation_mpc import simulate  # noqa: E402
-from formation_mpc.cli import main  # noqa: E402
 from formation_mpc.errors import InputError  # noqa: E402
 from formation_mpc.export_mcap import SCHEMAS, require_mcap, write_mcap  # noqa: E402
 
@@ -126,25 +125,17 @@ def test_missing_mcap_is_an_input_error(monkeypatch):
         require_mcap()
 
 
-def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str]:
-    monkeypatch.setattr(sys, "argv", ["formation-mpc", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    return code, capsys.readouterr().err
 
 
-def test_cli_export(monkeypatch, capsys, tmp_path):
-    code, err = run_cli(monkeypatch, capsys, "run", "--export", "mcap", "--duration", "0.5")
+def test_cli_export(cli, tmp_path):
+    code, _, err = cli("run", "--export", "mcap", "--duration", "0.5")
     assert code == 2 and err.startswith("error: --export") and "--out" in err
-    code, err = run_cli(monkeypatch, capsys, "run", "--export", "csv", "--out", str(tmp_path / "x"))
+    code, _, err = cli("run", "--export", "csv", "--out", str(tmp_path / "x"))
     assert code == 2 and "mcap" in err
     assert not (tmp_path / "x").exists()
     out = tmp_path / "run"
-    code, err = run_cli(
-        monkeypatch, capsys, "run", "--duration", "0.5", "--export", "mcap", "--out", str(out)
+    code, _, err = cli(
+        "run", "--duration", "0.5", "--export", "mcap", "--out", str(out)
     )
     assert code == 0, err
     with open(out / "run.mcap", "rb") as stream:

@@ -13,7 +13,6 @@ import pytest
 from PIL import Image
 
 from formation_mpc import simulate
-from formation_mpc.cli import main
 from formation_mpc.errors import InputError
 from formation_mpc.plots import (
     grid_figure,
@@ -39,15 +38,6 @@ def lines_by_gid(ax) -> dict[str, object]:
     return {line.get_gid(): line for line in ax.get_lines() if line.get_gid()}
 
 
-def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["formation-mpc", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 def test_tracking_panel_plots_the_simulated_paths(turn_run):
@@ -161,17 +151,17 @@ def test_missing_matplotlib_is_an_input_error_naming_the_extra(monkeypatch):
         require_matplotlib()
 
 
-def test_cli_plot_needs_out(monkeypatch, capsys):
-    code, out, err = run_cli(monkeypatch, capsys, "run", "--plot", "--duration", "0.5")
+def test_cli_plot_needs_out(cli):
+    code, out, err = cli("run", "--plot", "--duration", "0.5")
     assert code == 2
     assert err.startswith("error: --plot") and "--out" in err
     assert "Traceback" not in err
 
 
-def test_cli_run_plot_writes_the_figure(monkeypatch, capsys, tmp_path):
+def test_cli_run_plot_writes_the_figure(cli, tmp_path):
     out = tmp_path / "run"
-    code, _, err = run_cli(
-        monkeypatch, capsys, "run", "--strategy", "dual", "--path", "curved", "--duration", "1", "--plot",
+    code, _, err = cli(
+        "run", "--strategy", "dual", "--path", "curved", "--duration", "1", "--plot",
         "--out", str(out),
     )
     assert code == 0, err

@@ -1,4 +1,8 @@
-"""Run a grid of strategies and paths; tabulate it beside the paper's Tables II and III."""
+"""Run a grid of strategies and paths; tabulate it beside the paper's Tables II and III.
+
+The tables are :func:`formation_mpc.report.tables_markdown`, the same as in the
+reproduction report.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from formation_mpc.paper_results import PAPER_DEVIATION_M, PAPER_TIME_TO_GOAL_S
+from formation_mpc.report import tables_markdown
 
 SUMMARY_COLUMNS = (
     "strategy", "path", "backend", "robots", "outcome", "abort_reason", "reached_goal",
@@ -52,48 +56,6 @@ def run_grid(
     return results
 
 
-def _fmt(value: float | None, digits: int) -> str:
-    return "n/a" if value is None else f"{value:.{digits}f}"
-
-
-def _diff(ours: float | None, paper: float | None, digits: int) -> str:
-    if ours is None or paper is None:
-        return "n/a"
-    return f"{ours - paper:+.{digits}f}"
-
-
-def comparison_markdown(metrics: list[dict[str, Any]]) -> str:
-    """Markdown tables: time to goal and formation deviation, ours beside the paper's."""
-    lines = [
-        "### Time to goal (s), beside the paper's Table II",
-        "",
-        "| strategy | path | ours | paper | difference | outcome |",
-        "|---|---|---:|---:|---:|---|",
-    ]
-    for m in metrics:
-        key = (m["strategy"], m["path"])
-        paper = PAPER_TIME_TO_GOAL_S.get(key)
-        ours = m["time_to_goal_s"]
-        lines.append(
-            f"| {m['strategy']} | {m['path']} | {_fmt(ours, 2)} | {_fmt(paper, 1)} | "
-            f"{_diff(ours, paper, 2)} | {m['outcome']} |"
-        )
-    lines += [
-        "",
-        "### Formation deviation from the nominal side (m), beside the paper's Table III",
-        "",
-        "| strategy | path | mean, ours | mean, paper | max, ours | max, paper |",
-        "|---|---|---:|---:|---:|---:|",
-    ]
-    for m in metrics:
-        paper = PAPER_DEVIATION_M.get((m["strategy"], m["path"]), (None, None))
-        lines.append(
-            f"| {m['strategy']} | {m['path']} | {_fmt(m['formation_deviation_mean_m'], 4)} | "
-            f"{_fmt(paper[0], 4)} | {_fmt(m['formation_deviation_max_m'], 4)} | {_fmt(paper[1], 4)} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
 def summary_csv(metrics: list[dict[str, Any]]) -> str:
     """One row per run with the columns of ``SUMMARY_COLUMNS``."""
     out = io.StringIO()
@@ -112,7 +74,7 @@ def write_comparison(results: list[Any], out_dir: Path) -> str:
     for r in results:
         r.save(out_dir / f"{r.metrics['strategy']}_{r.metrics['path']}")
     metrics = [r.metrics for r in results]
-    table = comparison_markdown(metrics)
+    table = tables_markdown(metrics)
     write_atomic(out_dir / "summary.csv", summary_csv(metrics))
     write_atomic(out_dir / "comparison.md", table)
     return table
