@@ -177,7 +177,7 @@ CASES: list[tuple[str, tuple[str, ...], str]] = [
     ("duration-nan", ("run", "--duration", "nan"), r"--duration: expected a positive number"),
     ("duration-inf", ("run", "--duration", "inf"), r"--duration: expected a positive number"),
     ("duration-word", ("run", "--duration", "soon"), r"formation-mpc run: Invalid value for '--duration'"),
-    ("strategy-unknown", (*RUN, "--strategy", "triple"), r"strategy: expected one of single, dual"),
+    ("strategy-unknown", (*RUN, "--strategy", "triple"), r"strategy\.name: expected one of single, dual"),
     ("backend-unknown", (*RUN, "--backend", "fast"), r"--backend: expected one of dense, cvxpy"),
     ("option-unknown", ("run", "--bogus", "1"), r"formation-mpc run: No such option: --bogus"),
     ("option-no-value", ("run", "--path"), r"Option '--path' requires an argument"),
@@ -346,7 +346,7 @@ def test_a_narrower_formation_may_take_a_tighter_turn(tmp_path: Path) -> None:
         ({"settings": "paper"}, InputError, r"settings: expected a formation_mpc\.config\.Settings"),
         ({"overrides": "mpc.dt=0.1"}, ConfigError, r"overrides: expected a list of 'section\.field=value'"),
         ({"overrides": ["mpc.dt=0"]}, ConfigError, r"--set mpc\.dt: expected a positive step"),
-        ({"strategy": "triple"}, ConfigError, r"strategy: expected one of single, dual"),
+        ({"strategy": "triple"}, ConfigError, r"strategy\.name: expected one of single, dual"),
     ],
 )
 def test_the_python_api_raises_input_errors(kwargs: dict, error: type, pattern: str) -> None:

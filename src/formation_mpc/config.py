@@ -655,7 +655,8 @@ def resolve_settings(
     if chosen is not None and chosen not in STRATEGIES:
         names = [*STRATEGIES, *STRATEGY_VARIANTS]
         raise ConfigError(
-            f"strategy: expected one of {', '.join(names)}, got {chosen!r}" + _suggest(str(chosen), names)
+            f"strategy.name: expected one of {', '.join(names)}, got {chosen!r}"
+            + _suggest(str(chosen), names)
         )
     settings = paper_config(chosen or "single")
     if variant:
