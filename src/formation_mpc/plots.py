@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_mpc.errors import InputError
+from formation_mpc.report import STRATEGY_NAMES
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -30,7 +31,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from formation_mpc.scenarios import Scenario
     from formation_mpc.simulation import RunLog
 
-STRATEGY_TITLES = {"single": "Single leader", "dual": "Dual leader", "hybrid": "Hybrid"}
+STRATEGY_TITLES = STRATEGY_NAMES
 
 
 def require_matplotlib() -> None:

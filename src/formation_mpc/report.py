@@ -21,7 +21,12 @@ from formation_mpc.paper_results import PAPER_DEVIATION_M, PAPER_TIME_TO_GOAL_S
 
 PAPER_STRATEGIES = ("single", "dual")
 PAPER_PATH_ORDER = ("straight", "turn", "curved")
-STRATEGY_NAMES = {"single": "Single leader", "dual": "Dual leader"}
+STRATEGY_NAMES = {
+    "single": "Single leader",
+    "dual": "Dual leader",
+    "hybrid": "Hybrid",
+    "dual-full": "Dual leader, full coupling",
+}
 
 
 @dataclass(frozen=True)
