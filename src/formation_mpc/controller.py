@@ -180,6 +180,12 @@ class RobotController:
         )
         self.r = np.asarray(settings.weights.r, dtype=float)
         self.rd = np.asarray(settings.weights.rd, dtype=float)
+        self._weights_r_rd = np.vstack([self.r, self.rd])
+        self._bounds_array = np.array([
+            lim.a_max, lim.omega_max, lim.v_min, lim.v_max, lim.domega_max * settings.mpc.dt,
+        ])
+        # the backend's own iteration loop (fast path only; the loop below is its definition)
+        self._iterate = getattr(backend, "iterate", None) if self.fast else None
         self.plan: np.ndarray | None = None
         self.consecutive_fallbacks = 0
 
@@ -202,12 +208,29 @@ class RobotController:
         start = time.perf_counter()
         mpc = self.settings.mpc
         dt = mpc.dt
-        numerics = self.numerics
         if self.fast:
             x0 = np.ascontiguousarray(x0, dtype=float)
             u_prev = np.ascontiguousarray(u_prev, dtype=float)
             terms = _contiguous(terms)
         u_bar = self.warm_start()
+        if self._iterate is not None and not self.keep_problems and terms.deadband is None:
+            u_bar, x_bar, iterations, qp_times, failures, solved = self._iterate(
+                x0, u_prev, terms, u_bar, dt, mpc.max_iterations, mpc.du_tolerance,
+                self._weights_r_rd, self._bounds_array,
+            )
+        else:
+            u_bar, x_bar, iterations, qp_times, failures, solved = self._iterate_problems(
+                x0, u_prev, terms, u_bar
+            )
+        return self._finish(x0, u_prev, u_bar, x_bar, iterations, qp_times, failures, solved, start)
+
+    def _iterate_problems(
+        self, x0: np.ndarray, u_prev: np.ndarray, terms: StateTerms, u_bar: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, int, list[float], int, bool]:
+        """The re-linearization loop, one :class:`MpcProblem` per QP through ``backend.solve``."""
+        mpc = self.settings.mpc
+        dt = mpc.dt
+        numerics = self.numerics
         x_bar = numerics.rollout(x0, u_bar, dt)
         qp_times: list[float] = []
         failures = 0
@@ -233,6 +256,24 @@ class RobotController:
             solved = True
             if du < mpc.du_tolerance:
                 break
+        return u_bar, x_bar, iterations, qp_times, failures, solved
+
+    def _finish(
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        u_bar: np.ndarray,
+        x_bar: np.ndarray,
+        iterations: int,
+        qp_times: list[float],
+        failures: int,
+        solved: bool,
+        start: float,
+    ) -> ControlResult:
+        """Fall back when no QP succeeded, keep the plan, and report the step."""
+        mpc = self.settings.mpc
+        dt = mpc.dt
+        numerics = self.numerics
         fallback = None
         if solved:
             self.consecutive_fallbacks = 0

@@ -80,14 +80,90 @@ class DenseBackend:
         self.warm_start = warm_start
         self._workspace: DenseWorkspace | None = None
         if self.fast:
-            from formation_mpc.kernels import copy_checked
+            from formation_mpc.kernels import copy_checked, rollout_into
             from formation_mpc.mpc.condense_kernels import condense_into
+            from formation_mpc.mpc.iterate_kernels import accept_into, linearize_condense_into
 
             self._condense_into = condense_into
             self._copy_checked = copy_checked
+            self._rollout_into = rollout_into
+            self._linearize_condense_into = linearize_condense_into
+            self._accept_into = accept_into
             self._compile()
         self._model: Any = None
         self._sense: np.ndarray | None = None
+        self._iterate_buffers: tuple | None = None
+
+    def iterate(
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        terms: Any,
+        u_start: np.ndarray,
+        dt: float,
+        max_iterations: int,
+        du_tolerance: float,
+        weights_r_rd: np.ndarray,
+        bounds: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, int, list[float], int, bool]:
+        """The controller's re-linearization loop on the fast path, without per-QP objects.
+
+        The same loop as ``RobotController.solve`` runs with :meth:`solve` (roll
+        out, linearize, condense, solve, take the inputs, stop when the summed
+        input change is below ``du_tolerance``), with linearizing and condensing
+        in one compiled call and no :class:`MpcProblem` or :class:`QpSolution`
+        built. Only for plain problems (no dead-band) on the fast path.
+
+        Returns
+        -------
+        u, x_bar, iterations, qp_times_s, failures, solved
+            Final inputs (T, 2) and their rollout (T + 1, 4), QPs solved, the
+            time of each (condensing and DAQP, s), failed QPs, and whether any
+            QP succeeded.
+        """
+        horizon = u_start.shape[0]
+        ws = self._workspace
+        if ws is None or ws.horizon != horizon:
+            ws = self._workspace = DenseWorkspace.for_horizon(horizon)
+            self._model = None
+        buffers = self._iterate_buffers
+        if buffers is None or buffers[0].shape[0] != horizon or buffers[3] != dt:
+            from formation_mpc.kernels import input_jacobian
+
+            buffers = self._iterate_buffers = (
+                np.empty((horizon, 4, 4)), input_jacobian(horizon, dt), np.empty((horizon, 4)), dt
+            )
+        A, B, C, _ = buffers
+        u_bar = np.array(u_start, dtype=float)
+        x_bar = np.empty((horizon + 1, 4))
+        self._rollout_into(x0, u_bar, dt, x_bar)
+        qp_times: list[float] = []
+        failures = 0
+        solved = False
+        iterations = 0
+        rows, targets, weights = terms.rows, terms.targets, terms.weights
+        for _ in range(max_iterations):
+            start = time.perf_counter()
+            self._linearize_condense_into(
+                x_bar, dt, A, B, C, x0, rows, targets, weights, weights_r_rd, u_prev, bounds,
+                ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
+            )
+            try:
+                u, _fval, exitflag, _info = self._daqp_solve(ws)
+                ok = int(exitflag) in (1, 2)
+            except Exception:  # a solver error is a failed QP, not a crash
+                ok = False
+            iterations += 1
+            change = self._accept_into(u, u_bar, x0, dt, x_bar) if ok else -1.0
+            qp_times.append(time.perf_counter() - start)
+            if change < 0.0:
+                self._model = None  # do not warm start from a failed solve
+                failures += 1
+                break
+            solved = True
+            if change < du_tolerance:
+                break
+        return u_bar, x_bar, iterations, qp_times, failures, solved
 
     def _compile(self) -> None:
         """Compile the kernels (or load them from numba's cache) now, not inside the first solve."""
@@ -99,6 +175,14 @@ class DenseBackend:
             1.0, 1.0, 0.0, 1.0, 1.0, ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
         )
         self._copy_checked(one, np.zeros((1, 1)))
+        x = np.zeros((2, 4))
+        self._rollout_into(np.zeros(4), np.zeros((1, 2)), 1.0, x)
+        self._linearize_condense_into(
+            x, 1.0, np.zeros((1, 4, 4)), np.zeros((1, 4, 2)), np.zeros((1, 4)), np.zeros(4),
+            np.zeros((1, 1, 4)), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((2, 2)), np.zeros(2),
+            np.ones(5), ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
+        )
+        self._accept_into(np.zeros(2), np.zeros((1, 2)), np.zeros(4), 1.0, x)
 
     def solve(self, problem: MpcProblem) -> QpSolution:
         """Solve ``problem``; never raises on a solver failure."""
