@@ -363,7 +363,7 @@ class Simulation:
         omega = np.clip(0.0, self.u_prev[:, 1] - step_w, self.u_prev[:, 1] + step_w)
         return np.column_stack([a, omega])
 
-    def run(self, progress: bool = False) -> RunLog:
+    def run(self) -> RunLog:
         """Simulate until every robot is at its goal, the run is aborted or time runs out."""
         sc = self.scenario
         s = self.settings
