@@ -97,3 +97,17 @@ def test_six_robots_run_and_keep_their_spacing_on_a_straight() -> None:
     assert r.metrics["robots"] == 6
     assert r.metrics["outcome"] == "goal"
     assert r.metrics["min_pair_distance_m"] > 0.45
+
+
+def test_unlock_gap_depends_on_the_pair_not_on_the_last_graph() -> None:
+    from formation_mpc.config import resolve_settings
+    from formation_mpc.scenarios import build_scenario
+    from formation_mpc.simulation import Simulation
+
+    sim = Simulation(
+        build_scenario(resolve_settings("hybrid", None, ['formation.shape="grid:3x2:0.5"']), "straight")
+    )
+    # rear-left robot 4: one row behind robot 2 (the dual graph), two rows behind robot 0 (single)
+    assert sim.unlock_gap(4, 2) == pytest.approx(0.4)
+    assert sim.unlock_gap(4, 0) == pytest.approx(0.9)
+    assert sim.unlock_gap(2, 0) == pytest.approx(0.4)

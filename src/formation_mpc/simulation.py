@@ -177,12 +177,7 @@ class Simulation:
         self._coupling_arrays: dict[int, tuple] = {}
         self._q = np.asarray(s.weights.q, dtype=float)
         self._qf = np.asarray(s.weights.qf, dtype=float)
-        sp = scenario.formation.row_spacing
-        self.unlock_gap = {
-            i: s.strategy.unlock_gap_m
-            + float(scenario.formation.offsets[j, 0] - scenario.formation.offsets[i, 0]) - sp
-            for graph in self._graphs() for i, j in graph.unlock_leader.items()
-        }
+        self._row_spacing = scenario.formation.row_spacing
         self.u_prev = np.zeros((n, 2))
         self.nearest = np.zeros(n, dtype=int)
         horizon = s.mpc.horizon
@@ -192,10 +187,14 @@ class Simulation:
             plans=np.zeros((n, horizon, 2)),
         )
 
-    def _graphs(self) -> list:
-        if self.hybrid is None:
-            return [self.scenario.strategy]
-        return [self.dual_graph, self.single_graph]
+    def unlock_gap(self, robot: int, leader: int) -> float:
+        """Gap (m) between ``leader``'s progress and the furthest reference ``robot`` may see.
+
+        ``strategy.unlock_gap_m`` for a robot one row behind its leader, one row
+        spacing more for each further row.
+        """
+        along = self.scenario.formation.offsets[:, 0]
+        return self.settings.strategy.unlock_gap_m + float(along[leader] - along[robot]) - self._row_spacing
 
     def couplings_of(self, i: int) -> tuple:
         """Robot ``i``'s formation terms now (blended between graphs in a hybrid run)."""
@@ -266,7 +265,7 @@ class Simulation:
             leader is not None,
             self.shared.indices[leader if leader is not None else i],
             int(self._last_index[leader if leader is not None else i]),
-            self.unlock_gap.get(i, 0.0), st.unlock_curvature_gain,
+            self.unlock_gap(i, leader) if leader is not None else 0.0, st.unlock_curvature_gain,
             has_boost,
             self.measured[boost_leader if has_boost else i, :2],
             sc.formation.relative_offset(i, boost_leader if has_boost else i),
@@ -295,7 +294,7 @@ class Simulation:
             limit = unlock_limits(
                 lead_idx,
                 sc.tracks[leader].center_curvature[np.minimum(lead_idx, sc.tracks[leader].last_index)],
-                self.unlock_gap[i],
+                self.unlock_gap(i, leader),
                 st.unlock_curvature_gain,
                 s.path.ds,
             )
