@@ -122,10 +122,7 @@ class DenseBackend:
             QP succeeded.
         """
         horizon = u_start.shape[0]
-        ws = self._workspace
-        if ws is None or ws.horizon != horizon:
-            ws = self._workspace = DenseWorkspace.for_horizon(horizon)
-            self._model = None
+        ws = self._workspace_for(horizon)
         buffers = self._iterate_buffers
         if buffers is None or buffers[0].shape[0] != horizon or buffers[3] != dt:
             from formation_mpc.kernels import input_jacobian
@@ -164,6 +161,14 @@ class DenseBackend:
             if change < du_tolerance:
                 break
         return u_bar, x_bar, iterations, qp_times, failures, solved
+
+    def _workspace_for(self, horizon: int) -> DenseWorkspace:
+        """The kept buffers for ``horizon``; new ones (and a new DAQP workspace) when it changed."""
+        ws = self._workspace
+        if ws is None or ws.horizon != horizon:
+            ws = self._workspace = DenseWorkspace.for_horizon(horizon)
+            self._model = None
+        return ws
 
     def _compile(self) -> None:
         """Compile the kernels (or load them from numba's cache) now, not inside the first solve."""
@@ -220,10 +225,7 @@ class DenseBackend:
         if problem.state_terms.has_deadband():
             return self._solve_reference(problem)
         start = time.perf_counter()
-        ws = self._workspace
-        if ws is None or ws.horizon != problem.horizon:
-            ws = self._workspace = DenseWorkspace.for_horizon(problem.horizon)
-            self._model = None
+        ws = self._workspace_for(problem.horizon)
         st = problem.state_terms
         b = problem.bounds
         self._condense_into(
