@@ -5,7 +5,7 @@ Usage::
     python benchmarks/run_bench.py            # the full benchmark (a few minutes)
     python benchmarks/run_bench.py --quick    # the short version
 
-The measurements are :func:`formation_mpc.bench.run_bench`; see that module for
+The measurements are :func:`formation_mpc.experiments.bench.run_bench`; see that module for
 what each figure means. Start-up and from-outside timings are
 ``benchmarks/startup.py``.
 """
@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from formation_mpc.bench import format_report, run_bench
+from formation_mpc.experiments.bench import format_report, run_bench
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from formation_mpc import simulate
-from formation_mpc.plots import grid_figure, save_figure
+from formation_mpc.outputs.plots import grid_figure, save_figure
 
 OUT = Path(__file__).parent / "figures"
 RIGID = Path(__file__).parent.parent / "configs" / "rigid_dual.toml"

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mpc.mpc.problem import INPUT_SIZE, STATE_SIZE, Bounds, MpcProblem, StateTerms
+from formation_mpc.qp.problem import INPUT_SIZE, STATE_SIZE, Bounds, MpcProblem, StateTerms
 
 
 def unicycle_jacobians(theta: float, v: float, dt: float) -> tuple[np.ndarray, np.ndarray]:

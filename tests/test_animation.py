@@ -7,8 +7,8 @@ import pytest
 from PIL import Image, ImageSequence
 
 from formation_mpc import simulate
-from formation_mpc.animation import FormationAnimator, footprint, frame_indices, write_animation
 from formation_mpc.errors import InputError
+from formation_mpc.outputs.animation import FormationAnimator, footprint, frame_indices, write_animation
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +85,7 @@ def test_footprint_is_centred_and_points_along_the_heading():
 def test_bad_file_name_and_missing_ffmpeg_are_input_errors(run, tmp_path, monkeypatch):
     with pytest.raises(InputError, match=r"\.gif or \.mp4"):
         write_animation(run.scenario, run.log, tmp_path / "a.avi")
-    monkeypatch.setattr("formation_mpc.animation.ffmpeg_executable", lambda: None)
+    monkeypatch.setattr("formation_mpc.outputs.animation.ffmpeg_executable", lambda: None)
     with pytest.raises(InputError, match="ffmpeg"):
         write_animation(run.scenario, run.log, tmp_path / "a.mp4")
     with pytest.raises(InputError, match="frame_dt_s"):
@@ -107,7 +107,7 @@ def test_mp4_has_the_same_frames_when_ffmpeg_is_found(run, tmp_path):
     import re
     import subprocess
 
-    from formation_mpc.animation import ffmpeg_executable
+    from formation_mpc.outputs.animation import ffmpeg_executable
 
     ffmpeg = ffmpeg_executable()
     if ffmpeg is None:

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.config import paper_config
-from formation_mpc.mpc.cvxpy_ import CvxpyBackend
-from formation_mpc.mpc.dense import DenseBackend
-from formation_mpc.scenarios import PAPER_PATHS, build_scenario
-from formation_mpc.simulation import Simulation
+from formation_mpc.qp.cvxpy_ import CvxpyBackend
+from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.settings.schema import paper_config
+from formation_mpc.sim.simulation import Simulation
+from formation_mpc.world.scenarios import PAPER_PATHS, build_scenario
 from problem_factory import random_problem
 from test_condense import demanding_problem
 

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_mpc.config import paper_config
 from formation_mpc.errors import ConfigError, InputError
-from formation_mpc.scenarios import (
+from formation_mpc.settings.schema import paper_config
+from formation_mpc.world.scenarios import (
     BUILTIN_WAYPOINTS,
     WaypointWarning,
     checked_waypoints,
@@ -343,7 +343,7 @@ def test_a_narrower_formation_may_take_a_tighter_turn(tmp_path: Path) -> None:
         ({"path": [[0, 0], [np.nan, 1]]}, InputError, r"waypoint 2: coordinates must be finite"),
         ({"path": [[0, 0], [10, 0], [3, 0]]}, InputError, r"waypoint 2: the path doubles back"),
         ({"path": [[0, 0], ["a", 0]]}, InputError, r"waypoints: expected an \(n, 2\) array"),
-        ({"settings": "paper"}, InputError, r"settings: expected a formation_mpc\.config\.Settings"),
+        ({"settings": "paper"}, InputError, r"settings: expected formation_mpc Settings"),
         ({"overrides": "mpc.dt=0.1"}, ConfigError, r"overrides: expected a list of 'section\.field=value'"),
         ({"overrides": ["mpc.dt=0"]}, ConfigError, r"--set mpc\.dt: expected a positive step"),
         ({"strategy": "triple"}, ConfigError, r"strategy\.name: expected one of single, dual"),
@@ -359,8 +359,8 @@ def test_the_python_api_raises_input_errors(kwargs: dict, error: type, pattern: 
 def test_a_failed_save_leaves_no_metrics_json(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The run crashes while writing its folder: no metrics.json (not even an old one), no temp files."""
     from formation_mpc import cli as cli_module
-    from formation_mpc import io as io_module
     from formation_mpc.api import simulate
+    from formation_mpc.outputs import io as io_module
 
     result = simulate(path="straight", duration_s=0.2)
     out = tmp_path / "out"

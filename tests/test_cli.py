@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from formation_mpc.config import paper_config, resolve_settings
+from formation_mpc.settings.schema import paper_config, resolve_settings
 
 METRICS_KEYS = {
     "strategy", "path", "backend", "outcome", "abort_reason", "reached_goal", "time_to_goal_s",

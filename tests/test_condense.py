@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
-from formation_mpc.mpc.condense import condense, state_map
-from formation_mpc.mpc.dense import DenseBackend
-from formation_mpc.mpc.problem import Bounds, MpcProblem
+from formation_mpc.qp.condense import condense, state_map
+from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.qp.problem import Bounds, MpcProblem
 from problem_factory import random_problem
 
 SEEDS = range(8)

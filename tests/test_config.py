@@ -8,14 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from formation_mpc.config import (
+from formation_mpc.errors import ConfigError, InputError
+from formation_mpc.settings.schema import (
     Settings,
     paper_config,
     parse_set,
     resolve_settings,
     to_toml,
 )
-from formation_mpc.errors import ConfigError, InputError
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from formation_mpc.mpc.cvxpy_ import CvxpyBackend
-from formation_mpc.mpc.problem import Bounds, MpcProblem
+from formation_mpc.qp.cvxpy_ import CvxpyBackend
+from formation_mpc.qp.problem import Bounds, MpcProblem
 from problem_factory import random_problem
 
 HORIZONS = (3, 5, 8)

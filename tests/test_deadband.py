@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from formation_mpc.config import ConfigError, FormationSettings, resolve_settings
-from formation_mpc.costs import formation_terms
-from formation_mpc.mpc.condense import DenseWorkspace, condense, condense_fast
-from formation_mpc.mpc.cvxpy_ import CvxpyBackend
-from formation_mpc.mpc.dense import DenseBackend
-from formation_mpc.mpc.problem import MpcProblem, StateTerms
+from formation_mpc.control.costs import formation_terms
+from formation_mpc.qp.condense import DenseWorkspace, condense, condense_fast
+from formation_mpc.qp.cvxpy_ import CvxpyBackend
+from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.qp.problem import MpcProblem, StateTerms
+from formation_mpc.settings.schema import ConfigError, FormationSettings, resolve_settings
 from problem_factory import random_problem
 from test_condense import demanding_problem
 from test_cvxpy_backend import linear_constraints

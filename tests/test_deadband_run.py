@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc import simulate
-from formation_mpc.metrics import control_effort
+from formation_mpc.sim.metrics import control_effort
 
 
 def test_zero_window_is_the_plain_run() -> None:

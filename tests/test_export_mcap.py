@@ -14,7 +14,7 @@ from mcap.reader import make_reader  # noqa: E402
 
 from formation_mpc import simulate  # noqa: E402
 from formation_mpc.errors import InputError  # noqa: E402
-from formation_mpc.export_mcap import SCHEMAS, require_mcap, write_mcap  # noqa: E402
+from formation_mpc.outputs.export_mcap import SCHEMAS, require_mcap, write_mcap  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 The reference is :func:`condense`, :func:`rollout`, :func:`linearize` and
 ``DenseBackend(fast=False)``; the fast path is the kernels of
-:mod:`formation_mpc.mpc.condense_kernels` and :mod:`formation_mpc.kernels`,
+:mod:`formation_mpc.core.condense_kernels` and :mod:`formation_mpc.core.model_kernels`,
 the reused DAQP workspace, and the controller following the backend's path.
 Each kernel is also run uncompiled (``py_func``), the fallback when numba is
 missing.
@@ -13,15 +13,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc import kernels
-from formation_mpc.config import resolve_settings
-from formation_mpc.controller import CompiledNumerics, ReferenceNumerics, RobotController
-from formation_mpc.model import linearize, rollout
-from formation_mpc.mpc.condense import DenseWorkspace, condense, condense_fast
-from formation_mpc.mpc.condense_kernels import condense_into
-from formation_mpc.mpc.dense import DenseBackend
-from formation_mpc.scenarios import PAPER_PATHS, build_scenario
-from formation_mpc.simulation import Simulation
+from formation_mpc.control.controller import CompiledNumerics, ReferenceNumerics, RobotController
+from formation_mpc.core import model_kernels as kernels
+from formation_mpc.core.condense_kernels import condense_into
+from formation_mpc.qp.condense import DenseWorkspace, condense, condense_fast
+from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.settings.schema import resolve_settings
+from formation_mpc.sim.simulation import Simulation
+from formation_mpc.world.model import linearize, rollout
+from formation_mpc.world.scenarios import PAPER_PATHS, build_scenario
 from problem_factory import random_problem
 
 HORIZONS = (1, 2, 3, 5, 8, 20)

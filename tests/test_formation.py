@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from formation_mpc import simulate
-from formation_mpc.config import paper_config
+from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
-from formation_mpc.formation import grid_formation, make_formation, square_formation
-from formation_mpc.strategies import dual_leader, single_leader
+from formation_mpc.settings.schema import paper_config
+from formation_mpc.world.formation import grid_formation, make_formation, square_formation
 
 
 def test_grid_2x2_is_the_paper_square() -> None:
@@ -100,9 +100,9 @@ def test_six_robots_run_and_keep_their_spacing_on_a_straight() -> None:
 
 
 def test_unlock_gap_depends_on_the_pair_not_on_the_last_graph() -> None:
-    from formation_mpc.config import resolve_settings
-    from formation_mpc.scenarios import build_scenario
-    from formation_mpc.simulation import Simulation
+    from formation_mpc.settings.schema import resolve_settings
+    from formation_mpc.sim.simulation import Simulation
+    from formation_mpc.world.scenarios import build_scenario
 
     sim = Simulation(
         build_scenario(resolve_settings("hybrid", None, ['formation.shape="grid:3x2:0.5"']), "straight")

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from formation_mpc import simulate
-from formation_mpc.config import StrategySettings
-from formation_mpc.hybrid import HybridState, blended_couplings, curvature_ahead, update
-from formation_mpc.strategies import Coupling, LeaderGraph
+from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead, update
+from formation_mpc.control.strategies import Coupling, LeaderGraph
+from formation_mpc.settings.schema import StrategySettings
 
 SETTINGS = replace(
     StrategySettings(),

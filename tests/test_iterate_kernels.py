@@ -6,11 +6,11 @@ import copy
 
 import numpy as np
 
-from formation_mpc.config import resolve_settings
-from formation_mpc.controller import RobotController
-from formation_mpc.mpc.dense import DenseBackend
-from formation_mpc.scenarios import build_scenario
-from formation_mpc.simulation import Simulation
+from formation_mpc.control.controller import RobotController
+from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.settings.schema import resolve_settings
+from formation_mpc.sim.simulation import Simulation
+from formation_mpc.world.scenarios import build_scenario
 
 
 def _states_and_terms():

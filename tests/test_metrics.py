@@ -5,18 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.config import paper_config
-from formation_mpc.formation import square_formation
-from formation_mpc.metrics import (
+from formation_mpc.settings.schema import paper_config
+from formation_mpc.sim.metrics import (
     formation_deviation,
     min_pair_distance,
     run_metrics,
     summarize,
     tracking_error,
 )
-from formation_mpc.path import spline_path
-from formation_mpc.scenarios import build_scenario
-from formation_mpc.simulation import RunLog
+from formation_mpc.sim.simulation import RunLog
+from formation_mpc.world.formation import square_formation
+from formation_mpc.world.path import spline_path
+from formation_mpc.world.scenarios import build_scenario
 
 SQUARE = square_formation(0.5)
 # robots 0 front-left, 1 front-right, 2 rear-left, 3 rear-right, heading +x, centred at the origin

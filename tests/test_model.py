@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.model import linearize, rollout, step, wrap_angle
+from formation_mpc.world.model import linearize, rollout, step, wrap_angle
 
 DT = 0.05
 N_POINTS = 24

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from formation_mpc.errors import InputError
-from formation_mpc.path import Path, distance_to_polyline, nearest_index, spline_path
-from formation_mpc.scenarios import builtin_waypoints
+from formation_mpc.world.path import Path, distance_to_polyline, nearest_index, spline_path
+from formation_mpc.world.scenarios import builtin_waypoints
 
 RADIUS = 5.0
 DS = 0.1

@@ -20,8 +20,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from formation_mpc.errors import InputError
-from formation_mpc.path import spline_path
-from formation_mpc.scenarios import WaypointWarning, clean_waypoints
+from formation_mpc.world.path import spline_path
+from formation_mpc.world.scenarios import WaypointWarning, clean_waypoints
 
 coordinate = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False)
 

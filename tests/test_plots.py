@@ -14,7 +14,7 @@ from PIL import Image
 
 from formation_mpc import simulate
 from formation_mpc.errors import InputError
-from formation_mpc.plots import (
+from formation_mpc.outputs.plots import (
     grid_figure,
     payload_outline,
     require_matplotlib,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.formation import square_formation
-from formation_mpc.metrics import formation_deviation, shape_error, summarize
-from formation_mpc.path import spline_path
+from formation_mpc.sim.metrics import formation_deviation, shape_error, summarize
+from formation_mpc.world.formation import square_formation
+from formation_mpc.world.path import spline_path
 
 
 def _rhombus(side: float, angle: float) -> np.ndarray:

@@ -11,13 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from formation_mpc.config import paper_config
-from formation_mpc.metrics import run_metrics
-from formation_mpc.model import step
-from formation_mpc.mpc.dense import DenseBackend
-from formation_mpc.mpc.problem import MpcProblem, QpSolution
-from formation_mpc.scenarios import PAPER_PATHS, Scenario, build_scenario
-from formation_mpc.simulation import RunLog, Simulation
+from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.qp.problem import MpcProblem, QpSolution
+from formation_mpc.settings.schema import paper_config
+from formation_mpc.sim.metrics import run_metrics
+from formation_mpc.sim.simulation import RunLog, Simulation
+from formation_mpc.world.model import step
+from formation_mpc.world.scenarios import PAPER_PATHS, Scenario, build_scenario
 
 SCENARIOS = [(strategy, path) for strategy in ("single", "dual") for path in PAPER_PATHS]
 _RUNS: dict[tuple[str, str], tuple[Scenario, RunLog]] = {}

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.config import SpeedSettings
-from formation_mpc.speed import braking_limited, speed_profile, stop_cap
+from formation_mpc.settings.schema import SpeedSettings
+from formation_mpc.world.speed import braking_limited, speed_profile, stop_cap
 
 
 def bare(**changes: float) -> SpeedSettings:

@@ -21,9 +21,9 @@ import pytest
 from scipy import stats
 
 from formation_mpc.errors import InputError
-from formation_mpc.intervals import t_interval, wilson_interval
-from formation_mpc.sweep import execute, plan_sweep, run_seed, run_sweep, run_task
-from formation_mpc.sweep_results import RUN_COLUMNS, WALL_TIME_COLUMNS, format_cell, summarize
+from formation_mpc.experiments.intervals import t_interval, wilson_interval
+from formation_mpc.experiments.sweep import execute, plan_sweep, run_seed, run_sweep, run_task
+from formation_mpc.experiments.sweep_results import RUN_COLUMNS, WALL_TIME_COLUMNS, format_cell, summarize
 
 DURATION_S = 1.0
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.config import resolve_settings
-from formation_mpc.scenarios import build_scenario
-from formation_mpc.simulation import Simulation
+from formation_mpc.settings.schema import resolve_settings
+from formation_mpc.sim.simulation import Simulation
+from formation_mpc.world.scenarios import build_scenario
 
 CASES = [
     ("single", "turn", []),

@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from formation_mpc.config import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
 from formation_mpc.errors import InputError
-from formation_mpc.metrics import run_metrics
-from formation_mpc.mpc import BACKEND_NAMES
-from formation_mpc.scenarios import Scenario, build_scenario
-from formation_mpc.simulation import RunLog, Simulation
+from formation_mpc.qp import BACKEND_NAMES
+from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
+from formation_mpc.sim.metrics import run_metrics
+from formation_mpc.sim.simulation import RunLog, Simulation
+from formation_mpc.world.scenarios import Scenario, build_scenario
 
 
 @dataclass
@@ -47,7 +47,7 @@ class RunResult:
 
     def save(self, out_dir: str | Path) -> None:
         """Write ``trajectory.csv``, ``metrics.json`` and ``config.toml`` into ``out_dir``."""
-        from formation_mpc.io import write_run
+        from formation_mpc.outputs.io import write_run
 
         write_run(Path(out_dir), self.log, self.metrics, to_toml(self.scenario.settings))
 

@@ -62,7 +62,7 @@ def _with_formation(overrides: list[str] | None, formation: str | None) -> list[
 
 
 def _check_backend(name: str) -> str:
-    from formation_mpc.mpc import BACKEND_NAMES
+    from formation_mpc.qp import BACKEND_NAMES
 
     if name not in BACKEND_NAMES:
         raise InputError(f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}")
@@ -149,16 +149,16 @@ def _check_outputs(
     if animation_format not in ("gif", "mp4"):
         raise InputError(f"--animation-format: expected gif or mp4, got {animation_format!r}")
     if plot or animate:
-        from formation_mpc.plots import require_matplotlib
+        from formation_mpc.outputs.plots import require_matplotlib
 
         require_matplotlib()
     if animate and animation_format == "mp4":
-        from formation_mpc.animation import ffmpeg_executable
+        from formation_mpc.outputs.animation import ffmpeg_executable
 
         if ffmpeg_executable() is None:
             raise InputError("--animation-format mp4: needs ffmpeg (or pip install imageio-ffmpeg)")
     if "mcap" in exports:
-        from formation_mpc.export_mcap import require_mcap
+        from formation_mpc.outputs.export_mcap import require_mcap
 
         require_mcap()
     return exports
@@ -170,18 +170,18 @@ def _write_outputs(
     """Write the figure, animation and exports a ``run`` asked for into ``out``."""
     scenario, log = result.scenario, result.log  # type: ignore[attr-defined]
     if plot:
-        from formation_mpc.plots import run_figure, save_figure
+        from formation_mpc.outputs.plots import run_figure, save_figure
 
         save_figure(run_figure(scenario, log, result.metrics), out / "figure.png")  # type: ignore[attr-defined]
         typer.echo(f"wrote {out / 'figure.png'}", err=True)
     if animate:
-        from formation_mpc.animation import write_animation
+        from formation_mpc.outputs.animation import write_animation
 
         target = out / f"animation.{animation_format}"
         frames = write_animation(scenario, log, target)
         typer.echo(f"wrote {target} ({frames} frames)", err=True)
     if "mcap" in exports:
-        from formation_mpc.export_mcap import write_mcap
+        from formation_mpc.outputs.export_mcap import write_mcap
 
         write_mcap(scenario, log, out / "run.mcap")
         typer.echo(f"wrote {out / 'run.mcap'}", err=True)
@@ -251,14 +251,14 @@ def compare(
     ] = Path("results"),
 ) -> None:
     """Run every strategy on every path; print and write the comparison with the paper's tables."""
-    from formation_mpc.config import STRATEGIES, STRATEGY_VARIANTS
+    from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
 
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
-    from formation_mpc.compare import run_grid, write_comparison
+    from formation_mpc.experiments.compare import run_grid, write_comparison
 
     results = run_grid(
         strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
@@ -284,7 +284,7 @@ def bench(
         raise InputError(f"--json: folder {json_file.parent} does not exist")
     import json
 
-    from formation_mpc.bench import format_report, run_bench
+    from formation_mpc.experiments.bench import format_report, run_bench
 
     report = run_bench(quick=quick, progress=lambda message: typer.echo(f"bench: {message}", err=True))
     typer.echo(format_report(report))
@@ -309,7 +309,7 @@ def reproduce(
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
-    from formation_mpc.report import reproduce as run_reproduction
+    from formation_mpc.outputs.report import reproduce as run_reproduction
 
     _, _, findings = run_reproduction(
         out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
@@ -370,7 +370,7 @@ def sweep(
     ] = False,
 ) -> None:
     """Every strategy on every path, --runs times with per-run seeds; means and 95% intervals."""
-    from formation_mpc.config import STRATEGIES, STRATEGY_VARIANTS
+    from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
 
     backend = _check_backend(backend)
     duration = _check_duration(duration)
@@ -390,8 +390,8 @@ def sweep(
         raise InputError(f"--workers: expected 1 to 4096 worker processes, got {workers}")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
-    from formation_mpc.sweep import plan_sweep, run_sweep
-    from formation_mpc.sweep_results import summary_table
+    from formation_mpc.experiments.sweep import plan_sweep, run_sweep
+    from formation_mpc.experiments.sweep_results import summary_table
 
     tasks = plan_sweep(
         strategy_list, path_list, runs, seed=seed, config_file=config, overrides=set_ or [],

@@ -1,0 +1,146 @@
+"""Per-robot reference over the horizon: look-ahead, path unlocking, speed boost.
+
+Every robot tracks its own offset path, precomputed once with its speed
+profile (:class:`RobotTrack`). Each control step picks the horizon's
+reference samples ahead of the robot's nearest sample (:func:`reference_indices`)
+and turns them into reference states (:func:`reference_states`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_mpc.world.path import Path, nearest_index
+
+
+@dataclass(frozen=True)
+class RobotTrack:
+    """One robot's precomputed reference.
+
+    Attributes
+    ----------
+    path : Path
+        The robot's offset path, ending at its goal sample.
+    speed : ndarray, shape (N,)
+        Target speed at each sample of ``path`` (m/s).
+    center_yaw, center_curvature : ndarray, shape (N,)
+        Heading (rad) and signed curvature (1/m) of the centerline at the
+        same samples: they orient and relax the formation offsets.
+    speed_cap : ndarray, shape (N,)
+        Highest target speed, boost included, at each sample (m/s): the speed
+        from which the robot can still brake to a stop at its goal.
+    goal : ndarray, shape (2,)
+        Where the robot should stop (m): the last sample of ``path``.
+    """
+
+    path: Path
+    speed: np.ndarray
+    center_yaw: np.ndarray
+    center_curvature: np.ndarray
+    speed_cap: np.ndarray
+
+    @property
+    def goal(self) -> np.ndarray:
+        """Final sample of the robot's path (m)."""
+        return np.array([self.path.x[-1], self.path.y[-1]])
+
+    @property
+    def last_index(self) -> int:
+        """Index of the goal sample."""
+        return len(self.path) - 1
+
+
+def progress_index(track: RobotTrack, position: np.ndarray, last: int, window: int) -> int:
+    """Nearest sample of ``track`` to ``position``, searched ``window`` samples ahead of ``last``."""
+    return nearest_index(track.path, position, last, window)
+
+
+def reference_indices(
+    nearest: int,
+    lookahead_speed: float,
+    horizon: int,
+    dt: float,
+    ds: float,
+    max_samples: int,
+    last_index: int,
+    unlock_limit: np.ndarray | None = None,
+) -> np.ndarray:
+    """Reference sample of each horizon step ``k = 1 .. T``.
+
+    ``nearest + round(v k dt / ds)``, at most ``max_samples`` beyond
+    ``nearest``, at most the goal sample, and at most ``unlock_limit[k-1]``
+    when the robot is unlocked by a leader (never below 0).
+
+    Parameters
+    ----------
+    nearest : int
+        The robot's nearest sample.
+    lookahead_speed : float
+        Speed that spaces the samples (m/s); negative values count as 0.
+    horizon, dt, ds : int, float, float
+        Horizon (steps), step (s), sample spacing (m).
+    max_samples : int
+        Look-ahead clamp (samples).
+    last_index : int
+        Goal sample.
+    unlock_limit : ndarray, shape (T,) or None
+        Furthest sample each step may reach (path unlocking).
+    """
+    k = np.arange(1, horizon + 1)
+    ahead = np.rint(max(lookahead_speed, 0.0) * k * dt / ds).astype(int)
+    idx = nearest + np.minimum(ahead, max_samples)
+    idx = np.minimum(idx, last_index)
+    if unlock_limit is not None:
+        idx = np.minimum(idx, np.maximum(unlock_limit, 0))
+    return idx
+
+
+def unlock_limits(
+    leader_indices: np.ndarray,
+    leader_curvature: np.ndarray,
+    gap_m: float,
+    curvature_gain: float,
+    ds: float,
+) -> np.ndarray:
+    """Furthest reference sample a rear robot may see at each horizon step (IV-F).
+
+    The leader's reference samples minus ``gap_m``, moved forward by
+    ``curvature_gain * |kappa|`` metres in curves (at most the whole gap).
+    """
+    shift = np.minimum(curvature_gain * np.abs(leader_curvature), gap_m)
+    return leader_indices - np.rint((gap_m - shift) / ds).astype(int)
+
+
+def along_track_lag(
+    own_position: np.ndarray,
+    target_position: np.ndarray,
+    path_yaw: float,
+) -> float:
+    """How far (m) the robot is behind ``target_position`` along the path tangent."""
+    delta = np.asarray(target_position) - np.asarray(own_position)
+    return float(delta[0] * np.cos(path_yaw) + delta[1] * np.sin(path_yaw))
+
+
+def speed_boost(lag_m: float, gain: float, cap: float) -> float:
+    """Extra target speed (m/s) for a robot ``lag_m`` metres behind its leader (IV-E)."""
+    return float(np.clip(gain * lag_m, 0.0, cap))
+
+
+def reference_states(
+    track: RobotTrack, indices: np.ndarray, heading: float, boost: float, v_max: float
+) -> np.ndarray:
+    """Reference states ``[x, y, theta, v]`` (T, 4) at ``indices``.
+
+    The reference headings are shifted by the multiple of ``2 pi`` that brings
+    the first within ``pi`` of ``heading`` (the robot's current heading), so
+    no ``2 pi`` jump enters the cost. The speed boost
+    never lifts a target above ``track.speed_cap`` (nor ``v_max``).
+    """
+    path = track.path
+    yaw = path.yaw[indices]
+    yaw = yaw - 2.0 * np.pi * np.round((yaw[0] - heading) / (2.0 * np.pi))
+    v = track.speed[indices]
+    v = np.minimum(np.maximum(np.minimum(v + boost, track.speed_cap[indices]), v), v_max)
+    return np.column_stack([path.x[indices], path.y[indices], yaw, v])

@@ -1,0 +1,133 @@
+"""Coordination strategies as leader graphs: who couples to whom, with which weights.
+
+* **single leader** (eq. 16): every robot couples to robot 0 (position and
+  heading); robots behind robot 0's row are unlocked by robot 0.
+* **dual leader** (eqs. 17-18, generalized): the front row leads, each front
+  robot on its own offset path and coupled to its front-row neighbours
+  (eq. 18, ``peer_coupling``); every other robot follows the robot ahead of it
+  in its column (eq. 17) and is unlocked by it, so none overtakes.
+* **hybrid**: the dual graph on straight stretches and the single graph
+  through sharp turns (see :mod:`formation_mpc.control.hybrid`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from formation_mpc.errors import InputError
+from formation_mpc.settings.schema import Settings
+from formation_mpc.world.formation import Formation
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """Robot ``robot`` penalizes its deviation from ``other``'s prediction plus the offset.
+
+    Attributes
+    ----------
+    robot, other : int
+        The robot whose cost holds the term, and the robot it couples to.
+    w_x, w_y : float
+        Weights on the global x and y components of the deviation (1/m^2).
+    w_theta : float
+        Weight on the heading difference (1/rad^2).
+    """
+
+    robot: int
+    other: int
+    w_x: float
+    w_y: float
+    w_theta: float = 0.0
+
+    def scaled(self, factor: float) -> Coupling:
+        """The same coupling with every weight multiplied by ``factor``."""
+        return replace(self, w_x=self.w_x * factor, w_y=self.w_y * factor, w_theta=self.w_theta * factor)
+
+
+@dataclass(frozen=True)
+class LeaderGraph:
+    """A strategy: couplings, solve order, unlocking and boosting leaders.
+
+    Attributes
+    ----------
+    name : str
+        Strategy name.
+    couplings : tuple of Coupling
+        Formation terms of every robot.
+    solve_order : tuple of int
+        Leaders before followers; a robot reads this step's prediction of a
+        robot solved before it, else last step's shifted by one.
+    unlock_leader : dict
+        Rear robot -> the robot whose progress bounds its reference (IV-F).
+    boost_leader : dict
+        Robot -> the robot it speeds up to catch when it falls behind (IV-E).
+    """
+
+    name: str
+    couplings: tuple[Coupling, ...]
+    solve_order: tuple[int, ...]
+    unlock_leader: dict[int, int]
+    boost_leader: dict[int, int]
+
+    def couplings_of(self, robot: int) -> tuple[Coupling, ...]:
+        """The formation terms in ``robot``'s cost."""
+        return tuple(c for c in self.couplings if c.robot == robot)
+
+
+def _front_to_back(formation: Formation) -> tuple[int, ...]:
+    return tuple(sorted(range(formation.size), key=lambda i: (-formation.offsets[i, 0], i)))
+
+
+def single_leader(settings: Settings, formation: Formation) -> LeaderGraph:
+    """Every robot follows robot 0 (eq. 16, with the heading term)."""
+    w = settings.weights
+    others = [i for i in range(formation.size) if i != 0]
+    behind = [i for i in others if formation.offsets[i, 0] < formation.offsets[0, 0] - 1e-6]
+    return LeaderGraph(
+        name="single",
+        couplings=tuple(Coupling(i, 0, w.formation_x, w.formation_y, w.formation_theta) for i in others),
+        solve_order=(0, *[i for i in _front_to_back(formation) if i != 0]),
+        unlock_leader={i: 0 for i in behind},
+        boost_leader={i: 0 for i in others},
+    )
+
+
+def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
+    """The front row leads as peers (eq. 18); the rest follow the robot ahead in their column (eq. 17)."""
+    w = settings.weights
+    if settings.strategy.peer_coupling == "paper":
+        peer_x, peer_y = 0.0, w.formation_y
+    else:
+        peer_x, peer_y = w.formation_y, w.formation_y
+    front = formation.front_row()
+    couplings = []
+    for a, b in zip(front, front[1:], strict=False):
+        couplings += [Coupling(a, b, peer_x, peer_y), Coupling(b, a, peer_x, peer_y)]
+    follows = {}
+    for i in range(formation.size):
+        if i in front:
+            continue
+        leader = formation.ahead_in_column(i)
+        if leader is None:  # pragma: no cover - every robot off the front row has one ahead
+            raise InputError(f"formation: robot {i} has no robot ahead of it to follow")
+        follows[i] = leader
+        couplings.append(Coupling(i, leader, w.formation_x, w.formation_y))
+    couplings.sort(key=lambda c: (c.robot, c.other))
+    return LeaderGraph(
+        name="dual",
+        couplings=tuple(couplings),
+        solve_order=_front_to_back(formation),
+        unlock_leader=dict(follows),
+        boost_leader=dict(follows),
+    )
+
+
+def make_strategy(settings: Settings, formation: Formation) -> LeaderGraph:
+    """The leader graph named by ``settings.strategy.name`` (hybrid starts as dual)."""
+    name = settings.strategy.name
+    if name == "single":
+        return single_leader(settings, formation)
+    if name in ("dual", "hybrid"):
+        graph = dual_leader(settings, formation)
+        return replace(graph, name=name)
+    raise InputError(f"strategy.name: unknown strategy {name!r}")

@@ -1,0 +1,110 @@
+"""Compiled twins of the small functions a control step calls many times.
+
+:func:`rollout_into` and :func:`linearize_into` are
+:func:`formation_mpc.world.model.rollout` and :func:`~formation_mpc.world.model.linearize`
+written as scalar loops into caller-owned arrays, which numba compiles (see
+:mod:`formation_mpc.core.jit`); :func:`copy_checked` and :func:`input_change` do the
+controller's bookkeeping on a plan. The readable versions stay the reference;
+``tests/test_fast_path.py`` checks that both agree.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from formation_mpc.core.jit import njit
+
+
+@njit
+def rollout_into(x0: np.ndarray, u: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """Write the states ``x_0 .. x_T`` of the unicycle under inputs ``u`` into ``out``.
+
+    Parameters
+    ----------
+    x0 : ndarray, shape (4,)
+        Start state ``[x, y, theta, v]`` (m, m, rad, m/s).
+    u : ndarray, shape (T, 2)
+        Inputs ``[a, omega]`` (m/s^2, rad/s).
+    dt : float
+        Step length (s).
+    out : ndarray, shape (T + 1, 4)
+        Filled with the forward-Euler states (eqs. 4-7).
+    """
+    px, py, theta, v = x0[0], x0[1], x0[2], x0[3]
+    out[0, 0], out[0, 1], out[0, 2], out[0, 3] = px, py, theta, v
+    for k in range(u.shape[0]):
+        px, py, theta, v = (
+            px + v * math.cos(theta) * dt,
+            py + v * math.sin(theta) * dt,
+            theta + u[k, 1] * dt,
+            v + u[k, 0] * dt,
+        )
+        out[k + 1, 0], out[k + 1, 1], out[k + 1, 2], out[k + 1, 3] = px, py, theta, v
+
+
+@njit
+def linearize_into(x_bar: np.ndarray, dt: float, A: np.ndarray, C: np.ndarray) -> None:
+    """Write the Jacobian ``A`` and affine term ``C`` of the unicycle around ``x_bar``.
+
+    The input Jacobian ``B`` does not depend on the linearization point
+    (``B[:, 2, 1] = B[:, 3, 0] = dt``), so it is not written here.
+
+    Parameters
+    ----------
+    x_bar : ndarray, shape (T + 1, 4) or (T, 4)
+        Linearization states; the first ``T = A.shape[0]`` rows are used.
+    dt : float
+        Step length (s).
+    A : ndarray, shape (T, 4, 4)
+        Filled with ``d step / d x``.
+    C : ndarray, shape (T, 4)
+        Filled with ``f(x_bar, u_bar) - A x_bar - B u_bar``.
+    """
+    for k in range(A.shape[0]):
+        theta, v = x_bar[k, 2], x_bar[k, 3]
+        cos_t, sin_t = math.cos(theta), math.sin(theta)
+        for i in range(4):
+            for j in range(4):
+                A[k, i, j] = 1.0 if i == j else 0.0
+        A[k, 0, 2] = -v * sin_t * dt
+        A[k, 0, 3] = cos_t * dt
+        A[k, 1, 2] = v * cos_t * dt
+        A[k, 1, 3] = sin_t * dt
+        C[k, 0] = v * sin_t * theta * dt
+        C[k, 1] = -v * cos_t * theta * dt
+        C[k, 2] = 0.0
+        C[k, 3] = 0.0
+
+
+def input_jacobian(horizon: int, dt: float) -> np.ndarray:
+    """The constant input Jacobian ``B`` (T, 4, 2) of the unicycle, read-only."""
+    B = np.zeros((horizon, 4, 2))
+    B[:, 2, 1] = dt
+    B[:, 3, 0] = dt
+    B.flags.writeable = False
+    return B
+
+
+@njit
+def copy_checked(source: np.ndarray, out: np.ndarray) -> bool:
+    """Copy the flat ``source`` into ``out`` (same size); True when every entry is finite."""
+    flat = out.reshape(-1)
+    finite = True
+    for i in range(flat.size):
+        value = source[i]
+        flat[i] = value
+        if not math.isfinite(value):
+            finite = False
+    return finite
+
+
+@njit
+def input_change(u_new: np.ndarray, u_old: np.ndarray) -> float:
+    """Summed absolute change ``sum |u_new - u_old|`` of two plans (T, 2), m/s^2 and rad/s added."""
+    total = 0.0
+    for k in range(u_new.shape[0]):
+        for j in range(u_new.shape[1]):
+            total += abs(u_new[k, j] - u_old[k, j])
+    return total

@@ -1,0 +1,80 @@
+"""Run a grid of strategies and paths; tabulate it beside the paper's Tables II and III.
+
+The tables are :func:`formation_mpc.outputs.report.tables_markdown`, the same as in the
+reproduction report.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from formation_mpc.outputs.report import tables_markdown
+
+SUMMARY_COLUMNS = (
+    "strategy", "path", "backend", "robots", "outcome", "abort_reason", "reached_goal",
+    "time_to_goal_s", "sim_time_s", "steps", "formation_deviation_mean_m",
+    "formation_deviation_max_m", "shape_error_mean_m", "shape_error_max_m", "payload_margin_m",
+    "tracking_error_mean_m", "tracking_error_max_m",
+    "min_pair_distance_m", "solver_failures", "qp_failures", "qp_solves", "solve_time_median_us",
+    "robot_step_time_median_us", "iterations_mean", "time_in_single_s", "time_in_dual_s", "mode_switches",
+    "wall_time_s", "realtime_factor",
+)
+
+
+def run_grid(
+    strategies: list[str],
+    paths: list[str],
+    config_file: Path | None = None,
+    overrides: list[str] | None = None,
+    backend: str = "dense",
+    duration_s: float | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+) -> list[Any]:
+    """Simulate every strategy on every path; returns the :class:`RunResult` list.
+
+    All settings are resolved (and so validated) before the first run starts.
+    """
+    from formation_mpc.api import simulate
+    from formation_mpc.settings.schema import resolve_settings
+    from formation_mpc.world.scenarios import resolve_waypoints
+
+    settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
+    for p in paths:
+        resolve_waypoints(p)
+    results = []
+    for strategy in strategies:
+        for p in paths:
+            result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s)
+            result.metrics["strategy"] = strategy  # the label asked for, e.g. a variant
+            results.append(result)
+            if progress is not None:
+                progress(result.metrics)
+    return results
+
+
+def summary_csv(metrics: list[dict[str, Any]]) -> str:
+    """One row per run with the columns of ``SUMMARY_COLUMNS``."""
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=SUMMARY_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for m in metrics:
+        writer.writerow({k: ("" if m.get(k) is None else m.get(k)) for k in SUMMARY_COLUMNS})
+    return out.getvalue()
+
+
+def write_comparison(results: list[Any], out_dir: Path) -> str:
+    """Write every run's folder, ``summary.csv`` and ``comparison.md``; return the Markdown."""
+    from formation_mpc.outputs.io import write_atomic
+
+    out_dir = Path(out_dir)
+    for r in results:
+        r.save(out_dir / f"{r.metrics['strategy']}_{r.metrics['path']}")
+    metrics = [r.metrics for r in results]
+    table = tables_markdown(metrics)
+    write_atomic(out_dir / "summary.csv", summary_csv(metrics))
+    write_atomic(out_dir / "comparison.md", table)
+    return table

@@ -1,0 +1,143 @@
+"""Run metrics: formation deviation, tracking error, time to goal, solver statistics.
+
+Definitions (all distances in m):
+
+* formation deviation at a step, for a side pair ``(i, j)``:
+  ``| ||p_i - p_j|| - d_ij |`` with ``d_ij`` the pair's nominal distance
+  (0.5 m for the paper's square); mean and max over every step after the
+  start and every side pair (the paper's Table III);
+* tracking error: distance of the formation centroid (mean robot position)
+  from the centerline polyline, mean and max over the same steps;
+* shape error: the same over every pair, sides and diagonals, each against its
+  own nominal distance; the payload margin is a tolerance minus its maximum;
+* minimum pair distance: smallest distance between any two robots at any
+  recorded time;
+* time to goal: simulated time when every robot was within the goal
+  tolerance of its own path end and slower than the stop speed.
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+
+import numpy as np
+
+from formation_mpc.world.formation import Formation
+from formation_mpc.world.path import Path, distance_to_polyline
+
+
+def pair_distances(positions: np.ndarray, pairs: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """Distance of each pair at each time: positions (S, n, 2) -> (S, len(pairs))."""
+    i = np.array([p[0] for p in pairs])
+    j = np.array([p[1] for p in pairs])
+    return np.linalg.norm(positions[:, i, :] - positions[:, j, :], axis=-1)
+
+
+def formation_deviation(positions: np.ndarray, formation: Formation) -> np.ndarray:
+    """``| d_ij - nominal_ij |`` of every side pair at each time (S, pairs), m."""
+    nominal = np.array([formation.nominal_distance(i, j) for i, j in formation.side_pairs])
+    return np.abs(pair_distances(positions, formation.side_pairs) - nominal)
+
+
+def shape_error(positions: np.ndarray, formation: Formation) -> np.ndarray:
+    """``| d_ij - nominal_ij |`` of every pair, sides and diagonals, at each time (S, pairs), m.
+
+    Four side lengths can all be right while the square shears into a rhombus;
+    the diagonals see that.
+    """
+    pairs = formation.all_pairs
+    nominal = np.array([formation.nominal_distance(i, j) for i, j in pairs])
+    return np.abs(pair_distances(positions, pairs) - nominal)
+
+
+def tracking_error(positions: np.ndarray, centerline: Path) -> np.ndarray:
+    """Distance of the formation centroid from the centerline at each time (S,), m."""
+    return distance_to_polyline(centerline, positions.mean(axis=1))
+
+
+def min_pair_distance(positions: np.ndarray) -> float:
+    """Smallest distance between any two robots at any time (m)."""
+    n = positions.shape[1]
+    pairs = tuple(combinations(range(n), 2))
+    return float(np.min(pair_distances(positions, pairs)))
+
+
+def control_effort(inputs: np.ndarray) -> float:
+    """Summed absolute input change ``sum |a_k - a_{k-1}| + |omega_k - omega_{k-1}|`` over robots and steps.
+
+    In m/s^2 plus rad/s; the dead-band is meant to lower it.
+    """
+    if inputs.shape[0] < 2:
+        return 0.0
+    return float(np.sum(np.abs(np.diff(inputs, axis=0))))
+
+
+def summarize(
+    positions: np.ndarray,
+    formation: Formation,
+    centerline: Path,
+    payload_tolerance_m: float = 0.1,
+) -> dict[str, float]:
+    """Geometric metrics of a trajectory (S + 1, n, 2); the first (start) row is skipped.
+
+    ``payload_margin_m`` is ``payload_tolerance_m`` minus the largest shape
+    error: negative when the formation distorted beyond what the payload tolerates.
+    """
+    moving = positions[1:] if positions.shape[0] > 1 else positions
+    dev = formation_deviation(moving, formation)
+    shape = shape_error(moving, formation)
+    track = tracking_error(moving, centerline)
+    return {
+        "formation_deviation_mean_m": float(np.mean(dev)),
+        "formation_deviation_max_m": float(np.max(dev)),
+        "shape_error_mean_m": float(np.mean(shape)),
+        "shape_error_max_m": float(np.max(shape)),
+        "payload_tolerance_m": float(payload_tolerance_m),
+        "payload_margin_m": float(payload_tolerance_m - np.max(shape)),
+        "tracking_error_mean_m": float(np.mean(track)),
+        "tracking_error_max_m": float(np.max(track)),
+        "min_pair_distance_m": min_pair_distance(positions),
+    }
+
+
+def _time_in(log, mode: str, dt: float) -> float:
+    if log.modes is None:
+        return 0.0
+    return round(float(np.sum(log.modes == mode)) * dt, 9)
+
+
+def run_metrics(log, scenario, backend: str) -> dict[str, object]:
+    """The ``metrics.json`` mapping of a run (see the CLI contract)."""
+    s = scenario.settings
+    geometric = summarize(
+        log.states[:, :, :2], scenario.formation, scenario.centerline, s.formation.payload_tolerance_m
+    )
+    sim_time = round(float(log.steps * s.mpc.dt), 9)
+    qp_us = log.qp_times_s * 1e6
+    step_us = log.step_times_s * 1e6
+    out: dict[str, object] = {
+        "strategy": s.strategy.name,
+        "path": scenario.name,
+        "backend": backend,
+        "robots": scenario.formation.size,
+        "outcome": log.outcome,
+        "abort_reason": log.abort_reason,
+        "reached_goal": log.outcome == "goal",
+        "time_to_goal_s": log.time_to_goal_s,
+        "sim_time_s": sim_time,
+        "steps": log.steps,
+        **geometric,
+        "control_effort": control_effort(log.inputs),
+        "solver_failures": int(np.sum(log.fallbacks)),
+        "qp_failures": int(log.qp_failures),
+        "qp_solves": int(qp_us.size),
+        "solve_time_median_us": float(np.median(qp_us)) if qp_us.size else None,
+        "robot_step_time_median_us": float(np.median(step_us)) if step_us.size else None,
+        "iterations_mean": float(np.mean(log.iterations)) if log.steps else 0.0,
+        "time_in_single_s": _time_in(log, "single", s.mpc.dt),
+        "time_in_dual_s": _time_in(log, "dual", s.mpc.dt),
+        "mode_switches": int(log.mode_switches),
+        "wall_time_s": float(log.wall_time_s),
+        "realtime_factor": float(sim_time / log.wall_time_s) if log.wall_time_s > 0 else None,
+    }
+    return out

@@ -1,0 +1,397 @@
+"""Scenarios: built-in warehouse paths, waypoint CSV files, and the scenario built from them."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from formation_mpc.control.reference import RobotTrack
+from formation_mpc.control.strategies import LeaderGraph, make_strategy
+from formation_mpc.errors import InputError
+from formation_mpc.settings.schema import Settings
+from formation_mpc.world.formation import Formation, make_formation, path_to_global
+from formation_mpc.world.path import Path, spline_path
+from formation_mpc.world.speed import speed_profile, stop_cap
+
+BUILTIN_WAYPOINTS: dict[str, list[tuple[float, float]]] = {
+    # the authors' waypoints (m)
+    "straight": [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (15.0, 0.0), (20.0, 0.0)],
+    "turn": [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (15.0, 0.0), (15.0, 2.0), (15.0, 5.0)],
+    "curved": [(0.0, 0.0), (5.0, 2.0), (10.0, 0.0), (15.0, 2.0), (20.0, 0.0)],
+    # a warehouse route: straight aisle, S-shaped lane change (2 m to the left),
+    # a 90-degree turn of about 1.5 m radius into a cross aisle, straight run to the goal
+    # (about 38 m)
+    "composite": [
+        (0.0, 0.0), (6.0, 0.0), (12.0, 0.0), (15.0, 1.0), (18.0, 2.0), (22.0, 2.0),
+        (26.5, 2.0), (27.25, 2.2), (27.8, 2.75), (28.0, 3.5), (28.0, 7.0), (28.0, 12.0),
+    ],
+}
+PAPER_PATHS = ("straight", "turn", "curved")
+
+
+def path_names() -> tuple[str, ...]:
+    """Names of the built-in paths."""
+    return tuple(BUILTIN_WAYPOINTS)
+
+
+def builtin_waypoints(name: str) -> np.ndarray:
+    """Waypoints (n, 2) of a built-in path (m)."""
+    if name not in BUILTIN_WAYPOINTS:
+        raise InputError(
+            f"path: unknown built-in path {name!r}; expected one of "
+            f"{', '.join(BUILTIN_WAYPOINTS)} or a waypoint CSV file"
+        )
+    return np.array(BUILTIN_WAYPOINTS[name], dtype=float)
+
+
+class WaypointWarning(UserWarning):
+    """Waypoints were repaired (an exact repeat dropped); the message says which and where."""
+
+
+def load_waypoints_csv(file: str | os.PathLike[str], max_coordinate: float = 1e5) -> np.ndarray:
+    """Read a waypoint CSV with header ``x,y`` and one waypoint per line (m).
+
+    Blank lines are skipped; exact consecutive repeats are dropped with a
+    :class:`WaypointWarning` (see :func:`clean_waypoints`).
+
+    Parameters
+    ----------
+    file : str or path-like
+        The CSV file.
+    max_coordinate : float
+        Largest coordinate magnitude accepted (m).
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        The cleaned waypoints (m).
+
+    Raises
+    ------
+    InputError
+        For a missing, unreadable, empty, binary or non-UTF-8 file, a wrong
+        header, a line without exactly two numbers, a non-finite or absurdly
+        large coordinate, fewer than two distinct waypoints, or a path that
+        doubles back; the message names the file and line.
+    """
+    path = FilePath(file)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such waypoint file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, expected a waypoint CSV file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    if b"\x00" in raw:
+        raise InputError(f"{path}: binary file, expected CSV text with header x,y")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text, expected CSV with header x,y") from None
+    try:
+        parsed = list(csv.reader(io.StringIO(text)))
+    except csv.Error as exc:
+        raise InputError(f"{path}: malformed CSV ({exc}), expected a header x,y and waypoints") from None
+    rows = [(n, r) for n, r in enumerate(parsed, start=1) if any(c.strip() for c in r)]
+    if not rows:
+        raise InputError(f"{path}: empty file, expected a header x,y and waypoints")
+    line, header = rows[0]
+    if [c.strip().lower() for c in header] != ["x", "y"]:
+        raise InputError(f"{path}:{line}: expected the header x,y, got {','.join(header)!r}")
+    points = []
+    lines = []
+    for line, row in rows[1:]:
+        if len(row) != 2:
+            raise InputError(f"{path}:{line}: expected 2 values x,y, got {len(row)}")
+        values = []
+        for name, cell in zip(("x", "y"), row, strict=True):
+            try:
+                value = float(cell)
+            except ValueError:
+                raise InputError(f"{path}:{line}: {name} is not a number: {cell.strip()!r}") from None
+            if not math.isfinite(value):
+                raise InputError(f"{path}:{line}: {name} must be finite, got {cell.strip()!r}")
+            if abs(value) > max_coordinate:
+                raise InputError(
+                    f"{path}:{line}: {name} = {value:g} m is beyond +/-{max_coordinate:g} m"
+                )
+            values.append(value)
+        points.append(values)
+        lines.append(line)
+    if not points:
+        raise InputError(f"{path}: expected at least 2 waypoints after the header x,y, got none")
+    return clean_waypoints(np.array(points, dtype=float), source=str(path), lines=lines)
+
+
+def clean_waypoints(
+    waypoints: object,
+    source: str = "waypoints",
+    lines: list[int] | None = None,
+    max_coordinate: float = 1e5,
+    max_turn_deg: float = 170.0,
+) -> np.ndarray:
+    """Check waypoints and drop exact consecutive repeats, the only repair that is safe.
+
+    Each dropped repeat is reported by a :class:`WaypointWarning` (use
+    :func:`warnings.catch_warnings` to collect or silence them); everything
+    else that is wrong raises.
+
+    Parameters
+    ----------
+    waypoints : array-like, shape (n, 2)
+        Waypoints (m).
+    source : str
+        Where they come from, for messages (a file name or ``"waypoints"``).
+    lines : list of int, optional
+        The file line of each waypoint, for messages; else waypoints are
+        named by their 1-based position.
+    max_coordinate : float
+        Largest coordinate magnitude accepted (m).
+    max_turn_deg : float
+        Largest change of direction at a waypoint (deg); a sharper one
+        doubles the path back on itself.
+
+    Returns
+    -------
+    ndarray, shape (m, 2)
+        The waypoints without consecutive repeats (m).
+
+    Raises
+    ------
+    InputError
+        For anything but an (n, 2) array of finite numbers within
+        ``max_coordinate``, fewer than two distinct waypoints, or a path that
+        doubles back.
+    """
+    try:
+        pts = np.array(waypoints, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{source}: expected an (n, 2) array of waypoint coordinates (m), got {type(waypoints).__name__}"
+        ) from None
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise InputError(f"{source}: expected an (n, 2) array of waypoints (x, y), got shape {pts.shape}")
+    if lines is not None and len(lines) != len(pts):
+        raise ValueError(f"lines: expected {len(pts)} line numbers, got {len(lines)}")  # a caller's bug
+
+    def where(i: int) -> str:
+        if lines is not None:
+            return f"{source}:{lines[i]}"
+        return f"waypoint {i + 1}" if source == "waypoints" else f"{source}: waypoint {i + 1}"
+
+    for i, (x, y) in enumerate(pts):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InputError(f"{where(i)}: coordinates must be finite numbers, got ({x}, {y})")
+        if max(abs(x), abs(y)) > max_coordinate:
+            raise InputError(f"{where(i)}: ({x:g}, {y:g}) m is beyond +/-{max_coordinate:g} m")
+    keep = [0]
+    for i in range(1, len(pts)):
+        if pts[i, 0] == pts[keep[-1], 0] and pts[i, 1] == pts[keep[-1], 1]:
+            warnings.warn(
+                f"{where(i)}: dropped waypoint ({pts[i, 0]:g}, {pts[i, 1]:g}), a repeat of the one before",
+                WaypointWarning,
+                stacklevel=2,
+            )
+        else:
+            keep.append(i)
+    if len(keep) < 2:
+        raise InputError(f"{source}: expected at least 2 distinct waypoints, got {len(keep)}")
+    for a, b, c in zip(keep, keep[1:], keep[2:], strict=False):
+        before, after = pts[b] - pts[a], pts[c] - pts[b]
+        cross = before[0] * after[1] - before[1] * after[0]
+        turn = math.degrees(abs(math.atan2(cross, float(before @ after))))
+        if turn > max_turn_deg:
+            raise InputError(
+                f"{where(b)}: the path doubles back at waypoint ({pts[b, 0]:g}, {pts[b, 1]:g}): it turns "
+                f"by {turn:.0f} deg there, more than {max_turn_deg:g} deg"
+            )
+    return pts[keep]
+
+
+def resolve_waypoints(path: str | os.PathLike[str]) -> tuple[str, np.ndarray]:
+    """A ``--path`` value (built-in name or CSV file) as ``(label, waypoints)``.
+
+    The label is the built-in name or the file's stem; CSV waypoints are
+    cleaned by :func:`clean_waypoints`.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"path: expected a built-in name or a CSV file, got {type(path).__name__}")
+    text = os.fspath(path)
+    if not text.strip():
+        raise InputError(
+            f"path: expected one of {', '.join(BUILTIN_WAYPOINTS)} or a waypoint CSV file, got {text!r}"
+        )
+    if text in BUILTIN_WAYPOINTS:
+        return text, builtin_waypoints(text)
+    candidate = FilePath(text)
+    if candidate.suffix.lower() == ".csv" or candidate.exists():
+        return candidate.stem, load_waypoints_csv(candidate)
+    return text, builtin_waypoints(text)  # raises with the list of names
+
+
+def checked_waypoints(
+    settings: Settings, path: str | os.PathLike[str] | np.ndarray, name: str | None = None
+) -> tuple[str, np.ndarray]:
+    """The run's label and cleaned waypoints, checked against the formation they must carry.
+
+    Parameters
+    ----------
+    settings : Settings
+        Resolved configuration (path sampling and formation geometry).
+    path : str, path-like or array-like
+        A built-in path name, a waypoint CSV file, or waypoints (n, 2) in m.
+    name : str, optional
+        Label of the path; defaults to the built-in name, the file stem or
+        ``"waypoints"``.
+
+    Returns
+    -------
+    label : str
+    waypoints : ndarray, shape (n, 2)
+        Without consecutive repeats (m).
+
+    Raises
+    ------
+    InputError
+        For bad waypoints (see :func:`clean_waypoints` and
+        :func:`~formation_mpc.world.path.spline_path`), a path shorter than the
+        formation is deep, or a turn whose radius is at most the
+        formation's half-width (the inner robots' offset paths would have a
+        cusp and make them reverse).
+    """
+    if not isinstance(settings, Settings):
+        raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
+    if isinstance(path, (str, os.PathLike)):
+        label, waypoints = resolve_waypoints(path)
+        source = os.fspath(path)
+    else:
+        label, source = "waypoints", "waypoints"
+        waypoints = clean_waypoints(path, source=source)
+    ds = settings.path.ds
+    try:
+        centerline = spline_path(waypoints, ds, settings.path.spline_bc)
+    except InputError as exc:
+        message = str(exc)
+        if message.startswith("waypoints: ") and source != "waypoints":
+            message = f"{source}: {message[len('waypoints: '):]}"
+        raise InputError(message) from None
+    offsets = make_formation(settings.formation.shape, settings.formation.spacing).offsets
+    depth = float(np.ptp(offsets[:, 0]))
+    if centerline.length < depth + ds:
+        raise InputError(
+            f"{source}: the path is {centerline.length:.2f} m long, too short for a formation "
+            f"{depth:.2f} m deep (it needs at least {depth + ds:.2f} m)"
+        )
+    # the offset path at lateral l has a cusp where kappa * l reaches 1
+    bend = np.max(np.outer(centerline.curvature, offsets[:, 1]), axis=1)
+    worst = int(np.argmax(bend))
+    if bend[worst] >= 1.0:
+        half_width = float(np.max(np.abs(offsets[:, 1])))
+        raise InputError(
+            f"{source}: the turn near s = {centerline.s[worst]:.2f} m "
+            f"({centerline.x[worst]:.2f}, {centerline.y[worst]:.2f}) has a radius of "
+            f"{1.0 / abs(centerline.curvature[worst]):.3f} m, not more than the formation's half-width "
+            f"{half_width:.3f} m: the inner robots cannot follow it (smooth the turn or narrow the formation)"
+        )
+    return name or label, waypoints
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a run needs before its first step.
+
+    Attributes
+    ----------
+    name : str
+        Path label (built-in name or CSV file stem).
+    settings : Settings
+        The resolved configuration.
+    centerline : Path
+        The formation centre's path.
+    formation : Formation
+        Robot offsets.
+    strategy : LeaderGraph
+        Couplings and solve order.
+    tracks : tuple of RobotTrack
+        Each robot's offset path (to its goal sample) and speed profile.
+    initial_states : ndarray, shape (n, 4)
+        Start states: the formation placed at the path start, at rest.
+    """
+
+    name: str
+    settings: Settings
+    centerline: Path
+    formation: Formation
+    strategy: LeaderGraph
+    tracks: tuple[RobotTrack, ...]
+    initial_states: np.ndarray
+
+
+def build_scenario(
+    settings: Settings, path: str | np.ndarray = "straight", name: str | None = None
+) -> Scenario:
+    """Centerline, offset paths, speed profiles, formation and strategy of a run.
+
+    Parameters
+    ----------
+    settings : Settings
+        Resolved configuration.
+    path : str or ndarray
+        A built-in path name, a waypoint CSV file, or waypoints (n, 2) in m.
+    name : str, optional
+        Label of the path (defaults to the name or file stem).
+    """
+    name, path = checked_waypoints(settings, path, name)
+    if isinstance(path, str):
+        label, waypoints = resolve_waypoints(path)
+    else:
+        label, waypoints = "waypoints", np.asarray(path, dtype=float)
+    centerline = spline_path(waypoints, settings.path.ds, settings.path.spline_bc)
+    formation = make_formation(settings.formation.shape, settings.formation.spacing)
+    strategy = make_strategy(settings, formation)
+    ds = settings.path.ds
+    front = float(np.max(formation.offsets[:, 0]))
+    tracks = []
+    for along, lateral in formation.offsets:
+        # the formation stops with its front row at the path end
+        goal_index = len(centerline) - 1 - int(round((front - along) / ds))
+        if goal_index < 1:
+            raise InputError(
+                f"path: {centerline.length:.2f} m is too short for a formation "
+                f"{front - float(np.min(formation.offsets[:, 0])):.2f} m deep"
+            )
+        own = centerline.offset(lateral).truncated(goal_index)
+        if not np.all(np.isfinite(own.curvature)):
+            raise InputError(
+                f"path: a turn is too sharp for the formation (radius below {abs(lateral):.2f} m)"
+            )
+        tracks.append(
+            RobotTrack(
+                path=own,
+                speed=speed_profile(own.curvature, settings.speed, own.s),
+                center_yaw=centerline.yaw[: goal_index + 1],
+                center_curvature=centerline.curvature[: goal_index + 1],
+                speed_cap=stop_cap(own.s, settings.speed.max_decel, settings.limits.v_max),
+            )
+        )
+    yaw0 = float(centerline.yaw[0])
+    start = np.array([centerline.x[0], centerline.y[0]])
+    placed = start + path_to_global(formation.offsets, np.full(formation.size, yaw0))
+    initial = np.column_stack([placed, np.full(formation.size, yaw0), np.zeros(formation.size)])
+    return Scenario(
+        name=name or label,
+        settings=settings,
+        centerline=centerline,
+        formation=formation,
+        strategy=strategy,
+        tracks=tuple(tracks),
+        initial_states=initial,
+    )
