@@ -350,6 +350,42 @@ class FaultSettings:
 
 
 @dataclass(frozen=True)
+class RobotSettings:
+    """The robots' bodies.
+
+    Attributes
+    ----------
+    radius_m : float
+        Radius of each robot's disc footprint (m) (0.15). Two footprints that
+        overlap are a contact; a run with a contact ends ``collision``.
+    """
+
+    radius_m: float = 0.15
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """What keeps the bodies apart.
+
+    Attributes
+    ----------
+    margin_m : float
+        Clearance kept beyond touching, surface to surface (m) (0.05): the
+        controller and the filter keep centres at least ``2 radius + margin``
+        apart.
+    avoidance : bool
+        Separation constraints in every robot's QP, against each neighbour's
+        shared prediction (true).
+    filter : bool
+        The safety filter between the controllers and the plant (true).
+    """
+
+    margin_m: float = 0.05
+    avoidance: bool = True
+    filter: bool = True
+
+
+@dataclass(frozen=True)
 class Settings:
     """All sections of a run's configuration."""
 
@@ -363,6 +399,8 @@ class Settings:
     goal: GoalSettings = field(default_factory=GoalSettings)
     noise: NoiseSettings = field(default_factory=NoiseSettings)
     faults: FaultSettings = field(default_factory=FaultSettings)
+    robot: RobotSettings = field(default_factory=RobotSettings)
+    safety: SafetySettings = field(default_factory=SafetySettings)
 
 
 STRATEGIES = ("single", "dual", "hybrid")
@@ -579,6 +617,8 @@ def validate(settings: Settings, where: str = "") -> None:
     need(fa.slow_robot >= -1, "faults.slow_robot", "a robot index, or -1 for none")
     need(0 < fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
     need(fa.break_tolerance_m >= 0, "faults.break_tolerance_m", "a non-negative distance (m)")
+    need(0 < s.robot.radius_m <= 5.0, "robot.radius_m", "a radius in (0, 5] (m)")
+    need(0 <= s.safety.margin_m <= 1.0, "safety.margin_m", "a clearance in [0, 1] (m)")
 
 
 def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:
