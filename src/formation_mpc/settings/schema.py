@@ -339,7 +339,22 @@ class FaultSettings:
         formation break: every robot brakes at up to ``a_max`` and the run
         ends ``aborted`` once all are at rest (1.2 m: above the largest
         deviation the paper's own scenarios reach in the sharp turn, so only
-        a real break trips it; 0 switches the monitor off).
+        a real break trips it; 0 switches the monitor off). Every pair is
+        checked, diagonals included.
+    stop_decel : float
+        Deceleration of the stopped robot to rest (m/s^2) (5.0: its brakes at
+        ``a_max``); 0 stops it dead within one step, an impact that no
+        controller within ``a_max`` can avoid for a robot close behind.
+    squeeze_clearance_m : float
+        A pair whose surfaces come closer than this is squeezed: the team
+        brakes and the run ends ``aborted`` (m) (0.02; the safety filter keeps
+        ``safety.margin_m``, so only a disturbance beyond it trips this).
+    gap_speed_mps : float
+        A robot whose measured speed falls this far below what it predicted
+        for itself, summed over ``gap_window_s``, has a fault: the team brakes
+        and the run ends ``aborted`` (m/s) (0.3; 0 switches it off).
+    gap_window_s : float
+        Window of that sum (s) (0.5).
     """
 
     stop_robot: int = -1
@@ -347,6 +362,10 @@ class FaultSettings:
     slow_robot: int = -1
     slow_v_max: float = 1.0
     break_tolerance_m: float = 1.2
+    stop_decel: float = 5.0
+    squeeze_clearance_m: float = 0.02
+    gap_speed_mps: float = 0.3
+    gap_window_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -617,6 +636,13 @@ def validate(settings: Settings, where: str = "") -> None:
     need(fa.slow_robot >= -1, "faults.slow_robot", "a robot index, or -1 for none")
     need(0 < fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
     need(fa.break_tolerance_m >= 0, "faults.break_tolerance_m", "a non-negative distance (m)")
+    need(0 <= fa.stop_decel <= 1000, "faults.stop_decel", "a deceleration in [0, 1000] m/s^2")
+    need(0 <= fa.squeeze_clearance_m <= 1.0, "faults.squeeze_clearance_m", "a clearance in [0, 1] m")
+    need(0 <= fa.gap_speed_mps <= 100, "faults.gap_speed_mps", "a speed in [0, 100] m/s")
+    need(
+        s.mpc.dt <= fa.gap_window_s <= 100, "faults.gap_window_s",
+        f"a window from mpc.dt = {s.mpc.dt} to 100 s",
+    )
     need(0 < s.robot.radius_m <= 5.0, "robot.radius_m", "a radius in (0, 5] (m)")
     need(0 <= s.safety.margin_m <= 1.0, "safety.margin_m", "a clearance in [0, 1] (m)")
 

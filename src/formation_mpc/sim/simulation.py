@@ -27,6 +27,7 @@ from formation_mpc.control.reference import (
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateTerms, make_backend
+from formation_mpc.sim.safety_layer import SafetyLayer
 from formation_mpc.world.formation import path_to_global, relax_offset
 from formation_mpc.world.model import rollout, step
 from formation_mpc.world.scenarios import Scenario
@@ -76,6 +77,15 @@ class RunLog:
         Number of hybrid mode switches.
     sim_step_times_s : ndarray, shape (S,)
         Wall time of each pass of the loop, the whole team (s).
+    nominal_inputs : ndarray, shape (S, n, 2), or None
+        Inputs the controllers (or the team's braking) asked for, before the
+        safety filter.
+    filter_times_s : ndarray, shape (F,), or None
+        Wall time of each safety-filter call (s).
+    filter_infeasible : ndarray, shape (F,), or None
+        True where no input kept the braking barrier non-negative.
+    radii : ndarray, shape (n,), or None
+        Body radius of each robot (m).
     """
 
     t: np.ndarray
@@ -97,6 +107,10 @@ class RunLog:
     blend: np.ndarray | None = None
     mode_switches: int = 0
     sim_step_times_s: np.ndarray | None = None
+    nominal_inputs: np.ndarray | None = None
+    filter_times_s: np.ndarray | None = None
+    filter_infeasible: np.ndarray | None = None
+    radii: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -148,6 +162,7 @@ class Simulation:
             if robot >= n:
                 raise InputError(f"faults.{name}: robot {robot} does not exist in a team of {n} (0..{n - 1})")
         self.rng = np.random.default_rng(seed)
+        self.safety = SafetyLayer(scenario)
         backends = backends or [make_backend(backend) for _ in range(n)]
         slow = replace(s, limits=replace(s.limits, v_max=s.faults.slow_v_max))
         self.controllers = [
@@ -354,14 +369,6 @@ class Simulation:
             return self.state.copy()
         return self.state + self.rng.normal(0.0, 1.0, (n, 4)) * std
 
-    def braking_inputs(self) -> np.ndarray:
-        """Inputs that brake every robot at up to ``a_max`` and bring its yaw rate to 0."""
-        lim = self.settings.limits
-        step_w = lim.domega_max * self.settings.mpc.dt
-        a = np.clip(-self.state[:, 3] / self.settings.mpc.dt, -lim.a_max, lim.a_max)
-        omega = np.clip(0.0, self.u_prev[:, 1] - step_w, self.u_prev[:, 1] + step_w)
-        return np.column_stack([a, omega])
-
     def run(self) -> RunLog:
         """Simulate until every robot is at its goal, the run is aborted or time runs out."""
         sc = self.scenario
@@ -378,21 +385,21 @@ class Simulation:
         outcome, time_to_goal = "timeout", None
         wall_start = time.perf_counter()
         goals = np.array([tr.goal for tr in sc.tracks])
-        faults = s.faults
         delay: list[np.ndarray] = [np.zeros((n, 2))] * s.noise.control_delay_steps
-        nominal = np.array([sc.formation.nominal_distance(i, j) for i, j in sc.formation.side_pairs])
-        side_i = np.array([p[0] for p in sc.formation.side_pairs])
-        side_j = np.array([p[1] for p in sc.formation.side_pairs])
         braking, abort_reason = False, None
         modes: list[str] = []
         blends: list[float] = []
         sim_step_times: list[float] = []
-        for k in range(max_steps):
+        safety = self.safety
+        # a braking team runs on past the time cap until it is at rest
+        rest_steps = int(np.ceil(2.0 * max(s.limits.v_max, -s.limits.v_min) / (s.limits.a_max * dt))) + 10
+        k = -1
+        while k + 1 < max_steps or (braking and k + 1 < max_steps + rest_steps):
+            k += 1
             step_start = time.perf_counter()
             t_now = k * dt
-            stopping = 0 <= faults.stop_robot and t_now >= faults.stop_time_s
-            stopped_robot = faults.stop_robot if stopping else -1
             self.measured = self.measure()
+            safety.monitor.observe(self.measured)
             self.update_mode()
             modes.append(self.graph.name if self.hybrid is None else self.hybrid.mode)
             blends.append(float(self.graph.name == "single") if self.hybrid is None else self.hybrid.blend)
@@ -423,21 +430,20 @@ class Simulation:
                 qp_times.extend(result.qp_times_s)
                 qp_failures += result.qp_failures
             if braking:
-                u_now = self.braking_inputs()
+                u_now = safety.braking(self.state, self.u_prev)
             elif delay:
                 delay.append(u_now)
                 u_now = delay.pop(0)
+            u_now = safety.filter(self.measured, u_now, self.u_prev)
+            safety.monitor.expect(self.measured, u_now)
             applied = u_now.copy()
             if s.noise.actuation_std > 0 and not braking:
                 applied += self.rng.normal(0.0, s.noise.actuation_std, (n, 2))
+            stopped_robot = safety.stop_fault(t_now, self.state, applied, self.u_prev)
             if stopped_robot >= 0:
-                applied[stopped_robot] = 0.0
-                self.state[stopped_robot, 3] = 0.0
-                u_now[stopped_robot] = 0.0
+                u_now[stopped_robot] = applied[stopped_robot]
             self.state = step(self.state, applied, dt)
-            if stopped_robot >= 0:
-                self.state[stopped_robot] = states[-1][stopped_robot]
-                self.state[stopped_robot, 3] = 0.0
+            safety.after_step(stopped_robot, states[-1], self.state)
             self.u_prev = u_now
             states.append(self.state.copy())
             inputs.append(u_now)
@@ -449,8 +455,10 @@ class Simulation:
             fallbacks.append(fb)
             sim_step_times.append(time.perf_counter() - step_start)
             if braking:
+                contact = safety.monitor.contact(self.state, (k + 1) * dt) if outcome != "collision" else None
+                if contact is not None:
+                    outcome, abort_reason = contact.outcome, contact.reason
                 if np.all(np.abs(self.state[:, 3]) < 1e-3):
-                    outcome = "aborted"
                     break
                 continue
             at_goal = np.hypot(*(self.state[:, :2] - goals).T) <= s.goal.tolerance
@@ -458,18 +466,9 @@ class Simulation:
             if np.all(at_goal & stopped):
                 outcome, time_to_goal = "goal", round((k + 1) * dt, 9)
                 break
-            if faults.break_tolerance_m > 0:
-                pos = self.state[:, :2]
-                dist = np.hypot(*(pos[side_i] - pos[side_j]).T)
-                worst = int(np.argmax(np.abs(dist - nominal)))
-                if abs(dist[worst] - nominal[worst]) > faults.break_tolerance_m:
-                    i, j = sc.formation.side_pairs[worst]
-                    braking = True
-                    abort_reason = (
-                        f"formation break: robots {i}-{j} {abs(dist[worst] - nominal[worst]):.2f} m from "
-                        f"their {nominal[worst]:.2f} m at t = {(k + 1) * dt:.2f} s "
-                        f"(tolerance {faults.break_tolerance_m:.2f} m); all robots braked"
-                    )
+            event = safety.monitor.check(self.state, (k + 1) * dt)
+            if event is not None:
+                braking, outcome, abort_reason = True, event.outcome, event.reason
         wall = time.perf_counter() - wall_start
         steps = len(inputs)
         return RunLog(
@@ -492,4 +491,8 @@ class Simulation:
             mode_switches=0 if self.hybrid is None else self.hybrid.switches,
             time_to_goal_s=time_to_goal,
             wall_time_s=wall,
+            nominal_inputs=np.array(safety.nominal).reshape(steps, n, 2),
+            filter_times_s=np.array(safety.times_s),
+            filter_infeasible=np.array(safety.infeasible, dtype=bool),
+            radii=safety.radii,
         )

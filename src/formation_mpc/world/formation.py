@@ -5,13 +5,14 @@ positive ahead, lateral positive to the left of the path tangent.
 
 Shapes: ``square`` (the paper's 2x2, side ``spacing``), ``grid:RxC:SPACING``
 (``R`` rows front to back, ``C`` columns left to right, robots numbered row by
-row from the front-left), or a TOML file with ``offsets = [[along, lateral], ...]``.
+row from the front-left), or a TOML file with ``offsets = [[along, lateral], ...]`` and,
+optionally, ``radii = [...]``: each robot's body radius (m) where robots differ.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import combinations
 from pathlib import Path
 
@@ -36,11 +37,15 @@ class Formation:
         smallest spacing).
     name : str
         How the formation was named.
+    radii : ndarray, shape (n,), or None
+        Body radius of each robot (m) when a formation file gives them; None
+        for every robot of ``robot.radius_m``.
     """
 
     offsets: np.ndarray
     side_pairs: tuple[tuple[int, int], ...]
     name: str = "square"
+    radii: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -140,14 +145,16 @@ def offsets_formation(offsets: np.ndarray, name: str = "file") -> Formation:
 
 
 def load_formation_toml(path: str | Path) -> Formation:
-    """A formation file: TOML with ``offsets = [[along, lateral], ...]`` in metres."""
+    """A formation file: TOML with ``offsets = [[along, lateral], ...]`` and optional ``radii`` in metres."""
     from formation_mpc.settings.schema import load_toml
 
     data = load_toml(Path(path))
-    if set(data) != {"offsets"}:
-        extra = sorted(set(data) - {"offsets"})
+    if "offsets" not in data or set(data) - {"offsets", "radii"}:
+        extra = sorted(set(data) - {"offsets", "radii"})
         what = f"unknown key {extra[0]!r}" if extra else "no 'offsets' list"
-        raise InputError(f"{path}: {what}; expected only offsets = [[along, lateral], ...]")
+        raise InputError(
+            f"{path}: {what}; expected offsets = [[along, lateral], ...] and optionally radii = [...]"
+        )
     rows = data["offsets"]
     if not isinstance(rows, list) or not all(
         isinstance(r, list)
@@ -156,7 +163,15 @@ def load_formation_toml(path: str | Path) -> Formation:
         for r in rows
     ):
         raise InputError(f"{path}: offsets must be a list of [along, lateral] number pairs (m)")
-    return offsets_formation(np.array(rows, dtype=float), name=str(path))
+    formation = offsets_formation(np.array(rows, dtype=float), name=str(path))
+    if "radii" not in data:
+        return formation
+    radii = data["radii"]
+    if not isinstance(radii, list) or len(radii) != len(rows) or not all(
+        isinstance(r, (int, float)) and not isinstance(r, bool) and 0 < r <= 5 for r in radii
+    ):
+        raise InputError(f"{path}: radii must be a list of {len(rows)} body radii in (0, 5] m, one per offset")
+    return replace(formation, radii=np.array(radii, dtype=float))
 
 
 def make_formation(shape: str, spacing: float = 0.5) -> Formation:

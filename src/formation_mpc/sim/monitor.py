@@ -1,0 +1,127 @@
+"""The team monitor: contacts, formation breaks and robot faults, checked every step.
+
+What ends a run early (first match wins; every one brakes the whole team and
+the run then runs on until every robot is at rest):
+
+* contact: two footprints overlap (true states): outcome ``collision``;
+* squeeze: a pair's surfaces closer than ``faults.squeeze_clearance_m``;
+* stretch: a pair, sides and diagonals, further than
+  ``faults.break_tolerance_m`` beyond its nominal distance;
+* fault: a robot's measured speed fell short of what it predicted for itself
+  (its measured speed plus the acceleration it applied, times ``dt``) by more
+  than ``faults.gap_speed_mps`` summed over ``faults.gap_window_s``. A robot
+  that stopped or slowed without planning to shows here within a few steps,
+  long before a pair has stretched. Measurement noise on the speed cancels in
+  the sum (consecutive noise terms telescope), so the sum sees only the
+  speed the robot lost.
+
+The last three end ``aborted``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_mpc.sim.contacts import contact_text
+from formation_mpc.world.bodies import contact_distances
+from formation_mpc.world.formation import Formation
+
+
+@dataclass(frozen=True)
+class Event:
+    """Why a run ends early: ``outcome`` (``"aborted"`` or ``"collision"``) and a one-line ``reason``."""
+
+    outcome: str
+    reason: str
+
+
+class TeamMonitor:
+    """Watches a team for contacts, squeezes, stretches and faults.
+
+    Parameters
+    ----------
+    formation : Formation
+        Nominal offsets (all pairs are watched).
+    radii : ndarray, shape (n,)
+        Body radii (m).
+    faults : FaultSettings
+        Tolerances.
+    dt : float
+        Step (s).
+    """
+
+    def __init__(self, formation: Formation, radii: np.ndarray, faults, dt: float) -> None:
+        pairs = formation.all_pairs
+        self.pairs = pairs
+        self._i = np.array([p[0] for p in pairs], dtype=int)
+        self._j = np.array([p[1] for p in pairs], dtype=int)
+        self.nominal = np.array([formation.nominal_distance(i, j) for i, j in pairs])
+        self.touch = contact_distances(radii)[self._i, self._j]
+        self.faults = faults
+        self.dt = dt
+        window = max(1, int(round(faults.gap_window_s / dt)))
+        self._gaps = np.zeros((window, formation.size))
+        self._count = 0
+        self._expected_v: np.ndarray | None = None
+
+    def expect(self, measured: np.ndarray, applied: np.ndarray) -> None:
+        """Record each robot's own one-step speed prediction: measured speed + applied ``a dt``."""
+        self._expected_v = measured[:, 3] + applied[:, 0] * self.dt
+
+    def observe(self, measured: np.ndarray) -> None:
+        """Add the gap between the speed each robot predicted and the one now measured."""
+        if self._expected_v is None:
+            return
+        self._gaps[self._count % self._gaps.shape[0]] = self._expected_v - measured[:, 3]
+        self._count += 1
+        self._expected_v = None
+
+    def contact(self, state: np.ndarray, t: float) -> Event | None:
+        """A ``collision`` event when two bodies overlap in ``state`` (n, 4) at time ``t`` (s)."""
+        pos = state[:, :2]
+        clear = np.hypot(*(pos[self._i] - pos[self._j]).T) - self.touch
+        p = int(np.argmin(clear))
+        if clear[p] >= 0.0:
+            return None
+        return Event("collision", contact_text(self.pairs[p], t, float(-clear[p]), state) + "; all robots braked")
+
+    def check(self, state: np.ndarray, t: float) -> Event | None:
+        """The first event of the module docstring's list in ``state`` (n, 4) at ``t`` (s), or None."""
+        event = self.contact(state, t)
+        if event is not None:
+            return event
+        fa = self.faults
+        pos = state[:, :2]
+        dist = np.hypot(*(pos[self._i] - pos[self._j]).T)
+        clear = dist - self.touch
+        p = int(np.argmin(clear))
+        if clear[p] < fa.squeeze_clearance_m:
+            i, j = self.pairs[p]
+            return Event(
+                "aborted",
+                f"squeeze: robots {i}-{j} {clear[p]:.3f} m apart surface to surface at t = {t:.2f} s "
+                f"(tolerance {fa.squeeze_clearance_m:.2f} m); all robots braked",
+            )
+        if fa.break_tolerance_m > 0:
+            stretch = dist - self.nominal
+            p = int(np.argmax(stretch))
+            if stretch[p] > fa.break_tolerance_m:
+                i, j = self.pairs[p]
+                return Event(
+                    "aborted",
+                    f"formation break: robots {i}-{j} {stretch[p]:.2f} m from their {self.nominal[p]:.2f} m "
+                    f"at t = {t:.2f} s (tolerance {fa.break_tolerance_m:.2f} m); all robots braked",
+                )
+        if fa.gap_speed_mps > 0:
+            lost = np.sum(self._gaps, axis=0)
+            r = int(np.argmax(lost))
+            if lost[r] > fa.gap_speed_mps:
+                return Event(
+                    "aborted",
+                    f"fault: robot {r} lost {lost[r]:.2f} m/s more than it predicted over "
+                    f"{self._gaps.shape[0] * self.dt:.2f} s, at t = {t:.2f} s (tolerance "
+                    f"{fa.gap_speed_mps:.2f} m/s); all robots braked",
+                )
+        return None

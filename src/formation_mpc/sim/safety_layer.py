@@ -1,0 +1,114 @@
+"""The safety layer of a run: bodies, the filter, the team monitor and the stopped-robot fault.
+
+The simulation loop calls, each step: :meth:`SafetyLayer.filter` on the
+inputs the controllers (or the team's braking) ask for, :meth:`stop_fault` on
+the inputs about to reach the plant, and the monitor. What the filter did is
+kept per step for the run's metrics (:func:`filter_metrics`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from formation_mpc.sim.monitor import TeamMonitor
+from formation_mpc.sim.safety_filter import SafetyFilter, braking_inputs
+from formation_mpc.world.bodies import body_radii, contact_distances
+
+
+def make_filter(scenario, radii: np.ndarray) -> SafetyFilter:
+    """The :class:`SafetyFilter` of a scenario: its bodies, margin, racks, arena and bounds."""
+    s = scenario.settings
+    margin = s.safety.margin_m
+    world = getattr(scenario, "world", None)
+    racks = np.zeros((0, 4)) if world is None else np.ascontiguousarray(world.racks, dtype=float)
+    arena = np.zeros(0) if world is None or world.arena is None else np.asarray(world.arena, dtype=float)
+    return SafetyFilter(
+        keep=contact_distances(radii, margin),
+        racks=racks,
+        rack_keep=radii + margin,
+        arena=arena,
+        limits=(s.limits.v_min, s.limits.v_max, s.limits.a_max, s.limits.omega_max),
+        domega_step=s.limits.domega_max * s.mpc.dt,
+        dt=s.mpc.dt,
+    )
+
+
+class SafetyLayer:
+    """Filter, monitor and fault model of one run (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario (formation, settings, optional ``world``).
+    """
+
+    def __init__(self, scenario) -> None:
+        s = scenario.settings
+        self.settings = s
+        self.radii = body_radii(scenario.formation, s.robot.radius_m)
+        self.safety_filter = make_filter(scenario, self.radii) if s.safety.filter else None
+        self.monitor = TeamMonitor(scenario.formation, self.radii, s.faults, s.mpc.dt)
+        self.nominal: list[np.ndarray] = []
+        self.barrier: list[float] = []
+        self.infeasible: list[bool] = []
+        self.times_s: list[float] = []
+        self._stopped = np.zeros(scenario.formation.size, dtype=bool)
+
+    def braking(self, state: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The team's braking inputs: each robot to rest at up to ``a_max``, yaw rate to 0 (the filter's backup)."""
+        lim = self.settings.limits
+        dt = self.settings.mpc.dt
+        return braking_inputs(
+            np.ascontiguousarray(state, dtype=float), np.ascontiguousarray(u_prev, dtype=float),
+            lim.a_max, lim.domega_max * dt, dt,
+        )
+
+    def filter(self, measured: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The inputs to apply: ``u_nom`` made safe for the ``measured`` states (unchanged with the filter off)."""
+        self.nominal.append(np.array(u_nom, dtype=float))
+        if self.safety_filter is None:
+            return u_nom
+        start = time.perf_counter()
+        u, h, infeasible = self.safety_filter.apply(measured, u_nom, u_prev)
+        self.times_s.append(time.perf_counter() - start)
+        self.barrier.append(h)
+        self.infeasible.append(infeasible)
+        return u
+
+    def stop_fault(self, t: float, state: np.ndarray, applied: np.ndarray, u_prev: np.ndarray) -> int:
+        """Override the stopped robot's inputs in ``applied`` (in place) from ``faults.stop_time_s``.
+
+        The robot brakes at ``faults.stop_decel`` with its yaw rate returning to
+        0 (0: its speed is set to 0 at once), then stays where it came to rest.
+
+        Returns
+        -------
+        int
+            The stopped robot, or -1 before the fault.
+        """
+        fa = self.settings.faults
+        r = fa.stop_robot
+        if r < 0 or t < fa.stop_time_s:
+            return -1
+        dt = self.settings.mpc.dt
+        if fa.stop_decel == 0.0 or self._stopped[r]:
+            state[r, 3] = 0.0
+            applied[r] = 0.0
+        else:
+            applied[r] = braking_inputs(
+                state[r : r + 1], u_prev[r : r + 1], fa.stop_decel,
+                self.settings.limits.domega_max * dt, dt,
+            )[0]
+        return r
+
+    def after_step(self, stopped_robot: int, before: np.ndarray, state: np.ndarray) -> None:
+        """Keep a stopped robot at rest where it stopped (in place on ``state``)."""
+        if stopped_robot < 0:
+            return
+        if self._stopped[stopped_robot] or abs(state[stopped_robot, 3]) < 1e-12:
+            if self._stopped[stopped_robot]:
+                state[stopped_robot] = before[stopped_robot]
+            state[stopped_robot, 3] = 0.0
+            self._stopped[stopped_robot] = True
