@@ -137,83 +137,84 @@ def segment_rect_distance(ax, ay, bx, by, rect) -> float:
 
 
 @njit
-def barriers(
-    x: np.ndarray,
-    omega: np.ndarray,
-    keep: np.ndarray,
-    racks: np.ndarray,
-    rack_keep: np.ndarray,
-    arena: np.ndarray,
-    a_max: float,
-    domega_step: float,
-    dt: float,
-    pair_h: np.ndarray,
-    robot_h: np.ndarray,
-) -> None:
-    """Each pair's and each robot's barrier along the team's braking rollout (m), in place.
+def rest_steps(x: np.ndarray, a_max: float, dt: float) -> int:
+    """Steps until every robot of ``x`` (n, 4) is at rest under braking at ``a_max``, plus one."""
+    worst = 0.0
+    for i in range(x.shape[0]):
+        worst = max(worst, abs(x[i, 3]))
+    return int(np.ceil(worst / (a_max * dt) - 1e-9)) + 1
 
-    Parameters
-    ----------
-    x : ndarray, shape (n, 4)
-        States the rollout starts from.
-    omega : ndarray, shape (n,)
-        Yaw rates applied the step before ``x`` (rad/s).
-    keep : ndarray, shape (n, n)
-        Centre distance each pair keeps (m).
-    racks : ndarray, shape (m, 4)
-        Rectangles ``x0, y0, x1, y1`` (m).
-    rack_keep : ndarray, shape (n,)
-        Distance each robot's centre keeps from racks and walls (m).
-    arena : ndarray, shape (4,) or (0,)
-        The arena's bounds, or empty for none.
-    a_max, domega_step, dt : float
-        Braking deceleration (m/s^2), yaw-rate change per step (rad/s), step (s).
-    pair_h : ndarray, shape (n (n - 1) / 2,)
-        Filled with ``min ||p_i - p_j|| - keep_ij`` over the rollout, pairs in
-        the order ``(0, 1), (0, 2), ..., (n - 2, n - 1)``.
-    robot_h : ndarray, shape (n,)
-        Filled with each robot's smallest clearance beyond ``rack_keep`` from
-        racks and walls (``inf`` without either).
+
+@njit
+def braking_track(x: np.ndarray, omega: np.ndarray, a_max: float, domega_step: float, dt: float,
+                  steps: int) -> np.ndarray:
+    """Positions (steps + 1, n, 2) of every robot braking from ``x`` (n, 4) with last yaw rates ``omega`` (n,).
+
+    The plant's forward-Euler model under the backup policy; a robot at rest stays.
     """
     n = x.shape[0]
-    px = x[:, 0].copy()
-    py = x[:, 1].copy()
-    th = x[:, 2].copy()
-    v = x[:, 3].copy()
-    w = omega.copy()
-    qx = np.empty(n)
-    qy = np.empty(n)
-    pair_h[:] = np.inf
-    robot_h[:] = np.inf
-    has_arena = arena.shape[0] == 4
-    for _ in range(100_000):
-        moving = False
-        for i in range(n):
-            qx[i] = px[i] + v[i] * np.cos(th[i]) * dt
-            qy[i] = py[i] + v[i] * np.sin(th[i]) * dt
-            if v[i] != 0.0:
-                moving = True
-        p = 0
-        for i in range(n):
-            for j in range(i + 1, n):
-                h = _segment_pair_distance(px[i], py[i], qx[i], qy[i], px[j], py[j], qx[j], qy[j])
-                pair_h[p] = min(pair_h[p], h - keep[i, j])
-                p += 1
-            for k in range(racks.shape[0]):
-                h = segment_rect_distance(px[i], py[i], qx[i], qy[i], racks[k]) - rack_keep[i]
-                robot_h[i] = min(robot_h[i], h)
-            if has_arena:
-                for ex, ey in ((px[i], py[i]), (qx[i], qy[i])):
-                    wall = min(min(ex - arena[0], arena[2] - ex), min(ey - arena[1], arena[3] - ey))
-                    robot_h[i] = min(robot_h[i], wall - rack_keep[i])
-        if not moving:
-            break
-        for i in range(n):
-            w[i] = _toward_zero(w[i], domega_step)
-            th[i] += w[i] * dt
-            v[i] += min(max(-v[i] / dt, -a_max), a_max) * dt
-            px[i] = qx[i]
-            py[i] = qy[i]
+    track = np.empty((steps + 1, n, 2))
+    for i in range(n):
+        px, py, th, v, w = x[i, 0], x[i, 1], x[i, 2], x[i, 3], omega[i]
+        track[0, i, 0] = px
+        track[0, i, 1] = py
+        for m in range(steps):
+            px += v * np.cos(th) * dt
+            py += v * np.sin(th) * dt
+            w = _toward_zero(w, domega_step)
+            th += w * dt
+            v += min(max(-v / dt, -a_max), a_max) * dt
+            track[m + 1, i, 0] = px
+            track[m + 1, i, 1] = py
+    return track
+
+
+@njit
+def _pair_on_tracks(ta: np.ndarray, i: int, tb: np.ndarray, j: int) -> float:
+    best = np.inf
+    for m in range(ta.shape[0] - 1):
+        best = min(best, _segment_pair_distance(ta[m, i, 0], ta[m, i, 1], ta[m + 1, i, 0], ta[m + 1, i, 1],
+                                                tb[m, j, 0], tb[m, j, 1], tb[m + 1, j, 0], tb[m + 1, j, 1]))
+    return best
+
+
+@njit
+def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndarray) -> float:
+    best = np.inf
+    for m in range(t.shape[0] - 1):
+        for k in range(racks.shape[0]):
+            best = min(best, segment_rect_distance(t[m, i, 0], t[m, i, 1], t[m + 1, i, 0], t[m + 1, i, 1],
+                                                   racks[k]))
+        if arena.shape[0] == 4:
+            for e in (m, m + 1):
+                ex, ey = t[e, i, 0], t[e, i, 1]
+                best = min(best, min(min(ex - arena[0], arena[2] - ex), min(ey - arena[1], arena[3] - ey)))
+    return best
+
+
+@njit
+def track_barriers(ta, tb, keep, racks, rack_keep, arena, slack) -> np.ndarray:
+    """``h`` rows from two braking tracks (S, n, 2) of the team: pair rows, then robot rows (m).
+
+    A pair's row is its smallest clearance beyond ``keep`` with both robots
+    on ``ta``, or beyond ``keep - slack`` in the three other ways its two
+    robots can be on the tracks (either or both on ``tb``); a robot's row is
+    its smallest clearance beyond ``rack_keep`` from racks and walls on
+    ``ta``, or beyond ``rack_keep - slack`` on ``tb`` (``inf`` without both).
+    """
+    n = ta.shape[1]
+    pairs = n * (n - 1) // 2
+    h = np.empty(pairs + n)
+    p = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = min(min(_pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)), _pair_on_tracks(tb, i, tb, j))
+            h[p] = min(_pair_on_tracks(ta, i, ta, j) - keep[i, j], d - keep[i, j] + slack)
+            p += 1
+    for i in range(n):
+        h[pairs + i] = min(_obstacles_on_track(ta, i, racks, arena),
+                           _obstacles_on_track(tb, i, racks, arena) + slack) - rack_keep[i]
+    return h
 
 
 @njit
@@ -228,36 +229,40 @@ def _next_states(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
 
 
 @njit
-def next_barriers(x, u, keep, racks, rack_keep, arena, a_max, domega_step, dt) -> np.ndarray:
-    """``h`` of the state after applying ``u`` (n, 2) in ``x`` (n, 4): pair rows, then robot rows (m)."""
-    n = x.shape[0]
-    pairs = n * (n - 1) // 2
-    h = np.empty(pairs + n)
-    pair_h = np.empty(pairs)
-    robot_h = np.empty(n)
-    barriers(_next_states(x, u, dt), u[:, 1].copy(), keep, racks, rack_keep, arena, a_max, domega_step, dt,
-             pair_h, robot_h)
-    h[:pairs] = pair_h
-    h[pairs:] = robot_h
-    return h
+def next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack) -> np.ndarray:
+    """``h`` rows after applying ``u`` (n, 2) in ``x`` (n, 4), any robot possibly braking instead.
+
+    Robot by robot, the next state is either ``f(x_i, u_i)`` or, should the
+    robot brake this very step (a fault), ``f(x_i, B_i)``; every pair is
+    checked on all four combinations, the three with a braking robot against
+    the keep-out less ``slack`` (the margin: such a fault may use it up, but
+    the bodies do not touch).
+    """
+    u_brake = braking_inputs(x, u_prev, a_max, domega_step, dt)
+    xa = _next_states(x, u, dt)
+    xb = _next_states(x, u_brake, dt)
+    steps = max(rest_steps(xa, a_max, dt), rest_steps(xb, a_max, dt))
+    ta = braking_track(xa, u[:, 1].copy(), a_max, domega_step, dt, steps)
+    tb = braking_track(xb, u_brake[:, 1].copy(), a_max, domega_step, dt, steps)
+    return track_barriers(ta, tb, keep, racks, rack_keep, arena, slack)
 
 
 @njit
-def barrier_jacobian(x, u, keep, racks, rack_keep, arena, a_max, domega_step, dt, step_a, step_w):
+def barrier_jacobian(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack, step_a, step_w):
     """``h`` after ``u`` and its forward-difference Jacobian in ``u`` (rows of ``h``, ``2 n`` columns).
 
     Column ``2 i`` is robot ``i``'s acceleration (perturbed by ``step_a``
     m/s^2), column ``2 i + 1`` its yaw rate (``step_w`` rad/s).
     """
     n = x.shape[0]
-    h0 = next_barriers(x, u, keep, racks, rack_keep, arena, a_max, domega_step, dt)
+    h0 = next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
     jac = np.zeros((h0.shape[0], 2 * n))
     for i in range(n):
         for c in range(2):
             du = step_a if c == 0 else step_w
             moved = u.copy()
             moved[i, c] += du
-            h1 = next_barriers(x, moved, keep, racks, rack_keep, arena, a_max, domega_step, dt)
+            h1 = next_barriers(x, moved, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
             for r in range(h0.shape[0]):
                 d = h1[r] - h0[r]
                 if np.isfinite(d):
@@ -285,6 +290,9 @@ class SafetyFilter:
         Largest yaw-rate change in one step (rad/s).
     dt : float
         Step (s).
+    fault_slack : float
+        Part of the keep-out a robot that brakes unannounced may use up (m):
+        the margin, so that such a fault never brings bodies into contact.
     sqp_iterations : int
         Re-linearizations of the QP before falling back to the braking blend (3).
     bisections : int
@@ -298,6 +306,7 @@ class SafetyFilter:
     limits: tuple[float, float, float, float]
     domega_step: float
     dt: float
+    fault_slack: float = 0.0
     sqp_iterations: int = 3
     bisections: int = 12
 
@@ -307,20 +316,20 @@ class SafetyFilter:
         return self.limits[2]
 
     def _geometry(self) -> tuple:
-        return self.keep, self.racks, self.rack_keep, self.arena, self.a_max, self.domega_step, self.dt
+        return (self.keep, self.racks, self.rack_keep, self.arena, self.a_max, self.domega_step, self.dt,
+                self.fault_slack)
 
-    def barriers_after(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``h`` rows (pairs, then robots against racks and walls) of ``f(x, u)`` (m)."""
+    def barriers_after(self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """``h`` rows (pairs, then robots against racks and walls) after ``u`` (see :func:`next_barriers`), m."""
         return next_barriers(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float),
-                             *self._geometry())
+                             np.ascontiguousarray(u_prev, dtype=float), *self._geometry())
 
     def barrier(self, x: np.ndarray, omega: np.ndarray) -> float:
         """``h(x)``: the smallest clearance beyond the keep-out along the braking rollout from ``x`` (m)."""
-        n = x.shape[0]
-        pair_h, robot_h = np.empty(n * (n - 1) // 2), np.empty(n)
-        barriers(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(omega, dtype=float),
-                 *self._geometry(), pair_h, robot_h)
-        return float(min(np.min(pair_h), np.min(robot_h)))
+        x = np.ascontiguousarray(x, dtype=float)
+        track = braking_track(x, np.ascontiguousarray(omega, dtype=float), self.a_max, self.domega_step,
+                              self.dt, rest_steps(x, self.a_max, self.dt))
+        return float(np.min(track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0)))
 
     def input_bounds(self, x: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (n, 2) on ``[a, omega]``: box, speed after one step, yaw-rate change."""
@@ -346,12 +355,12 @@ class SafetyFilter:
         """
         x = np.ascontiguousarray(x, dtype=float)
         u_nom = np.ascontiguousarray(u_nom, dtype=float)
-        h = self.barriers_after(x, u_nom)
+        h = self.barriers_after(x, u_nom, u_prev)
         if np.min(h) >= 0.0:
             return u_nom, float(np.min(h)), False
         u = self._sqp(x, u_nom, np.ascontiguousarray(u_prev, dtype=float))
         if u is not None:
-            return u, float(np.min(self.barriers_after(x, u))), False
+            return u, float(np.min(self.barriers_after(x, u, u_prev))), False
         return self._braking_blend(x, u_nom, np.ascontiguousarray(u_prev, dtype=float))
 
     def _sqp(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
@@ -366,7 +375,7 @@ class SafetyFilter:
         target = u_nom.ravel()
         u = np.clip(target, lo, hi)
         for _ in range(self.sqp_iterations):
-            h0, jac = barrier_jacobian(x, u.reshape(n, 2), *self._geometry(), 1e-4 * self.limits[2],
+            h0, jac = barrier_jacobian(x, u.reshape(n, 2), u_prev, *self._geometry(), 1e-4 * self.limits[2],
                                        1e-4 * self.limits[3])
             if np.min(h0) >= 0.0:
                 return u.reshape(n, 2)
@@ -380,7 +389,7 @@ class SafetyFilter:
             if exitflag < 1:
                 return None
             u = np.clip(u + np.asarray(d), lo, hi)
-            if np.min(self.barriers_after(x, u.reshape(n, 2))) >= 0.0:
+            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev)) >= 0.0:
                 return u.reshape(n, 2)
         return None
 
@@ -390,7 +399,7 @@ class SafetyFilter:
         pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
         u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
         members = np.zeros(n, dtype=bool)
-        h = self.barriers_after(x, u_nom)
+        h = self.barriers_after(x, u_nom, u_prev)
         best_u, best_h = u_nom, float(np.min(h))
         while True:
             worst = int(np.argmin(h))
@@ -401,7 +410,7 @@ class SafetyFilter:
                 members[:] = True
             members[list(grow)] = True
             u = np.where(members[:, None], u_brake, u_nom)
-            h = self.barriers_after(x, u)
+            h = self.barriers_after(x, u, u_prev)
             if np.min(h) > best_h:
                 best_u, best_h = u, float(np.min(h))
             if best_h >= 0.0:
@@ -412,7 +421,7 @@ class SafetyFilter:
         for _ in range(self.bisections):
             mid = 0.5 * (lo + hi)
             u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-            h_mid = float(np.min(self.barriers_after(x, u)))
+            h_mid = float(np.min(self.barriers_after(x, u, u_prev)))
             if h_mid >= 0.0:
                 lo, best_h = mid, h_mid
             else:
