@@ -21,6 +21,7 @@ from formation_mpc.qp import BACKEND_NAMES
 from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
 from formation_mpc.sim.metrics import run_metrics
 from formation_mpc.sim.simulation import RunLog, Simulation
+from formation_mpc.world.obstacles import World, load_world
 from formation_mpc.world.scenarios import Scenario, build_scenario
 
 
@@ -61,6 +62,7 @@ def simulate(
     backend: str = "dense",
     duration_s: float | None = None,
     seed: int | None = None,
+    world: str | Path | World | None = None,
 ) -> RunResult:
     """Simulate one run and compute its metrics.
 
@@ -81,6 +83,9 @@ def simulate(
         Cap on simulated time (s).
     seed : int, optional
         Seed of the run's random generator (the ``[noise]`` draws).
+    world : str, path or World, optional
+        A world file (racks, arena) or a ready :class:`World`; the bodies
+        must not touch it.
     """
     if backend not in BACKEND_NAMES:
         raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
@@ -92,7 +97,9 @@ def simulate(
         settings = resolve_settings(
             strategy, Path(config_file) if config_file is not None else None, overrides
         )
-    scenario = build_scenario(settings, path)
+    if world is not None and not isinstance(world, World):
+        world = load_world(world)
+    scenario = build_scenario(settings, path, world=world)
     log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()
     metrics = run_metrics(log, scenario, backend)
     if strategy in STRATEGY_VARIANTS:

@@ -46,6 +46,10 @@ SetOpt = Annotated[
     typer.Option("--set", help="Override one setting, e.g. --set mpc.horizon=10 (repeatable)."),
 ]
 BackendOpt = Annotated[str, typer.Option("--backend", help="dense (DAQP, default) or cvxpy (oracle).")]
+WorldOpt = Annotated[
+    Path | None,
+    typer.Option("--world", help="TOML file of racks and the arena's bounds that the bodies must not touch."),
+]
 DurationOpt = Annotated[
     float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
@@ -197,6 +201,7 @@ def run(
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the run's noise draws.")] = None,
+    world: WorldOpt = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
     ] = None,
@@ -223,7 +228,7 @@ def run(
 
     result = simulate(
         strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
-        backend=backend, duration_s=duration, seed=seed,
+        backend=backend, duration_s=duration, seed=seed, world=world,
     )
     if out is not None:
         _save_run(result, out)
@@ -246,6 +251,7 @@ def compare(
     set_: SetOpt = None,
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
+    world: WorldOpt = None,
     out: Annotated[
         Path, typer.Option("--out", help="Folder for summary.csv, comparison.md and one folder per run.")
     ] = Path("results"),
@@ -263,7 +269,7 @@ def compare(
     results = run_grid(
         strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
         backend=backend,
-        duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True),
+        duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True), world=world,
     )
     table = write_comparison(results, out)
     typer.echo(table)

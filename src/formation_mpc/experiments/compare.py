@@ -33,10 +33,12 @@ def run_grid(
     backend: str = "dense",
     duration_s: float | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    world: Path | None = None,
 ) -> list[Any]:
     """Simulate every strategy on every path; returns the :class:`RunResult` list.
 
-    All settings are resolved (and so validated) before the first run starts.
+    All settings are resolved (and so validated) before the first run starts;
+    ``world`` is a world file (racks, arena) every run must clear.
     """
     from formation_mpc.api import simulate
     from formation_mpc.settings.schema import resolve_settings
@@ -45,10 +47,14 @@ def run_grid(
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
     for p in paths:
         resolve_waypoints(p)
+    if world is not None:
+        from formation_mpc.world.obstacles import load_world
+
+        world = load_world(world)
     results = []
     for strategy in strategies:
         for p in paths:
-            result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s)
+            result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s, world=world)
             result.metrics["strategy"] = strategy  # the label asked for, e.g. a variant
             results.append(result)
             if progress is not None:

@@ -397,11 +397,20 @@ class SafetySettings:
         shared prediction (true).
     filter : bool
         The safety filter between the controllers and the plant (true).
+    noise_sigmas : float
+        The filter widens every pair's keep-out by this many standard
+        deviations of the pair's measured relative position,
+        ``noise_sigmas * sqrt(2) * noise.measurement_position_std`` (and
+        each robot's distance from racks and walls by ``noise_sigmas *
+        noise.measurement_position_std``), so that the clearance it keeps
+        between measured states also holds, with that confidence, between
+        the true ones (3.0; 0 keeps the keep-out of the measured states).
     """
 
     margin_m: float = 0.05
     avoidance: bool = True
     filter: bool = True
+    noise_sigmas: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -645,6 +654,7 @@ def validate(settings: Settings, where: str = "") -> None:
     )
     need(0 < s.robot.radius_m <= 5.0, "robot.radius_m", "a radius in (0, 5] (m)")
     need(0 <= s.safety.margin_m <= 1.0, "safety.margin_m", "a clearance in [0, 1] (m)")
+    need(0 <= s.safety.noise_sigmas <= 10.0, "safety.noise_sigmas", "a number of standard deviations in [0, 10]")
 
 
 def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:

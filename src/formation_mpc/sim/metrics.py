@@ -22,6 +22,7 @@ from itertools import combinations
 
 import numpy as np
 
+from formation_mpc.sim.safety_metrics import safety_metrics
 from formation_mpc.world.formation import Formation
 from formation_mpc.world.path import Path, distance_to_polyline
 
@@ -140,4 +141,5 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
         "wall_time_s": float(log.wall_time_s),
         "realtime_factor": float(sim_time / log.wall_time_s) if log.wall_time_s > 0 else None,
     }
+    out.update(safety_metrics(log, scenario))
     return out

@@ -21,13 +21,14 @@ def make_filter(scenario, radii: np.ndarray) -> SafetyFilter:
     """The :class:`SafetyFilter` of a scenario: its bodies, margin, racks, arena and bounds."""
     s = scenario.settings
     margin = s.safety.margin_m
+    sigma = s.safety.noise_sigmas * s.noise.measurement_position_std
     world = getattr(scenario, "world", None)
     racks = np.zeros((0, 4)) if world is None else np.ascontiguousarray(world.racks, dtype=float)
     arena = np.zeros(0) if world is None or world.arena is None else np.asarray(world.arena, dtype=float)
     return SafetyFilter(
-        keep=contact_distances(radii, margin),
+        keep=contact_distances(radii, margin + np.sqrt(2.0) * sigma),
         racks=racks,
-        rack_keep=radii + margin,
+        rack_keep=radii + margin + sigma,
         arena=arena,
         limits=(s.limits.v_min, s.limits.v_max, s.limits.a_max, s.limits.omega_max),
         domega_step=s.limits.domega_max * s.mpc.dt,

@@ -108,6 +108,9 @@ def load_world(path: str | Path) -> World:
     """Read a world file; every problem is a one-line :class:`InputError` naming the file and key."""
     from formation_mpc.settings.schema import load_toml
 
+    if not Path(path).is_file():
+        what = "is a folder" if Path(path).is_dir() else "no such file"
+        raise InputError(f"--world {path}: {what}, expected a world TOML file (racks, arena)")
     return world_from_dict(load_toml(Path(path)), source=str(path))
 
 

@@ -16,7 +16,9 @@ from formation_mpc.control.reference import RobotTrack
 from formation_mpc.control.strategies import LeaderGraph, make_strategy
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import Settings
+from formation_mpc.world.bodies import body_radii, check_formation_fits
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
+from formation_mpc.world.obstacles import World, check_paths_clear
 from formation_mpc.world.path import Path, spline_path
 from formation_mpc.world.speed import speed_profile, stop_cap
 
@@ -324,6 +326,8 @@ class Scenario:
         Each robot's offset path (to its goal sample) and speed profile.
     initial_states : ndarray, shape (n, 4)
         Start states: the formation placed at the path start, at rest.
+    world : World or None
+        Racks and arena the bodies must not touch (``--world``), or None.
     """
 
     name: str
@@ -333,10 +337,11 @@ class Scenario:
     strategy: LeaderGraph
     tracks: tuple[RobotTrack, ...]
     initial_states: np.ndarray
+    world: World | None = None
 
 
 def build_scenario(
-    settings: Settings, path: str | np.ndarray = "straight", name: str | None = None
+    settings: Settings, path: str | np.ndarray = "straight", name: str | None = None, world: World | None = None
 ) -> Scenario:
     """Centerline, offset paths, speed profiles, formation and strategy of a run.
 
@@ -348,6 +353,8 @@ def build_scenario(
         A built-in path name, a waypoint CSV file, or waypoints (n, 2) in m.
     name : str, optional
         Label of the path (defaults to the name or file stem).
+    world : World, optional
+        Racks and arena; a path along which a body would touch them is refused.
     """
     name, path = checked_waypoints(settings, path, name)
     if isinstance(path, str):
@@ -386,6 +393,7 @@ def build_scenario(
     start = np.array([centerline.x[0], centerline.y[0]])
     placed = start + path_to_global(formation.offsets, np.full(formation.size, yaw0))
     initial = np.column_stack([placed, np.full(formation.size, yaw0), np.zeros(formation.size)])
+    check_bodies(formation, settings, tracks, world)
     return Scenario(
         name=name or label,
         settings=settings,
@@ -394,4 +402,15 @@ def build_scenario(
         strategy=strategy,
         tracks=tuple(tracks),
         initial_states=initial,
+        world=world,
     )
+
+
+def check_bodies(formation: Formation, settings: Settings, tracks: list[RobotTrack], world: World | None) -> None:
+    """Refuse a formation whose bodies overlap, or paths along which a body would touch the world."""
+    radii = body_radii(formation, settings.robot.radius_m)
+    check_formation_fits(formation, radii, f"formation {formation.name}")
+    if world is not None:
+        check_paths_clear(
+            world, [np.column_stack([t.path.x, t.path.y]) for t in tracks], radii, [t.path.s for t in tracks]
+        )
