@@ -13,7 +13,8 @@ from PIL import Image
 
 from formation_mpc.cli import main
 from formation_mpc.errors import InputError
-from formation_mpc.outputs.report import paper_findings, paper_metrics, reproduce, tables_markdown
+from formation_mpc.experiments.reproduce import reproduce
+from formation_mpc.outputs.report import paper_findings, paper_metrics, tables_markdown
 
 ORDER = [("a", "straight"), ("a", "turn"), ("a", "curved"), ("b", "straight"), ("b", "turn"),
          ("b", "curved"), ("c", "straight"), ("c", "curved"), ("d", "turn")]

@@ -21,20 +21,21 @@ CASES = [
 @pytest.mark.parametrize("strategy, path, overrides", CASES)
 def test_compiled_terms_equal_the_reference(strategy: str, path: str, overrides: list[str]) -> None:
     sim = Simulation(build_scenario(resolve_settings(strategy, None, overrides), path), duration_s=6.0)
-    if not sim.fast_terms:
+    team = sim.team
+    if not team.fast_terms:
         pytest.skip("numba is not installed: the compiled builder is not in use")
     checked = 0
-    original = sim._robot_terms_compiled
+    original = team._robot_terms_compiled
 
     def both(i: int):
-        start = int(sim.nearest[i])
+        start = int(team.nearest[i])
         fast_terms, fast_ref, fast_idx = original(i)
-        fast_nearest = int(sim.nearest[i])
-        sim.nearest[i] = start
-        ref_terms, ref_ref, ref_idx = sim.robot_terms_reference(i)
+        fast_nearest = int(team.nearest[i])
+        team.nearest[i] = start
+        ref_terms, ref_ref, ref_idx = team.robot_terms_reference(i)
         nonlocal checked
         checked += 1
-        assert fast_nearest == int(sim.nearest[i])
+        assert fast_nearest == int(team.nearest[i])
         np.testing.assert_array_equal(fast_idx, ref_idx)
         np.testing.assert_allclose(fast_ref, ref_ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(fast_terms.rows, ref_terms.rows, rtol=0, atol=1e-12)
@@ -42,6 +43,6 @@ def test_compiled_terms_equal_the_reference(strategy: str, path: str, overrides:
         np.testing.assert_array_equal(fast_terms.weights, ref_terms.weights)
         return fast_terms, fast_ref, fast_idx
 
-    sim._robot_terms_compiled = both
+    team._robot_terms_compiled = both
     sim.run()
     assert checked >= 4 * 100

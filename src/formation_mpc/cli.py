@@ -309,7 +309,7 @@ def reproduce(
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
-    from formation_mpc.outputs.report import reproduce as run_reproduction
+    from formation_mpc.experiments.reproduce import reproduce as run_reproduction
 
     _, _, findings = run_reproduction(
         out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,

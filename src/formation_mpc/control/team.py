@@ -1,0 +1,395 @@
+"""The team's planning at one control step: every robot's references, cost rows and plan.
+
+Robots are solved in the strategy's order (leaders first). A robot reads the
+latest prediction of each robot it couples to: this step's when that robot
+was already solved, else last step's shifted by one (DESIGN section 3). A robot
+may be driven by a user's own :class:`~formation_mpc.control.protocol.Controller`
+instead of the MPC; its shared prediction is then the rollout of its input
+held over the horizon.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from formation_mpc.control.controller import RobotController
+from formation_mpc.control.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
+from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead
+from formation_mpc.control.hybrid import update as hybrid_update
+from formation_mpc.control.protocol import Controller, Observation, clip_input
+from formation_mpc.control.reference import (
+    along_track_lag,
+    progress_index,
+    reference_indices,
+    reference_states,
+    speed_boost,
+    unlock_limits,
+)
+from formation_mpc.control.strategies import dual_leader, single_leader
+from formation_mpc.errors import InputError
+from formation_mpc.qp import Backend, StateTerms
+from formation_mpc.world.formation import path_to_global, relax_offset
+from formation_mpc.world.model import rollout, step
+from formation_mpc.world.scenarios import Scenario
+
+
+@dataclass
+class SharedPlans:
+    """Latest prediction and reference samples of every robot within a step.
+
+    Attributes
+    ----------
+    predictions : ndarray, shape (n, T + 1, 4)
+        Each robot's predicted states.
+    indices : ndarray of int, shape (n, T)
+        Each robot's reference samples on its own path.
+    plans : ndarray, shape (n, T, 2)
+        Each robot's planned inputs.
+    """
+
+    predictions: np.ndarray
+    indices: np.ndarray
+    plans: np.ndarray
+
+
+@dataclass
+class TeamPlan:
+    """What one control step of the whole team produced.
+
+    Attributes
+    ----------
+    inputs : ndarray, shape (n, 2)
+        First planned input of every robot ``[a, omega]``.
+    references : ndarray, shape (n, 4)
+        First reference state of every robot.
+    predictions : ndarray, shape (n, T + 1, 4)
+        Every robot's predicted trajectory.
+    step_times_s : ndarray, shape (n,)
+        Wall time of each robot's control step (s).
+    iterations : ndarray of int, shape (n,)
+        QP solves per robot.
+    fallbacks : ndarray of bool, shape (n,)
+        True where a robot used a fallback plan.
+    qp_times_s : list of float
+        Time of every QP solve (s).
+    qp_failures : int
+        QP solves that failed.
+    """
+
+    inputs: np.ndarray
+    references: np.ndarray
+    predictions: np.ndarray
+    step_times_s: np.ndarray
+    iterations: np.ndarray
+    fallbacks: np.ndarray
+    qp_times_s: list[float]
+    qp_failures: int
+
+    @classmethod
+    def empty(cls, n: int, horizon: int) -> TeamPlan:
+        """Zeros for a team of ``n`` robots (a step in which nobody planned)."""
+        return cls(
+            inputs=np.zeros((n, 2)), references=np.zeros((n, 4)), predictions=np.zeros((n, horizon + 1, 4)),
+            step_times_s=np.zeros(n), iterations=np.zeros(n, dtype=int), fallbacks=np.zeros(n, dtype=bool),
+            qp_times_s=[], qp_failures=0,
+        )
+
+
+class TeamPlanner:
+    """Every robot's controller, the shared predictions and the strategy graph in force.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Paths, formation, strategy and settings.
+    backends : list of Backend
+        One solver backend per robot.
+    controllers : mapping of int to Controller, optional
+        Robots driven by a user's controller instead of the MPC.
+    initial_states : ndarray, shape (n, 4)
+        Start states (the shared predictions start as rollouts at rest from them).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        backends: list[Backend],
+        initial_states: np.ndarray,
+        controllers: Mapping[int, Controller] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        s = scenario.settings
+        self.settings = s
+        n = scenario.formation.size
+        self.user = dict(controllers or {})
+        for i, obj in self.user.items():
+            if not (isinstance(i, (int, np.integer)) and 0 <= i < n):
+                raise InputError(f"controllers: robot {i!r} does not exist in a team of {n} (0..{n - 1})")
+            if not callable(getattr(obj, "act", None)):
+                raise InputError(f"controllers: robot {i}'s controller has no act(observation) method")
+        slow = replace(s, limits=replace(s.limits, v_max=s.faults.slow_v_max))
+        self.controllers = [
+            RobotController(slow if i == s.faults.slow_robot else s, b) for i, b in enumerate(backends)
+        ]
+        # hybrid: both graphs, blended by the mode state
+        self.graph = scenario.strategy
+        self.hybrid: HybridState | None = None
+        if s.strategy.name == "hybrid":
+            self.dual_graph = dual_leader(s, scenario.formation)
+            self.single_graph = single_leader(s, scenario.formation)
+            self.hybrid = HybridState()
+        # the compiled term builder follows the controllers (numba present and a fast backend)
+        plain = s.formation.deadband_m == 0.0
+        self.fast_terms = all(c.fast for c in self.controllers) and plain
+        if self.fast_terms:
+            from formation_mpc.core.terms_kernel import fill_robot_terms
+
+            self._fill_terms = fill_robot_terms
+        self._last_index = np.array([tr.last_index for tr in scenario.tracks])
+        self._coupling_arrays: dict[int, tuple] = {}
+        self._q = np.asarray(s.weights.q, dtype=float)
+        self._qf = np.asarray(s.weights.qf, dtype=float)
+        self._row_spacing = scenario.formation.row_spacing
+        self.nearest = np.zeros(n, dtype=int)
+        self.measured = np.array(initial_states, dtype=float)
+        horizon = s.mpc.horizon
+        self.shared = SharedPlans(
+            predictions=np.stack([rollout(x, np.zeros((horizon, 2)), s.mpc.dt) for x in self.measured]),
+            indices=np.zeros((n, horizon), dtype=int),
+            plans=np.zeros((n, horizon, 2)),
+        )
+
+    @property
+    def mode(self) -> str:
+        """The strategy graph in force (``"single"`` or ``"dual"``)."""
+        return self.graph.name if self.hybrid is None else self.hybrid.mode
+
+    @property
+    def blend(self) -> float:
+        """Weight of the single-leader graph now (0 to 1)."""
+        return float(self.graph.name == "single") if self.hybrid is None else self.hybrid.blend
+
+    def unlock_gap(self, robot: int, leader: int) -> float:
+        """Gap (m) between ``leader``'s progress and the furthest reference ``robot`` may see.
+
+        ``strategy.unlock_gap_m`` for a robot one row behind its leader, one row
+        spacing more for each further row.
+        """
+        along = self.scenario.formation.offsets[:, 0]
+        return self.settings.strategy.unlock_gap_m + float(along[leader] - along[robot]) - self._row_spacing
+
+    def couplings_of(self, i: int) -> tuple:
+        """Robot ``i``'s formation terms now (blended between graphs in a hybrid run)."""
+        if self.hybrid is None:
+            return self.graph.couplings_of(i)
+        return blended_couplings(self.dual_graph, self.single_graph, self.hybrid.blend, i)
+
+    def update_mode(self) -> None:
+        """Hybrid: read the curvature ahead of the front row and switch or blend."""
+        if self.hybrid is None:
+            return
+        sc = self.scenario
+        s = self.settings
+        front = sc.formation.front_row()
+        index = int(max(self.nearest[i] for i in front))
+        ahead = int(round(s.strategy.hybrid_lookahead_m / s.path.ds))
+        kappa = curvature_ahead(sc.centerline.curvature, index, ahead)
+        self.hybrid = hybrid_update(self.hybrid, kappa, s.strategy, s.mpc.dt)
+        self.graph = self.single_graph if self.hybrid.blend >= 0.5 else self.dual_graph
+
+    # -- one robot -------------------------------------------------------------------------
+
+    def robot_terms(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now."""
+        if self.fast_terms:
+            return self._robot_terms_compiled(i)
+        return self.robot_terms_reference(i)
+
+    def _couplings_as_arrays(self, i: int) -> tuple:
+        """Robot ``i``'s couplings as arrays: others, their offsets and weights (cached unless hybrid)."""
+        cached = self._coupling_arrays.get(i) if self.hybrid is None else None
+        if cached is not None:
+            return cached
+        couplings = self.couplings_of(i)
+        others = np.array([c.other for c in couplings], dtype=np.int64)
+        offsets = self.scenario.formation.offsets
+        rel = (offsets[i] - offsets[others]) if others.size else np.zeros((0, 2))
+        w = np.array([[c.w_x, c.w_y, c.w_theta] for c in couplings], dtype=float).reshape(-1, 3)
+        arrays = (others, np.ascontiguousarray(rel, dtype=float), w, self._last_index[others])
+        if self.hybrid is None:
+            self._coupling_arrays[i] = arrays
+        return arrays
+
+    def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.core.terms_kernel`)."""
+        sc = self.scenario
+        s = self.settings
+        st = s.strategy
+        w = s.weights
+        track = sc.tracks[i]
+        path = track.path
+        horizon = s.mpc.horizon
+        others, rel, cw, others_last = self._couplings_as_arrays(i)
+        m = 6 + 3 * others.size
+        rows = np.empty((horizon, m, 4))
+        targets = np.empty((horizon, m))
+        weights = np.empty((horizon, m))
+        ref = np.empty((horizon, 4))
+        idx = np.empty(horizon, dtype=np.int64)
+        leader = self.graph.unlock_leader.get(i)
+        boost_leader = self.graph.boost_leader.get(i)
+        has_boost = boost_leader is not None
+        self.nearest[i] = self._fill_terms(
+            self.measured[i], path.x, path.y, path.yaw, track.speed, track.speed_cap,
+            sc.centerline.yaw, sc.centerline.curvature,
+            int(self.nearest[i]), s.path.search_window, s.mpc.dt, s.path.ds,
+            st.lookahead_speed == "measured", st.lookahead_max_samples,
+            leader is not None,
+            self.shared.indices[leader if leader is not None else i],
+            int(self._last_index[leader if leader is not None else i]),
+            self.unlock_gap(i, leader) if leader is not None else 0.0, st.unlock_curvature_gain,
+            has_boost,
+            self.measured[boost_leader if has_boost else i, :2],
+            sc.formation.relative_offset(i, boost_leader if has_boost else i),
+            st.boost_gain, st.boost_cap, s.limits.v_max,
+            self._q, self._qf, w.lateral, w.velocity,
+            self.shared.predictions[others], self.shared.indices[others], others_last, rel, cw,
+            s.formation.relax_sx, s.formation.relax_sy, st.formation_frame == "path",
+            rows, targets, weights, ref, idx,
+        )
+        return StateTerms(rows=rows, targets=targets, weights=weights), ref, idx
+
+    def robot_terms_reference(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """The readable definition of :meth:`robot_terms`, function by function."""
+        sc = self.scenario
+        s = self.settings
+        st = s.strategy
+        track = sc.tracks[i]
+        x = self.measured[i]
+        self.nearest[i] = progress_index(track, x[:2], int(self.nearest[i]), s.path.search_window)
+        nearest = int(self.nearest[i])
+        speed = x[3] if st.lookahead_speed == "measured" else track.speed[nearest]
+        limit = None
+        leader = self.graph.unlock_leader.get(i)
+        if leader is not None:
+            lead_idx = self.shared.indices[leader]
+            limit = unlock_limits(
+                lead_idx,
+                sc.tracks[leader].center_curvature[np.minimum(lead_idx, sc.tracks[leader].last_index)],
+                self.unlock_gap(i, leader),
+                st.unlock_curvature_gain,
+                s.path.ds,
+            )
+        idx = reference_indices(
+            nearest, float(speed), s.mpc.horizon, s.mpc.dt, s.path.ds,
+            st.lookahead_max_samples, track.last_index, limit,
+        )
+        boost = 0.0
+        boost_leader = self.graph.boost_leader.get(i)
+        if boost_leader is not None:
+            yaw = float(track.center_yaw[nearest])
+            rel = sc.formation.relative_offset(i, boost_leader)[None, :]
+            offset = path_to_global(rel, np.array([yaw]))[0]
+            lag = along_track_lag(x[:2], self.measured[boost_leader, :2] + offset, yaw)
+            boost = speed_boost(lag, st.boost_gain, st.boost_cap)
+        ref = reference_states(track, idx, float(x[2]), boost, s.limits.v_max)
+        w = s.weights
+        yaw_ref = track.center_yaw[idx]
+        parts = [
+            tracking_terms(ref, np.asarray(w.q), np.asarray(w.qf)),
+            lateral_terms(ref, yaw_ref, w.lateral),
+            velocity_terms(ref[:, 3], w.velocity),
+        ]
+        for c in self.couplings_of(i):
+            other = self.shared.predictions[c.other]
+            # the pair's chord is oriented like the path midway between the two robots
+            mid = (idx + np.minimum(self.shared.indices[c.other], sc.tracks[c.other].last_index)) // 2
+            mid = np.minimum(mid, track.last_index)
+            relaxed = relax_offset(
+                sc.formation.relative_offset(i, c.other),
+                track.center_curvature[mid],
+                s.formation.relax_sx,
+                s.formation.relax_sy,
+            )
+            target_xy = other[1:, :2] + path_to_global(relaxed, track.center_yaw[mid])
+            theta = other[1:, 2]
+            theta = theta - 2.0 * np.pi * np.round((theta[0] - x[2]) / (2.0 * np.pi))
+            frame = track.center_yaw[mid] if st.formation_frame == "path" else None
+            parts.append(
+                formation_terms(
+                    target_xy, theta, c.w_x, c.w_y, c.w_theta, frame, deadband_m=s.formation.deadband_m
+                )
+            )
+        return StateTerms.stack(parts), ref, idx
+
+    # -- the team -------------------------------------------------------------------------
+
+    def shift_shared(self) -> None:
+        """Move every robot's last prediction on by one step: what others read until it re-plans."""
+        last = self.shared.predictions
+        ext = step(last[:, -1], self.shared.plans[:, -1], self.settings.mpc.dt)
+        self.shared.predictions = np.concatenate([last[:, 1:], ext[:, None, :]], axis=1)
+
+    def plan(self, measured: np.ndarray, u_prev: np.ndarray, t: float, solve: bool = True) -> TeamPlan:
+        """Plan every robot from the measured states (n, 4) and last applied inputs (n, 2) at ``t`` (s).
+
+        With ``solve=False`` (a braking team) the mode and the shared
+        predictions move on, but nobody plans: the plan is all zeros.
+        """
+        self.measured = measured
+        self.update_mode()
+        self.shift_shared()
+        s = self.settings
+        n = measured.shape[0]
+        out = TeamPlan.empty(n, s.mpc.horizon)
+        for i in self.graph.solve_order if solve else ():
+            if i in self.user:
+                self._plan_user(i, u_prev, t, out)
+                continue
+            terms, ref, idx = self.robot_terms(i)
+            result = self.controllers[i].solve(measured[i], u_prev[i], terms)
+            self.shared.predictions[i] = result.prediction
+            self.shared.indices[i] = idx
+            self.shared.plans[i] = result.u
+            out.inputs[i] = result.u[0]
+            out.references[i] = ref[0]
+            out.predictions[i] = result.prediction
+            out.step_times_s[i] = result.step_time_s
+            out.iterations[i] = result.iterations
+            out.fallbacks[i] = result.fallback is not None
+            out.qp_times_s.extend(result.qp_times_s)
+            out.qp_failures += result.qp_failures
+        return out
+
+    def _plan_user(self, i: int, u_prev: np.ndarray, t: float, out: TeamPlan) -> None:
+        """Robot ``i``'s input from its user controller, clipped to the limits; its rollout is shared."""
+        s = self.settings
+        start = time.perf_counter()
+        observation = Observation(
+            t=t, robot=i, state=self.measured[i].copy(), team_states=self.measured.copy(),
+            previous_input=u_prev[i].copy(), dt=s.mpc.dt,
+        )
+        raw = np.asarray(self.user[i].act(observation), dtype=float).reshape(-1)
+        if raw.shape != (2,) or not np.all(np.isfinite(raw)):
+            raise InputError(f"controllers: robot {i}'s act() must return two finite numbers [a, omega], "
+                             f"got {raw}")
+        lim = self.controllers[i].settings.limits
+        u = clip_input(raw, u_prev[i], lim.a_max, lim.omega_max, lim.domega_max * s.mpc.dt)
+        plan = np.tile(u, (s.mpc.horizon, 1))
+        prediction = rollout(self.measured[i], plan, s.mpc.dt)
+        self.nearest[i] = progress_index(
+            self.scenario.tracks[i], self.measured[i, :2], int(self.nearest[i]), s.path.search_window
+        )
+        self.shared.predictions[i] = prediction
+        self.shared.indices[i] = self.nearest[i]
+        self.shared.plans[i] = plan
+        track = self.scenario.tracks[i]
+        j = int(self.nearest[i])
+        out.inputs[i] = u
+        out.references[i] = (track.path.x[j], track.path.y[j], track.path.yaw[j], track.speed[j])
+        out.predictions[i] = prediction
+        out.step_times_s[i] = time.perf_counter() - start

@@ -1,0 +1,182 @@
+"""The run's log: arrays preallocated for the longest run, written one step at a time."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_mpc.control.team import TeamPlan
+
+
+@dataclass
+class RunLog:
+    """Everything a run recorded, one entry per control step.
+
+    Attributes
+    ----------
+    t : ndarray, shape (S + 1,)
+        Time of each state (s); ``t[0] = 0``.
+    states : ndarray, shape (S + 1, n, 4)
+        Robot states ``[x, y, theta, v]`` at each time.
+    inputs : ndarray, shape (S, n, 2)
+        Applied inputs ``[a, omega]``.
+    references : ndarray, shape (S, n, 4)
+        First reference state of each robot's horizon.
+    predictions : ndarray, shape (S, n, T + 1, 4)
+        Each robot's predicted trajectory.
+    progress : ndarray, shape (S, n)
+        Nearest sample index of each robot on its own path.
+    step_times_s : ndarray, shape (S, n)
+        Wall time of each robot's control step (s).
+    iterations : ndarray, shape (S, n)
+        QP solves per robot step.
+    fallbacks : ndarray, shape (S, n)
+        True where a robot used a fallback plan.
+    qp_times_s : ndarray, shape (Q,)
+        Time of every QP solve (s).
+    qp_failures : int
+        QP solves that failed.
+    outcome : str
+        ``"goal"``, ``"timeout"`` or ``"aborted"``.
+    abort_reason : str or None
+        Why the run was aborted.
+    time_to_goal_s : float or None
+        Simulated time when every robot had reached its goal (s).
+    wall_time_s : float
+        Wall time of the whole simulation (s).
+    modes : ndarray, shape (S,)
+        Strategy graph in force at each step (``"single"`` or ``"dual"``).
+    blend : ndarray, shape (S,)
+        Weight of the single-leader graph at each step (0 to 1).
+    mode_switches : int
+        Number of hybrid mode switches.
+    sim_step_times_s : ndarray, shape (S,)
+        Wall time of each pass of the loop, the whole team (s).
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    references: np.ndarray
+    predictions: np.ndarray
+    progress: np.ndarray
+    step_times_s: np.ndarray
+    iterations: np.ndarray
+    fallbacks: np.ndarray
+    qp_times_s: np.ndarray
+    qp_failures: int
+    outcome: str
+    abort_reason: str | None
+    time_to_goal_s: float | None
+    wall_time_s: float
+    modes: np.ndarray | None = None
+    blend: np.ndarray | None = None
+    mode_switches: int = 0
+    sim_step_times_s: np.ndarray | None = None
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps."""
+        return int(self.inputs.shape[0])
+
+
+class Recorder:
+    """Preallocated arrays for up to ``max_steps`` steps of a team of ``n`` robots.
+
+    Parameters
+    ----------
+    max_steps : int
+        Longest run in steps.
+    initial_states : ndarray, shape (n, 4)
+        States at ``t = 0``.
+    horizon : int
+        Prediction horizon ``T``.
+    max_qps_per_step : int
+        Largest number of QP solves of one robot step (``mpc.max_iterations``).
+    """
+
+    def __init__(
+        self, max_steps: int, initial_states: np.ndarray, horizon: int, max_qps_per_step: int
+    ) -> None:
+        n = initial_states.shape[0]
+        self.steps = 0
+        self.states = np.empty((max_steps + 1, n, 4))
+        self.states[0] = initial_states
+        self.inputs = np.empty((max_steps, n, 2))
+        self.references = np.empty((max_steps, n, 4))
+        self.predictions = np.empty((max_steps, n, horizon + 1, 4))
+        self.progress = np.empty((max_steps, n), dtype=int)
+        self.step_times_s = np.empty((max_steps, n))
+        self.iterations = np.empty((max_steps, n), dtype=int)
+        self.fallbacks = np.empty((max_steps, n), dtype=bool)
+        self.modes = np.empty(max_steps, dtype=object)
+        self.blend = np.empty(max_steps)
+        self.sim_step_times_s = np.empty(max_steps)
+        self.qp_times_s = np.empty(max(max_steps * n * max_qps_per_step, 1))
+        self.qp_count = 0
+        self.qp_failures = 0
+
+    def record(
+        self,
+        plan: TeamPlan,
+        inputs: np.ndarray,
+        states: np.ndarray,
+        progress: np.ndarray,
+        mode: str,
+        blend: float,
+        wall_s: float,
+    ) -> None:
+        """Write one step: the team's plan, the inputs taken, the states after and the loop's wall time."""
+        k = self.steps
+        self.states[k + 1] = states
+        self.inputs[k] = inputs
+        self.references[k] = plan.references
+        self.predictions[k] = plan.predictions
+        self.progress[k] = progress
+        self.step_times_s[k] = plan.step_times_s
+        self.iterations[k] = plan.iterations
+        self.fallbacks[k] = plan.fallbacks
+        self.modes[k] = mode
+        self.blend[k] = blend
+        self.sim_step_times_s[k] = wall_s
+        q = len(plan.qp_times_s)
+        if self.qp_count + q > self.qp_times_s.size:  # a backend solved more than declared: grow
+            self.qp_times_s = np.concatenate([self.qp_times_s, np.empty(max(q, self.qp_times_s.size))])
+        self.qp_times_s[self.qp_count : self.qp_count + q] = plan.qp_times_s
+        self.qp_count += q
+        self.qp_failures += plan.qp_failures
+        self.steps = k + 1
+
+    def log(
+        self,
+        dt: float,
+        outcome: str,
+        abort_reason: str | None,
+        time_to_goal_s: float | None,
+        wall_time_s: float,
+        mode_switches: int,
+    ) -> RunLog:
+        """The :class:`RunLog` of the steps recorded so far (copies, so recording may go on)."""
+        s = self.steps
+        return RunLog(
+            t=np.round(np.arange(s + 1) * dt, 9),
+            states=self.states[: s + 1].copy(),
+            inputs=self.inputs[:s].copy(),
+            references=self.references[:s].copy(),
+            predictions=self.predictions[:s].copy(),
+            progress=self.progress[:s].copy(),
+            step_times_s=self.step_times_s[:s].copy(),
+            iterations=self.iterations[:s].copy(),
+            fallbacks=self.fallbacks[:s].copy(),
+            qp_times_s=self.qp_times_s[: self.qp_count].copy(),
+            qp_failures=self.qp_failures,
+            outcome=outcome,
+            abort_reason=abort_reason,
+            time_to_goal_s=time_to_goal_s,
+            wall_time_s=wall_time_s,
+            modes=self.modes[:s].copy(),
+            blend=self.blend[:s].copy(),
+            mode_switches=mode_switches,
+            sim_step_times_s=self.sim_step_times_s[:s].copy(),
+        )

@@ -1,0 +1,74 @@
+"""The package's layers: no import cycle, and lower layers never import higher ones."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import formation_mpc
+
+ROOT = Path(formation_mpc.__file__).parent
+# what each layer must never import: numerics know no outputs, experiments or front ends
+FORBIDDEN = {
+    **{
+        layer: {"outputs", "experiments", "api", "cli"}
+        for layer in ("settings", "world", "qp", "core", "control", "sim")
+    },
+    "outputs": {"experiments", "cli"},
+    "experiments": {"cli"},
+}
+
+
+def _module(path: Path) -> str:
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports() -> dict[str, set[str]]:
+    """Every formation_mpc module's imports of other formation_mpc modules, lazy ones included."""
+    modules = {_module(p): p for p in ROOT.rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("formation_mpc"):
+                candidates = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                candidates = [a.name for a in node.names if a.name.startswith("formation_mpc")]
+            else:
+                continue
+            found |= {c for c in candidates if c in modules and c != name}
+        graph[name] = found
+    return graph
+
+
+def _layer(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "api"
+
+
+def test_no_import_cycle() -> None:
+    graph = _imports()
+    state: dict[str, int] = {}
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if nxt == "formation_mpc" or nxt.endswith("__init__"):
+                continue
+            assert state.get(nxt) != 1, "import cycle: " + " -> ".join(stack + [nxt])
+            if nxt not in state:
+                visit(nxt, stack + [nxt])
+        state[node] = 2
+
+    for module in sorted(graph):
+        if module not in state and module != "formation_mpc":
+            visit(module, [module])
+
+
+def test_lower_layers_do_not_import_higher_ones() -> None:
+    bad = []
+    for module, imported in _imports().items():
+        forbidden = FORBIDDEN.get(_layer(module), set())
+        bad += [f"{module} imports {other}" for other in imported if _layer(other) in forbidden]
+    assert not bad, bad
