@@ -62,7 +62,7 @@ def test_unknown_section_suggests_the_nearest(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"unknown section \[mcp\].*did you mean 'mpc'") as err:
         resolve_settings(None, path)
     assert str(path) in str(err.value)
-    with pytest.raises(ConfigError, match=r"--set .*unknown section \[wieghts\].*did you mean 'weights'"):
+    with pytest.raises(ConfigError, match=r"^unknown section \[wieghts\].*did you mean 'weights'"):
         resolve_settings(None, None, ["wieghts.q=[1, 1, 1, 1]"])
 
 
@@ -211,7 +211,7 @@ def test_unknown_strategy_is_rejected() -> None:
 
 
 def test_v_min_above_v_max_is_rejected() -> None:
-    pattern = r"^--set limits\.v_min: expected .*limits\.v_max = 5\.0, got 6\.0$"
+    pattern = r"^limits\.v_min: expected .*limits\.v_max = 5\.0, got 6\.0$"
     with pytest.raises(ConfigError, match=pattern):
         resolve_settings(None, None, ["limits.v_min=6"])
 
@@ -232,11 +232,11 @@ def test_v_min_above_v_max_is_rejected() -> None:
 def test_out_of_range_values_name_the_field(assignment: str, field: str) -> None:
     with pytest.raises(ConfigError) as err:
         resolve_settings(None, None, [assignment])
-    assert str(err.value).startswith(f"--set {field}: expected")
+    assert str(err.value).startswith(f"{field}: expected")
 
 
 def test_valid_edge_values_are_accepted() -> None:
-    s = resolve_settings(None, None, ["mpc.horizon=1", "mpc.dt=1", "limits.v_min=0"])
+    s = resolve_settings(None, None, ["mpc.horizon=1", "mpc.dt=1", "limits.v_min=0", "path.search_window=50"])
     assert (s.mpc.horizon, s.mpc.dt, s.limits.v_min) == (1, 1.0, 0.0)
 
 

@@ -53,12 +53,19 @@ DurationOpt = Annotated[
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
     """``--set`` overrides plus ``formation.shape`` from ``--formation``."""
-    items = list(overrides or [])
+    items = _overrides(overrides)
     if formation is not None:
         import json
 
         items.append(f"formation.shape={json.dumps(formation)}")
     return items
+
+
+def _overrides(items: list[str] | None) -> list[str]:
+    """``--set`` items as a list whose errors name ``--set``."""
+    from formation_mpc.settings.schema import CommandLineOverrides
+
+    return CommandLineOverrides(items or [])
 
 
 def _check_backend(name: str) -> str:
@@ -312,13 +319,25 @@ def reproduce(
     from formation_mpc.outputs.report import reproduce as run_reproduction
 
     _, _, findings = run_reproduction(
-        out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
+        out, config_file=config, overrides=_overrides(set_), backend=backend, duration_s=duration,
         plot=plot, animate=animate, echo=lambda line: typer.echo(line, err=True),
     )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
                f"report: {out / 'report.md'}")
+
+
+@app.command("config")
+def config_keys(
+    section: Annotated[
+        str | None, typer.Option("--section", help="Only this section, e.g. mpc or formation.")
+    ] = None,
+) -> None:
+    """Every settings key: type, default, unit, accepted range and what it does."""
+    from formation_mpc.settings.docs import settings_text
+
+    typer.echo(settings_text(section), nl=False)
 
 
 class _Progress:
@@ -394,7 +413,7 @@ def sweep(
     from formation_mpc.experiments.sweep_results import summary_table
 
     tasks = plan_sweep(
-        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=set_ or [],
+        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=_overrides(set_),
         backend=backend, duration_s=duration,
     )
     partial = out / "sweep.partial.csv"

@@ -4,6 +4,23 @@ Every tunable of the simulator is a field of one section below, with its
 default documented beside it. Defaults are the paper's Table I for the single
 leader; :func:`paper_config` gives the dual leader's Table I column too. A file
 may give only some fields; the rest keep their defaults.
+
+Each field is declared once: its type and default here, its doc in the
+section's ``Attributes`` block, its unit, range, choices or vector length in
+:func:`~formation_mpc.settings.spec.spec`. From that one declaration follow
+the type and choice checks when a file or ``--set`` is read, the range check
+in :func:`validate`, the TOML writer, ``formation-mpc config`` and
+``docs/settings.md`` (:mod:`formation_mpc.settings.docs`; regenerate it with
+``python -m formation_mpc.settings.docs docs/settings.md``, a test checks it is
+current). Settings are validated once, after the file and the overrides are
+merged (:func:`resolve_settings`).
+
+A field may still be declared plainly (``margin_m: float = 0.05`` plus a
+``need(...)`` line in :func:`validate`); converting it to the schema is two
+lines: write its default as ``spec(0.05, unit="m", lo=0, hi=1.0)`` (``lo_open``
+/ ``hi_open`` exclude a bound, ``choices=(...)`` lists strings,
+``length=N`` fixes a vector's size) and delete its range ``need`` line.
+``need`` lines stay for checks that relate fields to each other.
 """
 
 from __future__ import annotations
@@ -11,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import sys
 import typing
 from dataclasses import dataclass, field, fields, replace
@@ -18,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from formation_mpc.errors import ConfigError
+from formation_mpc.settings.spec import field_spec, spec
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -42,10 +61,10 @@ class MpcSettings:
         (m/s^2 and rad/s added) (authors' scripts: 0.01).
     """
 
-    horizon: int = 5
-    dt: float = 0.05
-    max_iterations: int = 5
-    du_tolerance: float = 0.01
+    horizon: int = spec(5, lo=1, hi=200)
+    dt: float = spec(0.05, unit="s", lo=0, lo_open=True, hi=1.0)
+    max_iterations: int = spec(5, lo=1, hi=100)
+    du_tolerance: float = spec(0.01, lo=0)
 
 
 @dataclass(frozen=True)
@@ -73,15 +92,15 @@ class WeightSettings:
         Velocity tracking weight on ``v - v_ref``.
     """
 
-    q: tuple[float, ...] = (500.0, 500.0, 20.0, 1.0)
-    qf: tuple[float, ...] = (500.0, 500.0, 20.0, 1.0)
-    r: tuple[float, ...] = (0.1, 0.1)
-    rd: tuple[float, ...] = (0.5, 1.0)
-    formation_x: float = 1000.0
-    formation_y: float = 3000.0
-    formation_theta: float = 500.0
-    lateral: float = 300.0
-    velocity: float = 5.0
+    q: tuple[float, ...] = spec((500.0, 500.0, 20.0, 1.0), lo=0, hi=1e9, length=4)
+    qf: tuple[float, ...] = spec((500.0, 500.0, 20.0, 1.0), lo=0, hi=1e9, length=4)
+    r: tuple[float, ...] = spec((0.1, 0.1), lo=0, lo_open=True, hi=1e9, length=2)
+    rd: tuple[float, ...] = spec((0.5, 1.0), lo=0, hi=1e9, length=2)
+    formation_x: float = spec(1000.0, lo=0, hi=1e9)
+    formation_y: float = spec(3000.0, lo=0, hi=1e9)
+    formation_theta: float = spec(500.0, lo=0, hi=1e9)
+    lateral: float = spec(300.0, lo=0, hi=1e9)
+    velocity: float = spec(5.0, lo=0, hi=1e9)
 
 
 @dataclass(frozen=True)
@@ -106,11 +125,11 @@ class LimitSettings:
         ``omega`` between steps is bounded by ``domega_max * dt``.
     """
 
-    v_min: float = -0.5
-    v_max: float = 5.0
-    a_max: float = 5.0
-    omega_max: float = math.radians(120.0)
-    domega_max: float = 5.0
+    v_min: float = spec(-0.5, unit="m/s")
+    v_max: float = spec(5.0, unit="m/s", lo=0, lo_open=True, hi=100)
+    a_max: float = spec(5.0, unit="m/s^2", lo=0, lo_open=True, hi=1000)
+    omega_max: float = spec(math.radians(120.0), unit="rad/s", lo=0, lo_open=True, hi=100)
+    domega_max: float = spec(5.0, unit="rad/s^2", lo=0, lo_open=True, hi=1e4)
 
 
 @dataclass(frozen=True)
@@ -128,9 +147,9 @@ class PathSettings:
         Samples searched ahead of the last nearest index, never back (10).
     """
 
-    ds: float = 0.1
-    spline_bc: str = "natural"
-    search_window: int = 10
+    ds: float = spec(0.1, unit="m", lo=1e-3, hi=1.0)
+    spline_bc: str = spec("natural", choices=("natural", "not-a-knot"))
+    search_window: int = spec(10, unit="samples", lo=1, hi=10_000)
 
 
 @dataclass(frozen=True)
@@ -156,12 +175,12 @@ class SpeedSettings:
         the same limit towards the goal.
     """
 
-    cruise: float = 3.0
-    k_curv: float = 0.5
-    epsilon: float = 1e-4
-    min_speed: float = 0.5
-    taper_samples: int = 10
-    max_decel: float = 2.0
+    cruise: float = spec(3.0, unit="m/s", lo=0, lo_open=True)
+    k_curv: float = spec(0.5, unit="m/s^2", lo=0, lo_open=True, hi=1e3)
+    epsilon: float = spec(1e-4, unit="1/m", lo=0, lo_open=True, hi=1e3)
+    min_speed: float = spec(0.5, unit="m/s", lo=0)
+    taper_samples: int = spec(10, unit="samples", lo=0, hi=100_000)
+    max_decel: float = spec(2.0, unit="m/s^2", lo=0)
 
 
 @dataclass(frozen=True)
@@ -189,12 +208,12 @@ class FormationSettings:
         penalized (0: off, the paper's plain squares; at most 10).
     """
 
-    shape: str = "square"
-    spacing: float = 0.5
-    relax_sx: float = 0.3
-    relax_sy: float = 0.5
-    payload_tolerance_m: float = 0.1
-    deadband_m: float = 0.0
+    shape: str = spec("square")
+    spacing: float = spec(0.5, unit="m", lo=0, lo_open=True, hi=100)
+    relax_sx: float = spec(0.3, unit="m", lo=-100, hi=100)
+    relax_sy: float = spec(0.5, unit="m", lo=-100, hi=100)
+    payload_tolerance_m: float = spec(0.1, unit="m", lo=0, lo_open=True, hi=100)
+    deadband_m: float = spec(0.0, unit="m", lo=0, hi=10)
 
 
 @dataclass(frozen=True)
@@ -255,20 +274,20 @@ class StrategySettings:
         the formation's speed well below the profile).
     """
 
-    name: str = "single"
-    peer_coupling: str = "paper"
-    formation_frame: str = "global"
-    boost_gain: float = 1.5
-    boost_cap: float = 1.0
-    unlock_gap_m: float = 0.4
-    unlock_curvature_gain: float = 0.2
-    lookahead_speed: str = "reference"
-    lookahead_max_samples: int = 10
-    hybrid_enter_curvature: float = 0.6
-    hybrid_exit_curvature: float = 0.3
-    hybrid_lookahead_m: float = 2.0
-    hybrid_min_dwell_s: float = 1.0
-    hybrid_blend_s: float = 0.5
+    name: str = spec("single", choices=("single", "dual", "hybrid"))
+    peer_coupling: str = spec("paper", choices=("paper", "full"))
+    formation_frame: str = spec("global", choices=("global", "path"))
+    boost_gain: float = spec(1.5, unit="1/s", lo=0, hi=1e3)
+    boost_cap: float = spec(1.0, unit="m/s", lo=0, hi=100)
+    unlock_gap_m: float = spec(0.4, unit="m", lo=0, hi=1e3)
+    unlock_curvature_gain: float = spec(0.2, unit="m^2", lo=0, hi=1e3)
+    lookahead_speed: str = spec("reference", choices=("measured", "reference"))
+    lookahead_max_samples: int = spec(10, unit="samples", lo=0, hi=10_000)
+    hybrid_enter_curvature: float = spec(0.6, unit="1/m", lo=0, lo_open=True)
+    hybrid_exit_curvature: float = spec(0.3, unit="1/m", lo=0)
+    hybrid_lookahead_m: float = spec(2.0, unit="m", lo=0, lo_open=True, hi=1e3)
+    hybrid_min_dwell_s: float = spec(1.0, unit="s", lo=0, hi=1e3)
+    hybrid_blend_s: float = spec(0.5, unit="s", lo=0, hi=1e3)
 
 
 @dataclass(frozen=True)
@@ -285,9 +304,9 @@ class GoalSettings:
         Simulated time after which the run ends as ``timeout`` (s) (60).
     """
 
-    tolerance: float = 0.2
-    stop_speed: float = 0.2
-    max_time_s: float = 60.0
+    tolerance: float = spec(0.2, unit="m", lo=0, lo_open=True, hi=1e3)
+    stop_speed: float = spec(0.2, unit="m/s", lo=0, lo_open=True, hi=100)
+    max_time_s: float = spec(60.0, unit="s", lo=0, lo_open=True, hi=1e6)
 
 
 @dataclass(frozen=True)
@@ -310,13 +329,13 @@ class NoiseSettings:
         Steps between planning an input and applying it (0).
     """
 
-    initial_position_std: float = 0.0
-    initial_heading_std: float = 0.0
-    measurement_position_std: float = 0.0
-    measurement_heading_std: float = 0.0
-    measurement_speed_std: float = 0.0
-    actuation_std: float = 0.0
-    control_delay_steps: int = 0
+    initial_position_std: float = spec(0.0, unit="m", lo=0, hi=100)
+    initial_heading_std: float = spec(0.0, unit="rad", lo=0, hi=100)
+    measurement_position_std: float = spec(0.0, unit="m", lo=0, hi=100)
+    measurement_heading_std: float = spec(0.0, unit="rad", lo=0, hi=100)
+    measurement_speed_std: float = spec(0.0, unit="m/s", lo=0, hi=100)
+    actuation_std: float = spec(0.0, unit="m/s^2, rad/s", lo=0, hi=100)
+    control_delay_steps: int = spec(0, unit="steps", lo=0, hi=100)
 
 
 @dataclass(frozen=True)
@@ -342,11 +361,11 @@ class FaultSettings:
         a real break trips it; 0 switches the monitor off).
     """
 
-    stop_robot: int = -1
-    stop_time_s: float = 0.0
-    slow_robot: int = -1
-    slow_v_max: float = 1.0
-    break_tolerance_m: float = 1.2
+    stop_robot: int = spec(-1, lo=-1)
+    stop_time_s: float = spec(0.0, unit="s", lo=0)
+    slow_robot: int = spec(-1, lo=-1)
+    slow_v_max: float = spec(1.0, unit="m/s", lo=0, lo_open=True)
+    break_tolerance_m: float = spec(1.2, unit="m", lo=0)
 
 
 @dataclass(frozen=True)
@@ -360,7 +379,7 @@ class RobotSettings:
         overlap are a contact; a run with a contact ends ``collision``.
     """
 
-    radius_m: float = 0.15
+    radius_m: float = spec(0.15, unit="m", lo=0, lo_open=True, hi=5.0)
 
 
 @dataclass(frozen=True)
@@ -380,9 +399,9 @@ class SafetySettings:
         The safety filter between the controllers and the plant (true).
     """
 
-    margin_m: float = 0.05
-    avoidance: bool = True
-    filter: bool = True
+    margin_m: float = spec(0.05, unit="m", lo=0, hi=1.0)
+    avoidance: bool = spec(True)
+    filter: bool = spec(True)
 
 
 @dataclass(frozen=True)
@@ -403,19 +422,16 @@ class Settings:
     safety: SafetySettings = field(default_factory=SafetySettings)
 
 
-STRATEGIES = ("single", "dual", "hybrid")
+STRATEGIES: tuple[str, ...] = field_spec(StrategySettings, "name").choices or ()  # type: ignore[union-attr]
 # named variants: a strategy plus settings, e.g. for `compare --strategies dual-full`
 STRATEGY_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "dual-full": ("dual", {"strategy": {"peer_coupling": "full"}}),
 }
-_VECTOR_LENGTHS = {("weights", "q"): 4, ("weights", "qf"): 4, ("weights", "r"): 2, ("weights", "rd"): 2}
-_CHOICES = {
-    ("path", "spline_bc"): ("natural", "not-a-knot"),
-    ("strategy", "name"): STRATEGIES,
-    ("strategy", "peer_coupling"): ("paper", "full"),
-    ("strategy", "formation_frame"): ("global", "path"),
-    ("strategy", "lookahead_speed"): ("measured", "reference"),
-}
+# vector lengths and choices of fields declared plainly (without ``spec``); a ``spec`` declares its own
+_VECTOR_LENGTHS: dict[tuple[str, str], int] = {}
+_CHOICES: dict[tuple[str, str], tuple[str, ...]] = {}
+MAX_FILE_BYTES = 1_000_000
+"""Largest settings or formation file read (bytes); a real one is a few kB."""
 
 
 def paper_config(strategy: str = "single") -> Settings:
@@ -440,6 +456,7 @@ def _suggest(word: str, options: list[str]) -> str:
 
 def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
     label = f"{where}{section}.{name}"
+    meta = field_spec(_section_class(section), name)
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{label}: expected a number, got {value!r}")
@@ -457,11 +474,11 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
                 raise ConfigError(f"{label}: expected a whole number, got {value!r}")
         if abs(value) > 10**9:
             raise ConfigError(f"{label}: expected a whole number of magnitude at most 1e9, got {value!r}")
-        return value
+        return int(value)
     if kind is str:
         if not isinstance(value, str):
             raise ConfigError(f"{label}: expected a string, got {value!r}")
-        choices = _CHOICES.get((section, name))
+        choices = meta.choices if meta is not None and meta.choices else _CHOICES.get((section, name))
         if choices and value not in choices:
             raise ConfigError(
                 f"{label}: expected one of {', '.join(choices)}, got {value!r}"
@@ -473,7 +490,7 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{label}: expected true or false, got {value!r}")
         return value
     if typing.get_origin(kind) is tuple:
-        length = _VECTOR_LENGTHS.get((section, name))
+        length = meta.length if meta is not None and meta.length else _VECTOR_LENGTHS.get((section, name))
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{label}: expected a list of {length} numbers, got {value!r}")
         if length is not None and len(value) != length:
@@ -486,22 +503,16 @@ def _section_class(name: str) -> type:
     return typing.get_type_hints(Settings)[name]
 
 
-def apply_overrides(settings: Settings, data: dict[str, Any], where: str = "") -> Settings:
-    """``settings`` with the fields of nested mapping ``data`` replaced.
+def _merge(
+    settings: Settings, data: dict[str, Any], where: str, origins: dict[str, str] | None = None
+) -> Settings:
+    """``settings`` with the fields of ``data`` replaced, each type-checked; no range checks yet.
 
-    Parameters
-    ----------
-    data : dict
-        ``{section: {field: value}}`` as read from TOML.
-    where : str
-        Prefix for error messages, such as ``"run.toml: "``.
-
-    Raises
-    ------
-    ConfigError
-        For an unknown section or field (with the nearest valid name), a
-        value of the wrong type, or settings that contradict each other.
+    ``origins`` records, per ``section.field`` replaced, the message prefix of
+    its source (``where``).
     """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}expected a table of sections, got {data!r}")
     section_names = [f.name for f in fields(Settings)]
     changes: dict[str, Any] = {}
     for section, values in data.items():
@@ -520,112 +531,139 @@ def apply_overrides(settings: Settings, data: dict[str, Any], where: str = "") -
                     + _suggest(name, list(hints))
                 )
             updates[name] = _coerce(section, name, hints[name], value, where)
+            if origins is not None:
+                origins[f"{section}.{name}"] = where
         changes[section] = replace(current, **updates)
-    result = replace(settings, **changes)
+    return replace(settings, **changes)
+
+
+def apply_overrides(settings: Settings, data: dict[str, Any], where: str = "") -> Settings:
+    """``settings`` with the fields of nested mapping ``data`` replaced, then validated.
+
+    Parameters
+    ----------
+    data : dict
+        ``{section: {field: value}}`` as read from TOML.
+    where : str
+        Prefix for error messages, such as ``"run.toml: "``.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown section or field (with the nearest valid name), a
+        value of the wrong type, or settings that contradict each other.
+    """
+    result = _merge(settings, data, where)
     validate(result, where)
     return result
 
 
 def validate(settings: Settings, where: str = "") -> None:
-    """Check value ranges and consistency; raise :class:`ConfigError` naming the field."""
+    """Check types, value ranges and consistency; raise :class:`ConfigError` naming the field.
+
+    Ranges and choices come from each field's :func:`~formation_mpc.settings.spec.spec`;
+    the ``need`` lines below check what relates fields to each other (and the
+    ranges of fields declared plainly).
+    """
+    _validate(settings, lambda name: where)
+
+
+def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
+    """:func:`validate`, with the message prefix of each field from ``origin(section.field)``."""
+    if not isinstance(settings, Settings):
+        raise ConfigError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
     s = settings
+    for section in fields(Settings):
+        cls = _section_class(section.name)
+        values = getattr(s, section.name)
+        if not isinstance(values, cls):
+            kind = type(values).__name__
+            raise ConfigError(f"settings.{section.name}: expected {cls.__name__}, got {kind}")
+        hints = typing.get_type_hints(cls)
+        for f in fields(cls):
+            name = f"{section.name}.{f.name}"
+            value = getattr(values, f.name)
+            coerced = _coerce(section.name, f.name, hints[f.name], value, origin(name))
+            meta = f.metadata.get("spec")
+            problem = meta.problem(coerced) if meta is not None else None
+            if problem is not None:
+                raise ConfigError(f"{origin(name)}{name}: expected {problem}, got {value!r}")
 
     def need(ok: bool, name: str, what: str) -> None:
         if not ok:
             section, key = name.split(".")
             value = getattr(getattr(s, section), key)
-            raise ConfigError(f"{where}{name}: expected {what}, got {value!r}")
+            raise ConfigError(f"{origin(name)}{name}: expected {what}, got {value!r}")
 
-    need(s.mpc.horizon >= 1, "mpc.horizon", "at least 1")
-    need(s.mpc.horizon <= 200, "mpc.horizon", "at most 200")
-    need(s.mpc.dt > 0, "mpc.dt", "a positive step (s)")
-    need(s.mpc.dt <= 1.0, "mpc.dt", "at most 1 s")
-    need(s.mpc.max_iterations >= 1, "mpc.max_iterations", "at least 1")
-    need(s.mpc.max_iterations <= 100, "mpc.max_iterations", "at most 100")
-    need(s.mpc.du_tolerance >= 0, "mpc.du_tolerance", "a non-negative number")
-    for name in ("q", "qf", "r", "rd"):
-        need(all(w >= 0 for w in getattr(s.weights, name)), f"weights.{name}", "non-negative weights")
-    need(all(w > 0 for w in s.weights.r), "weights.r", "positive weights (they keep the QP strictly convex)")
-    for name in ("formation_x", "formation_y", "formation_theta", "lateral", "velocity"):
-        need(getattr(s.weights, name) >= 0, f"weights.{name}", "a non-negative weight")
-    # Table I's largest weight is 8000; far larger ones only make the QP ill-conditioned
-    for name in ("q", "qf", "r", "rd"):
-        need(max(getattr(s.weights, name)) <= 1e9, f"weights.{name}", "weights of at most 1e9")
-    for name in ("formation_x", "formation_y", "formation_theta", "lateral", "velocity"):
-        need(getattr(s.weights, name) <= 1e9, f"weights.{name}", "a weight of at most 1e9")
     lim = s.limits
-    need(lim.v_max > 0, "limits.v_max", "a positive speed (m/s)")
-    need(lim.v_max <= 100, "limits.v_max", "at most 100 m/s")
     need(lim.v_min < lim.v_max, "limits.v_min", f"below limits.v_max = {lim.v_max}")
     need(lim.v_min >= -lim.v_max, "limits.v_min", f"at least -limits.v_max = {-lim.v_max}")
     need(
         lim.v_min < s.goal.stop_speed, "limits.v_min",
         f"below goal.stop_speed = {s.goal.stop_speed} (else no robot can ever stop at its goal)",
     )
-    need(0 < lim.a_max <= 1000, "limits.a_max", "an acceleration in (0, 1000] m/s^2")
-    need(0 < lim.omega_max <= 100, "limits.omega_max", "a yaw rate in (0, 100] rad/s")
-    need(0 < lim.domega_max <= 1e4, "limits.domega_max", "a yaw acceleration in (0, 1e4] rad/s^2")
-    need(1e-3 <= s.path.ds <= 1.0, "path.ds", "a sample spacing in [0.001, 1] m")
-    need(1 <= s.path.search_window <= 10_000, "path.search_window", "1 to 10000 samples")
-    sp = s.speed
-    need(sp.cruise > 0, "speed.cruise", "a positive speed (m/s)")
-    need(sp.cruise <= lim.v_max, "speed.cruise", f"at most limits.v_max = {lim.v_max}")
-    need(0 < sp.k_curv <= 1e3, "speed.k_curv", "a number in (0, 1000] (m/s^2)")
-    need(0 < sp.epsilon <= 1e3, "speed.epsilon", "a number in (0, 1000] (1/m)")
-    need(0 <= sp.min_speed <= sp.cruise, "speed.min_speed", f"between 0 and speed.cruise = {sp.cruise}")
-    need(0 <= sp.taper_samples <= 100_000, "speed.taper_samples", "0 to 100000 samples")
-    need(0 <= sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
-    need(0 < s.formation.spacing <= 100, "formation.spacing", "a distance in (0, 100] m")
-    tol = s.formation.payload_tolerance_m
-    need(0 < tol <= 100, "formation.payload_tolerance_m", "a distance in (0, 100] m")
-    for name in ("relax_sx", "relax_sy"):
-        need(abs(getattr(s.formation, name)) <= 100, f"formation.{name}", "a sensitivity in [-100, 100] m")
-    need(0 <= s.formation.deadband_m <= 10, "formation.deadband_m", "a half-width in [0, 10] m")
-    st = s.strategy
-    need(0 <= st.boost_gain <= 1e3, "strategy.boost_gain", "a gain in [0, 1000] (1/s)")
-    need(0 <= st.boost_cap <= 100, "strategy.boost_cap", "a speed in [0, 100] m/s")
-    need(0 <= st.unlock_gap_m <= 1e3, "strategy.unlock_gap_m", "a distance in [0, 1000] m")
+    # the nearest-sample search moves at most search_window samples per step: a faster robot is lost
+    follow = s.path.search_window * s.path.ds / s.mpc.dt
     need(
-        0 <= st.unlock_curvature_gain <= 1e3, "strategy.unlock_curvature_gain", "a number in [0, 1000] (m^2)"
+        follow >= lim.v_max, "path.search_window",
+        f"at least {math.ceil(lim.v_max * s.mpc.dt / s.path.ds - 1e-9)} samples at path.ds = {s.path.ds:g} m "
+        f"and mpc.dt = {s.mpc.dt:g} s (the search follows a robot at up to search_window * ds / dt = "
+        f"{follow:.3g} m/s, less than limits.v_max = {lim.v_max:g} m/s)",
     )
-    need(st.hybrid_enter_curvature > 0, "strategy.hybrid_enter_curvature", "a positive curvature (1/m)")
+    sp = s.speed
+    need(sp.cruise <= lim.v_max, "speed.cruise", f"at most limits.v_max = {lim.v_max}")
+    need(sp.min_speed <= sp.cruise, "speed.min_speed", f"between 0 and speed.cruise = {sp.cruise}")
+    need(sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
+    need(bool(s.formation.shape.strip()), "formation.shape", "square, grid:RxC:SPACING or a TOML file")
+    st = s.strategy
     need(
-        0 <= st.hybrid_exit_curvature <= st.hybrid_enter_curvature, "strategy.hybrid_exit_curvature",
+        st.hybrid_exit_curvature <= st.hybrid_enter_curvature, "strategy.hybrid_exit_curvature",
         f"between 0 and strategy.hybrid_enter_curvature = {st.hybrid_enter_curvature}",
     )
-    need(0 < st.hybrid_lookahead_m <= 1e3, "strategy.hybrid_lookahead_m", "a distance in (0, 1000] m")
-    need(0 <= st.hybrid_min_dwell_s <= 1e3, "strategy.hybrid_min_dwell_s", "a time in [0, 1000] s")
-    need(0 <= st.hybrid_blend_s <= 1e3, "strategy.hybrid_blend_s", "a time in [0, 1000] s")
-    need(0 <= st.lookahead_max_samples <= 10_000, "strategy.lookahead_max_samples", "0 to 10000 samples")
     g = s.goal
-    need(0 < g.tolerance <= 1e3, "goal.tolerance", "a distance in (0, 1000] m")
-    need(0 < g.stop_speed <= 100, "goal.stop_speed", "a speed in (0, 100] m/s")
-    need(0 < g.max_time_s <= 1e6, "goal.max_time_s", "a time in (0, 1e6] s")
     need(
         g.max_time_s / s.mpc.dt <= 1e6, "goal.max_time_s",
         f"at most 1e6 steps of mpc.dt = {s.mpc.dt} s, i.e. at most {1e6 * s.mpc.dt:g} s",
     )
-    for name in (
-        "initial_position_std", "initial_heading_std", "measurement_position_std",
-        "measurement_heading_std", "measurement_speed_std", "actuation_std",
-    ):
-        need(0 <= getattr(s.noise, name) <= 100, f"noise.{name}", "a standard deviation in [0, 100]")
-    need(0 <= s.noise.control_delay_steps <= 100, "noise.control_delay_steps", "0 to 100 steps")
     fa = s.faults
-    need(fa.stop_robot >= -1, "faults.stop_robot", "a robot index, or -1 for none")
-    need(fa.stop_time_s >= 0, "faults.stop_time_s", "a non-negative time (s)")
-    need(fa.slow_robot >= -1, "faults.slow_robot", "a robot index, or -1 for none")
-    need(0 < fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
-    need(fa.break_tolerance_m >= 0, "faults.break_tolerance_m", "a non-negative distance (m)")
-    need(0 < s.robot.radius_m <= 5.0, "robot.radius_m", "a radius in (0, 5] (m)")
-    need(0 <= s.safety.margin_m <= 1.0, "safety.margin_m", "a clearance in [0, 1] (m)")
+    need(fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
 
 
-def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:
+class CommandLineOverrides(list):
+    """``--set`` items as the command line gives them: errors then name ``--set``.
+
+    A plain list of ``"section.field=value"`` strings (the Python API) gives
+    messages that name the settings field alone.
+    """
+
+    source = "--set"
+
+
+_PLAIN_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?", re.ASCII)
+_NOT_DECIMAL = re.compile(r"\d_\d|(?<![\w.])[+-]?0[xob]", re.ASCII)
+
+
+def _override_value(raw: str, label: str) -> Any:
+    """The value of one override: a plain decimal number, else TOML, else the bare word."""
+    if _PLAIN_NUMBER.fullmatch(raw):
+        return int(raw) if raw.lstrip("+-").isdigit() else float(raw)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+    if not isinstance(value, str) and _NOT_DECIMAL.search(raw):
+        raise ConfigError(f"{label}: expected plain decimal numbers (such as 50 or 0.5), got {raw!r}")
+    return value
+
+
+def parse_set(assignments: list[str], source: str = "--set") -> dict[str, dict[str, Any]]:
     """``["section.field=value", ...]`` into a nested mapping.
 
     Values are read as TOML (``3``, ``0.5``, ``"full"``, ``[1, 2]``, ``true``);
-    a bare word that is not valid TOML is taken as a string.
+    a bare word that is not valid TOML is taken as a string. Numbers must be
+    plain ASCII decimals: ``5_0`` or ``0x10`` are refused. ``source`` names the
+    items in messages (``"--set"`` on the command line, ``"overrides"`` in
+    the Python API).
     """
     if not isinstance(assignments, (list, tuple)) or not all(isinstance(a, str) for a in assignments):
         raise ConfigError(
@@ -634,33 +672,53 @@ def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:
     data: dict[str, dict[str, Any]] = {}
     for item in assignments:
         if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected section.field=value")
+            raise ConfigError(f"{source} {item!r}: expected section.field=value")
         key, raw = item.split("=", 1)
         key = key.strip()
         if key.count(".") != 1 or not all(key.split(".")):
-            raise ConfigError(f"--set {item!r}: expected a key of the form section.field")
+            raise ConfigError(f"{source} {item!r}: expected a key of the form section.field")
         section, name = key.split(".")
-        raw = raw.strip()
-        try:
-            value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw
-        data.setdefault(section, {})[name] = value
+        label = f"{source} {key}" if source == "--set" else key
+        data.setdefault(section, {})[name] = _override_value(raw.strip(), label)
     return data
 
 
-def load_toml(path: Path) -> dict[str, Any]:
-    """Read a TOML file, turning every failure into a one-line :class:`ConfigError`."""
+def read_text_file(path: Path, what: str, max_bytes: int = MAX_FILE_BYTES) -> str:
+    """A small UTF-8 text file (a byte-order mark is dropped), every failure a one-line :class:`InputError`.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    what : str
+        What the file should be, for messages (``"config file"``).
+    max_bytes : int
+        Largest size read; a larger file (or a device such as ``/dev/zero``)
+        is refused before it fills memory.
+    """
+    path = Path(path)
     try:
-        raw = Path(path).read_bytes()
+        with open(path, "rb") as handle:
+            raw = handle.read(max_bytes + 1)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
+        raise ConfigError(f"{path}: no such {what}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder, expected a {what}") from None
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    if len(raw) > max_bytes:
+        raise ConfigError(f"{path}: larger than {max_bytes} bytes, not a {what}")
+    if b"\x00" in raw:
+        raise ConfigError(f"{path}: binary file, expected a {what}")
     try:
-        text = raw.decode("utf-8")
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a text file (expected TOML)") from None
+        raise ConfigError(f"{path}: not UTF-8 text, expected a {what}") from None
+
+
+def load_toml(path: Path, what: str = "config file") -> dict[str, Any]:
+    """Read a TOML file, turning every failure into a one-line :class:`ConfigError`."""
+    text = read_text_file(path, what)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -677,17 +735,20 @@ def resolve_settings(
     The paper's Table I column of the chosen strategy is the base (a variant
     such as ``"dual-full"`` adds its settings to it); a config file, then the
     overrides, replace fields of it. ``strategy`` (the CLI's ``--strategy``)
-    wins over a strategy named in the file.
+    wins over a strategy named in the file. The merged settings are
+    validated once, so a file value that an override makes consistent is
+    accepted; a message names the source of the field it is about.
     """
+    source = getattr(overrides, "source", "overrides")
     file_data = load_toml(config_file) if config_file is not None else {}
-    set_data = parse_set(overrides or [])
+    set_data = parse_set(overrides or [], source)
     variant: dict[str, Any] = {}
     if strategy in STRATEGY_VARIANTS:
         strategy, variant = STRATEGY_VARIANTS[strategy]
     chosen = strategy
     if chosen is None:
-        for source in (set_data, file_data):
-            section = source.get("strategy")
+        for data in (set_data, file_data):
+            section = data.get("strategy")
             name = section.get("name") if isinstance(section, dict) else None
             if name is not None:
                 chosen = name
@@ -699,15 +760,13 @@ def resolve_settings(
             + _suggest(str(chosen), names)
         )
     settings = paper_config(chosen or "single")
-    if variant:
-        settings = apply_overrides(settings, variant)
-    if file_data:
-        settings = apply_overrides(settings, file_data, where=f"{config_file}: ")
-    if set_data:
-        settings = apply_overrides(settings, set_data, where="--set ")
+    origins: dict[str, str] = {}
+    settings = _merge(settings, variant, "", origins)
+    settings = _merge(settings, file_data, f"{config_file}: ", origins)
+    settings = _merge(settings, set_data, f"{source} " if source == "--set" else "", origins)
     if strategy is not None and settings.strategy.name != strategy:
         settings = replace(settings, strategy=replace(settings.strategy, name=strategy))
-    validate(settings)
+    _validate(settings, lambda name: origins.get(name, ""))
     return settings
 
 
