@@ -56,13 +56,16 @@ def test_run_writes_the_trajectory(dual_turn_run) -> None:
     assert lines[0] == TRAJECTORY_HEADER
     metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     rows = list(csv.DictReader(lines))
-    assert len(rows) == 4 * metrics["steps"]
+    assert len(rows) == 4 * (metrics["steps"] + 1)  # every state, the final one included
     assert [int(r["robot"]) for r in rows[:8]] == [0, 1, 2, 3, 0, 1, 2, 3]
     times = sorted({float(r["t"]) for r in rows})
-    assert len(times) == metrics["steps"]
+    assert len(times) == metrics["steps"] + 1
     assert times[0] == 0.0
     assert times[1] == pytest.approx(0.05)
-    assert all(math.isfinite(float(value)) for r in rows for value in r.values())
+    assert times[-1] == pytest.approx(metrics["sim_time_s"])
+    assert all(math.isfinite(float(value)) for r in rows[:-4] for value in r.values())
+    # the final state: no input applied from it, no reference planned for it
+    assert all(r[c] == "" for r in rows[-4:] for c in ("a", "omega", "ref_x", "ref_y"))
 
 
 def test_run_writes_the_metrics(dual_turn_run) -> None:

@@ -49,11 +49,17 @@ def test_one_pose_message_per_robot_per_step(run, messages):
     steps, n = run.log.steps, run.log.states.shape[1]
     assert steps == 20 and n == 4
     for i in range(n):
-        for kind in ("pose", "reference", "prediction", "state"):
+        for kind in ("pose", "state"):  # every state, the final one included
+            assert len(by_topic[f"/robot_{i}/{kind}"]) == steps + 1
+        for kind in ("reference", "prediction"):  # one per plan: none from the final state
             assert len(by_topic[f"/robot_{i}/{kind}"]) == steps
-    assert len(by_topic["/payload"]) == steps
+        final = by_topic[f"/robot_{i}/state"][-1][1]
+        assert final["t"] == pytest.approx(run.log.t[-1])
+        assert [final[c] for c in ("x", "y", "theta", "v")] == pytest.approx(list(run.log.states[-1, i]))
+        assert all(final[c] is None for c in ("a", "omega", "ref_x", "ref_y", "ref_v"))
+    assert len(by_topic["/payload"]) == steps + 1
     assert len(by_topic["/paths"]) == 1
-    assert summary.statistics.message_count == n * 4 * steps + steps + 1
+    assert summary.statistics.message_count == n * (4 * steps + 2) + steps + 1 + 1
     assert dict(Counter({t: len(m) for t, m in by_topic.items()})) == counts
 
 
@@ -140,4 +146,4 @@ def test_cli_export(cli, tmp_path):
     assert code == 0, err
     with open(out / "run.mcap", "rb") as stream:
         stats = make_reader(stream).get_summary().statistics
-    assert stats.message_count == 10 * 4 * 4 + 10 + 1
+    assert stats.message_count == 4 * (4 * 10 + 2) + 10 + 1 + 1

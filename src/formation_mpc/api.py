@@ -21,7 +21,7 @@ from formation_mpc.qp import BACKEND_NAMES
 from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
 from formation_mpc.sim.metrics import run_metrics
 from formation_mpc.sim.simulation import RunLog, Simulation
-from formation_mpc.world.scenarios import Scenario, build_scenario
+from formation_mpc.world.scenarios import Scenario, build_scenario, check_run_budget
 
 
 @dataclass
@@ -93,6 +93,7 @@ def simulate(
             strategy, Path(config_file) if config_file is not None else None, overrides
         )
     scenario = build_scenario(settings, path)
+    check_run_budget(settings, scenario.formation.size, duration_s)
     log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()
     metrics = run_metrics(log, scenario, backend)
     if strategy in STRATEGY_VARIANTS:

@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from formation_mpc.errors import InputError
+from formation_mpc.errors import InputError, did_you_mean
 
 app = typer.Typer(
     add_completion=False,
@@ -72,7 +72,10 @@ def _check_backend(name: str) -> str:
     from formation_mpc.qp import BACKEND_NAMES
 
     if name not in BACKEND_NAMES:
-        raise InputError(f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}")
+        raise InputError(
+            f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}"
+            + did_you_mean(name, BACKEND_NAMES)
+        )
     if name == "cvxpy":
         try:
             import cvxpy  # noqa: F401
@@ -130,7 +133,10 @@ def _split(value: str, option: str, allowed: tuple[str, ...] | None) -> list[str
     if allowed is not None:
         for item in items:
             if item not in allowed:
-                raise InputError(f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}")
+                raise InputError(
+                    f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}"
+                    + did_you_mean(item, allowed)
+                )
     return items
 
 
@@ -154,7 +160,10 @@ def _check_outputs(
         if wanted and out is None:
             raise InputError(f"{flag}: needs --out DIR to write into")
     if animation_format not in ("gif", "mp4"):
-        raise InputError(f"--animation-format: expected gif or mp4, got {animation_format!r}")
+        raise InputError(
+            f"--animation-format: expected gif or mp4, got {animation_format!r}"
+            + did_you_mean(animation_format, ("gif", "mp4"))
+        )
     if plot or animate:
         from formation_mpc.outputs.plots import require_matplotlib
 
@@ -400,7 +409,9 @@ def sweep(
     if engine is None:
         engine = "dask" if scheduler is not None else "local"
     if engine not in ("local", "dask"):
-        raise InputError(f"--engine: expected local or dask, got {engine!r}")
+        raise InputError(
+            f"--engine: expected local or dask, got {engine!r}" + did_you_mean(engine, ("local", "dask"))
+        )
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler: a Dask scheduler needs --engine dask")
     if scheduler is not None and workers is not None:

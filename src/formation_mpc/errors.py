@@ -13,3 +13,11 @@ class InputError(ValueError):
 
 class ConfigError(InputError):
     """A config file, a ``--set`` override or a settings value is invalid."""
+
+
+def did_you_mean(word: str, options: list[str] | tuple[str, ...]) -> str:
+    """`` (did you mean 'x'?)`` for the option nearest ``word``, or an empty string if none is near."""
+    import difflib
+
+    close = difflib.get_close_matches(str(word), list(options), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""

@@ -40,9 +40,12 @@ def run_grid(
     """
     from formation_mpc.api import simulate
     from formation_mpc.settings.schema import resolve_settings
-    from formation_mpc.world.scenarios import resolve_waypoints
+    from formation_mpc.world.formation import make_formation
+    from formation_mpc.world.scenarios import check_run_budget, resolve_waypoints
 
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
+    for s in settings.values():
+        check_run_budget(s, make_formation(s.formation.shape, s.formation.spacing).size, duration_s)
     for p in paths:
         resolve_waypoints(p)
     results = []

@@ -112,7 +112,8 @@ def plan_sweep(
         For bad settings or paths (before any run starts), a strategy or a
         path label listed twice, or a non-positive number of runs.
     """
-    from formation_mpc.world.scenarios import checked_waypoints
+    from formation_mpc.world.formation import make_formation
+    from formation_mpc.world.scenarios import check_run_budget, checked_waypoints
 
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise InputError(f"--runs: expected a positive whole number of runs, got {runs!r}")
@@ -125,6 +126,9 @@ def plan_sweep(
         if repeated:
             raise InputError(f"{option}: {', '.join(repeated)} listed twice")
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
+    for chosen in settings.values():
+        formation = make_formation(chosen.formation.shape, chosen.formation.spacing)
+        check_run_budget(chosen, formation.size, duration_s)
     labels: dict[str, str] = {}
     checked: dict[tuple[str, str], np.ndarray] = {}
     for p in paths:

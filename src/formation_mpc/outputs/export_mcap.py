@@ -9,7 +9,10 @@ and log times are the simulated time in ns from 0.
 
 Channels (``{i}`` is the robot index), one message per robot per control step
 ``k`` (the state at ``t[k]`` and the plan made from it, as in
-``trajectory.csv``) unless said otherwise:
+``trajectory.csv``, the final state included) unless said otherwise; the
+final state and the steps in which the team brakes after a break carry no
+reference or prediction message (and ``null`` in the state's input and
+reference fields where none applies):
 
 * ``/robot_{i}/pose`` (``foxglove.PoseInFrame``): the robot's pose;
 * ``/robot_{i}/reference`` (``foxglove.PoseInFrame``): the first reference
@@ -105,7 +108,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     "formation_mpc.RobotState": _obj(
         "formation_mpc.RobotState",
-        {name: _NUMBER for name in ("t", "x", "y", "theta", "v", "a", "omega", "ref_x", "ref_y", "ref_v")},
+        {
+            **{name: _NUMBER for name in ("t", "x", "y", "theta", "v")},
+            # null at the final state (no input, no reference) and while the team brakes (no reference)
+            **{name: {"type": ["number", "null"]} for name in ("a", "omega", "ref_x", "ref_y", "ref_v")},
+        },
     ),
 }
 
@@ -175,6 +182,7 @@ def write_mcap(
     from mcap.writer import Writer
 
     from formation_mpc import __version__
+    from formation_mpc.outputs.io import planned
     from formation_mpc.outputs.plots import payload_outline
     from formation_mpc.sim.metrics import formation_deviation
 
@@ -224,21 +232,27 @@ def write_mcap(
             send("/paths", 0.0, {"deletions": [], "entities": [
                 _entity("paths", 0.0, lines, {"path": scenario.name})
             ]})
-            for k in range(log.steps):
+            has_plan = planned(log)
+            for k in range(log.steps + 1):  # the final state too
                 t = float(log.t[k])
                 head = {"timestamp": stamp(t), "frame_id": FRAME_ID}
+                final = k == log.steps
                 for i in range(n):
                     x, y, theta, v = (float(c) for c in log.states[k, i])
-                    ref = log.references[k, i]
                     send(f"/robot_{i}/pose", t, {**head, "pose": pose(x, y, theta)})
-                    send(f"/robot_{i}/reference", t, {**head, "pose": pose(*ref[:3])})
-                    send(f"/robot_{i}/prediction", t, {
-                        **head, "poses": [pose(*p[:3]) for p in log.predictions[k, i]],
-                    })
+                    plan = not final and bool(has_plan[k, i])
+                    ref = log.references[k, i] if plan else [None] * 4
+                    if plan:
+                        send(f"/robot_{i}/reference", t, {**head, "pose": pose(*ref[:3])})
+                        send(f"/robot_{i}/prediction", t, {
+                            **head, "poses": [pose(*p[:3]) for p in log.predictions[k, i]],
+                        })
+                    a, omega = (None, None) if final else (float(u) for u in log.inputs[k, i])
                     send(f"/robot_{i}/state", t, {
-                        "t": t, "x": x, "y": y, "theta": theta, "v": v,
-                        "a": float(log.inputs[k, i, 0]), "omega": float(log.inputs[k, i, 1]),
-                        "ref_x": float(ref[0]), "ref_y": float(ref[1]), "ref_v": float(ref[3]),
+                        "t": t, "x": x, "y": y, "theta": theta, "v": v, "a": a, "omega": omega,
+                        "ref_x": None if ref[0] is None else float(ref[0]),
+                        "ref_y": None if ref[1] is None else float(ref[1]),
+                        "ref_v": None if ref[3] is None else float(ref[3]),
                     })
                 polygon = log.states[k, outline, :2]
                 colour = deviation_rgba(deviation[k], deviation_scale_m)

@@ -38,25 +38,44 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
+def planned(log: Any) -> np.ndarray:
+    """``(S, n)``: True where a robot planned at a step (False while the team brakes after a break).
+
+    A braking step logs no reference and no prediction: they are all zero (or
+    not finite) in the log.
+    """
+    refs = np.nan_to_num(np.asarray(log.references, dtype=float))
+    preds = np.nan_to_num(np.asarray(log.predictions, dtype=float))
+    return np.any(refs != 0.0, axis=2) | np.any(preds.reshape(*preds.shape[:2], -1) != 0.0, axis=2)
+
+
 def trajectory_csv(log: Any) -> str:
-    """The run as long-format CSV: one row per robot per step (see ``TRAJECTORY_COLUMNS``).
+    """The run as long-format CSV: one row per robot per state (see ``TRAJECTORY_COLUMNS``).
 
     Row ``k`` holds the state at ``t[k]``, the input applied from it and the
-    first reference of that step's horizon.
+    first reference of that step's horizon. The last rows (``t[S]``, one per
+    robot) hold the final state, the one the run ended in (at the goal, at
+    rest after a break, or when time ran out); no input is applied from it and
+    no reference is planned for it, so ``a, omega, ref_x, ref_y`` are empty
+    there. They are empty too where a robot planned nothing (while the team
+    brakes after a formation break: the braking input is written, but no
+    reference is in force). An empty cell reads as NaN (pandas, numpy).
     """
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(TRAJECTORY_COLUMNS)
     steps = log.steps
     n = log.states.shape[1]
-    for k in range(steps):
+    has_plan = planned(log)
+
+    def cells(values: Any) -> list[str]:
+        return [f"{v:.6f}" if math.isfinite(v) else "" for v in (float(c) for c in values)]
+
+    for k in range(steps + 1):
         for i in range(n):
-            x = log.states[k, i]
-            u = log.inputs[k, i]
-            ref = log.references[k, i]
-            writer.writerow(
-                [f"{log.t[k]:.4f}", i, *(f"{v:.6f}" for v in (*x, *u, ref[0], ref[1]))]
-            )
+            u = cells(log.inputs[k, i]) if k < steps else ["", ""]
+            ref = cells(log.references[k, i, :2]) if k < steps and has_plan[k, i] else ["", ""]
+            writer.writerow([f"{log.t[k]:.4f}", i, *cells(log.states[k, i]), *u, *ref])
     return out.getvalue()
 
 
@@ -97,4 +116,4 @@ def read_trajectory(path: Path) -> dict[str, np.ndarray]:
     """Read a ``trajectory.csv`` back as columns of floats."""
     with open(path, newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
-    return {c: np.array([float(r[c]) for r in rows]) for c in TRAJECTORY_COLUMNS}
+    return {c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows]) for c in TRAJECTORY_COLUMNS}

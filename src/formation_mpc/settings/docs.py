@@ -18,7 +18,7 @@ import typing
 from dataclasses import dataclass
 from pathlib import Path
 
-from formation_mpc.errors import ConfigError
+from formation_mpc.errors import ConfigError, did_you_mean
 from formation_mpc.settings.schema import Settings
 
 
@@ -94,10 +94,7 @@ def settings_keys(section: str | None = None) -> list[KeyDoc]:
     """
     sections = [f.name for f in dataclasses.fields(Settings)]
     if section is not None and section not in sections:
-        import difflib
-
-        close = difflib.get_close_matches(section, sections, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        hint = did_you_mean(section, sections)
         raise ConfigError(
             f"--section: unknown section {section!r}; expected one of {', '.join(sections)}{hint}"
         )

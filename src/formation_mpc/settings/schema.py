@@ -26,7 +26,6 @@ lines: write its default as ``spec(0.05, unit="m", lo=0, hi=1.0)`` (``lo_open``
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import re
 import sys
@@ -35,8 +34,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from formation_mpc.errors import ConfigError
-from formation_mpc.settings.spec import field_spec, spec
+from formation_mpc.errors import ConfigError, did_you_mean
+from formation_mpc.settings.spec import PLAIN_DECIMAL, field_spec, spec
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -450,8 +449,7 @@ def paper_config(strategy: str = "single") -> Settings:
 
 
 def _suggest(word: str, options: list[str]) -> str:
-    close = difflib.get_close_matches(word, options, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    return did_you_mean(word, options)
 
 
 def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
@@ -639,13 +637,12 @@ class CommandLineOverrides(list):
     source = "--set"
 
 
-_PLAIN_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?", re.ASCII)
 _NOT_DECIMAL = re.compile(r"\d_\d|(?<![\w.])[+-]?0[xob]", re.ASCII)
 
 
 def _override_value(raw: str, label: str) -> Any:
     """The value of one override: a plain decimal number, else TOML, else the bare word."""
-    if _PLAIN_NUMBER.fullmatch(raw):
+    if PLAIN_DECIMAL.fullmatch(raw):
         return int(raw) if raw.lstrip("+-").isdigit() else float(raw)
     try:
         value = tomllib.loads(f"v = {raw}")["v"]

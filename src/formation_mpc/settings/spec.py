@@ -14,8 +14,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass
 from typing import Any
+
+PLAIN_DECIMAL = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?", re.ASCII)
+"""A number as every text input must write it: ASCII digits, one point, an exponent (``fullmatch``)."""
 
 
 @dataclass(frozen=True)
@@ -49,8 +53,8 @@ class FieldSpec:
         """The accepted range as an interval, e.g. ``(0, 1]``; empty when unbounded."""
         if self.lo is None and self.hi is None:
             return ""
-        lo = "-inf" if self.lo is None else f"{self.lo:g}"
-        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        lo = "-inf" if self.lo is None else _number(self.lo)
+        hi = "inf" if self.hi is None else _number(self.hi)
         left = "(" if self.lo_open or self.lo is None else "["
         right = ")" if self.hi_open or self.hi is None else "]"
         return f"{left}{lo}, {hi}{right}"
@@ -75,6 +79,11 @@ class FieldSpec:
             unit = f" {self.unit}" if self.unit else ""
             return f"{what} in {self.range_text()}{unit}"
         return None
+
+
+def _number(value: float) -> str:
+    """``value`` short: ``0.001``, ``200``, ``1e9``."""
+    return f"{value:g}".replace("e+0", "e").replace("e+", "e")
 
 
 def spec(

@@ -455,7 +455,9 @@ class Simulation:
                 continue
             at_goal = np.hypot(*(self.state[:, :2] - goals).T) <= s.goal.tolerance
             stopped = np.abs(self.state[:, 3]) < s.goal.stop_speed
-            if np.all(at_goal & stopped):
+            # ... having come along the path: a closed loop's robots start at their goals
+            travelled = 2 * self.nearest >= self._last_index
+            if np.all(at_goal & stopped & travelled):
                 outcome, time_to_goal = "goal", round((k + 1) * dt, 9)
                 break
             if faults.break_tolerance_m > 0:

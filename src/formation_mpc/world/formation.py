@@ -18,8 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from formation_mpc.errors import InputError
+from formation_mpc.settings.spec import PLAIN_DECIMAL
 
-_GRID = re.compile(r"^grid:(\d+)x(\d+)(?::([0-9.eE+-]+))?$")
+_GRID = re.compile(r"grid:(\d{1,9})x(\d{1,9})(?::([^:]*))?", re.ASCII)
+MAX_ROBOTS = 2000
+"""Largest team a formation may have."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,10 @@ def grid_formation(rows: int, cols: int, spacing: float) -> Formation:
     """``rows`` x ``cols`` robots, ``spacing`` metres apart, numbered row by row from the front-left."""
     if rows < 1 or cols < 1 or rows * cols < 2:
         raise InputError(f"formation: a grid needs at least 2 robots, got {rows}x{cols}")
+    if rows * cols > MAX_ROBOTS:
+        raise InputError(
+            f"formation: a grid of {rows}x{cols} is {rows * cols} robots, more than {MAX_ROBOTS}"
+        )
     if not (np.isfinite(spacing) and 0 < spacing <= 100):
         raise InputError(f"formation: grid spacing must be in (0, 100] m, got {spacing}")
     offsets = np.array(
@@ -126,10 +133,13 @@ def offsets_formation(offsets: np.ndarray, name: str = "file") -> Formation:
     offsets = np.asarray(offsets, dtype=float)
     if offsets.ndim != 2 or offsets.shape[1] != 2 or offsets.shape[0] < 2:
         raise InputError(f"{name}: offsets must be a list of at least 2 [along, lateral] pairs")
+    if offsets.shape[0] > MAX_ROBOTS:
+        raise InputError(f"{name}: {offsets.shape[0]} robots, more than {MAX_ROBOTS}")
     if not np.all(np.isfinite(offsets)) or np.max(np.abs(offsets)) > 100:
         raise InputError(f"{name}: offsets must be finite numbers within +/-100 m")
     pairs = tuple(combinations(range(offsets.shape[0]), 2))
-    dist = np.array([np.hypot(*(offsets[i] - offsets[j])) for i, j in pairs])
+    first, second = np.triu_indices(offsets.shape[0], 1)
+    dist = np.hypot(*(offsets[first] - offsets[second]).T)
     if np.min(dist) < 0.05:
         i, j = pairs[int(np.argmin(dist))]
         raise InputError(f"{name}: robots {i} and {j} are {np.min(dist):.3f} m apart, closer than 0.05 m")
@@ -143,7 +153,7 @@ def load_formation_toml(path: str | Path) -> Formation:
     """A formation file: TOML with ``offsets = [[along, lateral], ...]`` in metres."""
     from formation_mpc.settings.schema import load_toml
 
-    data = load_toml(Path(path))
+    data = load_toml(Path(path), what="formation file")
     if set(data) != {"offsets"}:
         extra = sorted(set(data) - {"offsets"})
         what = f"unknown key {extra[0]!r}" if extra else "no 'offsets' list"
@@ -161,16 +171,17 @@ def load_formation_toml(path: str | Path) -> Formation:
 
 def make_formation(shape: str, spacing: float = 0.5) -> Formation:
     """The formation named by ``shape``: ``square``, ``grid:RxC[:SPACING]`` or a TOML file."""
+    if not isinstance(shape, str) or not shape.strip():
+        raise InputError(f"formation.shape: expected square, grid:RxC:SPACING or a TOML file, got {shape!r}")
     if shape == "square":
         return square_formation(spacing)
-    match = _GRID.match(shape)
+    match = _GRID.fullmatch(shape)
     if match:
         rows, cols = int(match.group(1)), int(match.group(2))
-        try:
-            grid_spacing = float(match.group(3)) if match.group(3) else spacing
-        except ValueError:
-            raise InputError(f"formation: bad grid spacing in {shape!r}") from None
-        return grid_formation(rows, cols, grid_spacing)
+        text = match.group(3)
+        if text is not None and not PLAIN_DECIMAL.fullmatch(text):
+            raise InputError(f"formation: bad grid spacing in {shape!r}: expected a plain decimal number (m)")
+        return grid_formation(rows, cols, float(text) if text is not None else spacing)
     if shape.startswith("grid"):
         raise InputError(f"formation: expected grid:RxC:SPACING (e.g. grid:3x2:0.5), got {shape!r}")
     if shape.endswith(".toml") or Path(shape).exists():

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import csv
-import io
 import math
 import os
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path as FilePath
@@ -14,8 +14,9 @@ import numpy as np
 
 from formation_mpc.control.reference import RobotTrack
 from formation_mpc.control.strategies import LeaderGraph, make_strategy
-from formation_mpc.errors import InputError
-from formation_mpc.settings.schema import Settings
+from formation_mpc.errors import InputError, did_you_mean
+from formation_mpc.settings.schema import Settings, read_text_file, validate
+from formation_mpc.settings.spec import PLAIN_DECIMAL
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
 from formation_mpc.world.path import Path, spline_path
 from formation_mpc.world.speed import speed_profile, stop_cap
@@ -34,6 +35,8 @@ BUILTIN_WAYPOINTS: dict[str, list[tuple[float, float]]] = {
     ],
 }
 PAPER_PATHS = ("straight", "turn", "curved")
+MAX_WAYPOINT_FILE_BYTES = 10_000_000
+"""Largest waypoint file read (bytes): far more than the most waypoints a path may need."""
 
 
 def path_names() -> tuple[str, ...]:
@@ -47,6 +50,7 @@ def builtin_waypoints(name: str) -> np.ndarray:
         raise InputError(
             f"path: unknown built-in path {name!r}; expected one of "
             f"{', '.join(BUILTIN_WAYPOINTS)} or a waypoint CSV file"
+            + did_you_mean(name, list(BUILTIN_WAYPOINTS))
         )
     return np.array(BUILTIN_WAYPOINTS[name], dtype=float)
 
@@ -82,22 +86,10 @@ def load_waypoints_csv(file: str | os.PathLike[str], max_coordinate: float = 1e5
         doubles back; the message names the file and line.
     """
     path = FilePath(file)
+    text = read_text_file(path, "waypoint file", MAX_WAYPOINT_FILE_BYTES)
     try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such waypoint file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a folder, expected a waypoint CSV file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    if b"\x00" in raw:
-        raise InputError(f"{path}: binary file, expected CSV text with header x,y")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text, expected CSV with header x,y") from None
-    try:
-        parsed = list(csv.reader(io.StringIO(text)))
+        # any line ending (\n, \r\n, a lone \r) ends a line, and line numbers count them all
+        parsed = list(csv.reader(re.split(r"\r\n|\r|\n", text)))
     except csv.Error as exc:
         raise InputError(f"{path}: malformed CSV ({exc}), expected a header x,y and waypoints") from None
     rows = [(n, r) for n, r in enumerate(parsed, start=1) if any(c.strip() for c in r)]
@@ -119,6 +111,11 @@ def load_waypoints_csv(file: str | os.PathLike[str], max_coordinate: float = 1e5
                 raise InputError(f"{path}:{line}: {name} is not a number: {cell.strip()!r}") from None
             if not math.isfinite(value):
                 raise InputError(f"{path}:{line}: {name} must be finite, got {cell.strip()!r}")
+            if not PLAIN_DECIMAL.fullmatch(cell.strip()):
+                raise InputError(
+                    f"{path}:{line}: {name} is not a plain decimal number (ASCII digits, '.', 'e'): "
+                    f"{cell.strip()!r}"
+                )
             if abs(value) > max_coordinate:
                 raise InputError(
                     f"{path}:{line}: {name} = {value:g} m is beyond +/-{max_coordinate:g} m"
@@ -237,6 +234,47 @@ def resolve_waypoints(path: str | os.PathLike[str]) -> tuple[str, np.ndarray]:
     return text, builtin_waypoints(text)  # raises with the list of names
 
 
+class FormationWarning(UserWarning):
+    """The formation is usable but closer than the safety margin asks; the message says which robots."""
+
+
+def check_formation(formation: Formation, settings: Settings) -> None:
+    """Refuse a formation whose robots' bodies overlap, whichever way it was given.
+
+    The same limit holds for ``square`` (its ``formation.spacing``), a grid
+    and a formation file: every pair of robots at least two radii
+    (``2 robot.radius_m``) apart, centre to centre, or the bodies touch at
+    rest. Closer than ``2 robot.radius_m + safety.margin_m`` is usable, with a
+    :class:`FormationWarning`: the separation the controller and the safety
+    filter keep is then wider than the formation itself.
+
+    Raises
+    ------
+    InputError
+        Naming the two robots and their distance.
+    """
+    offsets = formation.offsets
+    first, second = np.triu_indices(formation.size, 1)
+    dist = np.hypot(*(offsets[first] - offsets[second]).T)
+    worst = int(np.argmin(dist))
+    i, j, d = int(first[worst]), int(second[worst]), float(dist[worst])
+    touch = 2.0 * settings.robot.radius_m
+    if d <= touch:
+        raise InputError(
+            f"formation {formation.name}: robots {i} and {j} are {d:.3g} m apart (centre to centre), "
+            f"not more than two robot radii (2 robot.radius_m = {touch:g} m): their bodies would overlap"
+        )
+    keep = touch + settings.safety.margin_m
+    if d < keep:
+        warnings.warn(
+            f"formation {formation.name}: robots {i} and {j} are {d:.3g} m apart, less than "
+            f"2 robot.radius_m + safety.margin_m = {keep:g} m: the separation kept between bodies is wider "
+            "than the formation",
+            FormationWarning,
+            stacklevel=2,
+        )
+
+
 def checked_waypoints(
     settings: Settings, path: str | os.PathLike[str] | np.ndarray, name: str | None = None
 ) -> tuple[str, np.ndarray]:
@@ -269,6 +307,7 @@ def checked_waypoints(
     """
     if not isinstance(settings, Settings):
         raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
+    validate(settings)  # settings built in Python reach here without resolve_settings
     if isinstance(path, (str, os.PathLike)):
         label, waypoints = resolve_waypoints(path)
         source = os.fspath(path)
@@ -283,7 +322,9 @@ def checked_waypoints(
         if message.startswith("waypoints: ") and source != "waypoints":
             message = f"{source}: {message[len('waypoints: '):]}"
         raise InputError(message) from None
-    offsets = make_formation(settings.formation.shape, settings.formation.spacing).offsets
+    formation = make_formation(settings.formation.shape, settings.formation.spacing)
+    check_formation(formation, settings)
+    offsets = formation.offsets
     depth = float(np.ptp(offsets[:, 0]))
     if centerline.length < depth + ds:
         raise InputError(
@@ -302,6 +343,60 @@ def checked_waypoints(
             f"{half_width:.3f} m: the inner robots cannot follow it (smooth the turn or narrow the formation)"
         )
     return name or label, waypoints
+
+
+MAX_RUN_BYTES = 4_000_000_000
+"""Largest memory a run's log and metrics may need (bytes); a larger run is refused before it starts."""
+
+
+def run_bytes(steps: int, robots: int, horizon: int) -> int:
+    """Memory a run of ``steps`` control steps needs for its log and its metrics (bytes), an upper bound.
+
+    The log keeps per step and robot the predicted horizon (``4 (T + 1)``
+    numbers) and about 16 more; the metrics compare every pair of robots at
+    every step, about 7 arrays of 8-byte numbers per pair and step at their
+    peak.
+    """
+    pairs = robots * (robots - 1) // 2
+    return 8 * steps * robots * (4 * (horizon + 1) + 16) + 56 * steps * pairs
+
+
+def check_run_budget(settings: Settings, robots: int, duration_s: float | None = None) -> int:
+    """The number of control steps a run may take, after checking it fits in memory.
+
+    Parameters
+    ----------
+    settings : Settings
+        Resolved configuration (``mpc.dt``, ``mpc.horizon``, ``goal.max_time_s``).
+    robots : int
+        Team size.
+    duration_s : float, optional
+        Cap on simulated time (s).
+
+    Raises
+    ------
+    InputError
+        For a duration shorter than one control step (nothing would be
+        simulated), or a run whose log and metrics would need more than
+        ``MAX_RUN_BYTES``.
+    """
+    dt = settings.mpc.dt
+    limit = settings.goal.max_time_s if duration_s is None else min(duration_s, settings.goal.max_time_s)
+    steps = int(math.floor(limit / dt + 1e-9))
+    if steps < 1:
+        raise InputError(
+            f"duration: {limit:g} s is shorter than one control step (mpc.dt = {dt:g} s): nothing would be "
+            "simulated"
+        )
+    need = run_bytes(steps, robots, settings.mpc.horizon)
+    if need > MAX_RUN_BYTES:
+        raise InputError(
+            f"goal.max_time_s: a run of up to {steps} steps ({limit:g} s at mpc.dt = {dt:g} s) with {robots} "
+            f"robots and mpc.horizon = {settings.mpc.horizon} would need about {need / 1e9:.3g} GB for its "
+            f"log and metrics, more than {MAX_RUN_BYTES / 1e9:g} GB: shorten goal.max_time_s (or the "
+            "duration), lower mpc.horizon or use fewer robots"
+        )
+    return steps
 
 
 @dataclass(frozen=True)
