@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from formation_mpc.errors import InputError
+from formation_mpc.errors import InputError, did_you_mean
 
 app = typer.Typer(
     add_completion=False,
@@ -53,7 +53,7 @@ DurationOpt = Annotated[
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
     """``--set`` overrides plus ``formation.shape`` from ``--formation``."""
-    items = list(overrides or [])
+    items = _overrides(overrides)
     if formation is not None:
         import json
 
@@ -61,11 +61,21 @@ def _with_formation(overrides: list[str] | None, formation: str | None) -> list[
     return items
 
 
+def _overrides(items: list[str] | None) -> list[str]:
+    """``--set`` items as a list whose errors name ``--set``."""
+    from formation_mpc.settings.schema import CommandLineOverrides
+
+    return CommandLineOverrides(items or [])
+
+
 def _check_backend(name: str) -> str:
     from formation_mpc.qp import BACKEND_NAMES
 
     if name not in BACKEND_NAMES:
-        raise InputError(f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}")
+        raise InputError(
+            f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}"
+            + did_you_mean(name, BACKEND_NAMES)
+        )
     if name == "cvxpy":
         try:
             import cvxpy  # noqa: F401
@@ -123,7 +133,10 @@ def _split(value: str, option: str, allowed: tuple[str, ...] | None) -> list[str
     if allowed is not None:
         for item in items:
             if item not in allowed:
-                raise InputError(f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}")
+                raise InputError(
+                    f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}"
+                    + did_you_mean(item, allowed)
+                )
     return items
 
 
@@ -147,7 +160,10 @@ def _check_outputs(
         if wanted and out is None:
             raise InputError(f"{flag}: needs --out DIR to write into")
     if animation_format not in ("gif", "mp4"):
-        raise InputError(f"--animation-format: expected gif or mp4, got {animation_format!r}")
+        raise InputError(
+            f"--animation-format: expected gif or mp4, got {animation_format!r}"
+            + did_you_mean(animation_format, ("gif", "mp4"))
+        )
     if plot or animate:
         from formation_mpc.outputs.plots import require_matplotlib
 
@@ -312,13 +328,25 @@ def reproduce(
     from formation_mpc.experiments.reproduce import reproduce as run_reproduction
 
     _, _, findings = run_reproduction(
-        out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
+        out, config_file=config, overrides=_overrides(set_), backend=backend, duration_s=duration,
         plot=plot, animate=animate, echo=lambda line: typer.echo(line, err=True),
     )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
                f"report: {out / 'report.md'}")
+
+
+@app.command("config")
+def config_keys(
+    section: Annotated[
+        str | None, typer.Option("--section", help="Only this section, e.g. mpc or formation.")
+    ] = None,
+) -> None:
+    """Every settings key: type, default, unit, accepted range and what it does."""
+    from formation_mpc.settings.docs import settings_text
+
+    typer.echo(settings_text(section), nl=False)
 
 
 class _Progress:
@@ -381,7 +409,9 @@ def sweep(
     if engine is None:
         engine = "dask" if scheduler is not None else "local"
     if engine not in ("local", "dask"):
-        raise InputError(f"--engine: expected local or dask, got {engine!r}")
+        raise InputError(
+            f"--engine: expected local or dask, got {engine!r}" + did_you_mean(engine, ("local", "dask"))
+        )
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler: a Dask scheduler needs --engine dask")
     if scheduler is not None and workers is not None:
@@ -394,7 +424,7 @@ def sweep(
     from formation_mpc.experiments.sweep_results import summary_table
 
     tasks = plan_sweep(
-        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=set_ or [],
+        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=_overrides(set_),
         backend=backend, duration_s=duration,
     )
     partial = out / "sweep.partial.csv"

@@ -103,6 +103,7 @@ class Simulation:
         self.max_time_s = s.goal.max_time_s if duration_s is None else min(duration_s, s.goal.max_time_s)
         self.max_steps = int(np.floor(self.max_time_s / s.mpc.dt + 1e-9))
         self._goals = np.array([tr.goal for tr in scenario.tracks])
+        self._last_index = np.array([tr.last_index for tr in scenario.tracks])
         pairs = scenario.formation.side_pairs
         self._nominal = np.array([scenario.formation.nominal_distance(i, j) for i, j in pairs])
         self._side = (np.array([p[0] for p in pairs], dtype=int), np.array([p[1] for p in pairs], dtype=int))
@@ -198,7 +199,9 @@ class Simulation:
             return
         at_goal = np.hypot(*(state[:, :2] - self._goals).T) <= s.goal.tolerance
         stopped = np.abs(state[:, 3]) < s.goal.stop_speed
-        if np.all(at_goal & stopped):
+        # ... having come along the path: a closed loop's robots start at their goals
+        travelled = 2 * self.team.nearest >= self._last_index
+        if np.all(at_goal & stopped & travelled):
             self.outcome, self.time_to_goal_s = "goal", self.t
             return
         tolerance = s.faults.break_tolerance_m
