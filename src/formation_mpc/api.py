@@ -22,7 +22,7 @@ from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_s
 from formation_mpc.sim.metrics import run_metrics
 from formation_mpc.sim.simulation import RunLog, Simulation
 from formation_mpc.world.obstacles import World, load_world
-from formation_mpc.world.scenarios import Scenario, build_scenario
+from formation_mpc.world.scenarios import Scenario, build_scenario, check_run_budget
 
 
 @dataclass
@@ -100,6 +100,7 @@ def simulate(
     if world is not None and not isinstance(world, World):
         world = load_world(world)
     scenario = build_scenario(settings, path, world=world)
+    check_run_budget(settings, scenario.formation.size, duration_s)
     log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()
     metrics = run_metrics(log, scenario, backend)
     if strategy in STRATEGY_VARIANTS:

@@ -105,6 +105,16 @@ class SafetyLayer:
             )[0]
         return r
 
+    def annotate(self, log):
+        """``log`` with what the layer kept: asked inputs, filter timings and infeasible steps, radii."""
+        steps, n = log.inputs.shape[:2]
+        nominal = np.array(self.nominal[:steps]).reshape(-1, n, 2)
+        log.nominal_inputs = nominal if nominal.shape[0] == steps else None
+        log.filter_times_s = np.array(self.times_s)
+        log.filter_infeasible = np.array(self.infeasible, dtype=bool)
+        log.radii = self.radii
+        return log
+
     def after_step(self, stopped_robot: int, before: np.ndarray, state: np.ndarray) -> None:
         """Keep a stopped robot at rest where it stopped (in place on ``state``)."""
         if stopped_robot < 0:
