@@ -48,22 +48,35 @@ def noise_table(seeds: range, paths: tuple[str, ...]) -> None:
                     over = [*NOISE, f"mpc.horizon={horizon}", f"safety.filter={'true' if on else 'false'}"]
                     touched, worst, outcomes = batch(strategy, path, over, seeds)
                     text = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
-                    print(f"| {strategy} | {path} | {horizon} | {'on' if on else 'off'} | {touched}/{len(seeds)} "
-                          f"| {worst:.3f} | {text} |", flush=True)
+                    print(
+                        f"| {strategy} | {path} | {horizon} | {'on' if on else 'off'} "
+                        f"| {touched}/{len(seeds)} "
+                        f"| {worst:.3f} | {text} |",
+                        flush=True,
+                    )
 
 
 def stop_table(paths: tuple[str, ...], times: tuple[float, ...]) -> None:
-    print("| strategy | path | stopped robot | at (s) | outcome | min clearance (m) | max final speed (m/s) |")
+    print(
+        "| strategy | path | stopped robot | at (s) | outcome | min clearance (m) | max final speed (m/s) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for strategy in STRATEGIES:
         for path in paths:
             for robot in (0, 1, 2, 3):
                 for t in times:
-                    r = simulate(strategy=strategy, path=path,
-                                 overrides=[f"faults.stop_robot={robot}", f"faults.stop_time_s={t}"])
+                    r = simulate(
+                        strategy=strategy,
+                        path=path,
+                        overrides=[f"faults.stop_robot={robot}", f"faults.stop_time_s={t}"],
+                    )
                     m = r.metrics
-                    print(f"| {strategy} | {path} | {robot} | {t:g} | {m['outcome']} | {m['min_clearance_m']:.3f} "
-                          f"| {np.max(np.abs(r.log.states[-1, :, 3])):.4f} |", flush=True)
+                    print(
+                        f"| {strategy} | {path} | {robot} | {t:g} | {m['outcome']} "
+                        f"| {m['min_clearance_m']:.3f} "
+                        f"| {np.max(np.abs(r.log.states[-1, :, 3])):.4f} |",
+                        flush=True,
+                    )
 
 
 def main() -> None:

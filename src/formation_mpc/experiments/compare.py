@@ -57,7 +57,8 @@ def run_grid(
     results = []
     for strategy in strategies:
         for p in paths:
-            result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s, world=world)
+            result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s,
+                              world=world)
             result.metrics["strategy"] = strategy  # the label asked for, e.g. a variant
             results.append(result)
             if progress is not None:

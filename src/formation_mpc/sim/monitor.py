@@ -85,7 +85,9 @@ class TeamMonitor:
         p = int(np.argmin(clear))
         if clear[p] >= 0.0:
             return None
-        return Event("collision", contact_text(self.pairs[p], t, float(-clear[p]), state) + "; all robots braked")
+        return Event(
+            "collision", contact_text(self.pairs[p], t, float(-clear[p]), state) + "; all robots braked"
+        )
 
     def check(self, state: np.ndarray, t: float) -> Event | None:
         """The first event of the module docstring's list in ``state`` (n, 4) at ``t`` (s), or None."""

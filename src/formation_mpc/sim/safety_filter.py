@@ -42,8 +42,11 @@ import numpy as np
 
 from formation_mpc.core.jit import njit
 
+
 @njit
-def braking_inputs(x: np.ndarray, u_prev: np.ndarray, a_max: float, domega_step: float, dt: float) -> np.ndarray:
+def braking_inputs(
+    x: np.ndarray, u_prev: np.ndarray, a_max: float, domega_step: float, dt: float
+) -> np.ndarray:
     """The backup policy's inputs (n, 2): brake at up to ``a_max``, yaw rate toward 0 by ``domega_step``.
 
     Parameters
@@ -146,9 +149,10 @@ def rest_steps(x: np.ndarray, a_max: float, dt: float) -> int:
 
 
 @njit
-def braking_track(x: np.ndarray, omega: np.ndarray, a_max: float, domega_step: float, dt: float,
-                  steps: int) -> np.ndarray:
-    """Positions (steps + 1, n, 2) of every robot braking from ``x`` (n, 4) with last yaw rates ``omega`` (n,).
+def braking_track(
+    x: np.ndarray, omega: np.ndarray, a_max: float, domega_step: float, dt: float, steps: int
+) -> np.ndarray:
+    """Positions (steps + 1, n, 2) of every robot braking from ``x`` (n, 4), last yaw rates ``omega`` (n,).
 
     The plant's forward-Euler model under the backup policy; a robot at rest stays.
     """
@@ -173,8 +177,19 @@ def braking_track(x: np.ndarray, omega: np.ndarray, a_max: float, domega_step: f
 def _pair_on_tracks(ta: np.ndarray, i: int, tb: np.ndarray, j: int) -> float:
     best = np.inf
     for m in range(ta.shape[0] - 1):
-        best = min(best, _segment_pair_distance(ta[m, i, 0], ta[m, i, 1], ta[m + 1, i, 0], ta[m + 1, i, 1],
-                                                tb[m, j, 0], tb[m, j, 1], tb[m + 1, j, 0], tb[m + 1, j, 1]))
+        best = min(
+            best,
+            _segment_pair_distance(
+                ta[m, i, 0],
+                ta[m, i, 1],
+                ta[m + 1, i, 0],
+                ta[m + 1, i, 1],
+                tb[m, j, 0],
+                tb[m, j, 1],
+                tb[m + 1, j, 0],
+                tb[m + 1, j, 1],
+            ),
+        )
     return best
 
 
@@ -183,8 +198,9 @@ def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndar
     best = np.inf
     for m in range(t.shape[0] - 1):
         for k in range(racks.shape[0]):
-            best = min(best, segment_rect_distance(t[m, i, 0], t[m, i, 1], t[m + 1, i, 0], t[m + 1, i, 1],
-                                                   racks[k]))
+            best = min(
+                best, segment_rect_distance(t[m, i, 0], t[m, i, 1], t[m + 1, i, 0], t[m + 1, i, 1], racks[k])
+            )
         if arena.shape[0] == 4:
             for e in (m, m + 1):
                 ex, ey = t[e, i, 0], t[e, i, 1]
@@ -208,12 +224,17 @@ def track_barriers(ta, tb, keep, racks, rack_keep, arena, slack) -> np.ndarray:
     p = 0
     for i in range(n):
         for j in range(i + 1, n):
-            d = min(min(_pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)), _pair_on_tracks(tb, i, tb, j))
+            d = min(
+                min(_pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)),
+                _pair_on_tracks(tb, i, tb, j),
+            )
             h[p] = min(_pair_on_tracks(ta, i, ta, j) - keep[i, j], d - keep[i, j] + slack)
             p += 1
     for i in range(n):
-        h[pairs + i] = min(_obstacles_on_track(ta, i, racks, arena),
-                           _obstacles_on_track(tb, i, racks, arena) + slack) - rack_keep[i]
+        h[pairs + i] = (
+            min(_obstacles_on_track(ta, i, racks, arena), _obstacles_on_track(tb, i, racks, arena) + slack)
+            - rack_keep[i]
+        )
     return h
 
 
@@ -248,7 +269,9 @@ def next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_ste
 
 
 @njit
-def barrier_jacobian(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack, step_a, step_w):
+def barrier_jacobian(
+    x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack, step_a, step_w
+):
     """``h`` after ``u`` and its forward-difference Jacobian in ``u`` (rows of ``h``, ``2 n`` columns).
 
     Column ``2 i`` is robot ``i``'s acceleration (perturbed by ``step_a``
@@ -316,20 +339,40 @@ class SafetyFilter:
         return self.limits[2]
 
     def _geometry(self) -> tuple:
-        return (self.keep, self.racks, self.rack_keep, self.arena, self.a_max, self.domega_step, self.dt,
-                self.fault_slack)
+        return (
+            self.keep,
+            self.racks,
+            self.rack_keep,
+            self.arena,
+            self.a_max,
+            self.domega_step,
+            self.dt,
+            self.fault_slack,
+        )
 
     def barriers_after(self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """``h`` rows (pairs, then robots against racks and walls) after ``u`` (see :func:`next_barriers`), m."""
-        return next_barriers(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float),
-                             np.ascontiguousarray(u_prev, dtype=float), *self._geometry())
+        """``h`` rows (pairs, then robots against racks and walls) after ``u`` (:func:`next_barriers`), m."""
+        return next_barriers(
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(u, dtype=float),
+            np.ascontiguousarray(u_prev, dtype=float),
+            *self._geometry(),
+        )
 
     def barrier(self, x: np.ndarray, omega: np.ndarray) -> float:
         """``h(x)``: the smallest clearance beyond the keep-out along the braking rollout from ``x`` (m)."""
         x = np.ascontiguousarray(x, dtype=float)
-        track = braking_track(x, np.ascontiguousarray(omega, dtype=float), self.a_max, self.domega_step,
-                              self.dt, rest_steps(x, self.a_max, self.dt))
-        return float(np.min(track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0)))
+        track = braking_track(
+            x,
+            np.ascontiguousarray(omega, dtype=float),
+            self.a_max,
+            self.domega_step,
+            self.dt,
+            rest_steps(x, self.a_max, self.dt),
+        )
+        return float(
+            np.min(track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0))
+        )
 
     def input_bounds(self, x: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (n, 2) on ``[a, omega]``: box, speed after one step, yaw-rate change."""
@@ -364,7 +407,7 @@ class SafetyFilter:
         return self._braking_blend(x, u_nom, np.ascontiguousarray(u_prev, dtype=float))
 
     def _sqp(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
-        """The QP: least weighted change of ``u_nom`` keeping every linearized ``h`` row >= 0, re-linearized."""
+        """The QP: least weighted change of ``u_nom`` with each linearized ``h`` row >= 0 (re-linearized)."""
         import daqp
 
         n = x.shape[0]
@@ -375,8 +418,9 @@ class SafetyFilter:
         target = u_nom.ravel()
         u = np.clip(target, lo, hi)
         for _ in range(self.sqp_iterations):
-            h0, jac = barrier_jacobian(x, u.reshape(n, 2), u_prev, *self._geometry(), 1e-4 * self.limits[2],
-                                       1e-4 * self.limits[3])
+            h0, jac = barrier_jacobian(
+                x, u.reshape(n, 2), u_prev, *self._geometry(), 1e-4 * self.limits[2], 1e-4 * self.limits[3]
+            )
             if np.min(h0) >= 0.0:
                 return u.reshape(n, 2)
             rows = np.flatnonzero(h0 < 0.02)
@@ -393,7 +437,9 @@ class SafetyFilter:
                 return u.reshape(n, 2)
         return None
 
-    def _braking_blend(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float, bool]:
+    def _braking_blend(
+        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray
+    ) -> tuple[np.ndarray, float, bool]:
         """The last resort: the robots of violated rows toward braking, by the largest safe blend factor."""
         n = x.shape[0]
         pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]

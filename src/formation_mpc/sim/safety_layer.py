@@ -59,16 +59,19 @@ class SafetyLayer:
         self._stopped = np.zeros(scenario.formation.size, dtype=bool)
 
     def braking(self, state: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """The team's braking inputs: each robot to rest at up to ``a_max``, yaw rate to 0 (the filter's backup)."""
+        """The team's braking inputs: each robot to rest at up to ``a_max``, yaw rate to 0 (the backup)."""
         lim = self.settings.limits
         dt = self.settings.mpc.dt
         return braking_inputs(
-            np.ascontiguousarray(state, dtype=float), np.ascontiguousarray(u_prev, dtype=float),
-            lim.a_max, lim.domega_max * dt, dt,
+            np.ascontiguousarray(state, dtype=float),
+            np.ascontiguousarray(u_prev, dtype=float),
+            lim.a_max,
+            lim.domega_max * dt,
+            dt,
         )
 
     def filter(self, measured: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """The inputs to apply: ``u_nom`` made safe for the ``measured`` states (unchanged with the filter off)."""
+        """The inputs to apply: ``u_nom`` made safe for the ``measured`` states (as asked with no filter)."""
         self.nominal.append(np.array(u_nom, dtype=float))
         if self.safety_filter is None:
             return u_nom
@@ -100,8 +103,11 @@ class SafetyLayer:
             applied[r] = 0.0
         else:
             applied[r] = braking_inputs(
-                state[r : r + 1], u_prev[r : r + 1], fa.stop_decel,
-                self.settings.limits.domega_max * dt, dt,
+                state[r : r + 1],
+                u_prev[r : r + 1],
+                fa.stop_decel,
+                self.settings.limits.domega_max * dt,
+                dt,
             )[0]
         return r
 

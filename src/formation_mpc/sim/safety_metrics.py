@@ -49,8 +49,10 @@ def filter_metrics(inputs: np.ndarray, nominal: np.ndarray | None, infeasible, t
 def safety_metrics(log, scenario) -> dict[str, object]:
     """Clearance, contacts, validity and filter fields of a run's ``metrics.json``."""
     s = scenario.settings
-    radii = log.radii if getattr(log, "radii", None) is not None else body_radii(
-        scenario.formation, s.robot.radius_m
+    radii = (
+        log.radii
+        if getattr(log, "radii", None) is not None
+        else body_radii(scenario.formation, s.robot.radius_m)
     )
     contacts = contact_summary(log.states, radii, log.t)
     v_max = np.full(scenario.formation.size, s.limits.v_max)
@@ -63,7 +65,9 @@ def safety_metrics(log, scenario) -> dict[str, object]:
         "first_contact": contacts["first_contact"],
         **validity_summary(contacts["contact_steps"], violations, int(np.sum(log.fallbacks))),
         **filter_metrics(
-            log.inputs, getattr(log, "nominal_inputs", None), getattr(log, "filter_infeasible", None),
+            log.inputs,
+            getattr(log, "nominal_inputs", None),
+            getattr(log, "filter_infeasible", None),
             getattr(log, "filter_times_s", None),
         ),
     }

@@ -123,7 +123,9 @@ class Simulation:
         n = sc.formation.size
         self.rng = np.random.default_rng(seed)
         self.safety = SafetyLayer(sc)
-        chosen = self.input_filter or (lambda t, measured, u: self.safety.filter(measured, u, self.plant.u_prev))
+        chosen = self.input_filter or (
+            lambda t, measured, u: self.safety.filter(measured, u, self.plant.u_prev)
+        )
         self.plant = Plant(s, sc.initial_states, self.rng, chosen, self.safety)
         backends = self._backends or [make_backend(self.backend_name) for _ in range(n)]
         self.team = TeamPlanner(sc, backends, self.plant.state.copy(), self._user)
@@ -179,7 +181,8 @@ class Simulation:
             plan, inputs, self.plant.state, self.team.nearest, self.team.mode, self.team.blend, wall
         )
         self._decide_end()
-        if self.outcome is None and self.recorder.steps >= self.max_steps + (self._rest if self.braking else 0):
+        cap = self.max_steps + (self._rest if self.braking else 0)
+        if self.outcome is None and self.recorder.steps >= cap:
             self.outcome = "timeout"
         self.wall_time_s += time.perf_counter() - start
         return self.team_state(inputs)

@@ -180,7 +180,7 @@ def load_formation_toml(path: str | Path) -> Formation:
     if not isinstance(radii, list) or len(radii) != len(rows) or not all(
         isinstance(r, (int, float)) and not isinstance(r, bool) and 0 < r <= 5 for r in radii
     ):
-        raise InputError(f"{path}: radii must be a list of {len(rows)} body radii in (0, 5] m, one per offset")
+        raise InputError(f"{path}: radii must be a list of {len(rows)} body radii in (0, 5] m, one a robot")
     return replace(formation, radii=np.array(radii, dtype=float))
 
 

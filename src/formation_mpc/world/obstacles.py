@@ -125,9 +125,14 @@ def rect_distance(points: np.ndarray, rect: np.ndarray) -> np.ndarray:
 def arena_slack(points: np.ndarray, arena: np.ndarray) -> np.ndarray:
     """Distance (m) of points (..., 2) inside the arena from its nearest wall; negative outside."""
     points = np.asarray(points, dtype=float)
-    return np.minimum.reduce([
-        points[..., 0] - arena[0], arena[2] - points[..., 0], points[..., 1] - arena[1], arena[3] - points[..., 1],
-    ])
+    return np.minimum.reduce(
+        [
+            points[..., 0] - arena[0],
+            arena[2] - points[..., 0],
+            points[..., 1] - arena[1],
+            arena[3] - points[..., 1],
+        ]
+    )
 
 
 def check_paths_clear(world: World, paths: list[np.ndarray], radii: np.ndarray, s: list[np.ndarray]) -> None:

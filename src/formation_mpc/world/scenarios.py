@@ -436,7 +436,10 @@ class Scenario:
 
 
 def build_scenario(
-    settings: Settings, path: str | np.ndarray = "straight", name: str | None = None, world: World | None = None
+    settings: Settings,
+    path: str | np.ndarray = "straight",
+    name: str | None = None,
+    world: World | None = None,
 ) -> Scenario:
     """Centerline, offset paths, speed profiles, formation and strategy of a run.
 
@@ -501,7 +504,9 @@ def build_scenario(
     )
 
 
-def check_bodies(formation: Formation, settings: Settings, tracks: list[RobotTrack], world: World | None) -> None:
+def check_bodies(
+    formation: Formation, settings: Settings, tracks: list[RobotTrack], world: World | None
+) -> None:
     """Refuse a formation whose bodies overlap, or paths along which a body would touch the world."""
     radii = body_radii(formation, settings.robot.radius_m)
     check_formation_fits(formation, radii, f"formation {formation.name}")
