@@ -384,6 +384,23 @@ class SafetyFilter:
         hi_w = np.maximum(np.minimum(w_max, u_prev[:, 1] + self.domega_step), lo_w)
         return np.column_stack([lo_a, lo_w]), np.column_stack([hi_a, hi_w])
 
+    def floors(self, x: np.ndarray) -> np.ndarray:
+        """The part of each ``h`` row no input can change: ``min(0, row at the next positions)`` (m).
+
+        The next positions ``p + v dt (cos theta, sin theta)`` do not depend on
+        this step's input. When they already sit inside a keep-out (the
+        measured states jump with noise; a robot stopped faster than the
+        backup assumes), asking ``h >= 0`` is impossible; the filter asks
+        instead that no row falls below its floor: the clearance may not
+        shrink any further.
+        """
+        n = x.shape[0]
+        still = np.zeros((n, 2))
+        ahead = _next_states(x, still, self.dt)
+        track = np.repeat(ahead[None, :, :2], 2, axis=0)
+        rows = track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0)
+        return np.minimum(rows, 0.0)
+
     def apply(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float, bool]:
         """Safe inputs for states ``x`` (n, 4), given the asked ``u_nom`` and last applied ``u_prev`` (n, 2).
 
@@ -392,22 +409,26 @@ class SafetyFilter:
         u : ndarray, shape (n, 2)
             Inputs to apply; ``u_nom`` itself when it is safe.
         h : float
-            ``h`` of the next state under ``u`` (m).
+            Smallest ``h`` row above its floor (:meth:`floors`) after ``u`` (m).
         infeasible : bool
-            True when no candidate kept ``h >= 0``.
+            True when no candidate kept every row at or above its floor.
         """
         x = np.ascontiguousarray(x, dtype=float)
         u_nom = np.ascontiguousarray(u_nom, dtype=float)
-        h = self.barriers_after(x, u_nom, u_prev)
-        if np.min(h) >= 0.0:
-            return u_nom, float(np.min(h)), False
-        u = self._sqp(x, u_nom, np.ascontiguousarray(u_prev, dtype=float))
+        u_prev = np.ascontiguousarray(u_prev, dtype=float)
+        floor = self.floors(x)
+        h = float(np.min(self.barriers_after(x, u_nom, u_prev) - floor))
+        if h >= 0.0:
+            return u_nom, h, False
+        u = self._sqp(x, u_nom, u_prev, floor)
         if u is not None:
-            return u, float(np.min(self.barriers_after(x, u, u_prev))), False
-        return self._braking_blend(x, u_nom, np.ascontiguousarray(u_prev, dtype=float))
+            return u, float(np.min(self.barriers_after(x, u, u_prev) - floor)), False
+        return self._braking_blend(x, u_nom, u_prev, floor)
 
-    def _sqp(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
-        """The QP: least weighted change of ``u_nom`` with each linearized ``h`` row >= 0 (re-linearized)."""
+    def _sqp(
+        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray, floor: np.ndarray
+    ) -> np.ndarray | None:
+        """The QP: least weighted change of ``u_nom``, each linearized row >= its floor (re-linearized)."""
         import daqp
 
         n = x.shape[0]
@@ -421,6 +442,7 @@ class SafetyFilter:
             h0, jac = barrier_jacobian(
                 x, u.reshape(n, 2), u_prev, *self._geometry(), 1e-4 * self.limits[2], 1e-4 * self.limits[3]
             )
+            h0 = h0 - floor
             if np.min(h0) >= 0.0:
                 return u.reshape(n, 2)
             rows = np.flatnonzero(h0 < 0.02)
@@ -433,19 +455,19 @@ class SafetyFilter:
             if exitflag < 1:
                 return None
             u = np.clip(u + np.asarray(d), lo, hi)
-            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev)) >= 0.0:
+            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev) - floor) >= 0.0:
                 return u.reshape(n, 2)
         return None
 
     def _braking_blend(
-        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray
+        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray, floor: np.ndarray
     ) -> tuple[np.ndarray, float, bool]:
         """The last resort: the robots of violated rows toward braking, by the largest safe blend factor."""
         n = x.shape[0]
         pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
         u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
         members = np.zeros(n, dtype=bool)
-        h = self.barriers_after(x, u_nom, u_prev)
+        h = self.barriers_after(x, u_nom, u_prev) - floor
         best_u, best_h = u_nom, float(np.min(h))
         while True:
             worst = int(np.argmin(h))
@@ -456,7 +478,7 @@ class SafetyFilter:
                 members[:] = True
             members[list(grow)] = True
             u = np.where(members[:, None], u_brake, u_nom)
-            h = self.barriers_after(x, u, u_prev)
+            h = self.barriers_after(x, u, u_prev) - floor
             if np.min(h) > best_h:
                 best_u, best_h = u, float(np.min(h))
             if best_h >= 0.0:
@@ -467,7 +489,7 @@ class SafetyFilter:
         for _ in range(self.bisections):
             mid = 0.5 * (lo + hi)
             u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-            h_mid = float(np.min(self.barriers_after(x, u, u_prev)))
+            h_mid = float(np.min(self.barriers_after(x, u, u_prev) - floor))
             if h_mid >= 0.0:
                 lo, best_h = mid, h_mid
             else:

@@ -12,23 +12,37 @@ import time
 
 import numpy as np
 
+from formation_mpc.sim.estimator import SafetyEstimator
 from formation_mpc.sim.monitor import TeamMonitor
 from formation_mpc.sim.safety_filter import SafetyFilter, braking_inputs
 from formation_mpc.world.bodies import body_radii, contact_distances
 
 
-def make_filter(scenario, radii: np.ndarray) -> SafetyFilter:
-    """The :class:`SafetyFilter` of a scenario: its bodies, margin, racks, arena and bounds."""
+def noise_allowance(settings, estimator: SafetyEstimator) -> tuple[float, float]:
+    """Widening of the pair keep-out and of the rack keep-out for the estimate's uncertainty (m).
+
+    ``safety.noise_sigmas`` standard deviations of a pair's relative position
+    (``sqrt(2)`` times one robot's), where one robot's combines the position
+    estimate's and the heading estimate's over the braking distance
+    ``speed.cruise^2 / (2 a_max)``: ``sqrt(sp^2 + (st L)^2)``.
+    """
+    braking = settings.speed.cruise**2 / (2.0 * settings.limits.a_max)
+    one = float(np.hypot(estimator.std[0], estimator.std[2] * braking))
+    k = settings.safety.noise_sigmas
+    return k * np.sqrt(2.0) * one, k * one
+
+
+def make_filter(scenario, radii: np.ndarray, allowance: tuple[float, float] = (0.0, 0.0)) -> SafetyFilter:
+    """The :class:`SafetyFilter` of a scenario: bodies, margin (plus ``allowance``), racks, arena, bounds."""
     s = scenario.settings
     margin = s.safety.margin_m
-    sigma = s.safety.noise_sigmas * s.noise.measurement_position_std
     world = getattr(scenario, "world", None)
     racks = np.zeros((0, 4)) if world is None else np.ascontiguousarray(world.racks, dtype=float)
     arena = np.zeros(0) if world is None or world.arena is None else np.asarray(world.arena, dtype=float)
     return SafetyFilter(
-        keep=contact_distances(radii, margin + np.sqrt(2.0) * sigma),
+        keep=contact_distances(radii, margin + allowance[0]),
         racks=racks,
-        rack_keep=radii + margin + sigma,
+        rack_keep=radii + margin + allowance[1],
         arena=arena,
         limits=(s.limits.v_min, s.limits.v_max, s.limits.a_max, s.limits.omega_max),
         domega_step=s.limits.domega_max * s.mpc.dt,
@@ -50,7 +64,9 @@ class SafetyLayer:
         s = scenario.settings
         self.settings = s
         self.radii = body_radii(scenario.formation, s.robot.radius_m)
-        self.safety_filter = make_filter(scenario, self.radii) if s.safety.filter else None
+        self.estimator = SafetyEstimator(s.noise, s.mpc.dt, s.speed.cruise)
+        self.allowance = noise_allowance(s, self.estimator)
+        self.safety_filter = make_filter(scenario, self.radii, self.allowance) if s.safety.filter else None
         self.monitor = TeamMonitor(scenario.formation, self.radii, s.faults, s.mpc.dt)
         self.nominal: list[np.ndarray] = []
         self.barrier: list[float] = []
@@ -76,7 +92,8 @@ class SafetyLayer:
         if self.safety_filter is None:
             return u_nom
         start = time.perf_counter()
-        u, h, infeasible = self.safety_filter.apply(measured, u_nom, u_prev)
+        estimate = self.estimator.update(measured, u_prev)
+        u, h, infeasible = self.safety_filter.apply(estimate, u_nom, u_prev)
         self.times_s.append(time.perf_counter() - start)
         self.barrier.append(h)
         self.infeasible.append(infeasible)
