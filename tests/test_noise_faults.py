@@ -23,7 +23,8 @@ def test_same_seed_same_run_other_seed_other_run() -> None:
     b = simulate(strategy="dual", path="curved", overrides=NOISE, seed=3, duration_s=3.0)
     c = simulate(strategy="dual", path="curved", overrides=NOISE, seed=4, duration_s=3.0)
     np.testing.assert_array_equal(a.log.states, b.log.states)
-    assert np.max(np.abs(a.log.states - c.log.states)) > 1e-3
+    common = min(a.log.states.shape[0], c.log.states.shape[0])  # a noisy run may end early, braked
+    assert np.max(np.abs(a.log.states[:common] - c.log.states[:common])) > 1e-3
 
 
 def test_initial_placement_noise_has_the_asked_spread() -> None:
@@ -60,15 +61,19 @@ def test_stopped_robot_aborts_the_run_braked_and_without_collision() -> None:
     m = r.metrics
     assert m["outcome"] == "aborted"
     assert m["reached_goal"] is False
-    assert "formation break" in m["abort_reason"]
+    # seen from the gap between what robot 3 predicted and what it did, within a few steps
+    assert m["abort_reason"].startswith("fault: robot 3")
+    assert float(m["abort_reason"].split("at t = ")[1].split(" s")[0]) <= 4.3
     final = r.log.states[-1]
     assert np.all(np.abs(final[:, 3]) < 1e-3)
-    assert m["min_pair_distance_m"] > 0.2
-    # robot 3 did not move after it stopped
+    assert m["contact_steps"] == 0 and m["min_clearance_m"] >= 0.0
+    # robot 3 brakes at faults.stop_decel (5 m/s^2) from t = 4 s, then stays where it came to rest
     k = int(round(4.0 / 0.05))
-    np.testing.assert_allclose(
-        r.log.states[k:, 3, :2], np.broadcast_to(r.log.states[k, 3, :2], r.log.states[k:, 3, :2].shape)
-    )
+    v = r.log.states[k:, 3, 3]
+    assert np.all(np.diff(v) >= -5.0 * 0.05 - 1e-9)
+    rest = k + int(np.argmax(v < 1e-12))
+    after = r.log.states[rest:, 3, :2]
+    np.testing.assert_allclose(after, np.broadcast_to(r.log.states[rest, 3, :2], after.shape))
     # braking respects the acceleration limit
     assert np.max(np.abs(r.log.inputs[:, :, 0])) <= 5.0 + 1e-9
 

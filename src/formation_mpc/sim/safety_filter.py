@@ -338,7 +338,7 @@ class SafetyFilter:
         """Braking deceleration of the backup policy (m/s^2)."""
         return self.limits[2]
 
-    def _geometry(self) -> tuple:
+    def _geometry(self, slack: float | None = None) -> tuple:
         return (
             self.keep,
             self.racks,
@@ -347,17 +347,33 @@ class SafetyFilter:
             self.a_max,
             self.domega_step,
             self.dt,
-            self.fault_slack,
+            self.fault_slack if slack is None else slack,
         )
 
-    def barriers_after(self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """``h`` rows (pairs, then robots against racks and walls) after ``u`` (:func:`next_barriers`), m."""
-        return next_barriers(
+    def barriers_after(
+        self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray, tight: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``h`` rows (pairs, then robots against racks and walls) after ``u`` (:func:`next_barriers`), m.
+
+        Rows where ``tight`` is true get no fault slack: their margin is spent already.
+        """
+        args = (
             np.ascontiguousarray(x, dtype=float),
             np.ascontiguousarray(u, dtype=float),
             np.ascontiguousarray(u_prev, dtype=float),
-            *self._geometry(),
         )
+        rows = next_barriers(*args, *self._geometry())
+        if tight is not None and np.any(tight):
+            rows = np.where(tight, next_barriers(*args, *self._geometry(0.0)), rows)
+        return rows
+
+    def _jacobian(self, x, u, u_prev, tight) -> tuple[np.ndarray, np.ndarray]:
+        steps = (1e-4 * self.limits[2], 1e-4 * self.limits[3])
+        h0, jac = barrier_jacobian(x, u, u_prev, *self._geometry(), *steps)
+        if np.any(tight):
+            h1, jac1 = barrier_jacobian(x, u, u_prev, *self._geometry(0.0), *steps)
+            h0, jac = np.where(tight, h1, h0), np.where(tight[:, None], jac1, jac)
+        return h0, jac
 
     def barrier(self, x: np.ndarray, omega: np.ndarray) -> float:
         """``h(x)``: the smallest clearance beyond the keep-out along the braking rollout from ``x`` (m)."""
@@ -384,20 +400,27 @@ class SafetyFilter:
         hi_w = np.maximum(np.minimum(w_max, u_prev[:, 1] + self.domega_step), lo_w)
         return np.column_stack([lo_a, lo_w]), np.column_stack([hi_a, hi_w])
 
-    def floors(self, x: np.ndarray) -> np.ndarray:
-        """The part of each ``h`` row no input can change: ``min(0, row at the next positions)`` (m).
+    def floors(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The part of each ``h`` row no input can change: ``min(0, row with the team braking now)`` (m).
 
-        The next positions ``p + v dt (cos theta, sin theta)`` do not depend on
-        this step's input. When they already sit inside a keep-out (the
-        measured states jump with noise; a robot stopped faster than the
-        backup assumes), asking ``h >= 0`` is impossible; the filter asks
-        instead that no row falls below its floor: the clearance may not
-        shrink any further.
+        With every robot braking from this step on, each robot's track no
+        longer depends on this step's input. When that already enters a
+        keep-out (the measured states jump with noise; a robot stopped faster
+        than the backup assumes), ``h >= 0`` is impossible; the filter asks
+        instead that no row falls below its floor: the clearance may shrink no
+        further than braking would let it. Braking the whole team always meets
+        the floors, so the filter always has an answer.
         """
-        n = x.shape[0]
-        still = np.zeros((n, 2))
-        ahead = _next_states(x, still, self.dt)
-        track = np.repeat(ahead[None, :, :2], 2, axis=0)
+        u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
+        xb = _next_states(x, u_brake, self.dt)
+        track = braking_track(
+            xb,
+            u_brake[:, 1].copy(),
+            self.a_max,
+            self.domega_step,
+            self.dt,
+            rest_steps(xb, self.a_max, self.dt),
+        )
         rows = track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0)
         return np.minimum(rows, 0.0)
 
@@ -411,19 +434,37 @@ class SafetyFilter:
         h : float
             Smallest ``h`` row above its floor (:meth:`floors`) after ``u`` (m).
         infeasible : bool
-            True when no candidate kept every row at or above its floor.
+            True when some pair (or a robot and a rack) would touch even with
+            the whole team braking now: those robots brake.
         """
         x = np.ascontiguousarray(x, dtype=float)
         u_nom = np.ascontiguousarray(u_nom, dtype=float)
         u_prev = np.ascontiguousarray(u_prev, dtype=float)
-        floor = self.floors(x)
-        h = float(np.min(self.barriers_after(x, u_nom, u_prev) - floor))
+        floor = self.floors(x, u_prev)
+        doomed = floor < -max(self.fault_slack, 1e-3)
+        if np.any(doomed):
+            # contact even with every robot braking now (a robot stopped faster than a_max, or the
+            # state began too close): the robots of those rows brake now, the least impact speed
+            n = x.shape[0]
+            pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+            robots = {
+                r
+                for row in np.flatnonzero(doomed)
+                for r in (pairs[row] if row < len(pairs) else (row - len(pairs),))
+            }
+            u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
+            u_nom = u_nom.copy()
+            u_nom[sorted(robots)] = u_brake[sorted(robots)]
+            floor = np.where(doomed, -np.inf, floor)
+        tight = floor < 0.0
+        h = float(np.min(self.barriers_after(x, u_nom, u_prev, tight) - floor))
         if h >= 0.0:
-            return u_nom, h, False
+            return u_nom, h, bool(np.any(doomed))
         u = self._sqp(x, u_nom, u_prev, floor)
         if u is not None:
-            return u, float(np.min(self.barriers_after(x, u, u_prev) - floor)), False
-        return self._braking_blend(x, u_nom, u_prev, floor)
+            return u, float(np.min(self.barriers_after(x, u, u_prev, tight) - floor)), bool(np.any(doomed))
+        u, h, infeasible = self._braking_blend(x, u_nom, u_prev, floor)
+        return u, h, infeasible or bool(np.any(doomed))
 
     def _sqp(
         self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray, floor: np.ndarray
@@ -439,9 +480,7 @@ class SafetyFilter:
         target = u_nom.ravel()
         u = np.clip(target, lo, hi)
         for _ in range(self.sqp_iterations):
-            h0, jac = barrier_jacobian(
-                x, u.reshape(n, 2), u_prev, *self._geometry(), 1e-4 * self.limits[2], 1e-4 * self.limits[3]
-            )
+            h0, jac = self._jacobian(x, u.reshape(n, 2), u_prev, floor < 0.0)
             h0 = h0 - floor
             if np.min(h0) >= 0.0:
                 return u.reshape(n, 2)
@@ -455,7 +494,7 @@ class SafetyFilter:
             if exitflag < 1:
                 return None
             u = np.clip(u + np.asarray(d), lo, hi)
-            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev) - floor) >= 0.0:
+            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev, floor < 0.0) - floor) >= 0.0:
                 return u.reshape(n, 2)
         return None
 
@@ -467,7 +506,7 @@ class SafetyFilter:
         pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
         u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
         members = np.zeros(n, dtype=bool)
-        h = self.barriers_after(x, u_nom, u_prev) - floor
+        h = self.barriers_after(x, u_nom, u_prev, floor < 0.0) - floor
         best_u, best_h = u_nom, float(np.min(h))
         while True:
             worst = int(np.argmin(h))
@@ -478,7 +517,7 @@ class SafetyFilter:
                 members[:] = True
             members[list(grow)] = True
             u = np.where(members[:, None], u_brake, u_nom)
-            h = self.barriers_after(x, u, u_prev) - floor
+            h = self.barriers_after(x, u, u_prev, floor < 0.0) - floor
             if np.min(h) > best_h:
                 best_u, best_h = u, float(np.min(h))
             if best_h >= 0.0:
@@ -489,7 +528,7 @@ class SafetyFilter:
         for _ in range(self.bisections):
             mid = 0.5 * (lo + hi)
             u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-            h_mid = float(np.min(self.barriers_after(x, u, u_prev) - floor))
+            h_mid = float(np.min(self.barriers_after(x, u, u_prev, floor < 0.0) - floor))
             if h_mid >= 0.0:
                 lo, best_h = mid, h_mid
             else:

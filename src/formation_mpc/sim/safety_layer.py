@@ -73,6 +73,7 @@ class SafetyLayer:
         self.infeasible: list[bool] = []
         self.times_s: list[float] = []
         self._stopped = np.zeros(scenario.formation.size, dtype=bool)
+        self._commanded: np.ndarray | None = None
 
     def braking(self, state: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The team's braking inputs: each robot to rest at up to ``a_max``, yaw rate to 0 (the backup)."""
@@ -89,6 +90,7 @@ class SafetyLayer:
     def filter(self, measured: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The inputs to apply: ``u_nom`` made safe for the ``measured`` states (as asked with no filter)."""
         self.nominal.append(np.array(u_nom, dtype=float))
+        self._commanded = np.array(u_nom, dtype=float)
         if self.safety_filter is None:
             return u_nom
         start = time.perf_counter()
@@ -97,7 +99,13 @@ class SafetyLayer:
         self.times_s.append(time.perf_counter() - start)
         self.barrier.append(h)
         self.infeasible.append(infeasible)
+        self._commanded = np.array(u, dtype=float)
         return u
+
+    def commanded(self, taken: np.ndarray) -> np.ndarray:
+        """What the robots commanded this step (the filter's output, before any fault), else ``taken``."""
+        out, self._commanded = self._commanded, None
+        return taken if out is None else out
 
     def stop_fault(self, t: float, state: np.ndarray, applied: np.ndarray, u_prev: np.ndarray) -> int:
         """Override the stopped robot's inputs in ``applied`` (in place) from ``faults.stop_time_s``.

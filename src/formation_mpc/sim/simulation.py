@@ -175,7 +175,7 @@ class Simulation:
         plan = self.team.plan(self.measured, self.plant.u_prev, t_now, solve=not self.braking)
         commanded = self.plant.braking_inputs() if self.braking else plan.inputs
         inputs = self.plant.advance(commanded, t_now, self.measured, self.braking)
-        self.safety.monitor.expect(self.measured, inputs)
+        self.safety.monitor.expect(self.measured, self.safety.commanded(inputs))
         wall = time.perf_counter() - start
         self.recorder.record(
             plan, inputs, self.plant.state, self.team.nearest, self.team.mode, self.team.blend, wall
