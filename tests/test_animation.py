@@ -60,8 +60,11 @@ def test_a_frame_shows_the_logged_state_plan_and_reference(run):
         np.testing.assert_array_equal(animator.trails[i].get_xydata(), log.states[: k + 1, i, :2])
         x, y, theta = log.states[k, i, :3]
         nose = animator.footprints[i].get_xy()[2]
-        half = 0.5 * animator.size_m[0]
+        half = 0.5 * animator.sizes_m[i][0]
         np.testing.assert_allclose(nose, [x + half * np.cos(theta), y + half * np.sin(theta)], atol=1e-12)
+        # the body to scale around it: a disc of robot.radius_m
+        assert animator.bodies[i].get_radius() == 0.15
+        np.testing.assert_allclose(animator.bodies[i].get_center(), [x, y], atol=1e-12)
     corners = animator.payload.get_xy()[:4]
     assert {tuple(np.round(c, 9)) for c in corners} == {tuple(np.round(p, 9)) for p in log.states[k, :, :2]}
     # shading: the largest side-pair error, computed here from positions

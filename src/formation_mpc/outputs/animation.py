@@ -101,8 +101,10 @@ class FormationAnimator:
         Side of the square window that follows the formation (m).
     deviation_scale_m : float
         Formation deviation (m) shown in the strongest colour of the payload.
-    footprint_length_m, footprint_width_m : float
-        Size of a robot's footprint (m).
+    footprint_length_m, footprint_width_m : float, optional
+        Size of a robot's footprint (m); by default ``1.6 r`` by ``1.2 r`` of
+        its body radius ``r``, so the footprint fits inside the body's disc,
+        which is drawn to scale around it.
     width_in, height_in, dpi : float
         Figure size (inches) and resolution (dots per inch); the defaults give
         960 x 420 px.
@@ -114,8 +116,8 @@ class FormationAnimator:
         log: RunLog,
         view_m: float = 3.0,
         deviation_scale_m: float = 0.25,
-        footprint_length_m: float = 0.30,
-        footprint_width_m: float = 0.22,
+        footprint_length_m: float | None = None,
+        footprint_width_m: float | None = None,
         width_in: float = 12.0,
         height_in: float = 5.25,
         dpi: float = 80.0,
@@ -134,7 +136,6 @@ class FormationAnimator:
         self.scenario = scenario
         self.log = log
         self.view_m = float(view_m)
-        self.size_m = (float(footprint_length_m), float(footprint_width_m))
         self.deviation = max_side_deviation(log, scenario)
         self.outline = payload_outline(scenario.formation)
         self.cmap = colormaps["RdYlGn_r"]
@@ -202,6 +203,22 @@ class FormationAnimator:
                                         facecolor=self.cmap(0.25), edgecolor="0.15", lw=1.0, label="payload",
                                         transform=moving))
         follow.add_patch(self.payload)
+        from matplotlib.patches import Circle
+
+        from formation_mpc.outputs.plots import body_radii_of
+
+        self.radii = body_radii_of(scenario, log)
+        self.sizes_m = [
+            (1.6 * r if footprint_length_m is None else float(footprint_length_m),
+             1.2 * r if footprint_width_m is None else float(footprint_width_m))
+            for r in self.radii
+        ]
+        self.bodies = []
+        for i in range(n):  # the body to scale: a disc of the robot's radius
+            body = animated(Circle((0.0, 0.0), self.radii[i], zorder=4, facecolor=robot_color(i), alpha=0.3,
+                                   edgecolor="0.3", lw=0.8, transform=moving))
+            follow.add_patch(body)
+            self.bodies.append(body)
         self.footprints = []
         for i in range(n):
             patch = animated(Polygon(np.zeros((5, 2)), closed=True, zorder=5, facecolor=robot_color(i),
@@ -245,7 +262,14 @@ class FormationAnimator:
         for i in range(n):
             self.trails[i].set_data(log.states[: k + 1, i, 0], log.states[: k + 1, i, 1])
             self.overview_trails[i].set_data(log.states[: k + 1, i, 0], log.states[: k + 1, i, 1])
-            self.footprints[i].set_xy(footprint(*states[i, :3], *self.size_m))
+            self.footprints[i].set_xy(footprint(*states[i, :3], *self.sizes_m[i]))
+            self.bodies[i].set_center((states[i, 0], states[i, 1]))
+        gap = np.hypot(*(states[:, None, :2] - states[None, :, :2]).transpose(2, 0, 1))
+        gap += np.diag(np.full(n, np.inf))
+        touching = np.any(gap < self.radii[:, None] + self.radii[None, :], axis=1)
+        for i in range(n):  # a body in contact is outlined red
+            self.bodies[i].set_edgecolor("red" if touching[i] else "0.3")
+            self.bodies[i].set_linewidth(2.0 if touching[i] else 0.8)
         polygon = states[self.outline, :2]
         colour = self.cmap(self.norm(self.deviation[k]))
         self.payload.set_xy(polygon)

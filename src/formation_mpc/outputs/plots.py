@@ -173,16 +173,47 @@ def draw_tracking(
                 label="formation snapshots" if n == 0 else None, gid=f"snapshot-{k}", zorder=3,
             )
         )
-        ax.scatter(
-            states[k, :, 0], states[k, :, 1], s=10, zorder=4,
-            c=[robot_color(i) for i in range(states.shape[1])], edgecolors="0.1", linewidths=0.4,
-        )
+        draw_bodies(ax, states[k], body_radii_of(scenario, log), gid=f"bodies-{k}")
+    touching = first_contact_index(scenario, log)
+    if touching is not None:
+        draw_bodies(ax, states[touching], body_radii_of(scenario, log), gid="first-contact", edge="red")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, lw=0.4, alpha=0.5)
     if legend:
         ax.legend(loc="best", fontsize="small", framealpha=0.85)
+
+
+def body_radii_of(scenario: Scenario, log: RunLog) -> np.ndarray:
+    """Body radius of each robot (m): the log's, else the scenario's."""
+    from formation_mpc.world.bodies import body_radii
+
+    radii = getattr(log, "radii", None)
+    if radii is not None:
+        return np.asarray(radii, dtype=float)
+    return body_radii(scenario.formation, scenario.settings.robot.radius_m)
+
+
+def first_contact_index(scenario: Scenario, log: RunLog) -> int | None:
+    """Index of the first recorded state in which two bodies overlap, or None."""
+    from formation_mpc.sim.contacts import clearances
+
+    clear, _pairs = clearances(log.states[:, :, :2], body_radii_of(scenario, log))
+    touching = np.any(clear < 0.0, axis=1)
+    return int(np.argmax(touching)) if np.any(touching) else None
+
+
+def draw_bodies(ax: Axes, state: np.ndarray, radii: np.ndarray, gid: str, edge: str = "0.1") -> None:
+    """Each robot's body as a disc to scale (radius in m) at ``state`` (n, 4), with a heading tick."""
+    from matplotlib.patches import Circle
+
+    for i in range(state.shape[0]):
+        x, y, theta = state[i, :3]
+        ax.add_patch(Circle((x, y), radii[i], facecolor=robot_color(i), edgecolor=edge, alpha=0.55,
+                            lw=1.4 if edge != "0.1" else 0.5, zorder=4, gid=f"{gid}-robot-{i}"))
+        ax.plot([x, x + radii[i] * np.cos(theta)], [y, y + radii[i] * np.sin(theta)], color="0.1", lw=0.6,
+                zorder=5)
 
 
 def draw_speeds(ax: Axes, scenario: Scenario, log: RunLog, legend: bool = True) -> None:
@@ -227,6 +258,10 @@ def draw_formation(
     for n, d in enumerate(targets):
         ax.axhline(d, color="0.1", lw=1.0, ls="--", label=f"target {d:.2f} m" if n < 3 else None,
                    gid=f"target-{d:.3f}", zorder=1.5)
+    radii = body_radii_of(scenario, log)
+    touch = min(radii[i] + radii[j] for i, j in pairs) if pairs else 0.0
+    if float(np.min(dist)) < touch + min_span_m:  # bodies came near touching: show where they do
+        ax.axhline(touch, color="red", lw=1.0, ls=":", label=f"bodies touch {touch:.2f} m", gid="contact-distance")
     low = min(min(targets) - min_span_m, float(np.min(dist)))
     high = max(max(targets) + min_span_m, float(np.max(dist)))
     pad = 0.04 * (high - low)
