@@ -261,7 +261,8 @@ def draw_formation(
     radii = body_radii_of(scenario, log)
     touch = min(radii[i] + radii[j] for i, j in pairs) if pairs else 0.0
     if float(np.min(dist)) < touch + min_span_m:  # bodies came near touching: show where they do
-        ax.axhline(touch, color="red", lw=1.0, ls=":", label=f"bodies touch {touch:.2f} m", gid="contact-distance")
+        ax.axhline(touch, color="red", lw=1.0, ls=":", label=f"bodies touch {touch:.2f} m",
+                   gid="contact-distance")
     low = min(min(targets) - min_span_m, float(np.min(dist)))
     high = max(max(targets) + min_span_m, float(np.max(dist)))
     pad = 0.04 * (high - low)
