@@ -72,7 +72,9 @@ def test_pair_rows_are_the_minimum_over_densely_sampled_motion() -> None:
             truth = np.min(np.linalg.norm(dense[:, i] - dense[:, j], axis=1)) - f.keep[i, j]
             assert rows[p] <= truth + 1e-9  # the braking-now combinations can only lower it
             assert rows[p] >= truth - 1e-3 or rows[p] < truth  # sampled minimum is an upper bound
-            brake_free = next_barriers(x, u, u, f.keep, f.racks, f.rack_keep, f.arena, A_MAX, DW, DT, 0.0)
+            brake_free, _floor = next_barriers(
+                x, u, u, f.keep, f.racks, f.rack_keep, f.arena, A_MAX, DW, DT, 0.0
+            )
             assert brake_free[p] <= truth + 1e-9
 
 

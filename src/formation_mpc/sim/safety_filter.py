@@ -209,33 +209,37 @@ def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndar
 
 
 @njit
-def track_barriers(ta, tb, keep, racks, rack_keep, arena, slack) -> np.ndarray:
-    """``h`` rows from two braking tracks (S, n, 2) of the team: pair rows, then robot rows (m).
+def track_barriers(ta, tb, keep, racks, rack_keep, arena, slack) -> tuple[np.ndarray, np.ndarray]:
+    """``h`` rows and their floors from two braking tracks (S, n, 2) of the team (m).
 
-    A pair's row is its smallest clearance beyond ``keep`` with both robots
-    on ``ta``, or beyond ``keep - slack`` in the three other ways its two
-    robots can be on the tracks (either or both on ``tb``); a robot's row is
-    its smallest clearance beyond ``rack_keep`` from racks and walls on
-    ``ta``, or beyond ``rack_keep - slack`` on ``tb`` (``inf`` without both).
+    Rows: pairs first (``(0, 1), (0, 2), ..., (n - 2, n - 1)``), then each
+    robot against racks and walls. A pair's row is its smallest clearance
+    beyond ``keep`` with both robots on ``ta``, or beyond ``keep - slack`` in
+    the three other ways its two robots can be on the tracks (either or both
+    on ``tb``); a robot's row likewise on ``ta`` and ``tb`` against
+    ``rack_keep`` (``inf`` without racks and walls). The floor of a row is
+    ``min(0, its clearance with both robots on tb)``; a row whose floor is
+    negative has spent its margin, and gets no slack.
     """
     n = ta.shape[1]
     pairs = n * (n - 1) // 2
     h = np.empty(pairs + n)
+    floor = np.empty(pairs + n)
     p = 0
     for i in range(n):
         for j in range(i + 1, n):
-            d = min(
-                min(_pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)),
-                _pair_on_tracks(tb, i, tb, j),
-            )
-            h[p] = min(_pair_on_tracks(ta, i, ta, j) - keep[i, j], d - keep[i, j] + slack)
+            bb = _pair_on_tracks(tb, i, tb, j) - keep[i, j]
+            floor[p] = min(bb, 0.0)
+            s = slack if bb >= 0.0 else 0.0
+            mixed = min(_pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)) - keep[i, j]
+            h[p] = min(_pair_on_tracks(ta, i, ta, j) - keep[i, j], min(mixed, bb) + s)
             p += 1
     for i in range(n):
-        h[pairs + i] = (
-            min(_obstacles_on_track(ta, i, racks, arena), _obstacles_on_track(tb, i, racks, arena) + slack)
-            - rack_keep[i]
-        )
-    return h
+        ob = _obstacles_on_track(tb, i, racks, arena) - rack_keep[i]
+        floor[pairs + i] = min(ob, 0.0)
+        s = slack if ob >= 0.0 else 0.0
+        h[pairs + i] = min(_obstacles_on_track(ta, i, racks, arena) - rack_keep[i], ob + s)
+    return h, floor
 
 
 @njit
@@ -250,14 +254,17 @@ def _next_states(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
 
 
 @njit
-def next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack) -> np.ndarray:
-    """``h`` rows after applying ``u`` (n, 2) in ``x`` (n, 4), any robot possibly braking instead.
+def next_barriers(
+    x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack
+) -> tuple[np.ndarray, np.ndarray]:
+    """``h`` rows after applying ``u`` (n, 2) in ``x`` (n, 4), any robot possibly braking instead, and floors.
 
-    Robot by robot, the next state is either ``f(x_i, u_i)`` or, should the
-    robot brake this very step (a fault), ``f(x_i, B_i)``; every pair is
+    Robot by robot, the next state is either ``f(x_i, u_i)`` (track ``A``) or,
+    should the robot brake this very step (a fault, the team's brake),
+    ``f(x_i, B_i)`` (track ``B``, which no input changes); every pair is
     checked on all four combinations, the three with a braking robot against
     the keep-out less ``slack`` (the margin: such a fault may use it up, but
-    the bodies do not touch).
+    the bodies do not touch). See :func:`track_barriers`.
     """
     u_brake = braking_inputs(x, u_prev, a_max, domega_step, dt)
     xa = _next_states(x, u, dt)
@@ -278,14 +285,16 @@ def barrier_jacobian(
     m/s^2), column ``2 i + 1`` its yaw rate (``step_w`` rad/s).
     """
     n = x.shape[0]
-    h0 = next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
+    h0, _floor = next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
     jac = np.zeros((h0.shape[0], 2 * n))
     for i in range(n):
         for c in range(2):
             du = step_a if c == 0 else step_w
             moved = u.copy()
             moved[i, c] += du
-            h1 = next_barriers(x, moved, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
+            h1, _f = next_barriers(
+                x, moved, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack
+            )
             for r in range(h0.shape[0]):
                 d = h1[r] - h0[r]
                 if np.isfinite(d):
@@ -338,7 +347,7 @@ class SafetyFilter:
         """Braking deceleration of the backup policy (m/s^2)."""
         return self.limits[2]
 
-    def _geometry(self, slack: float | None = None) -> tuple:
+    def _geometry(self) -> tuple:
         return (
             self.keep,
             self.racks,
@@ -347,33 +356,23 @@ class SafetyFilter:
             self.a_max,
             self.domega_step,
             self.dt,
-            self.fault_slack if slack is None else slack,
+            self.fault_slack,
         )
 
-    def barriers_after(
-        self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray, tight: np.ndarray | None = None
-    ) -> np.ndarray:
-        """``h`` rows (pairs, then robots against racks and walls) after ``u`` (:func:`next_barriers`), m.
-
-        Rows where ``tight`` is true get no fault slack: their margin is spent already.
-        """
-        args = (
+    def rows_and_floors(
+        self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``h`` rows after ``u`` and their floors (:func:`next_barriers`), m."""
+        return next_barriers(
             np.ascontiguousarray(x, dtype=float),
             np.ascontiguousarray(u, dtype=float),
             np.ascontiguousarray(u_prev, dtype=float),
+            *self._geometry(),
         )
-        rows = next_barriers(*args, *self._geometry())
-        if tight is not None and np.any(tight):
-            rows = np.where(tight, next_barriers(*args, *self._geometry(0.0)), rows)
-        return rows
 
-    def _jacobian(self, x, u, u_prev, tight) -> tuple[np.ndarray, np.ndarray]:
-        steps = (1e-4 * self.limits[2], 1e-4 * self.limits[3])
-        h0, jac = barrier_jacobian(x, u, u_prev, *self._geometry(), *steps)
-        if np.any(tight):
-            h1, jac1 = barrier_jacobian(x, u, u_prev, *self._geometry(0.0), *steps)
-            h0, jac = np.where(tight, h1, h0), np.where(tight[:, None], jac1, jac)
-        return h0, jac
+    def barriers_after(self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """``h`` rows (pairs, then robots against racks and walls) after ``u`` (m)."""
+        return self.rows_and_floors(x, u, u_prev)[0]
 
     def barrier(self, x: np.ndarray, omega: np.ndarray) -> float:
         """``h(x)``: the smallest clearance beyond the keep-out along the braking rollout from ``x`` (m)."""
@@ -386,9 +385,8 @@ class SafetyFilter:
             self.dt,
             rest_steps(x, self.a_max, self.dt),
         )
-        return float(
-            np.min(track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0))
-        )
+        rows, _floor = track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0)
+        return float(np.min(rows))
 
     def input_bounds(self, x: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (n, 2) on ``[a, omega]``: box, speed after one step, yaw-rate change."""
@@ -400,30 +398,6 @@ class SafetyFilter:
         hi_w = np.maximum(np.minimum(w_max, u_prev[:, 1] + self.domega_step), lo_w)
         return np.column_stack([lo_a, lo_w]), np.column_stack([hi_a, hi_w])
 
-    def floors(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """The part of each ``h`` row no input can change: ``min(0, row with the team braking now)`` (m).
-
-        With every robot braking from this step on, each robot's track no
-        longer depends on this step's input. When that already enters a
-        keep-out (the measured states jump with noise; a robot stopped faster
-        than the backup assumes), ``h >= 0`` is impossible; the filter asks
-        instead that no row falls below its floor: the clearance may shrink no
-        further than braking would let it. Braking the whole team always meets
-        the floors, so the filter always has an answer.
-        """
-        u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
-        xb = _next_states(x, u_brake, self.dt)
-        track = braking_track(
-            xb,
-            u_brake[:, 1].copy(),
-            self.a_max,
-            self.domega_step,
-            self.dt,
-            rest_steps(xb, self.a_max, self.dt),
-        )
-        rows = track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0)
-        return np.minimum(rows, 0.0)
-
     def apply(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float, bool]:
         """Safe inputs for states ``x`` (n, 4), given the asked ``u_nom`` and last applied ``u_prev`` (n, 2).
 
@@ -432,7 +406,7 @@ class SafetyFilter:
         u : ndarray, shape (n, 2)
             Inputs to apply; ``u_nom`` itself when it is safe.
         h : float
-            Smallest ``h`` row above its floor (:meth:`floors`) after ``u`` (m).
+            Smallest ``h`` row above its floor (:func:`track_barriers`) after ``u`` (m).
         infeasible : bool
             True when some pair (or a robot and a rack) would touch even with
             the whole team braking now: those robots brake.
@@ -440,29 +414,32 @@ class SafetyFilter:
         x = np.ascontiguousarray(x, dtype=float)
         u_nom = np.ascontiguousarray(u_nom, dtype=float)
         u_prev = np.ascontiguousarray(u_prev, dtype=float)
-        floor = self.floors(x, u_prev)
+        rows, floor = self.rows_and_floors(x, u_nom, u_prev)
         doomed = floor < -max(self.fault_slack, 1e-3)
+        if not np.any(doomed) and np.all(rows >= floor):
+            return u_nom, float(np.min(rows - floor)), False
         if np.any(doomed):
             # contact even with every robot braking now (a robot stopped faster than a_max, or the
             # state began too close): the robots of those rows brake now, the least impact speed
             n = x.shape[0]
             pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-            robots = {
-                r
-                for row in np.flatnonzero(doomed)
-                for r in (pairs[row] if row < len(pairs) else (row - len(pairs),))
-            }
+            robots = sorted(
+                {
+                    r
+                    for row in np.flatnonzero(doomed)
+                    for r in (pairs[row] if row < len(pairs) else (row - len(pairs),))
+                }
+            )
             u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
             u_nom = u_nom.copy()
-            u_nom[sorted(robots)] = u_brake[sorted(robots)]
+            u_nom[robots] = u_brake[robots]
             floor = np.where(doomed, -np.inf, floor)
-        tight = floor < 0.0
-        h = float(np.min(self.barriers_after(x, u_nom, u_prev, tight) - floor))
-        if h >= 0.0:
-            return u_nom, h, bool(np.any(doomed))
+            h = float(np.min(self.barriers_after(x, u_nom, u_prev) - floor))
+            if h >= 0.0:
+                return u_nom, h, True
         u = self._sqp(x, u_nom, u_prev, floor)
         if u is not None:
-            return u, float(np.min(self.barriers_after(x, u, u_prev, tight) - floor)), bool(np.any(doomed))
+            return u, float(np.min(self.barriers_after(x, u, u_prev) - floor)), bool(np.any(doomed))
         u, h, infeasible = self._braking_blend(x, u_nom, u_prev, floor)
         return u, h, infeasible or bool(np.any(doomed))
 
@@ -480,7 +457,9 @@ class SafetyFilter:
         target = u_nom.ravel()
         u = np.clip(target, lo, hi)
         for _ in range(self.sqp_iterations):
-            h0, jac = self._jacobian(x, u.reshape(n, 2), u_prev, floor < 0.0)
+            h0, jac = barrier_jacobian(
+                x, u.reshape(n, 2), u_prev, *self._geometry(), 1e-4 * self.limits[2], 1e-4 * self.limits[3]
+            )
             h0 = h0 - floor
             if np.min(h0) >= 0.0:
                 return u.reshape(n, 2)
@@ -494,7 +473,7 @@ class SafetyFilter:
             if exitflag < 1:
                 return None
             u = np.clip(u + np.asarray(d), lo, hi)
-            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev, floor < 0.0) - floor) >= 0.0:
+            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev) - floor) >= 0.0:
                 return u.reshape(n, 2)
         return None
 
@@ -506,7 +485,7 @@ class SafetyFilter:
         pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
         u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
         members = np.zeros(n, dtype=bool)
-        h = self.barriers_after(x, u_nom, u_prev, floor < 0.0) - floor
+        h = self.barriers_after(x, u_nom, u_prev) - floor
         best_u, best_h = u_nom, float(np.min(h))
         while True:
             worst = int(np.argmin(h))
@@ -517,7 +496,7 @@ class SafetyFilter:
                 members[:] = True
             members[list(grow)] = True
             u = np.where(members[:, None], u_brake, u_nom)
-            h = self.barriers_after(x, u, u_prev, floor < 0.0) - floor
+            h = self.barriers_after(x, u, u_prev) - floor
             if np.min(h) > best_h:
                 best_u, best_h = u, float(np.min(h))
             if best_h >= 0.0:
@@ -528,7 +507,7 @@ class SafetyFilter:
         for _ in range(self.bisections):
             mid = 0.5 * (lo + hi)
             u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-            h_mid = float(np.min(self.barriers_after(x, u, u_prev, floor < 0.0) - floor))
+            h_mid = float(np.min(self.barriers_after(x, u, u_prev) - floor))
             if h_mid >= 0.0:
                 lo, best_h = mid, h_mid
             else:
