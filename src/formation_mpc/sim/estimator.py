@@ -82,12 +82,15 @@ class SafetyEstimator:
         ])
         self.gate = gate
         self.dt = dt
+        self.exact = bool(np.all(self.gain == 1.0))  # noise-free: the measurement is the state
         self.estimate: np.ndarray | None = None
 
     def update(self, measured: np.ndarray, applied: np.ndarray) -> np.ndarray:
         """The estimate (n, 4) after new ``measured`` states, given the inputs ``applied`` (n, 2) since."""
+        if self.exact:
+            return measured
         measured = np.asarray(measured, dtype=float)
-        if self.estimate is None or np.all(self.gain == 1.0):
+        if self.estimate is None:
             self.estimate = measured.copy()
             return self.estimate.copy()
         predicted = step(self.estimate, applied, self.dt)

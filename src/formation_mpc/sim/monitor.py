@@ -24,9 +24,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_mpc.core.jit import njit
 from formation_mpc.sim.contacts import contact_text
 from formation_mpc.world.bodies import contact_distances
 from formation_mpc.world.formation import Formation
+
+
+@njit
+def pair_extremes(
+    pos: np.ndarray, first: np.ndarray, second: np.ndarray, touch: np.ndarray, nominal: np.ndarray
+):
+    """Smallest clearance and largest stretch over the pairs ``(first[p], second[p])`` and where (m).
+
+    Returns ``(p_clear, clearance, p_stretch, stretch)``: clearance is the
+    centre distance less ``touch``, stretch the distance less ``nominal``.
+    """
+    p_clear, p_stretch = 0, 0
+    clear, stretch = np.inf, -np.inf
+    for p in range(first.shape[0]):
+        d = np.hypot(pos[first[p], 0] - pos[second[p], 0], pos[first[p], 1] - pos[second[p], 1])
+        if d - touch[p] < clear:
+            clear, p_clear = d - touch[p], p
+        if d - nominal[p] > stretch:
+            stretch, p_stretch = d - nominal[p], p
+    return p_clear, clear, p_stretch, stretch
 
 
 @dataclass(frozen=True)
@@ -78,46 +99,42 @@ class TeamMonitor:
         self._count += 1
         self._expected_v = None
 
+    def _extremes(self, state: np.ndarray) -> tuple[int, float, int, float]:
+        return pair_extremes(np.ascontiguousarray(state[:, :2]), self._i, self._j, self.touch, self.nominal)
+
     def contact(self, state: np.ndarray, t: float) -> Event | None:
         """A ``collision`` event when two bodies overlap in ``state`` (n, 4) at time ``t`` (s)."""
-        pos = state[:, :2]
-        clear = np.hypot(*(pos[self._i] - pos[self._j]).T) - self.touch
-        p = int(np.argmin(clear))
-        if clear[p] >= 0.0:
+        p, clear, _p, _stretch = self._extremes(state)
+        if clear >= 0.0:
             return None
         return Event(
-            "collision", contact_text(self.pairs[p], t, float(-clear[p]), state) + "; all robots braked"
+            "collision", contact_text(self.pairs[p], t, float(-clear), state) + "; all robots braked"
         )
 
     def check(self, state: np.ndarray, t: float) -> Event | None:
         """The first event of the module docstring's list in ``state`` (n, 4) at ``t`` (s), or None."""
-        event = self.contact(state, t)
-        if event is not None:
-            return event
         fa = self.faults
-        pos = state[:, :2]
-        dist = np.hypot(*(pos[self._i] - pos[self._j]).T)
-        clear = dist - self.touch
-        p = int(np.argmin(clear))
-        if clear[p] < fa.squeeze_clearance_m:
+        p, clear, q, stretch = self._extremes(state)
+        if clear < 0.0:
+            return Event(
+                "collision", contact_text(self.pairs[p], t, float(-clear), state) + "; all robots braked"
+            )
+        if clear < fa.squeeze_clearance_m:
             i, j = self.pairs[p]
             return Event(
                 "aborted",
-                f"squeeze: robots {i}-{j} {clear[p]:.3f} m apart surface to surface at t = {t:.2f} s "
+                f"squeeze: robots {i}-{j} {clear:.3f} m apart surface to surface at t = {t:.2f} s "
                 f"(tolerance {fa.squeeze_clearance_m:.2f} m); all robots braked",
             )
-        if fa.break_tolerance_m > 0:
-            stretch = dist - self.nominal
-            p = int(np.argmax(stretch))
-            if stretch[p] > fa.break_tolerance_m:
-                i, j = self.pairs[p]
-                return Event(
-                    "aborted",
-                    f"formation break: robots {i}-{j} {stretch[p]:.2f} m from their {self.nominal[p]:.2f} m "
-                    f"at t = {t:.2f} s (tolerance {fa.break_tolerance_m:.2f} m); all robots braked",
-                )
-        if fa.gap_speed_mps > 0:
-            lost = np.sum(self._gaps, axis=0)
+        if fa.break_tolerance_m > 0 and stretch > fa.break_tolerance_m:
+            i, j = self.pairs[q]
+            return Event(
+                "aborted",
+                f"formation break: robots {i}-{j} {stretch:.2f} m from their {self.nominal[q]:.2f} m "
+                f"at t = {t:.2f} s (tolerance {fa.break_tolerance_m:.2f} m); all robots braked",
+            )
+        if fa.gap_speed_mps > 0 and self._count:
+            lost = self._gaps.sum(axis=0)
             r = int(np.argmax(lost))
             if lost[r] > fa.gap_speed_mps:
                 return Event(

@@ -276,6 +276,22 @@ def next_barriers(
 
 
 @njit
+def safe_margin(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack) -> float:
+    """Smallest row above its floor after ``u`` (m); ``-inf`` when a row is doomed (see ``apply``).
+
+    The whole safe-step test in one compiled call: ``>= 0`` means ``u`` passes unchanged.
+    """
+    rows, floor = next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
+    doom = -max(slack, 1e-3)
+    best = np.inf
+    for r in range(rows.shape[0]):
+        if floor[r] < doom:
+            return -np.inf
+        best = min(best, rows[r] - floor[r])
+    return best
+
+
+@njit
 def barrier_jacobian(
     x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack, step_a, step_w
 ):
@@ -414,10 +430,11 @@ class SafetyFilter:
         x = np.ascontiguousarray(x, dtype=float)
         u_nom = np.ascontiguousarray(u_nom, dtype=float)
         u_prev = np.ascontiguousarray(u_prev, dtype=float)
+        h = safe_margin(x, u_nom, u_prev, *self._geometry())
+        if h >= 0.0:
+            return u_nom, float(h), False
         rows, floor = self.rows_and_floors(x, u_nom, u_prev)
         doomed = floor < -max(self.fault_slack, 1e-3)
-        if not np.any(doomed) and np.all(rows >= floor):
-            return u_nom, float(np.min(rows - floor)), False
         if np.any(doomed):
             # contact even with every robot braking now (a robot stopped faster than a_max, or the
             # state began too close): the robots of those rows brake now, the least impact speed

@@ -89,8 +89,9 @@ class SafetyLayer:
 
     def filter(self, measured: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The inputs to apply: ``u_nom`` made safe for the ``measured`` states (as asked with no filter)."""
-        self.nominal.append(np.array(u_nom, dtype=float))
-        self._commanded = np.array(u_nom, dtype=float)
+        u_nom = np.array(u_nom, dtype=float)
+        self.nominal.append(u_nom)
+        self._commanded = u_nom
         if self.safety_filter is None:
             return u_nom
         start = time.perf_counter()
@@ -99,7 +100,7 @@ class SafetyLayer:
         self.times_s.append(time.perf_counter() - start)
         self.barrier.append(h)
         self.infeasible.append(infeasible)
-        self._commanded = np.array(u, dtype=float)
+        self._commanded = u
         return u
 
     def commanded(self, taken: np.ndarray) -> np.ndarray:
