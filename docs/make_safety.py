@@ -79,18 +79,51 @@ def stop_table(paths: tuple[str, ...], times: tuple[float, ...]) -> None:
                     )
 
 
+def margin_table(seeds: range) -> None:
+    """Runs with a contact against measurement noise and the filter's allowance (``safety.noise_sigmas``)."""
+    print(
+        "| position noise (m) | heading noise (rad) | noise_sigmas | runs with contact | min clearance (m) "
+        "| goal |"
+    )
+    print("|---|---|---|---|---|---|")
+    for sigma in (0.01, 0.02, 0.03):
+        for k in (0.0, 1.0, 2.0, 3.0):
+            over = [
+                f"noise.measurement_position_std={sigma}",
+                f"noise.measurement_heading_std={sigma}",
+                "noise.actuation_std=0.06",
+                f"safety.noise_sigmas={k}",
+            ]
+            touched, worst, goals, runs = 0, np.inf, 0, 0
+            for strategy in ("single", "dual"):
+                for path in ("turn", "curved"):
+                    t, w, outcomes = batch(strategy, path, over, seeds)
+                    touched, worst, goals, runs = (
+                        touched + t,
+                        min(worst, w),
+                        goals + outcomes["goal"],
+                        runs + len(seeds),
+                    )
+            print(
+                f"| {sigma:g} | {sigma:g} | {k:g} | {touched}/{runs} | {worst:.3f} | {goals}/{runs} |",
+                flush=True,
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--quick", action="store_true", help="paper paths only, 3 seeds, two stop times")
-    parser.add_argument("--only", choices=("noise", "stop"), default=None)
+    parser.add_argument("--only", choices=("noise", "stop", "margin"), default=None)
     args = parser.parse_args()
     seeds = range(3) if args.quick else range(args.seeds)
     paths = ("straight", "turn", "curved") if args.quick else PATHS
     if args.only in (None, "noise"):
         noise_table(seeds, paths)
     if args.only in (None, "stop"):
-        stop_table(paths, (2.0, 6.0) if args.quick else (1.0, 3.0, 5.0, 7.0, 9.0))
+        stop_table(paths, (2.0, 6.0) if args.quick else (1.0, 4.0, 7.0))
+    if args.only in (None, "margin"):
+        margin_table(seeds)
 
 
 if __name__ == "__main__":

@@ -47,7 +47,7 @@ def make_filter(scenario, radii: np.ndarray, allowance: tuple[float, float] = (0
         limits=(s.limits.v_min, s.limits.v_max, s.limits.a_max, s.limits.omega_max),
         domega_step=s.limits.domega_max * s.mpc.dt,
         dt=s.mpc.dt,
-        fault_slack=margin,
+        fault_slack=margin + allowance[0],
     )
 
 
