@@ -376,7 +376,10 @@ def sweep(
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, the journal.")
+        Path,
+        typer.Option(
+            "--out", help="Folder for sweep.csv, summary.csv, the journal and sweep.parquet (with pyarrow)."
+        ),
     ],
     seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
     config: ConfigOpt = None,
@@ -433,11 +436,16 @@ def sweep(
             tasks, out, engine_name=engine, workers=workers, scheduler=scheduler, resume=resume,
             progress=_Progress(),
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", None)  # SIGTERM
         typer.echo(
-            f"sweep: interrupted; finished runs are in {partial}: run the same command with --resume",
+            f"sweep: {'terminated' if signum else 'interrupted'}; finished runs are in {partial}: "
+            "run the same command with --resume",
             err=True,
         )
+        if signum:
+            typer.echo("error: terminated", err=True)
+            raise typer.Exit(128 + signum) from None
         raise
     except OSError as exc:
         raise InputError(f"--out: cannot write into {out} ({exc.strerror or exc})") from None

@@ -12,7 +12,11 @@ process for one worker) and ``"dask"`` (a Dask cluster at a scheduler
 address, or a local one). :func:`run_sweep` appends each finished run to
 ``sweep.partial.csv`` (:class:`~formation_mpc.experiments.sweep_results.Journal`) so an
 interrupted sweep keeps it and ``resume`` skips it, then writes ``sweep.csv``,
-``sweep.parquet`` and ``summary.csv``.
+``sweep.parquet`` (with pyarrow; a :class:`SweepWarning` says when it cannot) and
+``summary.csv``. One sweep at a time holds its folder (a lock on it): a second
+one into the same folder is refused. SIGTERM, like Ctrl-C, stops the workers
+at once and keeps the journal; a worker ends with its sweep's process,
+however that ends.
 """
 
 from __future__ import annotations
@@ -23,9 +27,12 @@ import json
 import logging
 import os
 import signal
+import threading
+import time
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -126,9 +133,17 @@ def plan_sweep(
         if repeated:
             raise InputError(f"{option}: {', '.join(repeated)} listed twice")
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
-    for chosen in settings.values():
+    for name, chosen in settings.items():
         formation = make_formation(chosen.formation.shape, chosen.formation.spacing)
         check_run_budget(chosen, formation.size, duration_s)
+        if runs > 1 and not has_noise(chosen):
+            warnings.warn(
+                f"--runs {runs}: the {name} settings draw no noise (every [noise] standard deviation is 0), "
+                f"so the {runs} runs of each path are identical and their intervals have zero width; "
+                "set some noise, e.g. --set noise.measurement_position_std=0.02",
+                SweepWarning,
+                stacklevel=2,
+            )
     labels: dict[str, str] = {}
     checked: dict[tuple[str, str], np.ndarray] = {}
     for p in paths:
@@ -149,6 +164,12 @@ def plan_sweep(
                     )
                 )
     return tasks
+
+
+def has_noise(settings: Settings) -> bool:
+    """Whether a run of ``settings`` draws random numbers: some ``[noise]`` standard deviation above 0."""
+    noise = settings.noise
+    return any(getattr(noise, f.name) > 0 for f in fields(noise) if f.name.endswith("_std"))
 
 
 def plan_fingerprint(tasks: list[SweepTask]) -> dict[str, Any]:
@@ -205,8 +226,73 @@ def run_task(task: SweepTask) -> dict[str, Any]:
 
 
 def _ignore_interrupts() -> None:
-    """Pool worker initializer: Ctrl-C is handled by the parent, which cancels the sweep."""
+    """Pool worker initializer: Ctrl-C is handled by the parent, which cancels the sweep.
+
+    A worker also ends when the sweep's process does, however that ends (even
+    ``kill -KILL``): on Linux the kernel sends it SIGKILL then
+    (``PR_SET_PDEATHSIG``); elsewhere a watchdog thread sees its parent change.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+    if os.getppid() != parent:  # pragma: no cover - the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:  # pragma: no cover - only where prctl is missing does this fire
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="sweep-parent-watchdog").start()
+
+
+class Terminated(KeyboardInterrupt):
+    """The sweep's process received SIGTERM; like Ctrl-C, the journal keeps the finished runs.
+
+    Attributes
+    ----------
+    signum : int
+        The signal (``signal.SIGTERM``).
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"terminated by signal {signum}")
+        self.signum = signum
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """Within the block SIGTERM raises :class:`Terminated`, so the engine's cleanup runs (main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _stop_workers(pool: Any) -> None:
+    """End a process pool's workers now, without waiting for their runs."""
+    stop = getattr(pool, "terminate_workers", None)  # Python 3.14
+    if stop is not None:  # pragma: no cover
+        stop()
+        return
+    for process in list(getattr(pool, "_processes", {}).values()):
+        if process.is_alive():
+            process.terminate()
 
 
 RunAll = Callable[[list[SweepTask]], Iterator[dict[str, Any]]]
@@ -230,6 +316,9 @@ def _local_engine(workers: int) -> Iterator[RunAll]:
 
     try:
         yield run_all
+    except BaseException:
+        _stop_workers(pool)  # interrupted or failed: the runs in flight are not waited for
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -378,8 +467,42 @@ def run_sweep(
     InputError
         When resuming a journal that belongs to another sweep.
     """
-    with engine(engine_name, workers, scheduler) as run_all:
-        return _run_sweep(tasks, Path(out_dir), run_all, resume, progress)
+    out_dir = Path(out_dir)
+    with _terminate_as_interrupt(), _sweep_lock(out_dir), engine(engine_name, workers, scheduler) as run_all:
+        return _run_sweep(tasks, out_dir, run_all, resume, progress)
+
+
+class SweepWarning(UserWarning):
+    """A sweep runs, but something asked for will not be what it seems; the message says what."""
+
+
+@contextmanager
+def _sweep_lock(out_dir: Path) -> Iterator[None]:
+    """Hold ``out_dir`` for this sweep alone (an advisory lock on the folder, released however we end).
+
+    Raises
+    ------
+    InputError
+        When another sweep holds it.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: no lock
+        yield
+        return
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out_dir, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InputError(
+                f"--out: {out_dir} is in use by another sweep that is still running; wait for it to end "
+                "or choose another --out"
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _run_sweep(
@@ -428,6 +551,13 @@ def _run_sweep(
     write_atomic(files[0], rows_csv(rows, columns))
     if write_parquet(rows, columns, out_dir / "sweep.parquet"):
         files.append(out_dir / "sweep.parquet")
+    else:
+        warnings.warn(
+            'sweep.parquet not written: it needs pyarrow (pip install "formation-mpc[parquet]"); '
+            "sweep.csv holds the same rows",
+            SweepWarning,
+            stacklevel=2,
+        )
     cells = summarize(rows)
     files.append(out_dir / "summary.csv")
     write_atomic(files[-1], rows_csv(summary_rows(cells), list(SUMMARY_COLUMNS)))
