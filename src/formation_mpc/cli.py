@@ -483,12 +483,30 @@ def _usage_error(exc: Exception) -> str:
     return f"error: {command}: {message} (see {command} --help)"
 
 
+_FILE_OPTIONS = ("--out", "--config", "--json", "--world")
+
+
+def _refuse_empty_names(argv: list[str]) -> None:
+    """An empty file or folder name is refused: as a path it would mean the current folder."""
+    for i, arg in enumerate(argv):
+        option, eq, value = arg.partition("=")
+        if option not in _FILE_OPTIONS:
+            continue
+        if not eq:
+            if i + 1 >= len(argv):
+                continue
+            value = argv[i + 1]
+        if not value.strip():
+            raise InputError(f"{option}: expected a name, got {value!r}")
+
+
 def main() -> None:
     """Entry point: bad input becomes one ``error:`` line and exit status 2."""
     usage_error, click_exception, no_args_is_help = _click_errors()
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
+            _refuse_empty_names(sys.argv[1:])
             code = app(standalone_mode=False, prog_name="formation-mpc")
         except no_args_is_help as exc:
             ctx = getattr(exc, "ctx", None)

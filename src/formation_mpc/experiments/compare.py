@@ -9,10 +9,13 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from formation_mpc.errors import InputError
 from formation_mpc.outputs.report import tables_markdown
+from formation_mpc.world.scenarios import run_folder_name
 
 SUMMARY_COLUMNS = (
     "strategy", "path", "backend", "robots", "outcome", "abort_reason", "reached_goal",
@@ -41,18 +44,25 @@ def run_grid(
     from formation_mpc.api import simulate
     from formation_mpc.settings.schema import resolve_settings
     from formation_mpc.world.formation import make_formation
-    from formation_mpc.world.scenarios import check_run_budget, resolve_waypoints
+    from formation_mpc.world.scenarios import check_run_budget, path_labels, resolve_waypoints
 
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
     for s in settings.values():
         check_run_budget(s, make_formation(s.formation.shape, s.formation.spacing).size, duration_s)
+    labels = path_labels(paths)
+    folders = [run_folder_name(s, label) for s in strategies for label in labels]
+    clash = next((f for i, f in enumerate(folders) if folders.index(f) != i), None)
+    if clash is not None:
+        raise InputError(f"--paths: two runs would share the folder {clash}; rename one of the files")
     for p in paths:
         resolve_waypoints(p)
     results = []
     for strategy in strategies:
-        for p in paths:
+        for p, label in zip(paths, labels, strict=True):
             result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s)
             result.metrics["strategy"] = strategy  # the label asked for, e.g. a variant
+            result.metrics["path"] = label  # distinct even where two files share a name
+            result.scenario = replace(result.scenario, name=label)
             results.append(result)
             if progress is not None:
                 progress(result.metrics)
@@ -75,7 +85,7 @@ def write_comparison(results: list[Any], out_dir: Path) -> str:
 
     out_dir = Path(out_dir)
     for r in results:
-        r.save(out_dir / f"{r.metrics['strategy']}_{r.metrics['path']}")
+        r.save(out_dir / run_folder_name(r.metrics["strategy"], r.metrics["path"]))
     metrics = [r.metrics for r in results]
     table = tables_markdown(metrics)
     write_atomic(out_dir / "summary.csv", summary_csv(metrics))

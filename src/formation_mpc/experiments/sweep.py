@@ -120,7 +120,7 @@ def plan_sweep(
         path label listed twice, or a non-positive number of runs.
     """
     from formation_mpc.world.formation import make_formation
-    from formation_mpc.world.scenarios import check_run_budget, checked_waypoints
+    from formation_mpc.world.scenarios import check_run_budget, checked_waypoints, path_labels
 
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise InputError(f"--runs: expected a positive whole number of runs, got {runs!r}")
@@ -144,14 +144,11 @@ def plan_sweep(
                 SweepWarning,
                 stacklevel=2,
             )
-    labels: dict[str, str] = {}
+    labels = dict(zip(path_labels(paths), paths, strict=True))
     checked: dict[tuple[str, str], np.ndarray] = {}
-    for p in paths:
+    for label, p in labels.items():
         for s in strategies:
-            label, checked[s, p] = checked_waypoints(settings[s], p)
-        if label in labels:
-            raise InputError(f"--paths: {labels[label]} and {p} are both labelled {label!r}")
-        labels[label] = p
+            _, checked[s, p] = checked_waypoints(settings[s], p, name=label)
     tasks = []
     for s in strategies:
         for label, p in labels.items():

@@ -18,6 +18,12 @@ from typing import Any
 import numpy as np
 
 TRAJECTORY_COLUMNS = ("t", "robot", "x", "y", "theta", "v", "a", "omega", "ref_x", "ref_y")
+RUN_FILES = (
+    "metrics.json", "trajectory.csv", "config.toml", "figure.png", "animation.gif", "animation.mp4",
+    "run.mcap",
+)
+"""Every file a run may write into its folder (a new kind of run file is added here): a run into an old
+run's folder first removes them all, so none of the old run's is left beside the new run's."""
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -102,11 +108,14 @@ def metrics_json(metrics: dict[str, Any]) -> str:
 def write_run(out_dir: Path, log: Any, metrics: dict[str, Any], config_toml: str) -> None:
     """Write ``trajectory.csv``, ``config.toml`` and, last, ``metrics.json`` into ``out_dir``.
 
-    A ``metrics.json`` left by an earlier run is removed first, so a folder
-    holds a ``metrics.json`` only beside the files of the same, complete run.
+    The files an earlier run left (``RUN_FILES``: its metrics, figure,
+    animation, MCAP) are removed first, so a folder holds a ``metrics.json``
+    only beside the files of the same, complete run, and no old figure beside
+    a new trajectory. Other files in the folder are left alone.
     """
     out_dir = Path(out_dir)
-    (out_dir / "metrics.json").unlink(missing_ok=True)
+    for name in RUN_FILES:  # metrics.json first: it vouches for the rest
+        (out_dir / name).unlink(missing_ok=True)
     write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
     write_atomic(out_dir / "config.toml", config_toml)
     write_atomic(out_dir / "metrics.json", metrics_json(metrics))

@@ -229,3 +229,75 @@ def distance_to_polyline(path: Path, points: np.ndarray) -> np.ndarray:
         proj = a + t[:, None] * ab
         best = np.minimum(best, np.hypot(*(pts - proj).T))
     return best
+
+
+def polyline_stray(
+    waypoints: np.ndarray, points: np.ndarray, spacing: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (m) of each of ``points`` (N, 2) from the polyline through ``waypoints``; its nearest leg.
+
+    Parameters
+    ----------
+    waypoints : ndarray, shape (n, 2)
+        The polyline's vertices (m), consecutive ones distinct.
+    points : ndarray, shape (N, 2)
+        Points to measure, such as a spline's samples (m).
+    spacing : float
+        Spacing of the polyline samples that find each point's nearest leg
+        (m); the distance itself is exact to that leg and its neighbours.
+
+    Returns
+    -------
+    distance : ndarray, shape (N,)
+        Distance to the polyline (m).
+    leg : ndarray, shape (N,)
+        Index of the nearest leg (leg ``i`` joins waypoints ``i`` and ``i + 1``).
+    """
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(waypoints, dtype=float)
+    q = np.atleast_2d(np.asarray(points, dtype=float))
+    legs = np.diff(pts, axis=0)
+    chord = np.hypot(*legs.T)
+    counts = np.maximum(1, np.ceil(chord / spacing)).astype(int)
+    leg_of = np.repeat(np.arange(chord.size), counts)
+    starts = np.repeat(np.cumsum(counts) - counts, counts)
+    frac = (np.arange(leg_of.size) - starts) / counts[leg_of]
+    dense = np.vstack([pts[leg_of] + frac[:, None] * legs[leg_of], pts[-1:]])
+    _, nearest = cKDTree(dense).query(q)
+    leg = np.append(leg_of, chord.size - 1)[nearest]
+    best = np.full(len(q), np.inf)
+    best_leg = leg.copy()
+    for shift in (-1, 0, 1):
+        j = np.clip(leg + shift, 0, chord.size - 1)
+        a, ab = pts[j], legs[j]
+        t = np.clip(np.einsum("ij,ij->i", q - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+        d = np.hypot(*(q - a - t[:, None] * ab).T)
+        better = d < best
+        best = np.where(better, d, best)
+        best_leg = np.where(better, j, best_leg)
+    return best, best_leg
+
+
+def sharp_turns(path: Path, radius_m: float) -> list[tuple[int, int, float]]:
+    """Stretches of ``path`` that bend one way tighter than ``radius_m``: ``(first, last, turn_rad)``.
+
+    ``first`` and ``last`` are sample indices; ``turn_rad`` is the heading
+    change over the stretch (the integral of the curvature, rad, signed).
+    """
+    if radius_m <= 0:
+        return []
+    kappa = path.curvature
+    sign = np.where(kappa > 1.0 / radius_m, 1, np.where(kappa < -1.0 / radius_m, -1, 0))
+    out = []
+    start = None
+    for k in range(len(sign) + 1):
+        current = sign[k] if k < len(sign) else 0
+        if start is not None and current != sign[start]:
+            ds = np.diff(path.s[start : k + 1]) if k < len(sign) else np.diff(path.s[start:k])
+            turn = float(np.sum(kappa[start : start + ds.size] * ds))
+            out.append((start, k - 1, turn))
+            start = None
+        if start is None and current != 0:
+            start = k
+    return out

@@ -18,7 +18,7 @@ from formation_mpc.errors import InputError, did_you_mean
 from formation_mpc.settings.schema import Settings, read_text_file, validate
 from formation_mpc.settings.spec import PLAIN_DECIMAL
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
-from formation_mpc.world.path import Path, spline_path
+from formation_mpc.world.path import Path, polyline_stray, sharp_turns, spline_path
 from formation_mpc.world.speed import speed_profile, stop_cap
 
 BUILTIN_WAYPOINTS: dict[str, list[tuple[float, float]]] = {
@@ -275,6 +275,37 @@ def check_formation(formation: Formation, settings: Settings) -> None:
         )
 
 
+def path_labels(paths: list[str]) -> list[str]:
+    """Row labels of a list of ``--paths`` values, all distinct.
+
+    A built-in path is labelled by its name, a file by its stem; files whose
+    stems clash (with each other or with a built-in name) are labelled by
+    their path as given instead (``a/route.csv``, ``b/route.csv``).
+
+    Raises
+    ------
+    InputError
+        For the same path listed twice.
+    """
+    texts = [os.fspath(p) for p in paths]
+    stems = [t if t in BUILTIN_WAYPOINTS else FilePath(t).stem for t in texts]
+    labels = [
+        os.path.normpath(text) if stems.count(stem) > 1 and text not in BUILTIN_WAYPOINTS else stem
+        for text, stem in zip(texts, stems, strict=True)
+    ]
+    for i, label in enumerate(labels):
+        if labels.index(label) != i:
+            first = texts[labels.index(label)]
+            raise InputError(f"--paths: {first} and {texts[i]} are the same path, listed twice")
+    return labels
+
+
+def run_folder_name(strategy: str, label: str) -> str:
+    """The folder of one run of a grid, ``STRATEGY_LABEL``, with every character but letters, digits,
+    ``.``, ``_`` and ``-`` (a path separator, a space) written as ``-``."""
+    return re.sub(r"[^A-Za-z0-9._-]", "-", f"{strategy}_{label}")
+
+
 def checked_waypoints(
     settings: Settings, path: str | os.PathLike[str] | np.ndarray, name: str | None = None
 ) -> tuple[str, np.ndarray]:
@@ -342,7 +373,65 @@ def checked_waypoints(
             f"{1.0 / abs(centerline.curvature[worst]):.3f} m, not more than the formation's half-width "
             f"{half_width:.3f} m: the inner robots cannot follow it (smooth the turn or narrow the formation)"
         )
+    warn_about_path(centerline, waypoints, offsets, source)
     return name or label, waypoints
+
+
+class PathWarning(UserWarning):
+    """The path is usable but probably not what was meant, or too hard to follow; the message says where."""
+
+
+STRAY_FLOOR_M = 0.1
+"""A spline may stray this far from its waypoints' polyline without a warning (m)."""
+HAIRPIN_TURN_DEG = 135.0
+"""A turn by more than this (deg) ..."""
+HAIRPIN_RADIUS_EXTENTS = 5.0
+"""... at a radius below this many formation extents warns: the paper's square was seen to break there."""
+
+
+def warn_about_path(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray, source: str) -> None:
+    """:class:`PathWarning` for a spline that strays from its waypoints or turns too tightly for long.
+
+    * The spline strays from the polyline through the waypoints by more than
+      ``STRAY_FLOOR_M`` and by more than the waypoints near it are apart:
+      closely spaced waypoints make a cubic spline overshoot (a line whose
+      waypoints stay within 2 cm can swing 0.45 m off it).
+    * It turns one way by more than ``HAIRPIN_TURN_DEG`` at a radius below
+      ``HAIRPIN_RADIUS_EXTENTS`` times the formation's extent (its larger
+      side): in semicircular hairpins the 0.5 m square broke with the
+      single leader up to a 1.6 m radius and with the dual leader up to 2 m
+      (it timed out at 2.5 m), while the turn path's 90-degree corner of
+      0.8 m radius is taken.
+    """
+    spacing = 0.25 * float(np.min(np.diff(centerline.s)))
+    distance, leg = polyline_stray(waypoints, centerline.points, spacing)
+    chord = np.hypot(*np.diff(waypoints, axis=0).T)
+    nearby = np.minimum.reduce([chord[np.clip(leg + k, 0, chord.size - 1)] for k in (-1, 0, 1)])
+    excess = distance - np.maximum(STRAY_FLOOR_M, nearby)
+    worst = int(np.argmax(excess))
+    if excess[worst] > 0:
+        warnings.warn(
+            f"{source}: the spline strays {distance[worst]:.2f} m from the waypoints' polyline near s = "
+            f"{centerline.s[worst]:.2f} m ({centerline.x[worst]:.2f}, {centerline.y[worst]:.2f}), farther "
+            f"than the waypoints there are apart ({nearby[worst]:.2f} m): closely spaced waypoints make the "
+            "spline overshoot; drop or respace them",
+            PathWarning,
+            stacklevel=3,
+        )
+    extent = float(max(np.ptp(offsets[:, 0]), np.ptp(offsets[:, 1])))
+    radius = HAIRPIN_RADIUS_EXTENTS * extent
+    for first, last, turn in sharp_turns(centerline, radius):
+        if abs(np.degrees(turn)) > HAIRPIN_TURN_DEG:
+            tightest = 1.0 / float(np.max(np.abs(centerline.curvature[first : last + 1])))
+            warnings.warn(
+                f"{source}: the path turns by {abs(np.degrees(turn)):.0f} deg between s = "
+                f"{centerline.s[first]:.2f} and {centerline.s[last]:.2f} m at a radius down to "
+                f"{tightest:.2f} m, under {radius:.2f} m ({HAIRPIN_RADIUS_EXTENTS:g} times the formation's "
+                f"{extent:.2f} m extent): the 0.5 m square breaks in hairpins up to a 2 m radius; widen the turn",
+                PathWarning,
+                stacklevel=3,
+            )
+            break
 
 
 MAX_RUN_BYTES = 4_000_000_000
