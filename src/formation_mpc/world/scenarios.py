@@ -427,7 +427,8 @@ def warn_about_path(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray
                 f"{source}: the path turns by {abs(np.degrees(turn)):.0f} deg between s = "
                 f"{centerline.s[first]:.2f} and {centerline.s[last]:.2f} m at a radius down to "
                 f"{tightest:.2f} m, under {radius:.2f} m ({HAIRPIN_RADIUS_EXTENTS:g} times the formation's "
-                f"{extent:.2f} m extent): the 0.5 m square breaks in hairpins up to a 2 m radius; widen the turn",
+                f"{extent:.2f} m extent): the 0.5 m square breaks in hairpins up to a 2 m radius; "
+                "widen the turn",
                 PathWarning,
                 stacklevel=3,
             )
