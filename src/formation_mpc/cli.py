@@ -376,7 +376,10 @@ def sweep(
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, the journal.")
+        Path,
+        typer.Option(
+            "--out", help="Folder for sweep.csv, summary.csv, the journal and sweep.parquet (with pyarrow)."
+        ),
     ],
     seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
     config: ConfigOpt = None,
@@ -433,11 +436,16 @@ def sweep(
             tasks, out, engine_name=engine, workers=workers, scheduler=scheduler, resume=resume,
             progress=_Progress(),
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", None)  # SIGTERM
         typer.echo(
-            f"sweep: interrupted; finished runs are in {partial}: run the same command with --resume",
+            f"sweep: {'terminated' if signum else 'interrupted'}; finished runs are in {partial}: "
+            "run the same command with --resume",
             err=True,
         )
+        if signum:
+            typer.echo("error: terminated", err=True)
+            raise typer.Exit(128 + signum) from None
         raise
     except OSError as exc:
         raise InputError(f"--out: cannot write into {out} ({exc.strerror or exc})") from None
@@ -475,12 +483,30 @@ def _usage_error(exc: Exception) -> str:
     return f"error: {command}: {message} (see {command} --help)"
 
 
+_FILE_OPTIONS = ("--out", "--config", "--json", "--world")
+
+
+def _refuse_empty_names(argv: list[str]) -> None:
+    """An empty file or folder name is refused: as a path it would mean the current folder."""
+    for i, arg in enumerate(argv):
+        option, eq, value = arg.partition("=")
+        if option not in _FILE_OPTIONS:
+            continue
+        if not eq:
+            if i + 1 >= len(argv):
+                continue
+            value = argv[i + 1]
+        if not value.strip():
+            raise InputError(f"{option}: expected a name, got {value!r}")
+
+
 def main() -> None:
     """Entry point: bad input becomes one ``error:`` line and exit status 2."""
     usage_error, click_exception, no_args_is_help = _click_errors()
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
+            _refuse_empty_names(sys.argv[1:])
             code = app(standalone_mode=False, prog_name="formation-mpc")
         except no_args_is_help as exc:
             ctx = getattr(exc, "ctx", None)
