@@ -85,9 +85,14 @@ def simulate(
     if backend not in BACKEND_NAMES:
         raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
     if duration_s is not None and not (
-        isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0
+        isinstance(duration_s, (int, float)) and not isinstance(duration_s, bool)
+        and math.isfinite(duration_s) and duration_s > 0
     ):
         raise InputError(f"duration_s: expected a positive number of seconds, got {duration_s!r}")
+    if seed is not None and not (
+        isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and 0 <= seed < 2**63
+    ):
+        raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {seed!r}")
     if settings is None:
         settings = resolve_settings(
             strategy, Path(config_file) if config_file is not None else None, overrides

@@ -419,8 +419,9 @@ def sweep(
         raise InputError("--scheduler: a Dask scheduler needs --engine dask")
     if scheduler is not None and workers is not None:
         raise InputError("--workers: not used with --scheduler (the cluster has its own workers)")
-    if workers is not None and not 1 <= workers <= 4096:
-        raise InputError(f"--workers: expected 1 to 4096 worker processes, got {workers}")
+    most = 4 * (os.cpu_count() or 1)  # each worker holds a simulator in memory (about 200 MB)
+    if workers is not None and not 1 <= workers <= most:
+        raise InputError(f"--workers: expected 1 to {most} worker processes (4 per CPU), got {workers}")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.experiments.sweep import plan_sweep, run_sweep

@@ -81,13 +81,14 @@ def summary_csv(metrics: list[dict[str, Any]]) -> str:
 
 def write_comparison(results: list[Any], out_dir: Path) -> str:
     """Write every run's folder, ``summary.csv`` and ``comparison.md``; return the Markdown."""
-    from formation_mpc.outputs.io import write_atomic
+    from formation_mpc.outputs.io import folder_lock, write_atomic
 
     out_dir = Path(out_dir)
-    for r in results:
-        r.save(out_dir / run_folder_name(r.metrics["strategy"], r.metrics["path"]))
-    metrics = [r.metrics for r in results]
-    table = tables_markdown(metrics)
-    write_atomic(out_dir / "summary.csv", summary_csv(metrics))
-    write_atomic(out_dir / "comparison.md", table)
+    with folder_lock(out_dir, "comparison"):
+        for r in results:
+            r.save(out_dir / run_folder_name(r.metrics["strategy"], r.metrics["path"]))
+        metrics = [r.metrics for r in results]
+        table = tables_markdown(metrics)
+        write_atomic(out_dir / "summary.csv", summary_csv(metrics))
+        write_atomic(out_dir / "comparison.md", table)
     return table

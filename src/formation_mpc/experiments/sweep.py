@@ -49,7 +49,7 @@ from formation_mpc.experiments.sweep_results import (
     summary_rows,
     write_parquet,
 )
-from formation_mpc.outputs.io import write_atomic
+from formation_mpc.outputs.io import folder_lock, write_atomic
 from formation_mpc.settings.schema import Settings, resolve_settings, to_toml
 
 
@@ -465,41 +465,13 @@ def run_sweep(
         When resuming a journal that belongs to another sweep.
     """
     out_dir = Path(out_dir)
-    with _terminate_as_interrupt(), _sweep_lock(out_dir), engine(engine_name, workers, scheduler) as run_all:
-        return _run_sweep(tasks, out_dir, run_all, resume, progress)
+    with _terminate_as_interrupt(), folder_lock(out_dir, "sweep"):
+        with engine(engine_name, workers, scheduler) as run_all:
+            return _run_sweep(tasks, out_dir, run_all, resume, progress)
 
 
 class SweepWarning(UserWarning):
     """A sweep runs, but something asked for will not be what it seems; the message says what."""
-
-
-@contextmanager
-def _sweep_lock(out_dir: Path) -> Iterator[None]:
-    """Hold ``out_dir`` for this sweep alone (an advisory lock on the folder, released however we end).
-
-    Raises
-    ------
-    InputError
-        When another sweep holds it.
-    """
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - Windows: no lock
-        yield
-        return
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fd = os.open(out_dir, os.O_RDONLY)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise InputError(
-                f"--out: {out_dir} is in use by another sweep that is still running; wait for it to end "
-                "or choose another --out"
-            ) from None
-        yield
-    finally:
-        os.close(fd)  # releases the lock
 
 
 def _run_sweep(

@@ -12,6 +12,8 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,42 @@ RUN_FILES = (
 )
 """Every file a run may write into its folder (a new kind of run file is added here): a run into an old
 run's folder first removes them all, so none of the old run's is left beside the new run's."""
+
+
+@contextmanager
+def folder_lock(out_dir: Path, what: str = "run") -> Iterator[None]:
+    """Hold ``out_dir`` for one writer (an advisory lock on the folder, released however the process ends).
+
+    Two sweeps, runs or comparisons writing into the same folder at once
+    would mix their files; the second is refused instead. Without
+    ``fcntl`` (Windows) there is no lock.
+
+    Raises
+    ------
+    InputError
+        When another process holds the folder.
+    """
+    from formation_mpc.errors import InputError
+
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out_dir, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InputError(
+                f"--out: {out_dir} is in use by another {what} that is still running; wait for it to end "
+                "or choose another --out"
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -114,11 +152,12 @@ def write_run(out_dir: Path, log: Any, metrics: dict[str, Any], config_toml: str
     a new trajectory. Other files in the folder are left alone.
     """
     out_dir = Path(out_dir)
-    for name in RUN_FILES:  # metrics.json first: it vouches for the rest
-        (out_dir / name).unlink(missing_ok=True)
-    write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
-    write_atomic(out_dir / "config.toml", config_toml)
-    write_atomic(out_dir / "metrics.json", metrics_json(metrics))
+    with folder_lock(out_dir):
+        for name in RUN_FILES:  # metrics.json first: it vouches for the rest
+            (out_dir / name).unlink(missing_ok=True)
+        write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
+        write_atomic(out_dir / "config.toml", config_toml)
+        write_atomic(out_dir / "metrics.json", metrics_json(metrics))
 
 
 def read_trajectory(path: Path) -> dict[str, np.ndarray]:

@@ -715,7 +715,7 @@ def read_text_file(path: Path, what: str, max_bytes: int = MAX_FILE_BYTES) -> st
 
 def load_toml(path: Path, what: str = "config file") -> dict[str, Any]:
     """Read a TOML file, turning every failure into a one-line :class:`ConfigError`."""
-    text = read_text_file(path, what)
+    text = re.sub(r"\r(?!\n)", "\n", read_text_file(path, what))  # a lone CR (old Mac files) ends a line too
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

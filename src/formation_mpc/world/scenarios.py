@@ -169,6 +169,15 @@ def clean_waypoints(
         doubles back.
     """
     try:
+        raw = np.asarray(waypoints)
+    except (TypeError, ValueError):
+        raw = np.zeros(0)
+    number = (int, float, np.integer, np.floating)
+    if raw.dtype.kind in "USb" or (
+        raw.dtype.kind == "O" and not all(isinstance(v, number) and not isinstance(v, bool) for v in raw.flat)
+    ):  # text is not a coordinate: float("5_0") would read 50
+        raise InputError(f"{source}: expected numbers (m) as waypoint coordinates, got {raw.dtype} values")
+    try:
         pts = np.array(waypoints, dtype=float)
     except (TypeError, ValueError):
         raise InputError(
