@@ -201,10 +201,11 @@ def test_killing_a_local_sweep_leaves_no_worker(tmp_path: Path, sig: signal.Sign
     try:
         deadline = time.time() + 120
         workers: list[int] = []
-        while time.time() < deadline and (len(workers) < 2 or not (out / "sweep.partial.csv").exists()):
+        while time.time() < deadline and len(workers) < 2:
             time.sleep(0.2)
             workers = _children(proc.pid)
         assert len(workers) >= 2, "the pool did not start"
+        time.sleep(1.0)  # the workers are inside their first runs
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
         time.sleep(0.5)
