@@ -155,24 +155,28 @@ def check_paths_clear(world: World, paths: list[np.ndarray], radii: np.ndarray, 
         clearance that is missing.
     """
     for i, (points, s_i) in enumerate(zip(paths, s, strict=True)):
+        body = f"robot {i}'s body (radius {radii[i]:g} m)"
         for k in range(world.racks.shape[0]):
-            gap = rect_distance(points, world.racks[k]) - radii[i]
-            worst = int(np.argmin(gap))
-            if gap[worst] < 0:
-                x, y = points[worst]
+            where = _first_touch(rect_distance(points, world.racks[k]) - radii[i], points, s_i)
+            if where:
                 raise InputError(
-                    f"{world.source}: {world.describe(k)} blocks the path: robot {i}'s body "
-                    f"(radius {radii[i]:g} m) would touch it at s = {s_i[worst]:.2f} m ({x:.2f}, {y:.2f})"
+                    f"{world.source}: {world.describe(k)} blocks the path: {body} would touch it {where}"
                 )
         if world.arena is not None:
-            gap = arena_slack(points, world.arena) - radii[i]
-            worst = int(np.argmin(gap))
-            if gap[worst] < 0:
-                x, y = points[worst]
+            where = _first_touch(arena_slack(points, world.arena) - radii[i], points, s_i)
+            if where:
                 raise InputError(
-                    f"{world.source}: the path leaves the arena: robot {i}'s body (radius {radii[i]:g} m) "
-                    f"would cross its bounds at s = {s_i[worst]:.2f} m ({x:.2f}, {y:.2f})"
+                    f"{world.source}: the path leaves the arena: {body} would cross its bounds {where}"
                 )
+
+
+def _first_touch(gap: np.ndarray, points: np.ndarray, s: np.ndarray) -> str:
+    """``"at s = ... m (x, y)"`` of the worst negative ``gap`` along a path, or ``""``."""
+    worst = int(np.argmin(gap))
+    if gap[worst] >= 0:
+        return ""
+    x, y = points[worst]
+    return f"at s = {s[worst]:.2f} m ({x:.2f}, {y:.2f})"
 
 
 def obstacle_half_planes(point: np.ndarray, world: World, keep_m: float) -> tuple[np.ndarray, np.ndarray]:
