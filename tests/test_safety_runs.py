@@ -194,3 +194,17 @@ def test_no_contact_whichever_robot_stops_whenever(strategy: str) -> None:
                 assert r.metrics["contact_steps"] == 0, (path, robot, t_stop)
                 assert r.metrics["outcome"] == "aborted", (path, robot, t_stop)
                 assert np.all(np.abs(r.log.states[-1, :, 3]) < 1e-3)
+
+
+def test_cli_world_refusal_is_one_line_and_writes_nothing(cli, tmp_path: Path) -> None:
+    world = tmp_path / "w.toml"
+    world.write_text('[[racks]]\nname = "rack C"\nx_min = 8.0\nx_max = 9.0\ny_min = 0.3\ny_max = 2.0\n')
+    out = tmp_path / "run"
+    code, _stdout, err = cli("run", "--path", "straight", "--world", str(world), "--out", str(out))
+    assert code == 2
+    assert err.startswith("error: ") and "rack C" in err and len(err.strip().splitlines()) == 1
+    assert not (out / "metrics.json").exists()
+    code, stdout, _err = cli(
+        "run", "--path", "straight", "--duration", "1", "--world", str(world).replace("w.toml", "none.toml")
+    )
+    assert code == 2
