@@ -353,7 +353,7 @@ class FaultSettings:
     slow_v_max : float
         That robot's speed limit (m/s).
     break_tolerance_m : float
-        A side pair further than this from its nominal distance is a
+        A pair further than this beyond its nominal distance is a
         formation break: every robot brakes at up to ``a_max`` and the run
         ends ``aborted`` once all are at rest (1.2 m: above the largest
         deviation the paper's own scenarios reach in the sharp turn, so only
@@ -417,12 +417,12 @@ class SafetySettings:
         The safety filter between the controllers and the plant (true).
     noise_sigmas : float
         The filter widens every pair's keep-out by this many standard
-        deviations of the pair's measured relative position,
-        ``noise_sigmas * sqrt(2) * noise.measurement_position_std`` (and
-        each robot's distance from racks and walls by ``noise_sigmas *
-        noise.measurement_position_std``), so that the clearance it keeps
-        between measured states also holds, with that confidence, between
-        the true ones (3.0; 0 keeps the keep-out of the measured states).
+        deviations of the pair's relative position in its state estimate
+        (position and heading uncertainty, the latter over the braking
+        distance; each robot's distance from racks and walls by this many of
+        one robot's), so that the clearance it keeps between estimated states
+        also holds, with that confidence, between the true ones (3.0; no
+        widening without measurement noise; 0 for none).
     """
 
     margin_m: float = spec(0.05, unit="m", lo=0, hi=1.0)
