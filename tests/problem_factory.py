@@ -115,3 +115,14 @@ def random_problem(rng: np.random.Generator, horizon: int = 5) -> MpcProblem:
         bounds=bounds,
         u_guess=np.zeros((horizon, INPUT_SIZE)),
     )
+
+
+def dense_backend(fast: bool | None = None):  # noqa: ANN201 - DenseBackend or ReferenceBackend
+    """The compiled dense backend, or its readable twin (``fast=False``)."""
+    if fast is False:
+        from formation_mpc.qp.reference import ReferenceBackend
+
+        return ReferenceBackend()
+    from formation_mpc.qp.dense import DenseBackend
+
+    return DenseBackend()

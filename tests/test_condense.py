@@ -16,7 +16,7 @@ from scipy.optimize import nnls
 from formation_mpc.qp.condense import condense, state_map
 from formation_mpc.qp.dense import DenseBackend
 from formation_mpc.qp.problem import Bounds, MpcProblem
-from problem_factory import random_problem
+from problem_factory import dense_backend, random_problem
 
 SEEDS = range(8)
 HORIZONS = (1, 3, 5, 10)
@@ -118,7 +118,7 @@ def kkt_residual(problem: MpcProblem, u: np.ndarray, active_tol: float = 1e-7) -
 @pytest.fixture(params=[False, None], ids=["reference", "default"])
 def backend(request: pytest.FixtureRequest) -> DenseBackend:
     """The readable reference path and the default path (compiled when numba is there)."""
-    return DenseBackend(fast=request.param)
+    return dense_backend(request.param)
 
 
 @pytest.mark.parametrize("horizon", (3, 5, 8))
@@ -136,7 +136,7 @@ def test_demanding_problems_exercise_active_bounds() -> None:
     active = 0
     for seed in SEEDS:
         problem = demanding_problem(seed, 5)
-        solution = DenseBackend(fast=False).solve(problem)
+        solution = dense_backend(False).solve(problem)
         qp = condense(problem)
         z = solution.u.ravel()
         g = qp.A_g @ z
@@ -147,7 +147,7 @@ def test_demanding_problems_exercise_active_bounds() -> None:
 
 def test_kkt_check_rejects_a_suboptimal_point() -> None:
     problem = demanding_problem(0, 5)
-    u = DenseBackend(fast=False).solve(problem).u
+    u = dense_backend(False).solve(problem).u
     nudged = u.copy()
     nudged[2, 0] += 1e-3 if nudged[2, 0] < 0 else -1e-3
     assert problem.cost(nudged) > problem.cost(u)

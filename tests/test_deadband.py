@@ -22,7 +22,7 @@ from formation_mpc.qp.cvxpy_ import CvxpyBackend
 from formation_mpc.qp.dense import DenseBackend
 from formation_mpc.qp.problem import MpcProblem, StateTerms
 from formation_mpc.settings.schema import ConfigError, FormationSettings, resolve_settings
-from problem_factory import random_problem
+from problem_factory import dense_backend, random_problem
 from test_condense import demanding_problem
 from test_cvxpy_backend import linear_constraints
 
@@ -187,7 +187,7 @@ def test_enough_problem_instances() -> None:
 def test_dense_agrees_with_the_oracle(
     oracle: CvxpyBackend, fast: bool | None, seed: int, horizon: int
 ) -> None:
-    dense = DenseBackend(fast=fast)
+    dense = dense_backend(fast)
     for demanding in (False, True):
         problem = deadband_problem(seed, horizon, demanding)
         assert problem.state_terms.has_deadband()
@@ -205,8 +205,8 @@ def test_the_oracle_problems_use_the_window() -> None:
     for seed, horizon in PROBLEMS:
         problem = deadband_problem(seed, horizon)
         plain = replace_terms(problem, deadband=None)
-        u = DenseBackend(fast=False).solve(problem).u
-        changed += int(np.max(np.abs(u - DenseBackend(fast=False).solve(plain).u)) > 1e-4)
+        u = dense_backend(False).solve(problem).u
+        changed += int(np.max(np.abs(u - dense_backend(False).solve(plain).u)) > 1e-4)
         st = problem.state_terms
         residual = np.einsum("kjs,ks->kj", st.rows, problem.predict(u)[1:]) - st.targets
         windowed = st.deadband > 0
@@ -224,8 +224,8 @@ def test_the_oracle_problems_use_the_window() -> None:
 def test_zero_width_is_the_plain_problem(fast: bool | None, seed: int) -> None:
     for problem in (random_problem(np.random.default_rng(seed), 5), demanding_problem(seed, 5)):
         zero = replace_terms(problem, deadband=np.zeros_like(problem.state_terms.targets))
-        plain = DenseBackend(fast=fast).solve(problem)
-        got = DenseBackend(fast=fast).solve(zero)
+        plain = dense_backend(fast).solve(problem)
+        got = dense_backend(fast).solve(zero)
         assert plain.ok and got.ok
         np.testing.assert_allclose(got.u, plain.u, rtol=0, atol=1e-12)
 
@@ -241,7 +241,7 @@ def test_a_window_on_a_zero_weight_row_is_harmless(seed: int) -> None:
     deadband[:, 4:] = 0.3
     windowed = replace_terms(plain, deadband=deadband)
     assert condense(windowed).n_slack == 0
-    got, expected = DenseBackend(fast=False).solve(windowed), DenseBackend(fast=False).solve(plain)
+    got, expected = dense_backend(False).solve(windowed), dense_backend(False).solve(plain)
     assert got.ok and expected.ok
     np.testing.assert_allclose(got.u, expected.u, rtol=0, atol=1e-12)
 
@@ -272,13 +272,13 @@ def test_huge_window_switches_the_formation_rows_off(fast: bool | None, seed: in
         weights = st.weights.copy()
         weights[:, -3:-1] = 0.0  # the formation x and y rows; the heading row stays
         off = replace_terms(windowed, weights=weights, deadband=None)
-        got, expected = DenseBackend(fast=fast).solve(windowed), DenseBackend(fast=fast).solve(off)
+        got, expected = dense_backend(fast).solve(windowed), dense_backend(fast).solve(off)
         assert got.ok and expected.ok
         np.testing.assert_allclose(got.u, expected.u, rtol=0, atol=1e-6)
         if not demanding:  # (the bounds pin the demanding problems' inputs whatever the rows ask)
             # and the rows did matter without the window
             plain = replace_terms(windowed, deadband=None)
-            assert np.max(np.abs(DenseBackend(fast=fast).solve(plain).u - expected.u)) > 1e-3
+            assert np.max(np.abs(dense_backend(fast).solve(plain).u - expected.u)) > 1e-3
 
 
 def test_formation_terms_deadband_layout() -> None:
@@ -306,7 +306,7 @@ def test_formation_terms_deadband_layout() -> None:
 def test_dense_solution_is_optimal(seed: int, demanding: bool) -> None:
     horizon = 5
     problem = deadband_problem(seed, horizon, demanding)
-    solution = DenseBackend(fast=False).solve(problem)
+    solution = dense_backend(False).solve(problem)
     assert solution.ok, solution.status
     u_star = solution.u
     assert problem.constraint_violation(u_star) <= 1e-9
@@ -340,17 +340,17 @@ def test_dense_solution_is_optimal(seed: int, demanding: bool) -> None:
 # --------------------------------------------------------------------------------- fast fallback
 
 
-def test_fast_path_falls_back_and_keeps_its_workspace() -> None:
+def test_compiled_condensing_builds_the_slacks_and_keeps_its_workspace() -> None:
     rng = np.random.default_rng(17)
-    fast, reference = DenseBackend(fast=True), DenseBackend(fast=False)
-    workspace = DenseWorkspace.for_horizon(5)
+    fast, reference = DenseBackend(), dense_backend(False)
+    workspace = DenseWorkspace.for_sizes(5, 20)
     for i in range(6):
         problem = random_problem(rng, 5)
         if i % 2:
             problem = with_random_deadband(problem, rng)
             qp, expected_qp = condense_fast(problem, workspace), condense(problem)
             assert qp.n_slack == expected_qp.n_slack > 0
-            np.testing.assert_array_equal(qp.H, expected_qp.H)
+            np.testing.assert_allclose(qp.H, expected_qp.H, rtol=1e-12, atol=1e-9)
         got, expected = fast.solve(problem), reference.solve(problem)
         assert got.ok and expected.ok
         np.testing.assert_allclose(got.u, expected.u, rtol=0, atol=1e-9)

@@ -1,23 +1,33 @@
-"""The compiled fast path against the readable reference path (agreement only, no timing).
+"""The compiled core against the readable oracle (agreement only, no timing).
 
-The reference is :func:`condense`, :func:`rollout`, :func:`linearize` and
-``DenseBackend(fast=False)``; the fast path is the kernels of
-:mod:`formation_mpc.core.condense_kernels` and :mod:`formation_mpc.core.model_kernels`,
-the reused DAQP workspace, and the controller following the backend's path.
-Each kernel is also run uncompiled (``py_func``), the fallback when numba is
-missing.
+The oracle is :func:`condense`, :func:`rollout`, :func:`linearize`, the
+controller's readable loop and :class:`ReferenceBackend` (``daqp.solve``); the
+core is the kernels of :mod:`formation_mpc.core` (condensing, DAQP's C routine
+through ctypes, the compiled loop) behind :class:`DenseBackend`.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from formation_mpc.control.controller import CompiledNumerics, ReferenceNumerics, RobotController
+from formation_mpc.control.controller import RobotController
+from formation_mpc.core import daqp_c
 from formation_mpc.core import model_kernels as kernels
-from formation_mpc.core.condense_kernels import condense_into
-from formation_mpc.qp.condense import DenseWorkspace, condense, condense_fast
+from formation_mpc.core.condense_kernels import condense_qp
+from formation_mpc.qp.condense import (
+    DenseWorkspace,
+    condense,
+    condense_fast,
+    kernel_dynamics,
+    kernel_params,
+    kernel_terms,
+)
 from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.qp.problem import StateInequalities
+from formation_mpc.qp.reference import ReferenceBackend
 from formation_mpc.settings.schema import resolve_settings
 from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.model import linearize, rollout
@@ -44,32 +54,55 @@ def test_condense_fast_equals_condense(horizon: int, seed: int) -> None:
     assert fast.constant == pytest.approx(reference.constant, rel=1e-10, abs=1e-10)
 
 
-def test_condense_fast_reuses_and_overwrites_its_workspace() -> None:
+def _with_rows(problem, rng: np.random.Generator, c: int):  # noqa: ANN001, ANN202
+    """``problem`` with ``c`` random soft inequality rows per stage."""
+    T = problem.horizon
+    rows = rng.normal(size=(T, c, 4))
+    upper = rng.normal(size=(T, c)) + rows[:, :, :2] @ problem.x0[:2]
+    return replace(problem, inequalities=StateInequalities(rows, upper, 50.0, 0.5))
+
+
+@pytest.mark.parametrize("horizon", (1, 4, 10))
+@pytest.mark.parametrize("seed", SEEDS)
+def test_condense_fast_with_inequality_rows_equals_condense(horizon: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    problem = _with_rows(random_problem(rng, horizon), rng, int(rng.integers(1, 4)))
+    reference, fast = condense(problem), condense_fast(problem)
+    assert fast.n_inequality == reference.n_inequality == problem.inequalities.upper.size
+    for name in QP_FIELDS:
+        np.testing.assert_allclose(getattr(fast, name), getattr(reference, name), rtol=1e-10, atol=1e-10)
+
+
+def test_condense_fast_reuses_and_grows_its_workspace() -> None:
     rng = np.random.default_rng(42)
-    workspace = DenseWorkspace.for_horizon(5)
+    workspace = DenseWorkspace.for_sizes(5, 6)
     for _ in range(5):
         problem = random_problem(rng, 5)
         fast = condense_fast(problem, workspace)
-        assert fast.H is workspace.H
+        assert np.shares_memory(fast.H, workspace.H)
         np.testing.assert_allclose(fast.H, condense(problem).H, rtol=1e-10, atol=1e-10)
     other = condense_fast(random_problem(rng, 3), workspace)  # another horizon: fresh buffers
-    assert other.H.shape == (6, 6)
+    assert other.H.shape == (6, 6) and not np.shares_memory(other.H, workspace.H)
 
 
 def test_condense_kernel_uncompiled_equals_condense() -> None:
-    problem = random_problem(np.random.default_rng(7), 4)
-    ws = DenseWorkspace.for_horizon(4)
-    st, b = problem.state_terms, problem.bounds
-    constant = _interpreted(condense_into)(
-        problem.A, problem.B, problem.C, problem.x0, st.rows, st.targets, st.weights,
-        problem.r, problem.rd, problem.u_prev,
-        b.a_max, b.omega_max, b.v_min, b.v_max, b.domega_step_max,
-        ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
-    )
-    reference = condense(problem)
-    np.testing.assert_allclose(ws.H, reference.H, rtol=1e-10, atol=1e-10)
-    np.testing.assert_allclose(ws.f, reference.f, rtol=1e-10, atol=1e-10)
+    rng = np.random.default_rng(7)
+    problem = _with_rows(random_problem(rng, 4), rng, 2)
+    terms = kernel_terms(problem)
+    ws = DenseWorkspace.for_sizes(4, terms[1].shape[1], 2)
+    dyn, params = kernel_dynamics(problem), kernel_params(problem)
+    n, m_g, constant = _interpreted(condense_qp)(dyn, terms, params, ws.buffers())
+    got, reference = ws.qp(n, m_g, constant, 0), condense(problem)
+    for name in QP_FIELDS:
+        np.testing.assert_allclose(getattr(got, name), getattr(reference, name), rtol=1e-10, atol=1e-10)
     assert constant == pytest.approx(reference.constant, rel=1e-10)
+
+
+def test_daqp_struct_layout_is_checked_at_import(monkeypatch: pytest.MonkeyPatch) -> None:
+    daqp_c.check_layout()  # the installed daqp has the verified layout
+    monkeypatch.setattr(daqp_c, "_S_ITER_LIMIT", 12)  # a misread settings struct is refused
+    with pytest.raises(ImportError, match="layout"):
+        daqp_c.check_layout()
 
 
 @pytest.mark.parametrize("compiled", [True, False])
@@ -91,55 +124,34 @@ def test_rollout_and_linearize_kernels_equal_the_model(compiled: bool) -> None:
         np.testing.assert_array_equal(kernels.input_jacobian(horizon, 0.05), B_ref)
 
 
-def test_compiled_numerics_equal_reference_numerics() -> None:
-    rng = np.random.default_rng(5)
-    fast, reference = CompiledNumerics(), ReferenceNumerics()
-    x0 = np.array([1.0, -2.0, 0.3, 1.5])
-    u, u_other = rng.uniform(-1, 1, (5, 2)), rng.uniform(-1, 1, (5, 2))
-    np.testing.assert_allclose(fast.rollout(x0, u, 0.05), reference.rollout(x0, u, 0.05), atol=1e-12)
-    states = reference.rollout(x0, u, 0.05)
-    pairs = zip(fast.linearize(states[:-1], u, 0.05), reference.linearize(states[:-1], u, 0.05), strict=True)
-    for a, b in pairs:
-        np.testing.assert_allclose(a, b, atol=1e-12)
-    assert fast.change(u, u_other) == pytest.approx(reference.change(u, u_other), rel=1e-12)
-
-
-def test_copy_checked_reports_non_finite_entries() -> None:
-    out = np.empty((2, 2))
-    assert kernels.copy_checked(np.arange(4.0), out)
-    np.testing.assert_array_equal(out, [[0.0, 1.0], [2.0, 3.0]])
-    assert not kernels.copy_checked(np.array([0.0, np.nan, 1.0, 2.0]), out)
-    assert not kernels.copy_checked(np.array([0.0, 1.0, np.inf, 2.0]), out)
-
-
 @pytest.mark.parametrize("horizon", (3, 5, 10))
 def test_fast_backend_solves_like_the_reference_backend(horizon: int) -> None:
     rng = np.random.default_rng(11)
-    fast, reference, cold = DenseBackend(fast=True), DenseBackend(fast=False), DenseBackend(warm_start=False)
-    for _ in range(20):
+    fast, reference = DenseBackend(), ReferenceBackend()
+    for i in range(20):
         problem = random_problem(rng, horizon)
-        a, b, c = fast.solve(problem), reference.solve(problem), cold.solve(problem)
-        assert a.ok and b.ok and c.ok
+        if i % 2:
+            problem = _with_rows(problem, rng, 2)
+        a, b = fast.solve(problem), reference.solve(problem)
+        assert a.ok and b.ok
         np.testing.assert_allclose(a.u, b.u, atol=1e-9)
-        np.testing.assert_allclose(c.u, b.u, atol=1e-9)
 
 
 def test_fast_backend_reports_an_infeasible_problem_and_recovers() -> None:
     rng = np.random.default_rng(2)
-    backend = DenseBackend(fast=True)
+    backend = DenseBackend()
     problem = random_problem(rng, 5)
     problem.bounds.v_min = 10.0  # above v_max: no input sequence satisfies the speed window
     failed = backend.solve(problem)
     assert not failed.ok and failed.u is None
     good = random_problem(rng, 5)
-    np.testing.assert_allclose(backend.solve(good).u, DenseBackend(fast=False).solve(good).u, atol=1e-9)
+    np.testing.assert_allclose(backend.solve(good).u, ReferenceBackend().solve(good).u, atol=1e-9)
 
 
 def test_controller_follows_the_backend_path_and_keeps_problems_on_request() -> None:
     settings = resolve_settings("dual", None, [])
-    assert RobotController(settings, DenseBackend(fast=True)).fast
-    assert not RobotController(settings, DenseBackend(fast=False)).fast
-    assert RobotController(settings, DenseBackend(fast=False), fast=True).fast
+    assert RobotController(settings, DenseBackend()).compiled
+    assert not RobotController(settings, ReferenceBackend()).compiled
     scenario = build_scenario(settings, "curved")
     sim = Simulation(scenario, duration_s=0.5)
     for controller in sim.controllers:
@@ -151,27 +163,13 @@ def test_controller_follows_the_backend_path_and_keeps_problems_on_request() -> 
 
 @pytest.mark.parametrize("strategy", ["single", "dual"])
 @pytest.mark.parametrize("path", PAPER_PATHS)
-def test_fast_simulation_equals_reference_simulation(strategy: str, path: str) -> None:
+def test_core_simulation_equals_the_readable_oracle_at_every_step(strategy: str, path: str) -> None:
     scenario = build_scenario(resolve_settings(strategy, None, []), path)
     n = scenario.formation.size
-    fast = Simulation(scenario, backends=[DenseBackend(fast=True) for _ in range(n)]).run()
-    reference = Simulation(scenario, backends=[DenseBackend(fast=False) for _ in range(n)]).run()
+    fast = Simulation(scenario, backends=[DenseBackend() for _ in range(n)]).run()
+    reference = Simulation(scenario, backends=[ReferenceBackend() for _ in range(n)]).run()
     assert fast.outcome == reference.outcome
     assert fast.steps == reference.steps
     np.testing.assert_allclose(fast.inputs, reference.inputs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.states, reference.states, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.iterations, reference.iterations)
-
-
-def test_fast_backend_without_daqp_model_solves_afresh() -> None:
-    import types
-
-    import daqp
-
-    rng = np.random.default_rng(13)
-    backend = DenseBackend(fast=True)
-    backend._daqp = types.SimpleNamespace(solve=daqp.solve)  # a daqp from before daqp.Model
-    reference = DenseBackend(fast=False)
-    for _ in range(5):
-        problem = random_problem(rng, 5)
-        np.testing.assert_allclose(backend.solve(problem).u, reference.solve(problem).u, atol=1e-9)

@@ -11,13 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from formation_mpc.qp.dense import DenseBackend
 from formation_mpc.qp.problem import MpcProblem, QpSolution
 from formation_mpc.settings.schema import paper_config
 from formation_mpc.sim.metrics import run_metrics
 from formation_mpc.sim.simulation import RunLog, Simulation
 from formation_mpc.world.model import step
 from formation_mpc.world.scenarios import PAPER_PATHS, Scenario, build_scenario
+from problem_factory import dense_backend
 
 SCENARIOS = [(strategy, path) for strategy in ("single", "dual") for path in PAPER_PATHS]
 _RUNS: dict[tuple[str, str], tuple[Scenario, RunLog]] = {}
@@ -121,7 +121,7 @@ class FailingBackend:
         self.good_calls = good_calls
         self.calls = 0
         self.failed_calls = 0
-        self._dense = DenseBackend(fast=False)
+        self._dense = dense_backend(False)
 
     def solve(self, problem: MpcProblem) -> QpSolution:
         self.calls += 1

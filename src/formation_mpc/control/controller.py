@@ -1,13 +1,23 @@
-"""One robot's iteratively linearized MPC with warm starts (section IV-C)."""
+"""One robot's iteratively linearized MPC with warm starts (section IV-C).
+
+The controller owns the model and the loop: it linearizes the unicycle around
+the rollout of its current inputs, hands the linear problem to its backend
+(which condenses and solves), and repeats. With a backend that declares
+``compiled = True`` (the dense DAQP backend) the same loop runs as one compiled
+call (:func:`formation_mpc.core.robot_step.iterate`); with any other backend,
+or with ``keep_problems``, it runs as written below, one
+:class:`~formation_mpc.qp.problem.MpcProblem` per QP: that readable loop is the
+definition the compiled one is tested against.
+"""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from formation_mpc.qp import Backend, Bounds, MpcProblem, StateTerms
+from formation_mpc.qp import Backend, Bounds, MpcProblem, StateInequalities, StateTerms
 from formation_mpc.settings.schema import Settings
 from formation_mpc.world.model import linearize, rollout
 
@@ -44,75 +54,6 @@ class ControlResult:
     step_time_s: float
 
 
-class ReferenceNumerics:
-    """The readable model functions a control step calls: :func:`rollout`, :func:`linearize`."""
-
-    def rollout(self, x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """States ``x_0 .. x_T`` (T + 1, 4) under inputs ``u`` (T, 2); see :func:`rollout`."""
-        return rollout(x0, u, dt)
-
-    def linearize(
-        self, x_bar: np.ndarray, u_bar: np.ndarray, dt: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``A, B, C`` around ``(x_bar, u_bar)``; see :func:`linearize`."""
-        return linearize(x_bar, u_bar, dt)
-
-    def change(self, u_new: np.ndarray, u_old: np.ndarray) -> float:
-        """Summed absolute input change between two plans (T, 2)."""
-        return float(np.sum(np.abs(u_new - u_old)))
-
-
-class CompiledNumerics:
-    """The same functions through the compiled kernels of :mod:`formation_mpc.core.model_kernels`.
-
-    ``B`` does not depend on the linearization point, so one read-only array
-    per horizon and step is shared by every problem.
-    """
-
-    def __init__(self) -> None:
-        from formation_mpc.core import model_kernels as kernels
-
-        self._kernels = kernels
-        self._B: np.ndarray | None = None
-        self._B_dt = 0.0
-        self.rollout(np.zeros(4), np.zeros((1, 2)), 1.0)  # compile or load now, not in the first step
-        self.linearize(np.zeros((1, 4)), np.zeros((1, 2)), 1.0)
-        self.change(np.zeros((1, 2)), np.zeros((1, 2)))
-
-    def rollout(self, x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """Same as :meth:`ReferenceNumerics.rollout`."""
-        out = np.empty((u.shape[0] + 1, 4))
-        self._kernels.rollout_into(x0, u, dt, out)
-        return out
-
-    def linearize(
-        self, x_bar: np.ndarray, u_bar: np.ndarray, dt: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Same as :meth:`ReferenceNumerics.linearize`."""
-        horizon = u_bar.shape[0]
-        A = np.empty((horizon, 4, 4))
-        C = np.empty((horizon, 4))
-        self._kernels.linearize_into(x_bar, dt, A, C)
-        B = self._B
-        if B is None or B.shape[0] != horizon or self._B_dt != dt:
-            B = self._B = self._kernels.input_jacobian(horizon, dt)
-            self._B_dt = dt
-        return A, B, C
-
-    def change(self, u_new: np.ndarray, u_old: np.ndarray) -> float:
-        """Same as :meth:`ReferenceNumerics.change`."""
-        return self._kernels.input_change(u_new, u_old)
-
-
-def _contiguous(terms: StateTerms) -> StateTerms:
-    """``terms`` with C-contiguous float arrays (itself when they already are)."""
-    arrays = (terms.rows, terms.targets, terms.weights)
-    if all(a.flags.c_contiguous and a.dtype == np.float64 for a in arrays):
-        return terms
-    rows, targets, weights = (np.ascontiguousarray(a, dtype=float) for a in arrays)
-    return replace(terms, rows=rows, targets=targets, weights=weights)
-
-
 def braking_plan(
     x0: np.ndarray, u_prev: np.ndarray, bounds: Bounds, horizon: int, dt: float
 ) -> np.ndarray:
@@ -137,14 +78,10 @@ class RobotController:
         Horizon, step, iterations, weights and limits.
     backend : Backend
         The QP solver (one instance per robot, so it may keep a workspace).
-    fast : bool, optional
-        Linearize and roll out with :class:`CompiledNumerics` instead of
-        :class:`ReferenceNumerics`. Default: whatever ``backend.fast`` says (``False``
-        for a backend without that attribute), so ``DenseBackend(fast=False)``
-        runs the readable reference path end to end.
     keep_problems : bool
-        Keep every :class:`MpcProblem` solved in :attr:`problems` (for
-        re-solving them with another backend, e.g. in ``formation-mpc bench``).
+        Run the readable loop and keep every :class:`MpcProblem` solved in
+        :attr:`problems` (for re-solving them with another backend, e.g. in
+        ``formation-mpc bench``).
 
     Attributes
     ----------
@@ -152,24 +89,15 @@ class RobotController:
         The last plan, the warm start of the next step.
     problems : list of MpcProblem
         The problems solved so far when ``keep_problems`` is on.
+    compiled : bool
+        True when the loop runs compiled (the backend declares ``compiled``).
     """
 
-    def __init__(
-        self,
-        settings: Settings,
-        backend: Backend,
-        *,
-        fast: bool | None = None,
-        keep_problems: bool = False,
-    ) -> None:
+    def __init__(self, settings: Settings, backend: Backend, *, keep_problems: bool = False) -> None:
         self.settings = settings
         self.backend = backend
-        self.fast = bool(getattr(backend, "fast", False)) if fast is None else bool(fast)
         self.keep_problems = keep_problems
         self.problems: list[MpcProblem] = []
-        self.numerics: ReferenceNumerics | CompiledNumerics = (
-            CompiledNumerics() if self.fast else ReferenceNumerics()
-        )
         lim = settings.limits
         self.bounds = Bounds(
             a_max=lim.a_max,
@@ -180,12 +108,8 @@ class RobotController:
         )
         self.r = np.asarray(settings.weights.r, dtype=float)
         self.rd = np.asarray(settings.weights.rd, dtype=float)
-        self._weights_r_rd = np.vstack([self.r, self.rd])
-        self._bounds_array = np.array([
-            lim.a_max, lim.omega_max, lim.v_min, lim.v_max, lim.domega_max * settings.mpc.dt,
-        ])
-        # the backend's own iteration loop (fast path only; the loop below is its definition)
-        self._iterate = getattr(backend, "iterate", None) if self.fast else None
+        self.compiled = bool(getattr(backend, "compiled", False))
+        self._core: CompiledLoop | None = CompiledLoop(self) if self.compiled else None
         self.plan: np.ndarray | None = None
         self.consecutive_fallbacks = 0
 
@@ -196,8 +120,14 @@ class RobotController:
             return np.zeros((horizon, 2))
         return np.concatenate((self.plan[1:], self.plan[-1:]))
 
-    def solve(self, x0: np.ndarray, u_prev: np.ndarray, terms: StateTerms) -> ControlResult:
-        """Plan inputs from state ``x0`` for the cost ``terms``.
+    def solve(
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        terms: StateTerms,
+        inequalities: StateInequalities | None = None,
+    ) -> ControlResult:
+        """Plan inputs from state ``x0`` for the cost ``terms`` and the soft ``inequalities``.
 
         Re-linearizes around the rollout of the current inputs until the summed
         absolute input change is below ``du_tolerance`` or ``max_iterations``
@@ -206,41 +136,39 @@ class RobotController:
         there is none or the plan has been shifted ``T - 1`` times in a row.
         """
         start = time.perf_counter()
-        mpc = self.settings.mpc
-        dt = mpc.dt
-        if self.fast:
-            x0 = np.ascontiguousarray(x0, dtype=float)
-            u_prev = np.ascontiguousarray(u_prev, dtype=float)
-            terms = _contiguous(terms)
         u_bar = self.warm_start()
-        if self._iterate is not None and not self.keep_problems and terms.deadband is None:
-            u_bar, x_bar, iterations, qp_times, failures, solved = self._iterate(
-                x0, u_prev, terms, u_bar, dt, mpc.max_iterations, mpc.du_tolerance,
-                self._weights_r_rd, self._bounds_array,
-            )
+        if self._core is not None and not self.keep_problems:
+            core = self._core
+            u_bar, x_bar, iterations, failures, solved = core.iterate(x0, u_prev, terms, inequalities, u_bar)
+            elapsed = time.perf_counter() - start
+            qp_times = [elapsed / iterations] * iterations  # the compiled loop times the step, not each QP
         else:
             u_bar, x_bar, iterations, qp_times, failures, solved = self._iterate_problems(
-                x0, u_prev, terms, u_bar
+                x0, u_prev, terms, inequalities, u_bar
             )
         return self._finish(x0, u_prev, u_bar, x_bar, iterations, qp_times, failures, solved, start)
 
     def _iterate_problems(
-        self, x0: np.ndarray, u_prev: np.ndarray, terms: StateTerms, u_bar: np.ndarray
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        terms: StateTerms,
+        inequalities: StateInequalities | None,
+        u_bar: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, int, list[float], int, bool]:
         """The re-linearization loop, one :class:`MpcProblem` per QP through ``backend.solve``."""
         mpc = self.settings.mpc
         dt = mpc.dt
-        numerics = self.numerics
-        x_bar = numerics.rollout(x0, u_bar, dt)
+        x_bar = rollout(x0, u_bar, dt)
         qp_times: list[float] = []
         failures = 0
         solved = False
         iterations = 0
         for _ in range(mpc.max_iterations):
-            A, B, C = numerics.linearize(x_bar[:-1], u_bar, dt)
+            A, B, C = linearize(x_bar[:-1], u_bar, dt)
             problem = MpcProblem(
                 x0=x0, A=A, B=B, C=C, state_terms=terms, r=self.r, rd=self.rd,
-                u_prev=u_prev, bounds=self.bounds, u_guess=u_bar,
+                u_prev=u_prev, bounds=self.bounds, u_guess=u_bar, inequalities=inequalities,
             )
             if self.keep_problems:
                 self.problems.append(problem)
@@ -250,9 +178,9 @@ class RobotController:
             if not solution.ok:
                 failures += 1
                 break
-            du = numerics.change(solution.u, u_bar)
+            du = float(np.sum(np.abs(solution.u - u_bar)))
             u_bar = solution.u
-            x_bar = numerics.rollout(x0, u_bar, dt)
+            x_bar = rollout(x0, u_bar, dt)
             solved = True
             if du < mpc.du_tolerance:
                 break
@@ -273,7 +201,6 @@ class RobotController:
         """Fall back when no QP succeeded, keep the plan, and report the step."""
         mpc = self.settings.mpc
         dt = mpc.dt
-        numerics = self.numerics
         fallback = None
         if solved:
             self.consecutive_fallbacks = 0
@@ -285,7 +212,7 @@ class RobotController:
             else:
                 fallback = "brake"
                 u_bar = braking_plan(x0, u_prev, self.bounds, mpc.horizon, dt)
-            x_bar = numerics.rollout(x0, u_bar, dt)
+            x_bar = rollout(x0, u_bar, dt)
         self.plan = u_bar
         return ControlResult(
             u=u_bar,
@@ -308,3 +235,70 @@ class RobotController:
             omega = float(np.clip(omega, -b.omega_max, b.omega_max))
             out[k, 1] = omega
         return out
+
+
+class CompiledLoop:
+    """A controller's static data packed once; its loop run by :func:`~formation_mpc.core.robot_step.iterate`.
+
+    Parameters
+    ----------
+    controller : RobotController
+        Whose settings, weights and bounds are packed; its backend provides
+        the condensing and DAQP buffers (``buffers_for``).
+    """
+
+    def __init__(self, controller: RobotController) -> None:
+        from formation_mpc.core.model_kernels import input_jacobian
+        from formation_mpc.core.robot_step import iterate
+
+        s = controller.settings
+        b = controller.bounds
+        horizon = s.mpc.horizon
+        self._iterate = iterate
+        self._backend = controller.backend
+        self.params = np.array([
+            *controller.r, *controller.rd, b.a_max, b.omega_max, b.v_min, b.v_max, b.domega_step_max,
+            0.0, 0.0,
+        ], dtype=float)
+        self.model = (np.empty((horizon, 4, 4)), input_jacobian(horizon, s.mpc.dt), np.empty((horizon, 4)))
+        self.loop = (float(s.mpc.dt), int(s.mpc.max_iterations), float(s.mpc.du_tolerance))
+        self._no_rows = (np.zeros((horizon, 0, 4)), np.zeros((horizon, 0)))
+        self._zero_deadband: np.ndarray = np.zeros((horizon, 0))
+
+    def terms(self, terms: StateTerms, inequalities: StateInequalities | None) -> tuple:
+        """The kernel's ``terms`` tuple (contiguous arrays; zeros for a missing dead-band)."""
+        deadband = terms.deadband
+        if deadband is None:
+            if self._zero_deadband.shape != terms.targets.shape:
+                self._zero_deadband = np.zeros(terms.targets.shape)
+            deadband = self._zero_deadband
+        if inequalities is None:
+            rows, upper = self._no_rows
+        else:
+            rows, upper = inequalities.rows, inequalities.upper
+            self.params[9] = inequalities.l1_weight
+            self.params[10] = inequalities.quadratic_weight
+        return tuple(
+            a if a.flags.c_contiguous and a.dtype == np.float64 else np.ascontiguousarray(a, dtype=float)
+            for a in (terms.rows, terms.targets, terms.weights, deadband, rows, upper)
+        )
+
+    def iterate(
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        terms: StateTerms,
+        inequalities: StateInequalities | None,
+        u_start: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, int, int, bool]:
+        """The loop from ``u_start`` (T, 2): final inputs, their rollout, QPs, failures, success."""
+        packed = self.terms(terms, inequalities)
+        horizon = u_start.shape[0]
+        ws, daqp = self._backend.buffers_for(horizon, packed[1].shape[1], packed[5].shape[1])
+        u_bar = np.array(u_start, dtype=float)
+        x_bar = np.empty((horizon + 1, 4))
+        state = (np.ascontiguousarray(x0, dtype=float), np.ascontiguousarray(u_prev, dtype=float))
+        iterations, failures, solved = self._iterate(
+            state, packed, (u_bar, x_bar), self.model, (self.params, ws.buffers(), daqp.as_tuple()), self.loop
+        )
+        return u_bar, x_bar, int(iterations), int(failures), bool(solved)

@@ -144,7 +144,7 @@ class TeamPlanner:
             self.hybrid = HybridState()
         # the compiled term builder follows the controllers (numba present and a fast backend)
         plain = s.formation.deadband_m == 0.0
-        self.fast_terms = all(c.fast for c in self.controllers) and plain
+        self.fast_terms = all(c.compiled for c in self.controllers) and plain
         if self.fast_terms:
             from formation_mpc.core.terms_kernel import fill_robot_terms
 

@@ -1,12 +1,24 @@
 """Compiled condensing: :func:`formation_mpc.qp.condense.condense` written as loops into buffers.
 
-:func:`condense_into` builds the same dense QP as the readable
-:func:`~formation_mpc.qp.condense.condense` (see that module for the maths),
-but exploits what the readable version leaves to numpy: the state map ``G`` is
-block lower triangular (``x_{k+1}`` depends on ``u_0 .. u_k`` only), the
-least-squares rows of one step fold into one 4 x 4 weight ``M' W M`` before
-they meet ``G``, and the input-rate cost is banded. Everything is written into
-caller-owned arrays, so a control step allocates nothing here.
+:func:`condense_qp` builds the same dense QP as the readable
+:func:`~formation_mpc.qp.condense.condense` (see that module for the maths:
+inputs, then dead-band slacks, then inequality slacks), but exploits what the
+readable version leaves to numpy: the state map ``G`` is block lower
+triangular (``x_{k+1}`` depends on ``u_0 .. u_k`` only), the least-squares
+rows of one stage fold into one 4 x 4 weight ``M' W M`` before they meet
+``G``, and the input-rate cost is banded. Everything is written into
+caller-owned flat buffers in DAQP's layout (row-major ``H`` (n, n) and general
+rows ``A`` (m_g, n), simple bounds first), so a control step allocates
+nothing here.
+
+The arguments are four tuples (see :func:`condense_qp`):
+
+* ``dyn = (A, B, C, x0, u_prev)``: what changes at every QP;
+* ``terms = (rows, targets, weights, deadband, ineq_rows, ineq_upper)``: what
+  changes at every step;
+* ``params``: ``[r_a, r_w, rd_a, rd_w, a_max, omega_max, v_min, v_max,
+  domega_step_max, rho, mu]``, packed once per run (:data:`PARAMS`);
+* ``ws = (G, H, f, A_g, upper, lower, slack_rows)``: the buffers.
 """
 
 from __future__ import annotations
@@ -15,168 +27,221 @@ import numpy as np
 
 from formation_mpc.core.jit import njit
 
+NO_BOUND = 1e30
+PARAMS = (
+    "r_a", "r_omega", "rd_a", "rd_omega", "a_max", "omega_max", "v_min", "v_max", "domega_step_max",
+    "inequality_l1", "inequality_quadratic",
+)
+
 
 @njit
-def condense_into(
-    A: np.ndarray,
-    B: np.ndarray,
-    C: np.ndarray,
-    x0: np.ndarray,
-    rows: np.ndarray,
-    targets: np.ndarray,
-    weights: np.ndarray,
-    r: np.ndarray,
-    rd: np.ndarray,
-    u_prev: np.ndarray,
-    a_max: float,
-    omega_max: float,
-    v_min: float,
-    v_max: float,
-    domega_step_max: float,
-    G: np.ndarray,
-    H: np.ndarray,
-    f: np.ndarray,
-    A_g: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-) -> float:
+def _state_map_stage(
+    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, h: np.ndarray
+) -> None:
+    """``G[k] = A_k G[k-1] + [0 .. B_k .. 0]`` and ``h <- A_k h + C_k`` in place."""
+    n_u = G.shape[2]
+    h_next = np.empty(4)
+    for i in range(4):
+        acc = C[k, i]
+        for s in range(4):
+            acc += A[k, i, s] * h[s]
+        h_next[i] = acc
+        for n in range(2 * k):
+            acc = 0.0
+            for s in range(4):
+                acc += A[k, i, s] * G[k - 1, s, n]
+            G[k, i, n] = acc
+        G[k, i, 2 * k] = B[k, i, 0]
+        G[k, i, 2 * k + 1] = B[k, i, 1]
+        for n in range(2 * (k + 1), n_u):
+            G[k, i, n] = 0.0
+    for s in range(4):
+        h[s] = h_next[s]
+
+
+@njit
+def _count_deadband(weights: np.ndarray, deadband: np.ndarray, slack_rows: np.ndarray) -> int:
+    """Fill ``slack_rows`` with the flat index of every row with ``b > 0`` and ``w > 0``; their number."""
+    horizon, m = weights.shape
+    n_z = 0
+    for k in range(horizon):
+        for j in range(m):
+            if deadband[k, j] > 0.0 and weights[k, j] > 0.0:
+                slack_rows[n_z] = k * m + j
+                n_z += 1
+    return n_z
+
+
+@njit
+def _fold_stage(
+    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, H: np.ndarray, f: np.ndarray, n: int, z0: int
+) -> tuple[float, int]:
+    """Add stage ``k``'s least-squares rows to ``H`` (upper triangle) and ``f``; dead-band slacks from ``z0``.
+
+    Returns the stage's constant ``sum w e^2`` and the next free slack index.
+    """
+    rows, targets, weights, deadband = terms[0], terms[1], terms[2], terms[3]
+    width = 2 * (k + 1)  # x_{k+1} depends on u_0 .. u_k only
+    Q = np.zeros((4, 4))
+    q = np.zeros(4)
+    constant = 0.0
+    z = z0
+    for j in range(rows.shape[1]):
+        w = weights[k, j]
+        if w == 0.0:
+            continue
+        e = -targets[k, j]
+        for s in range(4):
+            e += rows[k, j, s] * h[s]
+        constant += w * e * e
+        for i in range(4):
+            wm = w * rows[k, j, i]
+            q[i] -= wm * e
+            for s in range(4):
+                Q[i, s] += wm * rows[k, j, s]
+        if deadband[k, j] > 0.0:
+            # slack z: cost w (M x - t - z)^2: H_zz = w, H_uz = -w M G, f_z = -w e
+            for col in range(width):
+                acc = 0.0
+                for s in range(4):
+                    acc += rows[k, j, s] * G[k, s, col]
+                H[col * n + z] -= w * acc
+            H[z * n + z] += w
+            f[z] -= w * e
+            z += 1
+    QG = np.empty((4, width))
+    for i in range(4):
+        for col in range(width):
+            acc = 0.0
+            for s in range(4):
+                acc += Q[i, s] * G[k, s, col]
+            QG[i, col] = acc
+    for a in range(width):
+        acc_f = 0.0
+        for i in range(4):
+            acc_f += G[k, i, a] * q[i]
+        f[a] -= acc_f
+        for b in range(a, width):
+            acc = 0.0
+            for i in range(4):
+                acc += G[k, i, a] * QG[i, b]
+            H[a * n + b] += acc
+    return constant, z
+
+
+@njit
+def _inequality_stage(
+    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int, s0: int
+) -> None:
+    """Stage ``k``'s inequality rows ``N G u - s <= g - N h`` into ``A_g`` and the bounds.
+
+    ``qp = (A_g, upper, lower)``; the rows start at general row ``r0``, their slacks at variable ``s0``.
+    """
+    ineq_rows, ineq_upper = terms[4], terms[5]
+    A_g, upper, lower = qp
+    c = ineq_upper.shape[1]
+    width = 2 * (k + 1)
+    for j in range(c):
+        r = r0 + k * c + j
+        nh = 0.0
+        for s in range(4):
+            nh += ineq_rows[k, j, s] * h[s]
+        for col in range(width):
+            acc = 0.0
+            for s in range(4):
+                acc += ineq_rows[k, j, s] * G[k, s, col]
+            A_g[r * n + col] = acc
+        A_g[r * n + s0 + k * c + j] = -1.0
+        upper[n + r] = ineq_upper[k, j] - nh
+        lower[n + r] = -NO_BOUND
+
+
+@njit
+def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tuple[int, int, float]:
     """Condense one MPC problem into DAQP's form, in place.
 
     Parameters
     ----------
-    A, B, C : ndarray, shapes (T, 4, 4), (T, 4, 2), (T, 4)
-        Dynamics ``x_{k+1} = A_k x_k + B_k u_k + C_k``.
-    x0 : ndarray, shape (4,)
-        Measured state.
-    rows, targets, weights : ndarray, shapes (T, m, 4), (T, m), (T, m)
-        The state terms (see :class:`~formation_mpc.qp.problem.StateTerms`).
-    r, rd : ndarray, shape (2,)
-        Input and input-rate weights.
-    u_prev : ndarray, shape (2,)
-        Input applied last.
-    a_max, omega_max : float
-        Input bounds (m/s^2, rad/s).
-    v_min, v_max : float
-        Speed window (m/s).
-    domega_step_max : float
-        Largest yaw-rate change between inputs (rad/s per step).
-    G : ndarray, shape (T, 4, 2T)
-        Scratch: filled with the state map ``x_{k+1} = G[k] u + h[k]``.
-    H : ndarray, shape (2T, 2T)
-        Filled with the Hessian ``2 (L' W L + R + D' Rd D)``.
-    f : ndarray, shape (2T,)
-        Filled with the linear term.
-    A_g : ndarray, shape (2T, 2T)
-        Filled with the speed rows ``G[k, 3]`` then the yaw-rate change rows.
-    upper, lower : ndarray, shape (4T,)
-        Filled with the input bounds then the bounds of the ``A_g`` rows.
+    dyn : tuple
+        ``(A (T, 4, 4), B (T, 4, 2), C (T, 4), x0 (4,), u_prev (2,))``.
+    terms : tuple
+        ``(rows (T, m, 4), targets (T, m), weights (T, m), deadband (T, m),
+        ineq_rows (T, c, 4), ineq_upper (T, c))``; ``c`` may be 0.
+    params : ndarray, shape (11,)
+        See :data:`PARAMS`.
+    ws : tuple
+        ``(G (T, 4, 2T), H (>= n*n,), f (>= n,), A_g (>= m_g*n,), upper, lower (>= n + m_g,),
+        slack_rows (>= T m,))``.
 
     Returns
     -------
-    float
-        The constant of the cost, so that ``0.5 u'Hu + f'u + constant`` is
-        :meth:`MpcProblem.cost`.
+    (int, int, float)
+        Variables ``n = 2T + n_z + T c``, general rows ``m_g = 2T + T c``, and
+        the constant of the cost (``0.5 y'Hy + f'y + constant`` is
+        :meth:`MpcProblem.cost` at the optimal slacks).
     """
+    A, B, C, x0, u_prev = dyn
+    weights, deadband, ineq_upper = terms[2], terms[3], terms[5]
+    G, H, f, A_g, upper, lower, slack_rows = ws
     horizon = A.shape[0]
     n_u = 2 * horizon
-    n_rows = rows.shape[1]
-    h = np.empty(4)
-    h_next = np.empty(4)
-    Q = np.empty((4, 4))
-    q = np.empty(4)
-    QG = np.empty((4, n_u))
-    for i in range(n_u):
-        f[i] = 0.0
-        for j in range(n_u):
-            H[i, j] = 0.0
+    n_z = _count_deadband(weights, deadband, slack_rows)
+    n_s = horizon * ineq_upper.shape[1]
+    n = n_u + n_z + n_s
+    n_gen = 2 * horizon + n_s
+    H[: n * n] = 0.0
+    f[:n] = 0.0
+    A_g[: n_gen * n] = 0.0
+    h = x0.copy()
     constant = 0.0
-    for s in range(4):
-        h[s] = x0[s]
+    z = n_u
     for k in range(horizon):
-        width = 2 * (k + 1)  # x_{k+1} depends on u_0 .. u_k only
-        # G[k] = A_k G[k-1] + [0 .. B_k .. 0], h_k = A_k h_{k-1} + C_k
-        for i in range(4):
-            acc = C[k, i]
-            for s in range(4):
-                acc += A[k, i, s] * h[s]
-            h_next[i] = acc
-            for n in range(2 * k):
-                acc = 0.0
-                for s in range(4):
-                    acc += A[k, i, s] * G[k - 1, s, n]
-                G[k, i, n] = acc
-            G[k, i, 2 * k] = B[k, i, 0]
-            G[k, i, 2 * k + 1] = B[k, i, 1]
-            for n in range(width, n_u):
-                G[k, i, n] = 0.0
-        for s in range(4):
-            h[s] = h_next[s]
-        upper[n_u + k] = v_max - h[3]  # v_max - v_{k+1}(u = 0)
-        lower[n_u + k] = v_min - h[3]  # v_min - v_{k+1}(u = 0)
-        # fold the rows of this step: Q = M' W M, q = M' W (t - M h), constant += sum w (M h - t)^2
-        for i in range(4):
-            q[i] = 0.0
-            for j in range(4):
-                Q[i, j] = 0.0
-        for j in range(n_rows):
-            w = weights[k, j]
-            if w == 0.0:
-                continue
-            e = -targets[k, j]
-            for s in range(4):
-                e += rows[k, j, s] * h[s]
-            constant += w * e * e
-            for i in range(4):
-                wm = w * rows[k, j, i]
-                q[i] -= wm * e
-                for s in range(4):
-                    Q[i, s] += wm * rows[k, j, s]
-        # H += G' Q G, f -= G' q over the nonzero columns
-        for i in range(4):
-            for n in range(width):
-                acc = 0.0
-                for s in range(4):
-                    acc += Q[i, s] * G[k, s, n]
-                QG[i, n] = acc
-        for n in range(width):
-            acc_f = 0.0
-            for i in range(4):
-                acc_f += G[k, i, n] * q[i]
-            f[n] -= acc_f
-            for m in range(n, width):
-                acc = 0.0
-                for i in range(4):
-                    acc += G[k, i, n] * QG[i, m]
-                H[n, m] += acc
+        _state_map_stage(k, A, B, C, G, h)
+        upper[n + k] = params[7] - h[3]  # v_max - v_{k+1}(u = 0)
+        lower[n + k] = params[6] - h[3]  # v_min - v_{k+1}(u = 0)
+        part, z = _fold_stage(k, h, G, terms, H, f, n, z)
+        constant += part
+        if n_s:
+            _inequality_stage(k, h, G, terms, (A_g, upper, lower), n, 2 * horizon, n_u + n_z)
     # input cost r and input-rate cost (D u + d)' diag(rd) (D u + d), d = [-u_prev, 0, ...]
-    for n in range(n_u):
-        c = n % 2
-        H[n, n] += r[c] + rd[c]
-        if n + 2 < n_u:
-            H[n, n] += rd[c]
-            H[n, n + 2] -= rd[c]
+    for a in range(n_u):
+        c = a % 2
+        H[a * n + a] += params[c] + params[2 + c]
+        if a + 2 < n_u:
+            H[a * n + a] += params[2 + c]
+            H[a * n + a + 2] -= params[2 + c]
     for c in range(2):
-        f[c] -= rd[c] * u_prev[c]
-        constant += rd[c] * u_prev[c] * u_prev[c]
-    for n in range(n_u):
-        f[n] *= 2.0
-        H[n, n] *= 2.0
-        for m in range(n + 1, n_u):
-            H[n, m] *= 2.0
-            H[m, n] = H[n, m]
-    # bounds: inputs, speed rows G[k, 3] (offsets set above), yaw-rate change rows
+        f[c] -= params[2 + c] * u_prev[c]
+        constant += params[2 + c] * u_prev[c] * u_prev[c]
+    n_y = n_u + n_z
+    for a in range(n_y):
+        f[a] *= 2.0
+        H[a * n + a] *= 2.0
+        for b in range(a + 1, n_y):
+            H[a * n + b] *= 2.0
+            H[b * n + a] = H[a * n + b]
+    for a in range(n_y, n):  # inequality slacks: rho s + mu s^2, 0 <= s
+        H[a * n + a] = 2.0 * params[10]
+        f[a] = params[9]
+        lower[a] = 0.0
+        upper[a] = NO_BOUND
+    # simple bounds of the inputs and dead-band slacks; speed rows G[k, 3]; yaw-rate change rows
     for k in range(horizon):
-        upper[2 * k] = a_max
-        upper[2 * k + 1] = omega_max
-        lower[2 * k] = -a_max
-        lower[2 * k + 1] = -omega_max
-        for n in range(n_u):
-            A_g[k, n] = G[k, 3, n]
-            A_g[horizon + k, n] = 0.0
-        A_g[horizon + k, 2 * k + 1] = 1.0
+        upper[2 * k] = params[4]
+        upper[2 * k + 1] = params[5]
+        lower[2 * k] = -params[4]
+        lower[2 * k + 1] = -params[5]
+        for col in range(n_u):
+            A_g[k * n + col] = G[k, 3, col]
+        A_g[(horizon + k) * n + 2 * k + 1] = 1.0
         if k > 0:
-            A_g[horizon + k, 2 * k - 1] = -1.0
+            A_g[(horizon + k) * n + 2 * k - 1] = -1.0
         offset = u_prev[1] if k == 0 else 0.0
-        upper[n_u + horizon + k] = offset + domega_step_max
-        lower[n_u + horizon + k] = offset - domega_step_max
-    return constant
+        upper[n + horizon + k] = offset + params[8]
+        lower[n + horizon + k] = offset - params[8]
+    m = weights.shape[1]
+    for i in range(n_z):
+        half = deadband[slack_rows[i] // m, slack_rows[i] % m]
+        upper[n_u + i] = half
+        lower[n_u + i] = -half
+    return n, n_gen, constant

@@ -3,8 +3,7 @@
 :func:`rollout_into` and :func:`linearize_into` are
 :func:`formation_mpc.world.model.rollout` and :func:`~formation_mpc.world.model.linearize`
 written as scalar loops into caller-owned arrays, which numba compiles (see
-:mod:`formation_mpc.core.jit`); :func:`copy_checked` and :func:`input_change` do the
-controller's bookkeeping on a plan. The readable versions stay the reference;
+:mod:`formation_mpc.core.jit`). The readable versions stay the reference;
 ``tests/test_fast_path.py`` checks that both agree.
 """
 
@@ -85,26 +84,3 @@ def input_jacobian(horizon: int, dt: float) -> np.ndarray:
     B[:, 3, 0] = dt
     B.flags.writeable = False
     return B
-
-
-@njit
-def copy_checked(source: np.ndarray, out: np.ndarray) -> bool:
-    """Copy the flat ``source`` into ``out`` (same size); True when every entry is finite."""
-    flat = out.reshape(-1)
-    finite = True
-    for i in range(flat.size):
-        value = source[i]
-        flat[i] = value
-        if not math.isfinite(value):
-            finite = False
-    return finite
-
-
-@njit
-def input_change(u_new: np.ndarray, u_old: np.ndarray) -> float:
-    """Summed absolute change ``sum |u_new - u_old|`` of two plans (T, 2), m/s^2 and rad/s added."""
-    total = 0.0
-    for k in range(u_new.shape[0]):
-        for j in range(u_new.shape[1]):
-            total += abs(u_new[k, j] - u_old[k, j])
-    return total

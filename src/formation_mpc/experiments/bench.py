@@ -281,7 +281,10 @@ def time_run(
     from formation_mpc.sim.simulation import Simulation
 
     n = scenario.formation.size
-    sim = Simulation(scenario, duration_s=duration_s, backends=[DenseBackend(fast=fast) for _ in range(n)])
+    from formation_mpc.qp.reference import ReferenceBackend
+
+    backend = DenseBackend if fast else ReferenceBackend
+    sim = Simulation(scenario, duration_s=duration_s, backends=[backend() for _ in range(n)])
     for controller in sim.controllers:
         controller.keep_problems = keep_problems
     stamps: list[float] = []

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from formation_mpc.qp.problem import Bounds, MpcProblem, QpSolution, StateTerms
+from formation_mpc.qp.problem import Bounds, MpcProblem, QpSolution, StateInequalities, StateTerms
 
-BACKEND_NAMES = ("dense", "cvxpy")
+BACKEND_NAMES = ("dense", "cvxpy", "reference")
 
 
 class Backend(Protocol):
@@ -20,7 +20,7 @@ class Backend(Protocol):
 
 
 def make_backend(name: str) -> Backend:
-    """A fresh backend instance by name (``"dense"`` or ``"cvxpy"``).
+    """A fresh backend instance by name: ``"dense"`` (the runtime), ``"cvxpy"`` or ``"reference"`` (oracles).
 
     Each robot gets its own instance so that a backend may keep a workspace.
     """
@@ -32,7 +32,14 @@ def make_backend(name: str) -> Backend:
         from formation_mpc.qp.cvxpy_ import CvxpyBackend
 
         return CvxpyBackend()
+    if name == "reference":
+        from formation_mpc.qp.reference import ReferenceBackend
+
+        return ReferenceBackend()
     raise ValueError(f"unknown backend {name!r}; expected one of {', '.join(BACKEND_NAMES)}")
 
 
-__all__ = ["BACKEND_NAMES", "Backend", "Bounds", "MpcProblem", "QpSolution", "StateTerms", "make_backend"]
+__all__ = [
+    "BACKEND_NAMES", "Backend", "Bounds", "MpcProblem", "QpSolution", "StateInequalities", "StateTerms",
+    "make_backend",
+]

@@ -27,6 +27,13 @@ row by row. A slack is made only for a row with ``b > 0`` and ``w > 0`` (a
 zero-weight row costs nothing, and its slack would leave ``H`` singular), so
 ``H`` stays positive definite whenever the input weights ``r`` are positive.
 
+Soft inequality rows (:class:`StateInequalities`, ``c`` per stage) add one
+slack ``s >= 0`` each, after the dead-band slacks: ``y = [u, z, s]``. Row
+``(k, j)`` becomes the general row ``N G[k] u - s_kj <= g - N h[k]`` (no lower
+bound), and the slacks cost ``rho * s + mu * s**2``: ``H_ss = 2 mu I``,
+``f_s = rho``, bounds ``0 <= s`` (upper :data:`NO_BOUND`). These rows come
+after the speed and yaw-rate change rows.
+
 :func:`condense` is the readable reference. :func:`condense_fast` builds the
 same QP with the compiled kernel of :mod:`formation_mpc.core.condense_kernels`
 into the reusable buffers of a :class:`DenseWorkspace`; the two agree to
@@ -42,6 +49,9 @@ import numpy as np
 
 from formation_mpc.qp.problem import INPUT_SIZE, STATE_SIZE, MpcProblem
 
+NO_BOUND = 1e30
+"""A bound this large is no bound (DAQP's ``DAQP_INF``)."""
+
 
 @dataclass
 class DenseQp:
@@ -55,11 +65,13 @@ class DenseQp:
         Constant part of the cost.
     lower, upper : ndarray, shape (n,)
         Simple bounds: the input bounds, then ``-b``, ``b`` of the slacks.
-    A_g, lower_g, upper_g : ndarray, shapes (2T, n), (2T,), (2T,)
-        Speed rows, then yaw-rate change rows, and their bounds.
+    A_g, lower_g, upper_g : ndarray, shapes (2T + n_s, n), (2T + n_s,), (2T + n_s,)
+        Speed rows, then yaw-rate change rows, then the inequality rows, and their bounds.
     slack_rows : ndarray of int, shape (n_z,)
         Row of each slack in the flattened ``(T, m)`` state terms
         (``k * m + j``); empty without dead-band.
+    n_inequality : int
+        Number of inequality slacks ``n_s = T c`` (last in ``y``).
     """
 
     H: np.ndarray
@@ -71,10 +83,11 @@ class DenseQp:
     lower_g: np.ndarray
     upper_g: np.ndarray
     slack_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    n_inequality: int = 0
 
     @property
     def n_slack(self) -> int:
-        """Number of slack variables ``n_z`` after the inputs."""
+        """Number of dead-band slack variables ``n_z`` after the inputs."""
         return int(self.slack_rows.size)
 
 
@@ -155,9 +168,16 @@ def condense(problem: MpcProblem) -> DenseQp:
         lower = np.concatenate([lower, -half_width[slack_rows]])
         upper = np.concatenate([upper, half_width[slack_rows]])
         A_g = np.hstack([A_g, np.zeros((A_g.shape[0], slack_rows.size))])
+    H, f = 2.0 * H, 2.0 * f
+    n_s = 0
+    if problem.inequalities is not None and problem.inequalities.count:
+        H, f, lower, upper, A_g, lower_g, upper_g = _with_inequalities(
+            problem, G, h, (H, f, lower, upper, A_g, lower_g, upper_g)
+        )
+        n_s = problem.inequalities.upper.size
     return DenseQp(
-        H=2.0 * H,
-        f=2.0 * f,
+        H=H,
+        f=f,
         constant=constant,
         lower=lower,
         upper=upper,
@@ -165,26 +185,56 @@ def condense(problem: MpcProblem) -> DenseQp:
         lower_g=lower_g,
         upper_g=upper_g,
         slack_rows=slack_rows,
+        n_inequality=n_s,
+    )
+
+
+def _with_inequalities(problem: MpcProblem, G: np.ndarray, h: np.ndarray, qp: tuple) -> tuple:
+    """The QP ``(H, f, lower, upper, A_g, lower_g, upper_g)`` with the inequality slacks appended."""
+    H, f, lower, upper, A_g, lower_g, upper_g = qp
+    ineq = problem.inequalities
+    n_s = ineq.upper.size
+    n_y = H.shape[0]
+    N = np.einsum("kjs,ksn->kjn", ineq.rows, G).reshape(n_s, -1)  # on the inputs
+    rows = np.zeros((n_s, n_y + n_s))
+    rows[:, : N.shape[1]] = N
+    rows[:, n_y:] = -np.eye(n_s)
+    bound = (ineq.upper - np.einsum("kjs,ks->kj", ineq.rows, h)).ravel()
+    H_s = 2.0 * ineq.quadratic_weight * np.eye(n_s)
+    H = np.block([[H, np.zeros((n_y, n_s))], [np.zeros((n_s, n_y)), H_s]])
+    return (
+        H,
+        np.concatenate([f, np.full(n_s, float(ineq.l1_weight))]),
+        np.concatenate([lower, np.zeros(n_s)]),
+        np.concatenate([upper, np.full(n_s, NO_BOUND)]),
+        np.vstack([np.hstack([A_g, np.zeros((A_g.shape[0], n_s))]), rows]),
+        np.concatenate([lower_g, np.full(n_s, -NO_BOUND)]),
+        np.concatenate([upper_g, bound]),
     )
 
 
 @dataclass
 class DenseWorkspace:
-    """Buffers of one horizon's condensed QP, filled in place by :func:`condense_fast`.
+    """Buffers of condensed QPs up to a size, filled in place by the compiled kernel.
+
+    Sized for horizon ``T``, up to ``m`` least-squares rows and ``c`` inequality
+    rows per stage: up to ``n = 2T + T m + T c`` variables (inputs, dead-band
+    slacks, inequality slacks) and ``m_g = 2T + T c`` general rows. ``H`` and
+    ``A_g`` are flat, row-major with the row length of the QP last condensed
+    (DAQP's layout); :meth:`qp` gives them their shapes.
 
     Attributes
     ----------
     G : ndarray, shape (T, 4, 2T)
         The state map (scratch).
-    H : ndarray, shape (2T, 2T)
-        Hessian.
-    f : ndarray, shape (2T,)
-        Linear term.
-    A_g : ndarray, shape (2T, 2T)
-        Speed rows, then yaw-rate change rows.
-    upper, lower : ndarray, shape (4T,)
-        Input bounds followed by the bounds of the ``A_g`` rows, the layout
-        DAQP takes (simple bounds first).
+    H, f : ndarray, shapes (n * n,), (n,)
+        Hessian and linear term.
+    A_g : ndarray, shape (m_g * n,)
+        Speed rows, yaw-rate change rows, inequality rows.
+    upper, lower : ndarray, shape (n + m_g,)
+        Simple bounds of every variable, then the bounds of the ``A_g`` rows.
+    slack_rows : ndarray of int, shape (T m,)
+        Flat term row of each dead-band slack.
     """
 
     G: np.ndarray
@@ -193,18 +243,22 @@ class DenseWorkspace:
     A_g: np.ndarray
     upper: np.ndarray
     lower: np.ndarray
+    slack_rows: np.ndarray
 
     @classmethod
-    def for_horizon(cls, horizon: int) -> DenseWorkspace:
-        """Zeroed buffers for horizon ``T``."""
+    def for_sizes(cls, horizon: int, n_terms: int, n_inequalities: int = 0) -> DenseWorkspace:
+        """Zeroed buffers for horizon ``T``, ``m`` term rows and ``c`` inequality rows per stage."""
         n_u = INPUT_SIZE * horizon
+        n = n_u + horizon * (n_terms + n_inequalities)
+        m_g = 2 * horizon + horizon * n_inequalities
         return cls(
             G=np.zeros((horizon, STATE_SIZE, n_u)),
-            H=np.zeros((n_u, n_u)),
-            f=np.zeros(n_u),
-            A_g=np.zeros((2 * horizon, n_u)),
-            upper=np.zeros(n_u + 2 * horizon),
-            lower=np.zeros(n_u + 2 * horizon),
+            H=np.zeros(n * n),
+            f=np.zeros(n),
+            A_g=np.zeros(m_g * n),
+            upper=np.zeros(n + m_g),
+            lower=np.zeros(n + m_g),
+            slack_rows=np.zeros(max(horizon * n_terms, 1), dtype=np.int64),
         )
 
     @property
@@ -212,47 +266,87 @@ class DenseWorkspace:
         """Number of inputs ``T`` the buffers hold."""
         return int(self.G.shape[0])
 
+    def fits(self, horizon: int, n_terms: int, n_inequalities: int) -> bool:
+        """True when a QP of these sizes fits in the buffers."""
+        n = INPUT_SIZE * horizon + horizon * (n_terms + n_inequalities)
+        m_g = 2 * horizon + horizon * n_inequalities
+        return horizon == self.horizon and self.f.size >= n and self.A_g.size >= m_g * n
+
+    def buffers(self) -> tuple:
+        """``(G, H, f, A_g, upper, lower, slack_rows)``, the kernel's ``ws`` argument."""
+        return (self.G, self.H, self.f, self.A_g, self.upper, self.lower, self.slack_rows)
+
+    def qp(self, n: int, m_g: int, constant: float, n_z: int) -> DenseQp:
+        """The last condensed QP (``n`` variables, ``m_g`` general rows) as a :class:`DenseQp` of views."""
+        n_u = INPUT_SIZE * self.horizon
+        return DenseQp(
+            H=self.H[: n * n].reshape(n, n),
+            f=self.f[:n],
+            constant=float(constant),
+            lower=self.lower[:n],
+            upper=self.upper[:n],
+            A_g=self.A_g[: m_g * n].reshape(m_g, n),
+            lower_g=self.lower[n : n + m_g],
+            upper_g=self.upper[n : n + m_g],
+            slack_rows=self.slack_rows[:n_z].astype(np.intp),
+            n_inequality=n - n_u - n_z,
+        )
+
+
+def kernel_params(problem: MpcProblem) -> np.ndarray:
+    """The weights and bounds of ``problem`` packed as the kernel's ``params`` (see ``PARAMS``)."""
+    b = problem.bounds
+    ineq = problem.inequalities
+    return np.array([
+        problem.r[0], problem.r[1], problem.rd[0], problem.rd[1],
+        b.a_max, b.omega_max, b.v_min, b.v_max, b.domega_step_max,
+        ineq.l1_weight if ineq is not None else 0.0, ineq.quadratic_weight if ineq is not None else 0.0,
+    ], dtype=float)
+
+
+def kernel_terms(problem: MpcProblem) -> tuple:
+    """The state terms and inequality rows of ``problem`` as the kernel's ``terms`` tuple."""
+    st = problem.state_terms
+    horizon = problem.horizon
+    deadband = st.deadband if st.deadband is not None else np.zeros(st.targets.shape)
+    ineq = problem.inequalities
+    rows = ineq.rows if ineq is not None else np.zeros((horizon, 0, STATE_SIZE))
+    upper = ineq.upper if ineq is not None else np.zeros((horizon, 0))
+    return tuple(
+        np.ascontiguousarray(a, dtype=float) for a in (st.rows, st.targets, st.weights, deadband, rows, upper)
+    )
+
+
+def kernel_dynamics(problem: MpcProblem) -> tuple:
+    """``(A, B, C, x0, u_prev)`` of ``problem``, contiguous, the kernel's ``dyn`` tuple."""
+    return tuple(
+        np.ascontiguousarray(a, dtype=float)
+        for a in (problem.A, problem.B, problem.C, problem.x0, problem.u_prev)
+    )
+
 
 def condense_fast(problem: MpcProblem, workspace: DenseWorkspace | None = None) -> DenseQp:
-    """Condense ``problem`` with the compiled kernel; same QP as :func:`condense`.
+    """Condense ``problem`` with the compiled kernel; the same QP as :func:`condense`.
 
     Parameters
     ----------
     problem : MpcProblem
         The problem to condense.
     workspace : DenseWorkspace, optional
-        Buffers to fill (a fresh one when omitted or of another horizon).
+        Buffers to fill (fresh ones when omitted or too small).
 
     Returns
     -------
     DenseQp
         Views into the workspace buffers: valid until the workspace is filled again.
-        A problem with a dead-band (slack variables, which the kernel does not
-        build) is condensed by :func:`condense` instead, into fresh arrays.
     """
-    from formation_mpc.core.condense_kernels import condense_into
+    from formation_mpc.core.condense_kernels import condense_qp
 
-    if problem.state_terms.has_deadband():
-        return condense(problem)
-    if workspace is None or workspace.horizon != problem.horizon:
-        workspace = DenseWorkspace.for_horizon(problem.horizon)
-    ws = workspace
-    st = problem.state_terms
-    b = problem.bounds
-    constant = condense_into(
-        problem.A, problem.B, problem.C, problem.x0, st.rows, st.targets, st.weights,
-        problem.r, problem.rd, problem.u_prev,
-        b.a_max, b.omega_max, b.v_min, b.v_max, b.domega_step_max,
-        ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower,
-    )
-    n_u = ws.f.size
-    return DenseQp(
-        H=ws.H,
-        f=ws.f,
-        constant=float(constant),
-        lower=ws.lower[:n_u],
-        upper=ws.upper[:n_u],
-        A_g=ws.A_g,
-        lower_g=ws.lower[n_u:],
-        upper_g=ws.upper[n_u:],
-    )
+    terms = kernel_terms(problem)
+    m, c = terms[1].shape[1], terms[5].shape[1]
+    if workspace is None or not workspace.fits(problem.horizon, m, c):
+        workspace = DenseWorkspace.for_sizes(problem.horizon, m, c)
+    dyn, params = kernel_dynamics(problem), kernel_params(problem)
+    n, m_g, constant = condense_qp(dyn, terms, params, workspace.buffers())
+    n_z = n - INPUT_SIZE * problem.horizon - problem.horizon * c
+    return workspace.qp(n, m_g, constant, n_z)

@@ -5,7 +5,8 @@ written in that module's docstring: the predicted states ``x_0 .. x_T`` are
 decision variables tied to the inputs by one equality constraint per step, each
 cost term is summed as stated (a dead-band row as the squared distance of its
 residual to the window, in closed form, not with the slack variables the
-dense backend uses), and each bound is its own constraint. The problem
+dense backend uses), each bound is its own constraint, and each soft
+inequality row is its own constraint with its own non-negative slack variable. The problem
 is built afresh at every solve and handed to Clarabel at tight tolerances, so
 the result agrees with an exact QP solver to about ``1e-7`` in the inputs.
 
@@ -151,6 +152,14 @@ class CvxpyBackend:
                 x[k + 1, 3] <= b.v_max,
                 cp.abs(u[k, 1] - u_before[1]) <= b.domega_step_max,
             ]
+
+        ineq = problem.inequalities
+        if ineq is not None and ineq.count:
+            # Soft rows N[k, j] @ x_{k+1} <= g[k, j] + s[k, j], s >= 0, costing rho s + mu s^2.
+            slack = cp.Variable(ineq.upper.shape, nonneg=True, name="s")
+            for k in range(horizon):
+                constraints.append(ineq.rows[k] @ x[k + 1] <= ineq.upper[k] + slack[k])
+            cost_terms.append(ineq.l1_weight * cp.sum(slack) + ineq.quadratic_weight * cp.sum_squares(slack))
 
         cvx_problem = cp.Problem(cp.Minimize(cp.sum(cost_terms)), constraints)
         return cvx_problem, x, u

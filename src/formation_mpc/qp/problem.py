@@ -19,7 +19,12 @@ Notation (horizon ``T``, state size 4, input size 2):
 * input cost ``sum_k u_k' diag(r) u_k + sum_k (u_k - u_{k-1})' diag(rd) (u_k - u_{k-1})``
   with ``u_{-1}`` the input applied last;
 * bounds ``|a_k| <= a_max``, ``|omega_k| <= omega_max``,
-  ``v_min <= v_{k+1} <= v_max``, ``|omega_k - omega_{k-1}| <= domega_max * dt``.
+  ``v_min <= v_{k+1} <= v_max``, ``|omega_k - omega_{k-1}| <= domega_max * dt``;
+* soft linear inequality rows on the states (:class:`StateInequalities`):
+  ``N[k, j] @ x_{k+1} <= g[k, j] + s[k, j]`` with a slack ``s[k, j] >= 0`` that
+  costs ``rho * s + mu * s**2``. The L1 weight ``rho`` makes the penalty exact
+  (a feasible constraint is met exactly once ``rho`` exceeds its multiplier),
+  the slack keeps every QP feasible, and ``mu > 0`` keeps the Hessian definite.
 """
 
 from __future__ import annotations
@@ -91,6 +96,52 @@ class StateTerms:
 
 
 @dataclass
+class StateInequalities:
+    """Soft linear inequality rows ``rows[k, j] @ x_{k+1} <= upper[k, j]`` on the predicted states.
+
+    Each row has a slack ``s >= 0`` that costs ``l1_weight * s + quadratic_weight * s**2``
+    (an exact penalty), so a QP with these rows is always feasible.
+
+    Attributes
+    ----------
+    rows : ndarray, shape (T, c, 4)
+        Row ``rows[k, j]`` is a linear function of state ``x_{k+1}``.
+    upper : ndarray, shape (T, c)
+        Its upper bound, in the row's unit (m for a half-plane on the position).
+    l1_weight : float
+        Price of a unit of violation (> 0).
+    quadratic_weight : float
+        Price of a squared unit of violation (> 0; keeps the Hessian definite).
+    """
+
+    rows: np.ndarray
+    upper: np.ndarray
+    l1_weight: float
+    quadratic_weight: float
+
+    def __post_init__(self) -> None:
+        if not (self.l1_weight > 0 and self.quadratic_weight > 0):
+            raise ValueError(
+                f"inequality penalty weights must be > 0, got l1 {self.l1_weight!r}, "
+                f"quadratic {self.quadratic_weight!r}"
+            )
+
+    @property
+    def count(self) -> int:
+        """Rows per stage ``c``."""
+        return int(self.upper.shape[1])
+
+    def excess(self, x: np.ndarray) -> np.ndarray:
+        """How far states ``x_1 .. x_T`` (T, 4) violate each row (T, c); 0 where met."""
+        return np.maximum(np.einsum("kjs,ks->kj", self.rows, x) - self.upper, 0.0)
+
+    def penalty(self, x: np.ndarray) -> float:
+        """The rows' cost at states ``x_1 .. x_T`` with the slacks at their optimum."""
+        s = self.excess(x)
+        return float(np.sum(self.l1_weight * s + self.quadratic_weight * s**2))
+
+
+@dataclass
 class Bounds:
     """Bounds on inputs, speed and yaw-rate change.
 
@@ -134,6 +185,8 @@ class MpcProblem:
         Constraints.
     u_guess : ndarray, shape (T, 2) or None
         A warm start (the linearization inputs); backends may ignore it.
+    inequalities : StateInequalities or None
+        Soft inequality rows on the states (none by default).
     """
 
     x0: np.ndarray
@@ -146,6 +199,7 @@ class MpcProblem:
     u_prev: np.ndarray
     bounds: Bounds
     u_guess: np.ndarray | None = None
+    inequalities: StateInequalities | None = None
 
     @property
     def horizon(self) -> int:
@@ -164,12 +218,15 @@ class MpcProblem:
         """Objective value of inputs ``u`` (T, 2), evaluated term by term.
 
         A dead-band row counts in closed form, ``w * max(|r| - b, 0)**2``,
-        that is with its slack variable at its optimum.
+        and an inequality row as ``rho * e + mu * e**2`` of its excess ``e``,
+        that is with the slack variables at their optimum.
         """
         x = self.predict(u)[1:]
         st = self.state_terms
         residual = np.einsum("kjs,ks->kj", st.rows, x) - st.targets
         value = float(np.sum(st.weights * st.excess(residual) ** 2))
+        if self.inequalities is not None:
+            value += self.inequalities.penalty(x)
         value += float(np.sum(self.r * u**2))
         du = np.diff(np.vstack([self.u_prev, u]), axis=0)
         value += float(np.sum(self.rd * du**2))

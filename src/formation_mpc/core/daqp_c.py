@@ -1,0 +1,189 @@
+"""DAQP's C routine ``daqp_quadprog`` called from compiled code through ctypes.
+
+The daqp wheel's extension module exports DAQP's C API. This module loads
+``daqp_quadprog(DAQPResult*, DAQPProblem*, DAQPSettings*)`` from it and calls it
+from numba with the structs as byte buffers, so a QP is set up and solved in C
+without a Python call. The struct layouts are those of DAQP 0.11 (``types.h``;
+the daqp Python interface's ``daqp.pxd``)::
+
+    DAQPProblem (80 bytes): int n @0, int m @4, int ms @8, double* H @16, f @24,
+        A @32, bupper @40, blower @48, int* sense @56, int* break_points @64,
+        int nh @72, int problem_type @76
+    DAQPResult (64 bytes): double* x @0, double* lam @8, double fval @16,
+        double soft_slack @24, int exitflag @32, int iter @36, int nodes @40,
+        double solve_time @48, double setup_time @56
+    DAQPSettings (136 bytes): double primal_tol @0, ..., int iter_limit @44, ...
+
+:func:`check_layout` verifies them when this module is imported: the default
+settings read back where they should be, and a small QP solved through these
+buffers matches ``daqp.solve``. A daqp whose layout differs is refused with an
+``ImportError`` naming the version, never run on a misread struct.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from formation_mpc.core.jit import njit
+
+VERIFIED_DAQP = ("0.11",)
+PROBLEM_BYTES = 80
+RESULT_BYTES = 64
+SETTINGS_BYTES = 136
+
+_P_N, _P_M, _P_MS = 0, 1, 2  # int32 slots of DAQPProblem
+_P_H, _P_F, _P_A, _P_BU, _P_BL, _P_SENSE, _P_BREAK = 2, 3, 4, 5, 6, 7, 8  # int64 (pointer) slots
+_P_NH, _P_TYPE = 18, 19  # int32 slots
+_R_X, _R_LAM = 0, 1  # int64 slots of DAQPResult
+_R_FVAL = 2  # float64 slot
+_R_EXITFLAG, _R_ITER = 8, 9  # int32 slots
+_S_PRIMAL_TOL = 0  # float64 slot of DAQPSettings
+_S_CYCLE_TOL, _S_ITER_LIMIT = 10, 11  # int32 slots
+
+
+def _library() -> ctypes.CDLL:
+    """The daqp extension module as a C library, its symbols also made visible to compiled code."""
+    import daqp
+
+    try:  # compiled callers link ``daqp_quadprog`` by name, so numba can cache them on disk
+        import llvmlite.binding
+
+        llvmlite.binding.load_library_permanently(daqp.__file__)
+    except ImportError:  # no numba: the kernels run interpreted, through ctypes
+        pass
+    return ctypes.CDLL(daqp.__file__)
+
+
+def _external_quadprog():  # noqa: ANN202 - a numba type or a ctypes function
+    """``daqp_quadprog`` as numba links it (by symbol name), or the ctypes function without numba.
+
+    Its three pointer arguments are passed as pointer-sized integers (``intp``),
+    which every 64-bit ABI passes exactly like pointers.
+    """
+    try:
+        from numba import types
+    except ImportError:
+        fn = _LIB.daqp_quadprog
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        fn.restype = None
+        return fn
+    return types.ExternalFunction("daqp_quadprog", types.void(types.intp, types.intp, types.intp))
+
+
+_LIB = _library()
+_quadprog = _external_quadprog()
+_default_settings = _LIB.daqp_default_settings
+_default_settings.argtypes = [ctypes.c_void_p]
+_default_settings.restype = None
+
+
+def settings_buffer(primal_tol: float = 1e-9, iter_limit: int = 1000) -> np.ndarray:
+    """DAQP's default settings as a byte buffer, with ``primal_tol`` and ``iter_limit`` set."""
+    buf = np.zeros(SETTINGS_BYTES, dtype=np.uint8)
+    _default_settings(buf.ctypes.data)
+    buf.view(np.float64)[_S_PRIMAL_TOL] = primal_tol
+    buf.view(np.int32)[_S_ITER_LIMIT] = iter_limit
+    return buf
+
+
+def struct_buffers() -> tuple[np.ndarray, np.ndarray]:
+    """Zeroed ``DAQPProblem`` and ``DAQPResult`` byte buffers."""
+    return np.zeros(PROBLEM_BYTES, dtype=np.uint8), np.zeros(RESULT_BYTES, dtype=np.uint8)
+
+
+@njit
+def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
+    """Solve ``min 0.5 x'Hx + f'x`` s.t. ``blower <= [x[:ms]; A x] <= bupper`` with DAQP's C code.
+
+    Parameters
+    ----------
+    qp : tuple
+        ``(H (>= n*n,), f (>= n,), A (>= (m - ms)*n,), bupper, blower (>= m,),
+        sense (int32, >= m), x (>= n,), lam (>= m,))``, all C-contiguous and
+        row-major; ``x`` and ``lam`` receive the solution and multipliers.
+        ``sense`` is reset to 0 (a cold start) before the solve.
+    sizes : tuple of int
+        ``(n, m, ms)``.
+    raw : tuple
+        ``(problem, result, settings)`` byte buffers (:func:`struct_buffers`,
+        :func:`settings_buffer`).
+
+    Returns
+    -------
+    (int, int)
+        DAQP's exit flag (1 optimal, 2 soft optimal, < 0 failure) and its iterations.
+    """
+    H, f, A, bupper, blower, sense, x, lam = qp
+    n, m, ms = sizes
+    problem, result, settings = raw
+    sense[:m] = 0
+    ints = problem.view(np.int32)
+    ptrs = problem.view(np.int64)
+    ints[_P_N] = n
+    ints[_P_M] = m
+    ints[_P_MS] = ms
+    ptrs[_P_H] = H.ctypes.data
+    ptrs[_P_F] = f.ctypes.data
+    ptrs[_P_A] = A.ctypes.data
+    ptrs[_P_BU] = bupper.ctypes.data
+    ptrs[_P_BL] = blower.ctypes.data
+    ptrs[_P_SENSE] = sense.ctypes.data
+    ptrs[_P_BREAK] = 0
+    ints[_P_NH] = 0
+    ints[_P_TYPE] = 0
+    rptrs = result.view(np.int64)
+    rptrs[_R_X] = x.ctypes.data
+    rptrs[_R_LAM] = lam.ctypes.data
+    _quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
+    rints = result.view(np.int32)
+    return rints[_R_EXITFLAG], rints[_R_ITER]
+
+
+def check_layout() -> None:
+    """Verify the struct layouts against this daqp; raise ImportError when they do not hold."""
+    import daqp
+
+    version = getattr(daqp, "__version__", None)
+    if version is None:
+        from importlib.metadata import version as dist_version
+
+        version = dist_version("daqp")
+    defaults = daqp.Model().settings if hasattr(daqp, "Model") else None
+    buf = np.zeros(SETTINGS_BYTES, dtype=np.uint8)
+    _default_settings(buf.ctypes.data)
+    problems = []
+    if defaults is not None:
+        if buf.view(np.float64)[_S_PRIMAL_TOL] != defaults["primal_tol"]:
+            problems.append("primal_tol")
+        if buf.view(np.int32)[_S_ITER_LIMIT] != defaults["iter_limit"]:
+            problems.append("iter_limit")
+        if buf.view(np.int32)[_S_CYCLE_TOL] != defaults["cycle_tol"]:
+            problems.append("cycle_tol")
+    # a small QP with simple bounds, one general row and an active constraint
+    H = np.array([[4.0, 1.0, 0.0], [1.0, 2.0, 0.5], [0.0, 0.5, 3.0]])
+    f = np.array([1.0, -2.0, 3.0])
+    A = np.array([[1.0, 1.0, 1.0]])
+    bu = np.array([0.3, 10.0, 10.0, 0.5])
+    bl = np.array([-10.0, -10.0, -10.0, -0.5])
+    want, fval, flag, _ = daqp.solve(H, f, A, bu, bl, np.zeros(4, dtype=np.int32))
+    x, lam = np.zeros(3), np.zeros(4)
+    problem, result = struct_buffers()
+    got_flag, _ = quadprog(
+        (H.ravel(), f, A.ravel(), bu, bl, np.zeros(4, dtype=np.int32), x, lam), (3, 4, 3),
+        (problem, result, settings_buffer(1e-9, 1000)),
+    )
+    if got_flag != flag or not np.allclose(x, want, rtol=0, atol=1e-12):
+        problems.append("DAQPProblem/DAQPResult")
+    if abs(result.view(np.float64)[_R_FVAL] - fval) > 1e-12:
+        problems.append("DAQPResult.fval")
+    if problems:
+        raise ImportError(
+            f"daqp {version}: its C structs do not have the layout formation-mpc was verified against "
+            f"(daqp {', '.join(VERIFIED_DAQP)}; mismatch in {', '.join(problems)}); "
+            f'install a verified version: pip install "daqp>=0.11,<0.12"'
+        )
+
+
+check_layout()
