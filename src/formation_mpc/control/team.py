@@ -29,9 +29,10 @@ from formation_mpc.control.reference import (
     speed_boost,
     unlock_limits,
 )
+from formation_mpc.control.separation import ACTIVATION_M, candidate_pairs, separation_rows
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
-from formation_mpc.qp import Backend, StateTerms
+from formation_mpc.qp import Backend, StateInequalities, StateTerms
 from formation_mpc.world.formation import path_to_global, relax_offset
 from formation_mpc.world.model import rollout, step
 from formation_mpc.world.scenarios import Scenario
@@ -156,6 +157,7 @@ class TeamPlanner:
         self._row_spacing = scenario.formation.row_spacing
         self.nearest = np.zeros(n, dtype=int)
         self.measured = np.array(initial_states, dtype=float)
+        self._neighbours: list[np.ndarray] | None = None
         horizon = s.mpc.horizon
         self.shared = SharedPlans(
             predictions=np.stack([rollout(x, np.zeros((horizon, 2)), s.mpc.dt) for x in self.measured]),
@@ -346,12 +348,13 @@ class TeamPlanner:
         s = self.settings
         n = measured.shape[0]
         out = TeamPlan.empty(n, s.mpc.horizon)
+        self._neighbours = self.nearby_robots() if solve and s.safety.avoidance else None
         for i in self.graph.solve_order if solve else ():
             if i in self.user:
                 self._plan_user(i, u_prev, t, out)
                 continue
             terms, ref, idx = self.robot_terms(i)
-            result = self.controllers[i].solve(measured[i], u_prev[i], terms)
+            result = self.controllers[i].solve(measured[i], u_prev[i], terms, self.separation(i))
             self.shared.predictions[i] = result.prediction
             self.shared.indices[i] = idx
             self.shared.plans[i] = result.u
@@ -364,6 +367,33 @@ class TeamPlanner:
             out.qp_times_s.extend(result.qp_times_s)
             out.qp_failures += result.qp_failures
         return out
+
+    @property
+    def min_distance_m(self) -> float:
+        """Required distance between robot centres: ``2 robot.radius_m + safety.margin_m`` (m)."""
+        return 2.0 * self.settings.robot.radius_m + self.settings.safety.margin_m
+
+    def nearby_robots(self) -> list[np.ndarray]:
+        """For each robot, the others whose predictions can come within reach this step.
+
+        Two predictions over the horizon move at most ``v_max T dt`` each from the
+        measured positions, so robots farther apart than ``d + ACTIVATION_M +
+        2 v_max T dt`` never get a separation row.
+        """
+        s = self.settings
+        reach = 2.0 * max(abs(s.limits.v_max), abs(s.limits.v_min)) * s.mpc.horizon * s.mpc.dt
+        return candidate_pairs(self.measured[:, :2], self.min_distance_m + ACTIVATION_M + reach)
+
+    def separation(self, i: int) -> StateInequalities | None:
+        """Robot ``i``'s separation rows against its nearby neighbours' shared predictions, or None."""
+        near = None if self._neighbours is None else self._neighbours[i]
+        if near is None or near.size == 0:
+            return None
+        preds = self.shared.predictions
+        rows = separation_rows(preds[i, 1:, :2], preds[near, 1:, :2], self.min_distance_m)
+        if not np.any(rows.upper < 1e30):
+            return None
+        return rows
 
     def _plan_user(self, i: int, u_prev: np.ndarray, t: float, out: TeamPlan) -> None:
         """Robot ``i``'s input from its user controller, clipped to the limits; its rollout is shared."""

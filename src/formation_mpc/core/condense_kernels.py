@@ -131,18 +131,21 @@ def _fold_stage(
 
 @njit
 def _inequality_stage(
-    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int, s0: int
-) -> None:
-    """Stage ``k``'s inequality rows ``N G u - s <= g - N h`` into ``A_g`` and the bounds.
+    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int
+) -> int:
+    """Stage ``k``'s present inequality rows ``N G u - s <= g - N h`` into ``A_g`` and the bounds.
 
-    ``qp = (A_g, upper, lower)``; the rows start at general row ``r0``, their slacks at variable ``s0``.
+    ``qp = (A_g, upper, lower)``; the next present row is general row ``r0``
+    (the slacks' ``-1`` entries are written by the caller). A row with
+    ``g >= NO_BOUND`` is absent. Returns the next free row.
     """
     ineq_rows, ineq_upper = terms[4], terms[5]
     A_g, upper, lower = qp
-    c = ineq_upper.shape[1]
     width = 2 * (k + 1)
-    for j in range(c):
-        r = r0 + k * c + j
+    r = r0
+    for j in range(ineq_upper.shape[1]):
+        if ineq_upper[k, j] >= NO_BOUND:
+            continue
         nh = 0.0
         for s in range(4):
             nh += ineq_rows[k, j, s] * h[s]
@@ -151,9 +154,21 @@ def _inequality_stage(
             for s in range(4):
                 acc += ineq_rows[k, j, s] * G[k, s, col]
             A_g[r * n + col] = acc
-        A_g[r * n + s0 + k * c + j] = -1.0
         upper[n + r] = ineq_upper[k, j] - nh
         lower[n + r] = -NO_BOUND
+        r += 1
+    return r
+
+
+@njit
+def count_inequalities(ineq_upper: np.ndarray) -> int:
+    """Present inequality rows: those with an upper bound below :data:`NO_BOUND`."""
+    count = 0
+    for k in range(ineq_upper.shape[0]):
+        for j in range(ineq_upper.shape[1]):
+            if ineq_upper[k, j] < NO_BOUND:
+                count += 1
+    return count
 
 
 @njit
@@ -176,7 +191,8 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     Returns
     -------
     (int, int, float)
-        Variables ``n = 2T + n_z + T c``, general rows ``m_g = 2T + T c``, and
+        Variables ``n = 2T + n_z + n_s``, general rows ``m_g = 2T + n_s`` (``n_s``
+        present inequality rows, those with ``g < NO_BOUND``), and
         the constant of the cost (``0.5 y'Hy + f'y + constant`` is
         :meth:`MpcProblem.cost` at the optimal slacks).
     """
@@ -186,7 +202,7 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     horizon = A.shape[0]
     n_u = 2 * horizon
     n_z = _count_deadband(weights, deadband, slack_rows)
-    n_s = horizon * ineq_upper.shape[1]
+    n_s = count_inequalities(ineq_upper)
     n = n_u + n_z + n_s
     n_gen = 2 * horizon + n_s
     H[: n * n] = 0.0
@@ -195,6 +211,7 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     h = x0.copy()
     constant = 0.0
     z = n_u
+    r = 2 * horizon
     for k in range(horizon):
         _state_map_stage(k, A, B, C, G, h)
         upper[n + k] = params[7] - h[3]  # v_max - v_{k+1}(u = 0)
@@ -202,7 +219,7 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
         part, z = _fold_stage(k, h, G, terms, H, f, n, z)
         constant += part
         if n_s:
-            _inequality_stage(k, h, G, terms, (A_g, upper, lower), n, 2 * horizon, n_u + n_z)
+            r = _inequality_stage(k, h, G, terms, (A_g, upper, lower), n, r)
     # input cost r and input-rate cost (D u + d)' diag(rd) (D u + d), d = [-u_prev, 0, ...]
     for a in range(n_u):
         c = a % 2
@@ -220,6 +237,8 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
         for b in range(a + 1, n_y):
             H[a * n + b] *= 2.0
             H[b * n + a] = H[a * n + b]
+    for r in range(n_s):  # each present row's slack: -s in its row
+        A_g[(2 * horizon + r) * n + n_y + r] = -1.0
     for a in range(n_y, n):  # inequality slacks: rho s + mu s^2, 0 <= s
         H[a * n + a] = 2.0 * params[10]
         f[a] = params[9]

@@ -28,7 +28,9 @@ zero-weight row costs nothing, and its slack would leave ``H`` singular), so
 ``H`` stays positive definite whenever the input weights ``r`` are positive.
 
 Soft inequality rows (:class:`StateInequalities`, ``c`` per stage) add one
-slack ``s >= 0`` each, after the dead-band slacks: ``y = [u, z, s]``. Row
+slack ``s >= 0`` each, after the dead-band slacks: ``y = [u, z, s]``. A row
+whose bound is :data:`NO_BOUND` or more is absent (no row, no slack), so a
+stage may use fewer rows than ``c``. Row
 ``(k, j)`` becomes the general row ``N G[k] u - s_kj <= g - N h[k]`` (no lower
 bound), and the slacks cost ``rho * s + mu * s**2``: ``H_ss = 2 mu I``,
 ``f_s = rho``, bounds ``0 <= s`` (upper :data:`NO_BOUND`). These rows come
@@ -71,7 +73,7 @@ class DenseQp:
         Row of each slack in the flattened ``(T, m)`` state terms
         (``k * m + j``); empty without dead-band.
     n_inequality : int
-        Number of inequality slacks ``n_s = T c`` (last in ``y``).
+        Number of inequality slacks ``n_s`` (last in ``y``): the present rows.
     """
 
     H: np.ndarray
@@ -174,7 +176,7 @@ def condense(problem: MpcProblem) -> DenseQp:
         H, f, lower, upper, A_g, lower_g, upper_g = _with_inequalities(
             problem, G, h, (H, f, lower, upper, A_g, lower_g, upper_g)
         )
-        n_s = problem.inequalities.upper.size
+        n_s = int(np.count_nonzero(problem.inequalities.upper < NO_BOUND))
     return DenseQp(
         H=H,
         f=f,
@@ -193,13 +195,14 @@ def _with_inequalities(problem: MpcProblem, G: np.ndarray, h: np.ndarray, qp: tu
     """The QP ``(H, f, lower, upper, A_g, lower_g, upper_g)`` with the inequality slacks appended."""
     H, f, lower, upper, A_g, lower_g, upper_g = qp
     ineq = problem.inequalities
-    n_s = ineq.upper.size
+    present = ineq.upper.ravel() < NO_BOUND  # a row bounded by NO_BOUND is absent
+    n_s = int(np.count_nonzero(present))
     n_y = H.shape[0]
-    N = np.einsum("kjs,ksn->kjn", ineq.rows, G).reshape(n_s, -1)  # on the inputs
+    N = np.einsum("kjs,ksn->kjn", ineq.rows, G).reshape(ineq.upper.size, -1)[present]  # on the inputs
     rows = np.zeros((n_s, n_y + n_s))
     rows[:, : N.shape[1]] = N
     rows[:, n_y:] = -np.eye(n_s)
-    bound = (ineq.upper - np.einsum("kjs,ks->kj", ineq.rows, h)).ravel()
+    bound = (ineq.upper - np.einsum("kjs,ks->kj", ineq.rows, h)).ravel()[present]
     H_s = 2.0 * ineq.quadratic_weight * np.eye(n_s)
     H = np.block([[H, np.zeros((n_y, n_s))], [np.zeros((n_s, n_y)), H_s]])
     return (
@@ -348,5 +351,5 @@ def condense_fast(problem: MpcProblem, workspace: DenseWorkspace | None = None) 
         workspace = DenseWorkspace.for_sizes(problem.horizon, m, c)
     dyn, params = kernel_dynamics(problem), kernel_params(problem)
     n, m_g, constant = condense_qp(dyn, terms, params, workspace.buffers())
-    n_z = n - INPUT_SIZE * problem.horizon - problem.horizon * c
+    n_z = n - m_g  # n = 2T + n_z + n_s and m_g = 2T + n_s
     return workspace.qp(n, m_g, constant, n_z)

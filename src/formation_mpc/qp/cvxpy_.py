@@ -158,7 +158,8 @@ class CvxpyBackend:
             # Soft rows N[k, j] @ x_{k+1} <= g[k, j] + s[k, j], s >= 0, costing rho s + mu s^2.
             slack = cp.Variable(ineq.upper.shape, nonneg=True, name="s")
             for k in range(horizon):
-                constraints.append(ineq.rows[k] @ x[k + 1] <= ineq.upper[k] + slack[k])
+                for j in np.flatnonzero(ineq.upper[k] < 1e30):  # a bound of 1e30 or more: no row
+                    constraints.append(ineq.rows[k, j] @ x[k + 1] <= ineq.upper[k, j] + slack[k, j])
             cost_terms.append(ineq.l1_weight * cp.sum(slack) + ineq.quadratic_weight * cp.sum_squares(slack))
 
         cvx_problem = cp.Problem(cp.Minimize(cp.sum(cost_terms)), constraints)

@@ -108,6 +108,8 @@ class StateInequalities:
         Row ``rows[k, j]`` is a linear function of state ``x_{k+1}``.
     upper : ndarray, shape (T, c)
         Its upper bound, in the row's unit (m for a half-plane on the position).
+        A bound of ``1e30`` or more (:data:`formation_mpc.qp.condense.NO_BOUND`)
+        marks the row absent, so stages may use fewer rows than ``c``.
     l1_weight : float
         Price of a unit of violation (> 0).
     quadratic_weight : float
