@@ -15,6 +15,7 @@ CASES = [
     ("hybrid", "turn", []),
     ("dual", "composite", ['formation.shape="grid:3x2:0.5"', "strategy.formation_frame=path"]),
     ("dual-full", "turn", ["strategy.lookahead_speed=measured"]),
+    ("dual", "turn", ["formation.deadband_m=0.05"]),
 ]
 
 
@@ -41,6 +42,10 @@ def test_compiled_terms_equal_the_reference(strategy: str, path: str, overrides:
         np.testing.assert_allclose(fast_terms.rows, ref_terms.rows, rtol=0, atol=1e-12)
         np.testing.assert_allclose(fast_terms.targets, ref_terms.targets, rtol=0, atol=1e-10)
         np.testing.assert_array_equal(fast_terms.weights, ref_terms.weights)
+        if ref_terms.deadband is None:
+            assert fast_terms.deadband is None
+        else:
+            np.testing.assert_array_equal(fast_terms.deadband, ref_terms.deadband)
         return fast_terms, fast_ref, fast_idx
 
     team._robot_terms_compiled = both

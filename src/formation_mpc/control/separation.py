@@ -25,7 +25,7 @@ import numpy as np
 from formation_mpc.qp.condense import NO_BOUND
 from formation_mpc.qp.problem import STATE_SIZE, StateInequalities
 
-ACTIVATION_M = 0.25
+ACTIVATION_M = 0.1
 """Rows appear at stages where predicted centres are closer than ``d`` plus this (m)."""
 SEPARATION_L1 = 1e5
 """Price of a metre of intrusion into the separation (per stage): the exact penalty."""

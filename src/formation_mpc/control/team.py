@@ -20,6 +20,7 @@ from formation_mpc.control.controller import RobotController
 from formation_mpc.control.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
 from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead
 from formation_mpc.control.hybrid import update as hybrid_update
+from formation_mpc.control.layout import term_rows
 from formation_mpc.control.protocol import Controller, Observation, clip_input
 from formation_mpc.control.reference import (
     along_track_lag,
@@ -144,12 +145,12 @@ class TeamPlanner:
             self.single_graph = single_leader(s, scenario.formation)
             self.hybrid = HybridState()
         # the compiled term builder follows the controllers (numba present and a fast backend)
-        plain = s.formation.deadband_m == 0.0
-        self.fast_terms = all(c.compiled for c in self.controllers) and plain
+        self.fast_terms = all(c.compiled for c in self.controllers)
         if self.fast_terms:
             from formation_mpc.core.terms_kernel import fill_robot_terms
 
             self._fill_terms = fill_robot_terms
+            self._pack_terms_static()
         self._last_index = np.array([tr.last_index for tr in scenario.tracks])
         self._coupling_arrays: dict[int, tuple] = {}
         self._q = np.asarray(s.weights.q, dtype=float)
@@ -226,44 +227,57 @@ class TeamPlanner:
             self._coupling_arrays[i] = arrays
         return arrays
 
-    def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
-        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.core.terms_kernel`)."""
+    def _pack_terms_static(self) -> None:
+        """Pack once per run what the compiled term builder reads: every robot's track and the settings."""
         sc = self.scenario
         s = self.settings
         st = s.strategy
         w = s.weights
-        track = sc.tracks[i]
-        path = track.path
-        horizon = s.mpc.horizon
+        center = (np.ascontiguousarray(sc.centerline.yaw, dtype=float),
+                  np.ascontiguousarray(sc.centerline.curvature, dtype=float))
+        self._track_packs = [
+            tuple(np.ascontiguousarray(a, dtype=float)
+                  for a in (tr.path.x, tr.path.y, tr.path.yaw, tr.speed, tr.speed_cap)) + center
+            for tr in sc.tracks
+        ]
+        cfg = np.array([
+            s.mpc.dt, s.path.ds, st.unlock_curvature_gain, st.boost_gain, st.boost_cap, s.limits.v_max,
+            w.lateral, w.velocity, s.formation.relax_sx, s.formation.relax_sy, s.formation.deadband_m,
+            *w.q, *w.qf,
+        ], dtype=float)
+        icfg = np.array([
+            s.path.search_window, st.lookahead_speed == "measured", st.lookahead_max_samples,
+            st.formation_frame == "path",
+        ], dtype=np.int64)
+        self._terms_settings = (cfg, icfg)
+
+    def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.core.terms_kernel`)."""
+        sc = self.scenario
+        horizon = self.settings.mpc.horizon
         others, rel, cw, others_last = self._couplings_as_arrays(i)
-        m = 6 + 3 * others.size
-        rows = np.empty((horizon, m, 4))
-        targets = np.empty((horizon, m))
-        weights = np.empty((horizon, m))
-        ref = np.empty((horizon, 4))
-        idx = np.empty(horizon, dtype=np.int64)
+        m = term_rows(others.size)
+        out = (
+            np.empty((horizon, m, 4)), np.empty((horizon, m)), np.empty((horizon, m)), np.empty((horizon, m)),
+            np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64),
+        )
         leader = self.graph.unlock_leader.get(i)
         boost_leader = self.graph.boost_leader.get(i)
-        has_boost = boost_leader is not None
-        self.nearest[i] = self._fill_terms(
-            self.measured[i], path.x, path.y, path.yaw, track.speed, track.speed_cap,
-            sc.centerline.yaw, sc.centerline.curvature,
-            int(self.nearest[i]), s.path.search_window, s.mpc.dt, s.path.ds,
-            st.lookahead_speed == "measured", st.lookahead_max_samples,
-            leader is not None,
-            self.shared.indices[leader if leader is not None else i],
-            int(self._last_index[leader if leader is not None else i]),
-            self.unlock_gap(i, leader) if leader is not None else 0.0, st.unlock_curvature_gain,
-            has_boost,
-            self.measured[boost_leader if has_boost else i, :2],
-            sc.formation.relative_offset(i, boost_leader if has_boost else i),
-            st.boost_gain, st.boost_cap, s.limits.v_max,
-            self._q, self._qf, w.lateral, w.velocity,
-            self.shared.predictions[others], self.shared.indices[others], others_last, rel, cw,
-            s.formation.relax_sx, s.formation.relax_sy, st.formation_frame == "path",
-            rows, targets, weights, ref, idx,
+        lead = i if leader is None else leader
+        boost = i if boost_leader is None else boost_leader
+        nav = (
+            int(self.nearest[i]), self.shared.indices[lead], int(self._last_index[lead]),
+            self.unlock_gap(i, leader) if leader is not None else 0.0, leader is not None,
+            boost_leader is not None, self.measured[boost, :2].copy(), sc.formation.relative_offset(i, boost),
         )
-        return StateTerms(rows=rows, targets=targets, weights=weights), ref, idx
+        coupling = (self.shared.predictions[others], self.shared.indices[others], others_last, rel, cw)
+        self.nearest[i] = self._fill_terms(
+            self.measured[i], self._track_packs[i], nav, coupling, self._terms_settings, out
+        )
+        rows, targets, weights, deadband, ref, idx = out
+        terms = StateTerms(rows=rows, targets=targets, weights=weights,
+                           deadband=deadband if self.settings.formation.deadband_m > 0 else None)
+        return terms, ref, idx
 
     def robot_terms_reference(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
         """The readable definition of :meth:`robot_terms`, function by function."""
