@@ -173,3 +173,29 @@ def test_core_simulation_equals_the_readable_oracle_at_every_step(strategy: str,
     np.testing.assert_allclose(fast.inputs, reference.inputs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.states, reference.states, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.iterations, reference.iterations)
+
+
+CORE_CASES = [
+    ("hybrid", "turn", []),
+    ("dual", "turn", ["formation.deadband_m=0.05"]),
+    ("dual", "curved", ["noise.measurement_position_std=0.02", "noise.actuation_std=0.05"]),
+    ("single", "straight", ["faults.stop_robot=0", "faults.stop_time_s=3"]),
+    ("dual", "composite", ['formation.shape="grid:3x2:0.5"', "strategy.formation_frame=path"]),
+]
+
+
+@pytest.mark.parametrize("strategy, path, overrides", CORE_CASES)
+def test_team_step_equals_planning_robot_by_robot(strategy: str, path: str, overrides: list[str]) -> None:
+    scenario = build_scenario(resolve_settings(strategy, None, overrides), path)
+    logs = []
+    for use_core in (True, False):
+        sim = Simulation(scenario, duration_s=8.0, seed=4)
+        sim.team.use_core = None if use_core else False
+        logs.append(sim.run())
+        assert (sim.team.core is not None) == use_core
+    core, robot_by_robot = logs
+    assert core.outcome == robot_by_robot.outcome and core.steps == robot_by_robot.steps
+    np.testing.assert_allclose(core.states, robot_by_robot.states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(core.predictions, robot_by_robot.predictions, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(core.fallbacks, robot_by_robot.fallbacks)
+    np.testing.assert_array_equal(core.iterations, robot_by_robot.iterations)

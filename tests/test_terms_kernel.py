@@ -23,6 +23,7 @@ CASES = [
 def test_compiled_terms_equal_the_reference(strategy: str, path: str, overrides: list[str]) -> None:
     sim = Simulation(build_scenario(resolve_settings(strategy, None, overrides), path), duration_s=6.0)
     team = sim.team
+    team.use_core = False  # robot by robot, so each robot's compiled terms can be checked
     if not team.fast_terms:
         pytest.skip("numba is not installed: the compiled builder is not in use")
     checked = 0

@@ -30,7 +30,7 @@ from formation_mpc.control.reference import (
     speed_boost,
     unlock_limits,
 )
-from formation_mpc.control.separation import ACTIVATION_M, candidate_pairs, separation_rows
+from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, candidate_pairs, separation_rows
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateInequalities, StateTerms
@@ -159,6 +159,8 @@ class TeamPlanner:
         self.nearest = np.zeros(n, dtype=int)
         self.measured = np.array(initial_states, dtype=float)
         self._neighbours: list[np.ndarray] | None = None
+        self.use_core: bool | None = None
+        self.core = None
         horizon = s.mpc.horizon
         self.shared = SharedPlans(
             predictions=np.stack([rollout(x, np.zeros((horizon, 2)), s.mpc.dt) for x in self.measured]),
@@ -362,6 +364,10 @@ class TeamPlanner:
         s = self.settings
         n = measured.shape[0]
         out = TeamPlan.empty(n, s.mpc.horizon)
+        if solve and self._use_core():
+            assert self.core is not None
+            self.core.plan(measured, u_prev, out)
+            return out
         self._neighbours = self.nearby_robots() if solve and s.safety.avoidance else None
         for i in self.graph.solve_order if solve else ():
             if i in self.user:
@@ -381,6 +387,22 @@ class TeamPlanner:
             out.qp_times_s.extend(result.qp_times_s)
             out.qp_failures += result.qp_failures
         return out
+
+    def _use_core(self) -> bool:
+        """Plan on the compiled core: every robot an MPC robot on a compiled backend, no problems kept.
+
+        Decided at the first step and kept for the run (the core holds the plans from then on);
+        set :attr:`use_core` to False before the first step to plan robot by robot.
+        """
+        if self.use_core is None:
+            self.use_core = (
+                self.fast_terms and not self.user and not any(c.keep_problems for c in self.controllers)
+            )
+            if self.use_core:
+                from formation_mpc.control.team_core import TeamCore
+
+                self.core = TeamCore(self)
+        return self.use_core
 
     @property
     def min_distance_m(self) -> float:
@@ -404,10 +426,12 @@ class TeamPlanner:
         if near is None or near.size == 0:
             return None
         preds = self.shared.predictions
-        rows = separation_rows(preds[i, 1:, :2], preds[near, 1:, :2], self.min_distance_m)
-        if not np.any(rows.upper < 1e30):
+        gap = np.min(np.hypot(*(preds[near, 1:, :2] - preds[i, None, 1:, :2]).transpose(2, 0, 1)), axis=1)
+        close = np.flatnonzero(gap < self.min_distance_m + ACTIVATION_M)
+        if close.size == 0:
             return None
-        return rows
+        chosen = near[close[np.argsort(gap[close], kind="stable")][:MAX_NEIGHBOURS]]
+        return separation_rows(preds[i, 1:, :2], preds[chosen, 1:, :2], self.min_distance_m)
 
     def _plan_user(self, i: int, u_prev: np.ndarray, t: float, out: TeamPlan) -> None:
         """Robot ``i``'s input from its user controller, clipped to the limits; its rollout is shared."""

@@ -36,11 +36,10 @@ PARAMS = (
 
 @njit
 def _state_map_stage(
-    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, h: np.ndarray
+    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, h: np.ndarray, h_next: np.ndarray
 ) -> None:
-    """``G[k] = A_k G[k-1] + [0 .. B_k .. 0]`` and ``h <- A_k h + C_k`` in place."""
+    """``G[k] = A_k G[k-1] + [0 .. B_k .. 0]`` and ``h <- A_k h + C_k`` in place (``h_next``: scratch)."""
     n_u = G.shape[2]
-    h_next = np.empty(4)
     for i in range(4):
         acc = C[k, i]
         for s in range(4):
@@ -74,16 +73,19 @@ def _count_deadband(weights: np.ndarray, deadband: np.ndarray, slack_rows: np.nd
 
 @njit
 def _fold_stage(
-    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, H: np.ndarray, f: np.ndarray, n: int, z0: int
+    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, z0: int, scratch: tuple
 ) -> tuple[float, int]:
     """Add stage ``k``'s least-squares rows to ``H`` (upper triangle) and ``f``; dead-band slacks from ``z0``.
 
-    Returns the stage's constant ``sum w e^2`` and the next free slack index.
+    ``qp = (H, f)``; ``scratch = (Q (4, 4), q (4,), QG (4, 2T))``. Returns the
+    stage's constant ``sum w e^2`` and the next free slack index.
     """
     rows, targets, weights, deadband = terms[0], terms[1], terms[2], terms[3]
+    H, f = qp
+    Q, q, QG = scratch
     width = 2 * (k + 1)  # x_{k+1} depends on u_0 .. u_k only
-    Q = np.zeros((4, 4))
-    q = np.zeros(4)
+    Q[:] = 0.0
+    q[:] = 0.0
     constant = 0.0
     z = z0
     for j in range(rows.shape[1]):
@@ -109,7 +111,6 @@ def _fold_stage(
             H[z * n + z] += w
             f[z] -= w * e
             z += 1
-    QG = np.empty((4, width))
     for i in range(4):
         for col in range(width):
             acc = 0.0
@@ -209,14 +210,16 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     f[:n] = 0.0
     A_g[: n_gen * n] = 0.0
     h = x0.copy()
+    h_next = np.empty(4)
+    scratch = (np.empty((4, 4)), np.empty(4), np.empty((4, n_u)))
     constant = 0.0
     z = n_u
     r = 2 * horizon
     for k in range(horizon):
-        _state_map_stage(k, A, B, C, G, h)
+        _state_map_stage(k, A, B, C, G, h, h_next)
         upper[n + k] = params[7] - h[3]  # v_max - v_{k+1}(u = 0)
         lower[n + k] = params[6] - h[3]  # v_min - v_{k+1}(u = 0)
-        part, z = _fold_stage(k, h, G, terms, H, f, n, z)
+        part, z = _fold_stage(k, h, G, terms, (H, f), n, z, scratch)
         constant += part
         if n_s:
             r = _inequality_stage(k, h, G, terms, (A_g, upper, lower), n, r)

@@ -1,0 +1,132 @@
+"""The team's planning on the compiled core: static data packed once per run, one call per step.
+
+:class:`TeamCore` packs what :func:`formation_mpc.core.team_step.team_step`
+reads (every robot's track, the settings, the weights and bounds, the leader
+links, the QP buffers) when a run starts, and at each step hands it the
+measured states and the shared predictions. It plans exactly what
+:meth:`TeamPlanner.plan` plans robot by robot with the readable functions
+(tests check both at every step); the planner uses it when every robot is an
+MPC robot on the dense backend.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from formation_mpc.control.layout import term_rows
+from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, SEPARATION_L1, SEPARATION_QUADRATIC
+
+if TYPE_CHECKING:
+    from formation_mpc.control.team import TeamPlan, TeamPlanner
+
+
+class TeamCore:
+    """The compiled team step of one run.
+
+    Parameters
+    ----------
+    planner : TeamPlanner
+        The run's planner: scenario, controllers (their backends provide the
+        QP buffers) and the packed term-builder data.
+    """
+
+    def __init__(self, planner: TeamPlanner) -> None:
+        from formation_mpc.core.model_kernels import input_jacobian
+        from formation_mpc.core.team_step import team_step
+
+        self._team_step = team_step
+        self.planner = planner
+        sc = planner.scenario
+        s = planner.settings
+        n = sc.formation.size
+        horizon = s.mpc.horizon
+        packs = planner._track_packs
+        lengths = np.array([p[0].size for p in packs])
+        self.track_ptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        columns = [np.concatenate([p[r] for p in packs]) for r in range(5)]  # x, y, yaw, speed, speed cap
+        self.tracks = np.ascontiguousarray(np.vstack(columns))
+        params = np.zeros((n, 12))
+        for i, c in enumerate(planner.controllers):
+            b = c.bounds
+            params[i] = (*c.r, *c.rd, b.a_max, b.omega_max, b.v_min, b.v_max, b.domega_step_max,
+                         SEPARATION_L1, SEPARATION_QUADRATIC, s.mpc.dt)
+        self.params = params
+        self.loop = (float(s.mpc.dt), int(s.mpc.max_iterations), float(s.mpc.du_tolerance))
+        reach = 2.0 * max(abs(s.limits.v_max), abs(s.limits.v_min)) * horizon * s.mpc.dt
+        self.separation = np.array([float(s.safety.avoidance), planner.min_distance_m, ACTIVATION_M,
+                                    planner.min_distance_m + ACTIVATION_M + reach])
+        self.in_row = np.zeros(n, dtype=np.int64)
+        self.has_plan = np.zeros(n, dtype=np.bool_)
+        self.B = input_jacobian(horizon, s.mpc.dt)
+        most = max(len(planner.couplings_of(i)) for i in range(n)) if n else 0
+        if planner.hybrid is not None:
+            most = max(most, *(len(g.couplings_of(i)) for g in (planner.dual_graph, planner.single_graph)
+                               for i in range(n)))
+        backend = planner.controllers[0].backend
+        self.ws, self.daqp = backend.buffers_for(horizon, term_rows(most), MAX_NEIGHBOURS)
+        self._couplings: tuple | None = None
+
+    def _links(self) -> tuple:
+        """Unlock and boost leaders of the graph in force, as arrays (-1: none)."""
+        p = self.planner
+        n = p.scenario.formation.size
+        unlock = np.full(n, -1, dtype=np.int64)
+        gap = np.zeros(n)
+        boost = np.full(n, -1, dtype=np.int64)
+        offset = np.zeros((n, 2))
+        for i in range(n):
+            lead = p.graph.unlock_leader.get(i)
+            if lead is not None:
+                unlock[i], gap[i] = lead, p.unlock_gap(i, lead)
+            b = p.graph.boost_leader.get(i)
+            if b is not None:
+                boost[i], offset[i] = b, p.scenario.formation.relative_offset(i, b)
+        return unlock, gap, boost, offset, p._last_index.astype(np.int64)
+
+    def _coupling_table(self) -> tuple:
+        """Every robot's couplings as one table (rebuilt each step in a hybrid run, else once)."""
+        if self._couplings is not None and self.planner.hybrid is None:
+            return self._couplings
+        p = self.planner
+        n = p.scenario.formation.size
+        parts = [p._couplings_as_arrays(i) for i in range(n)]
+        ptr = np.concatenate([[0], np.cumsum([a[0].size for a in parts])]).astype(np.int64)
+        table = (
+            ptr,
+            np.concatenate([a[0] for a in parts]).astype(np.int64),
+            np.ascontiguousarray(np.concatenate([a[1] for a in parts]).reshape(-1, 2)),
+            np.ascontiguousarray(np.concatenate([a[2] for a in parts]).reshape(-1, 3)),
+            self._links(),
+            np.asarray(p.graph.solve_order, dtype=np.int64),
+        )
+        self._couplings = table
+        return table
+
+    def plan(self, measured: np.ndarray, u_prev: np.ndarray, out: TeamPlan) -> None:
+        """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2)."""
+        p = self.planner
+        start = time.perf_counter()
+        ptr, other, rel, weights, links, order = self._coupling_table()
+        pack = p._track_packs[0]
+        static = (self.tracks, self.track_ptr, pack[5], pack[6], p._terms_settings, self.params, self.loop,
+                  order, links, self.separation)
+        n = measured.shape[0]
+        fallback = np.zeros(n, dtype=np.int64)
+        failures = np.zeros(n, dtype=np.int64)
+        team = (np.ascontiguousarray(measured, dtype=float), np.ascontiguousarray(u_prev, dtype=float),
+                p.nearest, self.in_row, self.has_plan)
+        sh = p.shared
+        self._team_step(
+            static, (ptr, other, rel, weights), team, (sh.predictions, sh.indices, sh.plans),
+            (out.inputs, out.references, out.predictions, out.iterations, failures, fallback),
+            (self.B, self.ws.buffers(), self.daqp.as_tuple()),
+        )
+        elapsed = time.perf_counter() - start
+        out.step_times_s[:] = elapsed / max(n, 1)  # one call for the team: its time shared evenly
+        out.fallbacks[:] = fallback > 0
+        total = int(out.iterations.sum())
+        out.qp_times_s.extend([elapsed / total] * total if total else [])
+        out.qp_failures += int(failures.sum())
