@@ -50,7 +50,7 @@ def test_report_has_the_documented_sections(quick_report: tuple[dict, str]) -> N
     data, _ = quick_report
     assert set(data) == {
         "machine", "options", "scenarios", "horizon_scaling", "path_length_scaling", "path_length_cost_ratio",
-        "robots_scaling",
+        "robots_scaling", "targets",
     }
     assert data["options"]["quick"] is True
     assert data["machine"]["nproc"] >= 1 and data["machine"]["python"]
@@ -131,3 +131,18 @@ def test_json_into_a_missing_folder_is_an_input_error(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert done.stderr.startswith("error: --json")
     assert "Traceback" not in done.stderr
+
+
+def test_targets_table_states_each_target_with_its_figure(quick_report: tuple[dict, str]) -> None:
+    data, text = quick_report
+    targets = data["targets"]["targets"]
+    names = {t["name"] for t in targets}
+    assert {"dual curved through simulate()", "per-robot control step (paper scenarios)",
+            "horizon 10, dual curved", "sweep of the paper grid"} <= names
+    for t in targets:
+        assert t["measured"] > 0
+        assert t["met"] == (t["measured"] >= t["goal"] if t["higher_is_better"] else t["measured"] <= t["goal"])
+        assert t["name"] in text
+    qp = data["targets"]["qp"]
+    assert 0 < qp["daqp_c_floor_us"] < qp["qp_us"]
+    assert qp["distance_to_floor"] > 1.0

@@ -196,6 +196,7 @@ class BenchReport:
     horizon_scaling: list[ScalingPoint]
     path_length_scaling: list[ScalingPoint]
     robots_scaling: list[ScalingPoint]
+    targets: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON layout: ``machine``, ``options``, ``scenarios``, ``horizon_scaling``,
@@ -213,6 +214,7 @@ class BenchReport:
             "path_length_scaling": [p.to_dict() for p in lengths],
             "path_length_cost_ratio": ratio,
             "robots_scaling": [p.to_dict() for p in self.robots_scaling],
+            "targets": self.targets,
         }
 
 
@@ -519,6 +521,9 @@ def run_bench(
     say("team size scaling")
     teams = ((2, 2), (2, 4)) if quick else ((2, 2), (2, 4), (4, 4), (8, 8))
     robot_points = scale_robots(teams, scaling_s, repeats)
+    from formation_mpc.experiments.targets import measure_targets
+
+    targets = measure_targets(quick=quick, progress=say)
     return BenchReport(
         machine=machine_info(),
         options={
@@ -531,6 +536,7 @@ def run_bench(
         horizon_scaling=horizon_points,
         path_length_scaling=length_points,
         robots_scaling=robot_points,
+        targets=targets,
     )
 
 
@@ -542,10 +548,13 @@ def format_report(report: BenchReport) -> str:
     """The report as readable tables (medians, p90 and p99 in microseconds)."""
     data = report.to_dict()
     m = data["machine"]
+    from formation_mpc.experiments.targets import format_targets
+
     lines = [
         f"machine: {m['cpu']}, {m['nproc']} cores, Python {m['python']}, numpy {m['numpy']}, "
         f"daqp {m['daqp']}, numba {m['numba']} (compiled kernels: {m['compiled_kernels']})",
         "",
+        *([format_targets(data["targets"]), ""] if data.get("targets") else []),
         "paper scenarios (dense backend, fast path; times in us: median / p90 / p99)",
         f"{'scenario':<16}{'steps':>6}{'rt factor':>11}{'QP':>22}{'robot step':>22}{'sim step':>24}"
         f"{'its':>6}{'margin':>9}{'vs ref':>8}{'vs cvxpy':>10}",

@@ -1,0 +1,266 @@
+"""The speed targets of the compiled core, each measured the same way every time.
+
+Every figure is a median of repeated runs in this process, on one core, warm
+(kernels compiled or loaded first). Times are CPU time of this process
+(``time.process_time``), which a shared machine disturbs far less than wall
+time; the wall-clock figure is recorded beside it.
+
+* real-time factor: simulated time over the time of ``simulate()`` (the whole
+  API call: settings, scenario, simulation, metrics) or of ``Simulation.run``;
+* per-robot step: the team's compiled step over the number of robots, median
+  over the six paper scenarios;
+* one QP: ``DenseBackend.solve`` on QPs logged from dual curved (condensing and
+  DAQP, called from Python); the floor: DAQP's C solve alone on the same
+  condensed QPs, called in a compiled loop;
+* distance to the floor: per-robot step over (mean QPs per robot step x floor);
+* sweep throughput: the six paper runs through ``simulate()``, runs per CPU second.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from formation_mpc.settings.schema import resolve_settings
+from formation_mpc.world.scenarios import PAPER_PATHS, build_scenario
+
+
+@dataclass
+class Target:
+    """One target of the compiled core: what was measured against what was asked."""
+
+    name: str
+    measured: float
+    goal: float
+    unit: str
+    higher_is_better: bool = True
+
+    @property
+    def met(self) -> bool:
+        """True when the measured figure reaches the goal."""
+        return self.measured >= self.goal if self.higher_is_better else self.measured <= self.goal
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON record."""
+        return {**asdict(self), "met": self.met}
+
+
+def _cpu(call: Callable[[], Any], repeats: int) -> tuple[float, float, Any]:
+    """Median CPU and wall seconds of ``call`` over ``repeats`` runs, and its last result."""
+    cpu, wall = [], []
+    result = None
+    for _ in range(repeats):
+        c0, w0 = time.process_time(), time.perf_counter()
+        result = call()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return float(np.median(cpu)), float(np.median(wall)), result
+
+
+def realtime_factor(
+    strategy: str,
+    path: str,
+    overrides: list[str],
+    repeats: int,
+    through_api: bool,
+    duration_s: float | None = None,
+) -> dict[str, float]:
+    """Real-time factor of one run through ``simulate()`` or ``Simulation.run`` (CPU and wall)."""
+    from formation_mpc.api import simulate
+    from formation_mpc.sim.simulation import Simulation
+
+    if through_api:
+
+        def call() -> Any:
+            return simulate(strategy=strategy, path=path, overrides=overrides, duration_s=duration_s).log
+    else:
+        scenario = build_scenario(resolve_settings(strategy, None, overrides), path)
+
+        def call() -> Any:
+            return Simulation(scenario, duration_s=duration_s).run()
+
+    call()  # warm
+    cpu, wall, log = _cpu(call, repeats)
+    sim_s = log.steps * float(log.t[1] - log.t[0]) if log.steps else 0.0
+    return {
+        "sim_time_s": sim_s,
+        "cpu_s": cpu,
+        "wall_s": wall,
+        "rtf_cpu": sim_s / cpu,
+        "rtf_wall": sim_s / wall,
+        "per_robot_step_us": float(np.median(log.step_times_s)) * 1e6,
+        "outcome": log.outcome,
+    }
+
+
+def qp_floor(samples: int = 200) -> dict[str, float]:
+    """One QP through ``DenseBackend.solve`` and DAQP's C solve alone, on QPs logged from dual curved."""
+    from formation_mpc.core.condense_kernels import condense_qp
+    from formation_mpc.core.daqp_c import quadprog
+    from formation_mpc.core.jit import njit
+    from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
+    from formation_mpc.qp.dense import DaqpBuffers, DenseBackend
+    from formation_mpc.sim.simulation import Simulation
+
+    sim = Simulation(build_scenario(resolve_settings("dual", None, []), "curved"))
+    for c in sim.controllers:
+        c.keep_problems = True
+    log = sim.run()
+    problems = [p for c in sim.controllers for p in c.problems]
+    problems = problems[:: max(1, len(problems) // samples)]
+    backend = DenseBackend()
+    solve_s = []
+    for p in problems:
+        backend.solve(p)
+        t = time.process_time()
+        for _ in range(20):
+            backend.solve(p)
+        solve_s.append((time.process_time() - t) / 20)
+
+    @njit
+    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple) -> None:
+        for _ in range(reps):
+            quadprog(qp, sizes, raw)
+
+    floor_s = []
+    for p in problems:
+        terms = kernel_terms(p)
+        ws = DenseWorkspace.for_sizes(p.horizon, terms[1].shape[1], terms[5].shape[1])
+        daqp = DaqpBuffers.for_workspace(ws, backend.primal_tol, backend.iter_limit)
+        n, m_g, _ = condense_qp(kernel_dynamics(p), terms, kernel_params(p), ws.buffers())
+        sense, x, lam, prob, res, sett = daqp.as_tuple()
+        args = ((ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam), (n, n + m_g, n), (prob, res, sett))
+        repeat(1, *args)
+        t = time.process_time()
+        repeat(200, *args)
+        floor_s.append((time.process_time() - t) / 200)
+    return {
+        "qp_us": float(np.median(solve_s)) * 1e6,
+        "daqp_c_floor_us": float(np.median(floor_s)) * 1e6,
+        "qps_per_robot_step": float(np.mean(log.iterations)),
+        "problems": len(problems),
+    }
+
+
+def sweep_throughput(repeats: int) -> float:
+    """Runs per CPU second of the paper grid (2 strategies x 3 paths) through ``simulate()``."""
+    from formation_mpc.api import simulate
+
+    def grid() -> None:
+        for strategy in ("single", "dual"):
+            for path in PAPER_PATHS:
+                simulate(strategy=strategy, path=path)
+
+    grid()
+    cpu, _wall, _ = _cpu(grid, repeats)
+    return 6.0 / cpu
+
+
+def measure_targets(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Every figure of the targets table, and the targets themselves.
+
+    Returns
+    -------
+    dict
+        ``targets`` (list of :class:`Target` records), ``dual_curved``,
+        ``horizons``, ``robots``, ``paper_robot_step_us``, ``qp`` and ``sweep_runs_per_s``.
+    """
+    say = progress or (lambda _m: None)
+    repeats = 1 if quick else 5
+    say("targets: dual curved through simulate() and Simulation.run")
+    api = realtime_factor("dual", "curved", [], repeats, through_api=True)
+    run = realtime_factor("dual", "curved", [], repeats, through_api=False)
+    say("targets: per-robot step on the paper scenarios")
+    steps = [
+        realtime_factor(s, p, [], 1, through_api=False)["per_robot_step_us"]
+        for s in ("single", "dual")
+        for p in PAPER_PATHS
+    ]
+    say("targets: horizons")
+    horizons = {}
+    for T in (5, 10) if quick else (5, 10, 20, 40):
+        horizons[T] = realtime_factor(
+            "dual", "curved", [f"mpc.horizon={T}"], max(1, repeats // 2), through_api=True
+        )
+    say("targets: team size on a straight aisle")
+    robots = {}
+    teams = {4: "square", 16: "grid:4x4:0.5", 100: "grid:10x10:0.5", 1000: "grid:25x40:0.5"}
+    for n, shape in teams.items():
+        if quick and n > 100:
+            continue
+        robots[n] = realtime_factor(
+            "dual",
+            "straight",
+            [f'formation.shape="{shape}"'],
+            1,
+            through_api=False,
+            duration_s=1.0 if n >= 1000 else 3.0,
+        )
+    say("targets: one QP and the DAQP floor")
+    qp = qp_floor(40 if quick else 200)
+    say("targets: sweep of the paper grid")
+    sweep = sweep_throughput(1 if quick else 3)
+    paper_step = float(np.median(steps))
+    targets = [
+        Target("dual curved through simulate()", api["rtf_cpu"], 1000.0, "x real time"),
+        Target("per-robot control step (paper scenarios)", paper_step, 8.0, "us", higher_is_better=False),
+        Target("horizon 10, dual curved", horizons[10]["rtf_cpu"], 500.0, "x real time"),
+    ]
+    if 20 in horizons:
+        targets.append(Target("horizon 20, dual curved", horizons[20]["rtf_cpu"], 150.0, "x real time"))
+    if 1000 in robots:
+        targets.append(
+            Target("1000 robots, grid on a straight aisle", robots[1000]["rtf_cpu"], 1.0, "x real time")
+        )
+    targets.append(Target("sweep of the paper grid", sweep, 50.0, "runs/s/core"))
+    return {
+        "targets": [t.to_dict() for t in targets],
+        "dual_curved": {"simulate": api, "simulation_run": run},
+        "paper_robot_step_us": steps,
+        "horizons": {str(k): v for k, v in horizons.items()},
+        "robots": {str(k): v for k, v in robots.items()},
+        "qp": {**qp, "distance_to_floor": paper_step / (qp["qps_per_robot_step"] * qp["daqp_c_floor_us"])},
+        "sweep_runs_per_s": sweep,
+    }
+
+
+def format_targets(data: dict[str, Any]) -> str:
+    """The targets table and the figures behind it, as text."""
+    lines = [
+        "targets (CPU time of this process, medians, one core)",
+        f"{'target':<44}{'measured':>12}{'goal':>10}  unit          met",
+    ]
+    for t in data["targets"]:
+        op = ">=" if t["higher_is_better"] else "<="
+        lines.append(
+            f"{t['name']:<44}{t['measured']:>12.1f}{op:>4}{t['goal']:>6g}  {t['unit']:<13} "
+            f"{'yes' if t['met'] else 'NO'}"
+        )
+    d = data["dual_curved"]
+    lines.append(
+        f"dual curved: simulate() {d['simulate']['rtf_cpu']:.0f}x (wall {d['simulate']['rtf_wall']:.0f}x), "
+        f"Simulation.run {d['simulation_run']['rtf_cpu']:.0f}x (wall {d['simulation_run']['rtf_wall']:.0f}x)"
+    )
+    lines.append(
+        "horizons (simulate()): "
+        + ", ".join(f"T={k}: {v['rtf_cpu']:.0f}x" for k, v in data["horizons"].items())
+    )
+    lines.append(
+        "robots (Simulation.run, straight aisle): "
+        + ", ".join(
+            f"{k}: {v['rtf_cpu']:.1f}x ({v['per_robot_step_us']:.0f} us/robot)"
+            for k, v in data["robots"].items()
+        )
+    )
+    q = data["qp"]
+    lines.append(
+        f"one QP: {q['qp_us']:.1f} us through DenseBackend.solve; "
+        f"DAQP C solve alone {q['daqp_c_floor_us']:.2f} us; "
+        f"{q['qps_per_robot_step']:.2f} QPs per robot step; "
+        f"per-robot step {q['distance_to_floor']:.1f}x the floor"
+    )
+    return "\n".join(lines)
