@@ -12,12 +12,56 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 TRAJECTORY_COLUMNS = ("t", "robot", "x", "y", "theta", "v", "a", "omega", "ref_x", "ref_y")
+RUN_FILES = (
+    "metrics.json", "trajectory.csv", "config.toml", "figure.png", "animation.gif", "animation.mp4",
+    "run.mcap",
+)
+"""Every file a run may write into its folder (a new kind of run file is added here): a run into an old
+run's folder first removes them all, so none of the old run's is left beside the new run's."""
+
+
+@contextmanager
+def folder_lock(out_dir: Path, what: str = "run") -> Iterator[None]:
+    """Hold ``out_dir`` for one writer (an advisory lock on the folder, released however the process ends).
+
+    Two sweeps, runs or comparisons writing into the same folder at once
+    would mix their files; the second is refused instead. Without
+    ``fcntl`` (Windows) there is no lock.
+
+    Raises
+    ------
+    InputError
+        When another process holds the folder.
+    """
+    from formation_mpc.errors import InputError
+
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out_dir, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InputError(
+                f"--out: {out_dir} is in use by another {what} that is still running; wait for it to end "
+                "or choose another --out"
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -38,25 +82,44 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
+def planned(log: Any) -> np.ndarray:
+    """``(S, n)``: True where a robot planned at a step (False while the team brakes after a break).
+
+    A braking step logs no reference and no prediction: they are all zero (or
+    not finite) in the log.
+    """
+    refs = np.nan_to_num(np.asarray(log.references, dtype=float))
+    preds = np.nan_to_num(np.asarray(log.predictions, dtype=float))
+    return np.any(refs != 0.0, axis=2) | np.any(preds.reshape(*preds.shape[:2], -1) != 0.0, axis=2)
+
+
 def trajectory_csv(log: Any) -> str:
-    """The run as long-format CSV: one row per robot per step (see ``TRAJECTORY_COLUMNS``).
+    """The run as long-format CSV: one row per robot per state (see ``TRAJECTORY_COLUMNS``).
 
     Row ``k`` holds the state at ``t[k]``, the input applied from it and the
-    first reference of that step's horizon.
+    first reference of that step's horizon. The last rows (``t[S]``, one per
+    robot) hold the final state, the one the run ended in (at the goal, at
+    rest after a break, or when time ran out); no input is applied from it and
+    no reference is planned for it, so ``a, omega, ref_x, ref_y`` are empty
+    there. They are empty too where a robot planned nothing (while the team
+    brakes after a formation break: the braking input is written, but no
+    reference is in force). An empty cell reads as NaN (pandas, numpy).
     """
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(TRAJECTORY_COLUMNS)
     steps = log.steps
     n = log.states.shape[1]
-    for k in range(steps):
+    has_plan = planned(log)
+
+    def cells(values: Any) -> list[str]:
+        return [f"{v:.6f}" if math.isfinite(v) else "" for v in (float(c) for c in values)]
+
+    for k in range(steps + 1):
         for i in range(n):
-            x = log.states[k, i]
-            u = log.inputs[k, i]
-            ref = log.references[k, i]
-            writer.writerow(
-                [f"{log.t[k]:.4f}", i, *(f"{v:.6f}" for v in (*x, *u, ref[0], ref[1]))]
-            )
+            u = cells(log.inputs[k, i]) if k < steps else ["", ""]
+            ref = cells(log.references[k, i, :2]) if k < steps and has_plan[k, i] else ["", ""]
+            writer.writerow([f"{log.t[k]:.4f}", i, *cells(log.states[k, i]), *u, *ref])
     return out.getvalue()
 
 
@@ -83,18 +146,22 @@ def metrics_json(metrics: dict[str, Any]) -> str:
 def write_run(out_dir: Path, log: Any, metrics: dict[str, Any], config_toml: str) -> None:
     """Write ``trajectory.csv``, ``config.toml`` and, last, ``metrics.json`` into ``out_dir``.
 
-    A ``metrics.json`` left by an earlier run is removed first, so a folder
-    holds a ``metrics.json`` only beside the files of the same, complete run.
+    The files an earlier run left (``RUN_FILES``: its metrics, figure,
+    animation, MCAP) are removed first, so a folder holds a ``metrics.json``
+    only beside the files of the same, complete run, and no old figure beside
+    a new trajectory. Other files in the folder are left alone.
     """
     out_dir = Path(out_dir)
-    (out_dir / "metrics.json").unlink(missing_ok=True)
-    write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
-    write_atomic(out_dir / "config.toml", config_toml)
-    write_atomic(out_dir / "metrics.json", metrics_json(metrics))
+    with folder_lock(out_dir):
+        for name in RUN_FILES:  # metrics.json first: it vouches for the rest
+            (out_dir / name).unlink(missing_ok=True)
+        write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
+        write_atomic(out_dir / "config.toml", config_toml)
+        write_atomic(out_dir / "metrics.json", metrics_json(metrics))
 
 
 def read_trajectory(path: Path) -> dict[str, np.ndarray]:
     """Read a ``trajectory.csv`` back as columns of floats."""
     with open(path, newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
-    return {c: np.array([float(r[c]) for r in rows]) for c in TRAJECTORY_COLUMNS}
+    return {c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows]) for c in TRAJECTORY_COLUMNS}
