@@ -38,20 +38,27 @@ def batch(strategy: str, path: str, overrides: list[str], seeds: range) -> tuple
     return touched, worst, outcomes
 
 
+VARIANTS = {
+    "on": ["safety.filter=true"],
+    "filter off": ["safety.filter=false"],
+    "both off": ["safety.filter=false", "safety.avoidance=false"],
+}
+"""Filter and MPC separation constraints both on; the filter off; both off (the controllers of before)."""
+
+
 def noise_table(seeds: range, paths: tuple[str, ...]) -> None:
-    print("| strategy | path | horizon | filter | runs with contact | min clearance (m) | outcomes |")
+    print("| strategy | path | horizon | safety | runs with contact | min clearance (m) | outcomes |")
     print("|---|---|---|---|---|---|---|")
     for strategy in STRATEGIES:
         for path in paths:
             for horizon in (5, 10):
-                for on in (True, False):
-                    over = [*NOISE, f"mpc.horizon={horizon}", f"safety.filter={'true' if on else 'false'}"]
+                for name, variant in VARIANTS.items():
+                    over = [*NOISE, f"mpc.horizon={horizon}", *variant]
                     touched, worst, outcomes = batch(strategy, path, over, seeds)
                     text = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
                     print(
-                        f"| {strategy} | {path} | {horizon} | {'on' if on else 'off'} "
-                        f"| {touched}/{len(seeds)} "
-                        f"| {worst:.3f} | {text} |",
+                        f"| {strategy} | {path} | {horizon} | {name} "
+                        f"| {touched}/{len(seeds)} | {worst:.3f} | {text} |",
                         flush=True,
                     )
 
@@ -86,7 +93,7 @@ def margin_table(seeds: range) -> None:
         "| goal |"
     )
     print("|---|---|---|---|---|---|")
-    for sigma in (0.01, 0.02, 0.03):
+    for sigma in (0.02, 0.03):
         for k in (0.0, 1.0, 2.0, 3.0):
             over = [
                 f"noise.measurement_position_std={sigma}",
