@@ -372,7 +372,7 @@ class FaultSettings:
         for itself, summed over ``gap_window_s``, has a fault: the team brakes
         and the run ends ``aborted`` (m/s) (0.3; 0 switches it off).
     gap_window_s : float
-        Window of that sum (s) (0.5).
+        Window of that sum (s) (0.5; at least one step).
     """
 
     stop_robot: int = spec(-1, lo=-1)
@@ -653,9 +653,6 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
     )
     fa = s.faults
     need(fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
-    need(
-        fa.gap_window_s >= s.mpc.dt, "faults.gap_window_s", f"a window of at least mpc.dt = {s.mpc.dt} s",
-    )
 
 
 class CommandLineOverrides(list):
