@@ -141,7 +141,8 @@ def test_targets_table_states_each_target_with_its_figure(quick_report: tuple[di
             "horizon 10, dual curved", "sweep of the paper grid"} <= names
     for t in targets:
         assert t["measured"] > 0
-        assert t["met"] == (t["measured"] >= t["goal"] if t["higher_is_better"] else t["measured"] <= t["goal"])
+        reached = t["measured"] >= t["goal"] if t["higher_is_better"] else t["measured"] <= t["goal"]
+        assert t["met"] == reached
         assert t["name"] in text
     qp = data["targets"]["qp"]
     assert 0 < qp["daqp_c_floor_us"] < qp["qp_us"]

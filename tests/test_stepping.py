@@ -102,3 +102,14 @@ def test_input_filter_sees_the_commands_and_its_output_is_what_moves_the_plant()
         assert t == pytest.approx(k * scenario.settings.mpc.dt)
         assert shape == (4, 4)
         np.testing.assert_allclose(log.inputs[k], 0.5 * commanded, atol=0)
+
+
+class Broken:
+    def act(self, observation: Observation) -> np.ndarray:
+        return np.array([np.nan, 0.0])
+
+
+def test_a_controller_returning_no_finite_input_is_an_input_error_naming_the_robot() -> None:
+    sim = Simulation(_scenario("single"), duration_s=1.0, controllers={2: Broken()})
+    with pytest.raises(InputError, match="robot 2"):
+        sim.step()

@@ -26,6 +26,7 @@ lines: write its default as ``spec(0.05, unit="m", lo=0, hi=1.0)`` (``lo_open``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import sys
@@ -497,8 +498,14 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
     raise ConfigError(f"{label}: unsupported field type {kind!r}")  # pragma: no cover
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, evaluated once per class (it is slow, and read per field)."""
+    return typing.get_type_hints(cls)
+
+
 def _section_class(name: str) -> type:
-    return typing.get_type_hints(Settings)[name]
+    return _type_hints(Settings)[name]
 
 
 def _merge(
@@ -519,7 +526,7 @@ def _merge(
         if not isinstance(values, dict):
             raise ConfigError(f"{where}[{section}] must be a table of fields, got {values!r}")
         cls = _section_class(section)
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         current = changes.get(section, getattr(settings, section))
         updates = {}
         for name, value in values.items():
@@ -577,7 +584,7 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
         if not isinstance(values, cls):
             kind = type(values).__name__
             raise ConfigError(f"settings.{section.name}: expected {cls.__name__}, got {kind}")
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         for f in fields(cls):
             name = f"{section.name}.{f.name}"
             value = getattr(values, f.name)
