@@ -360,14 +360,14 @@ class TeamPlanner:
         """
         self.measured = measured
         self.update_mode()
-        self.shift_shared()
         s = self.settings
         n = measured.shape[0]
         out = TeamPlan.empty(n, s.mpc.horizon)
         if solve and self._use_core():
             assert self.core is not None
-            self.core.plan(measured, u_prev, out)
+            self.core.plan(measured, u_prev, out)  # shifts the shared predictions itself
             return out
+        self.shift_shared()
         self._neighbours = self.nearby_robots() if solve and s.safety.avoidance else None
         for i in self.graph.solve_order if solve else ():
             if i in self.user:

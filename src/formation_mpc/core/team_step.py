@@ -64,6 +64,26 @@ def fallback_plan(u: np.ndarray, u_prev: np.ndarray, x0: np.ndarray, params: np.
 
 
 @njit
+def shift_shared(preds: np.ndarray, plans: np.ndarray, dt: float) -> None:
+    """Move every prediction (n, T + 1, 4) on by one step, its last state advanced by its plan's last input.
+
+    :meth:`formation_mpc.control.team.TeamPlanner.shift_shared` with
+    :func:`formation_mpc.world.model.step`, in place.
+    """
+    horizon = plans.shape[1]
+    for i in range(preds.shape[0]):
+        px, py = preds[i, horizon, 0], preds[i, horizon, 1]
+        theta, v = preds[i, horizon, 2], preds[i, horizon, 3]
+        for k in range(horizon):
+            for d in range(4):
+                preds[i, k, d] = preds[i, k + 1, d]
+        preds[i, horizon, 0] = px + v * np.cos(theta) * dt
+        preds[i, horizon, 1] = py + v * np.sin(theta) * dt
+        preds[i, horizon, 2] = theta + plans[i, horizon - 1, 1] * dt
+        preds[i, horizon, 3] = v + plans[i, horizon - 1, 0] * dt
+
+
+@njit
 def _robot_terms(i: int, static: tuple, couplings: tuple, team: tuple, shared: tuple) -> tuple:
     """Robot ``i``'s terms tuple, reference (T, 4) and samples (T,); its nearest sample updated."""
     tracks, track_ptr, center_yaw, center_kappa = static[0], static[1], static[2], static[3]
@@ -106,6 +126,7 @@ def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: 
     C = np.empty((horizon, 4))
     x_bar = np.empty((horizon + 1, 4))
     u_bar = np.empty((horizon, 2))
+    shift_shared(preds, plans, loop[0])
     for oi in range(order.shape[0]):
         i = order[oi]
         rows, targets, weights, deadband, ref, idx = _robot_terms(i, static, couplings, team, shared)
