@@ -197,13 +197,14 @@ class Simulation:
             if np.all(np.abs(state[:, 3]) < 1e-3):
                 self.outcome = "aborted"
             return
-        at_goal = np.hypot(*(state[:, :2] - self._goals).T) <= s.goal.tolerance
         stopped = np.abs(state[:, 3]) < s.goal.stop_speed
-        # ... having come along the path: a closed loop's robots start at their goals
-        travelled = 2 * self.team.nearest >= self._last_index
-        if np.all(at_goal & stopped & travelled):
-            self.outcome, self.time_to_goal_s = "goal", self.t
-            return
+        if stopped.all():  # (cheap first: a moving team is not at its goal)
+            at_goal = np.hypot(*(state[:, :2] - self._goals).T) <= s.goal.tolerance
+            # ... having come along the path: a closed loop's robots start at their goals
+            travelled = 2 * self.team.nearest >= self._last_index
+            if np.all(at_goal & travelled):
+                self.outcome, self.time_to_goal_s = "goal", self.t
+                return
         tolerance = s.faults.break_tolerance_m
         if tolerance > 0 and self._nominal.size:
             side_i, side_j = self._side

@@ -31,7 +31,8 @@ def step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     if x.shape[-1] != 4 or u.shape[-1] != 2:
         raise ValueError(f"expected states (...,4) and inputs (...,2), got {x.shape} and {u.shape}")
     theta, v = x[..., 2], x[..., 3]
-    out = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (4,)))
+    same = x.shape[:-1] == u.shape[:-1]
+    out = np.empty(x.shape if same else np.broadcast_shapes(x.shape, u.shape[:-1] + (4,)))
     out[..., 0] = x[..., 0] + v * np.cos(theta) * dt
     out[..., 1] = x[..., 1] + v * np.sin(theta) * dt
     out[..., 2] = theta + u[..., 1] * dt
