@@ -68,6 +68,7 @@ class TeamCore:
         backend = planner.controllers[0].backend
         self.ws, self.daqp = backend.buffers_for(horizon, term_rows(most), MAX_NEIGHBOURS)
         self._couplings: tuple | None = None
+        self._static: tuple | None = None
 
     def _links(self) -> tuple:
         """Unlock and boost leaders of the graph in force, as arrays (-1: none)."""
@@ -109,10 +110,15 @@ class TeamCore:
         """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2)."""
         p = self.planner
         start = time.perf_counter()
-        ptr, other, rel, weights, links, order = self._coupling_table()
-        pack = p._track_packs[0]
-        static = (self.tracks, self.track_ptr, pack[5], pack[6], p._terms_settings, self.params, self.loop,
-                  order, links, self.separation)
+        table = self._coupling_table()
+        if self._static is None or self._static[0] is not table:
+            ptr, other, rel, weights, links, order = table
+            pack = p._track_packs[0]
+            static = (self.tracks, self.track_ptr, pack[5], pack[6], p._terms_settings, self.params,
+                      self.loop, order, links, self.separation)
+            self._static = (table, static, (ptr, other, rel, weights),
+                            (self.B, self.ws.buffers(), self.daqp.as_tuple()))
+        _, static, couplings, qp = self._static
         n = measured.shape[0]
         fallback = np.zeros(n, dtype=np.int64)
         failures = np.zeros(n, dtype=np.int64)
@@ -120,9 +126,8 @@ class TeamCore:
                 p.nearest, self.in_row, self.has_plan)
         sh = p.shared
         self._team_step(
-            static, (ptr, other, rel, weights), team, (sh.predictions, sh.indices, sh.plans),
-            (out.inputs, out.references, out.predictions, out.iterations, failures, fallback),
-            (self.B, self.ws.buffers(), self.daqp.as_tuple()),
+            static, couplings, team, (sh.predictions, sh.indices, sh.plans),
+            (out.inputs, out.references, out.predictions, out.iterations, failures, fallback), qp,
         )
         elapsed = time.perf_counter() - start
         out.step_times_s[:] = elapsed / max(n, 1)  # one call for the team: its time shared evenly
