@@ -28,6 +28,7 @@ from formation_mpc.control.team import TeamPlanner
 from formation_mpc.qp import Backend, StateTerms, make_backend
 from formation_mpc.sim.plant import InputFilter, Plant
 from formation_mpc.sim.recorder import Recorder, RunLog
+from formation_mpc.sim.safety_layer import SafetyLayer
 from formation_mpc.world.scenarios import Scenario
 
 __all__ = ["RunLog", "Simulation", "TeamState"]
@@ -121,14 +122,22 @@ class Simulation:
         s = self.settings
         n = sc.formation.size
         self.rng = np.random.default_rng(seed)
-        self.plant = Plant(s, sc.initial_states, self.rng, self.input_filter)
+        self.safety = SafetyLayer(sc)
+        chosen = self.input_filter or (
+            lambda t, measured, u: self.safety.filter(measured, u, self.plant.u_prev)
+        )
+        self.plant = Plant(s, sc.initial_states, self.rng, chosen, self.safety)
         backends = self._backends or [make_backend(self.backend_name) for _ in range(n)]
         self.team = TeamPlanner(sc, backends, self.plant.state.copy(), self._user)
-        self.recorder = Recorder(self.max_steps, self.plant.state, s.mpc.horizon, s.mpc.max_iterations)
+        # a braking team runs on past the time cap until it is at rest
+        rest = int(np.ceil(2.0 * max(s.limits.v_max, -s.limits.v_min) / (s.limits.a_max * s.mpc.dt))) + 10
+        self._rest = rest
+        self.recorder = Recorder(self.max_steps + rest, self.plant.state, s.mpc.horizon, s.mpc.max_iterations)
         self.outcome: str | None = None
         self.abort_reason: str | None = None
         self.time_to_goal_s: float | None = None
         self.braking = False
+        self._end = "aborted"
         self.wall_time_s = 0.0
         return self.team_state(np.zeros((n, 2)))
 
@@ -162,15 +171,18 @@ class Simulation:
         start = time.perf_counter()
         t_now = self.t
         self.measured = self.measure()
+        self.safety.monitor.observe(self.measured)
         plan = self.team.plan(self.measured, self.plant.u_prev, t_now, solve=not self.braking)
         commanded = self.plant.braking_inputs() if self.braking else plan.inputs
         inputs = self.plant.advance(commanded, t_now, self.measured, self.braking)
+        self.safety.monitor.expect(self.measured, self.safety.commanded(inputs))
         wall = time.perf_counter() - start
         self.recorder.record(
             plan, inputs, self.plant.state, self.team.nearest, self.team.mode, self.team.blend, wall
         )
         self._decide_end()
-        if self.outcome is None and self.recorder.steps >= self.max_steps:
+        cap = self.max_steps + (self._rest if self.braking else 0)
+        if self.outcome is None and self.recorder.steps >= cap:
             self.outcome = "timeout"
         self.wall_time_s += time.perf_counter() - start
         return self.team_state(inputs)
@@ -184,18 +196,22 @@ class Simulation:
     def log(self) -> RunLog:
         """The :class:`RunLog` of the steps so far (outcome ``"timeout"`` while still running)."""
         hybrid = self.team.hybrid
-        return self.recorder.log(
+        log = self.recorder.log(
             self.settings.mpc.dt, self.outcome or "timeout", self.abort_reason, self.time_to_goal_s,
             self.wall_time_s, 0 if hybrid is None else hybrid.switches,
         )
+        return self.safety.annotate(log)
 
     def _decide_end(self) -> None:
         """Goal, abort after braking to rest, or start braking on a formation break."""
         s = self.settings
         state = self.plant.state
         if self.braking:
+            contact = self.safety.monitor.contact(state, self.t) if self._end != "collision" else None
+            if contact is not None:
+                self._end, self.abort_reason = contact.outcome, contact.reason
             if np.all(np.abs(state[:, 3]) < 1e-3):
-                self.outcome = "aborted"
+                self.outcome = self._end
             return
         stopped = np.abs(state[:, 3]) < s.goal.stop_speed
         if stopped.all():  # (cheap first: a moving team is not at its goal)
@@ -205,20 +221,9 @@ class Simulation:
             if np.all(at_goal & travelled):
                 self.outcome, self.time_to_goal_s = "goal", self.t
                 return
-        tolerance = s.faults.break_tolerance_m
-        if tolerance > 0 and self._nominal.size:
-            side_i, side_j = self._side
-            pos = state[:, :2]
-            stretch = np.abs(np.hypot(*(pos[side_i] - pos[side_j]).T) - self._nominal)
-            worst = int(np.argmax(stretch))
-            if stretch[worst] > tolerance:
-                i, j = self.scenario.formation.side_pairs[worst]
-                self.braking = True
-                self.abort_reason = (
-                    f"formation break: robots {i}-{j} {stretch[worst]:.2f} m from "
-                    f"their {self._nominal[worst]:.2f} m at t = {self.t:.2f} s "
-                    f"(tolerance {tolerance:.2f} m); all robots braked"
-                )
+        event = self.safety.monitor.check(state, self.t)
+        if event is not None:
+            self.braking, self._end, self.abort_reason = True, event.outcome, event.reason
 
     # -- what the pieces hold, for tests and tools ------------------------------------------
 

@@ -1,0 +1,158 @@
+"""The safety layer of a run: bodies, the filter, the team monitor and the stopped-robot fault.
+
+The simulation loop calls, each step: :meth:`SafetyLayer.filter` on the
+inputs the controllers (or the team's braking) ask for, :meth:`stop_fault` on
+the inputs about to reach the plant, and the monitor. What the filter did is
+kept per step for the run's metrics (:func:`filter_metrics`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from formation_mpc.sim.estimator import SafetyEstimator
+from formation_mpc.sim.monitor import TeamMonitor
+from formation_mpc.sim.safety_filter import SafetyFilter, braking_inputs
+from formation_mpc.world.bodies import body_radii, contact_distances
+
+
+def noise_allowance(settings, estimator: SafetyEstimator) -> tuple[float, float]:
+    """Widening of the pair keep-out and of the rack keep-out for the estimate's uncertainty (m).
+
+    ``safety.noise_sigmas`` standard deviations of a pair's relative position
+    (``sqrt(2)`` times one robot's), where one robot's combines the position
+    estimate's and the heading estimate's over the braking distance
+    ``speed.cruise^2 / (2 a_max)``: ``sqrt(sp^2 + (st L)^2)``.
+    """
+    braking = settings.speed.cruise**2 / (2.0 * settings.limits.a_max)
+    one = float(np.hypot(estimator.std[0], estimator.std[2] * braking))
+    k = settings.safety.noise_sigmas
+    return k * np.sqrt(2.0) * one, k * one
+
+
+def make_filter(scenario, radii: np.ndarray, allowance: tuple[float, float] = (0.0, 0.0)) -> SafetyFilter:
+    """The :class:`SafetyFilter` of a scenario: bodies, margin (plus ``allowance``), racks, arena, bounds."""
+    s = scenario.settings
+    margin = s.safety.margin_m
+    world = getattr(scenario, "world", None)
+    racks = np.zeros((0, 4)) if world is None else np.ascontiguousarray(world.racks, dtype=float)
+    arena = np.zeros(0) if world is None or world.arena is None else np.asarray(world.arena, dtype=float)
+    return SafetyFilter(
+        keep=contact_distances(radii, margin + allowance[0]),
+        racks=racks,
+        rack_keep=radii + margin + allowance[1],
+        arena=arena,
+        limits=(s.limits.v_min, s.limits.v_max, s.limits.a_max, s.limits.omega_max),
+        domega_step=s.limits.domega_max * s.mpc.dt,
+        dt=s.mpc.dt,
+        fault_slack=margin + allowance[0],
+    )
+
+
+class SafetyLayer:
+    """Filter, monitor and fault model of one run (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario (formation, settings, optional ``world``).
+    """
+
+    def __init__(self, scenario) -> None:
+        s = scenario.settings
+        self.settings = s
+        self.radii = body_radii(scenario.formation, s.robot.radius_m)
+        self.estimator = SafetyEstimator(s.noise, s.mpc.dt, s.speed.cruise)
+        self.allowance = noise_allowance(s, self.estimator)
+        self.safety_filter = make_filter(scenario, self.radii, self.allowance) if s.safety.filter else None
+        self.monitor = TeamMonitor(scenario.formation, self.radii, s.faults, s.mpc.dt)
+        self.nominal: list[np.ndarray] = []
+        self.barrier: list[float] = []
+        self.infeasible: list[bool] = []
+        self.times_s: list[float] = []
+        self._stopped = np.zeros(scenario.formation.size, dtype=bool)
+        self._commanded: np.ndarray | None = None
+
+    def braking(self, state: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The team's braking inputs: each robot to rest at up to ``a_max``, yaw rate to 0 (the backup)."""
+        lim = self.settings.limits
+        dt = self.settings.mpc.dt
+        return braking_inputs(
+            np.ascontiguousarray(state, dtype=float),
+            np.ascontiguousarray(u_prev, dtype=float),
+            lim.a_max,
+            lim.domega_max * dt,
+            dt,
+        )
+
+    def filter(self, measured: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The inputs to apply: ``u_nom`` made safe for the ``measured`` states (as asked with no filter)."""
+        u_nom = np.array(u_nom, dtype=float)
+        self.nominal.append(u_nom)
+        self._commanded = u_nom
+        if self.safety_filter is None:
+            return u_nom
+        start = time.perf_counter()
+        estimate = self.estimator.update(measured, u_prev)
+        u, h, infeasible = self.safety_filter.apply(estimate, u_nom, u_prev)
+        self.times_s.append(time.perf_counter() - start)
+        self.barrier.append(h)
+        self.infeasible.append(infeasible)
+        self._commanded = u
+        return u
+
+    def commanded(self, taken: np.ndarray) -> np.ndarray:
+        """What the robots commanded this step (the filter's output, before any fault), else ``taken``."""
+        out, self._commanded = self._commanded, None
+        return taken if out is None else out
+
+    def stop_fault(self, t: float, state: np.ndarray, applied: np.ndarray, u_prev: np.ndarray) -> int:
+        """Override the stopped robot's inputs in ``applied`` (in place) from ``faults.stop_time_s``.
+
+        The robot brakes at ``faults.stop_decel`` with its yaw rate returning to
+        0 (0: its speed is set to 0 at once), then stays where it came to rest.
+
+        Returns
+        -------
+        int
+            The stopped robot, or -1 before the fault.
+        """
+        fa = self.settings.faults
+        r = fa.stop_robot
+        if r < 0 or t < fa.stop_time_s:
+            return -1
+        dt = self.settings.mpc.dt
+        if fa.stop_decel == 0.0 or self._stopped[r]:
+            state[r, 3] = 0.0
+            applied[r] = 0.0
+        else:
+            applied[r] = braking_inputs(
+                state[r : r + 1],
+                u_prev[r : r + 1],
+                fa.stop_decel,
+                self.settings.limits.domega_max * dt,
+                dt,
+            )[0]
+        return r
+
+    def annotate(self, log):
+        """``log`` with what the layer kept: asked inputs, filter timings and infeasible steps, radii."""
+        steps, n = log.inputs.shape[:2]
+        nominal = np.array(self.nominal[:steps]).reshape(-1, n, 2)
+        log.nominal_inputs = nominal if nominal.shape[0] == steps else None
+        log.filter_times_s = np.array(self.times_s)
+        log.filter_infeasible = np.array(self.infeasible, dtype=bool)
+        log.radii = self.radii
+        return log
+
+    def after_step(self, stopped_robot: int, before: np.ndarray, state: np.ndarray) -> None:
+        """Keep a stopped robot at rest where it stopped (in place on ``state``)."""
+        if stopped_robot < 0:
+            return
+        if self._stopped[stopped_robot] or abs(state[stopped_robot, 3]) < 1e-12:
+            if self._stopped[stopped_robot]:
+                state[stopped_robot] = before[stopped_robot]
+            state[stopped_robot, 3] = 0.0
+            self._stopped[stopped_robot] = True
