@@ -420,6 +420,19 @@ def test_a_sample_spacing_the_search_cannot_follow_is_refused() -> None:
     assert resolve_settings(None, None, ["path.ds=0.001", "path.search_window=250"]).path.ds == 0.001
 
 
+def test_a_reference_that_cannot_reach_cruise_speed_warns() -> None:
+    from formation_mpc.settings.schema import SettingsWarning
+
+    def caught(overrides: list[str]) -> list[str]:
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always")
+            checked_waypoints(resolve_settings(None, None, overrides), "straight")
+        return [str(w.message) for w in got if issubclass(w.category, SettingsWarning)]
+
+    assert caught([]) == []
+    assert "asks for 0.8 m/s, less than speed.cruise = 3" in caught(["strategy.lookahead_max_samples=2"])[0]
+
+
 # -- 13. messages -------------------------------------------------------------------------------------
 
 

@@ -30,6 +30,7 @@ import math
 import re
 import sys
 import typing
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -625,6 +626,34 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
     )
     fa = s.faults
     need(fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
+
+
+class SettingsWarning(UserWarning):
+    """Valid settings that combine into something slower or weaker than they seem; the message says what."""
+
+
+def warn_about(settings: Settings) -> None:
+    """:class:`SettingsWarning` for valid combinations that quietly hold a run back.
+
+    The horizon's reference reaches at most ``strategy.lookahead_max_samples``
+    samples of ``path.ds`` ahead, over ``mpc.horizon`` steps of ``mpc.dt``:
+    when that asks for less than ``speed.cruise``, the formation runs slower
+    than its speed profile (measured on the straight path, single leader:
+    top speed 1.3 m/s instead of 3.1 with ``path.ds = 0.001``, 1.8 m/s with
+    ``lookahead_max_samples = 2``, 2.7 m/s with ``mpc.horizon = 10``).
+    """
+    s = settings
+    reach = s.strategy.lookahead_max_samples * s.path.ds
+    asks = reach / (s.mpc.horizon * s.mpc.dt)
+    if asks < s.speed.cruise:
+        warnings.warn(
+            f"strategy.lookahead_max_samples: {s.strategy.lookahead_max_samples} samples of path.ds = "
+            f"{s.path.ds:g} m let the reference reach {reach:.3g} m ahead over the "
+            f"{s.mpc.horizon * s.mpc.dt:g} s horizon, which asks for {asks:.3g} m/s, less than speed.cruise = {s.speed.cruise:g} m/s: the "
+            "formation will run slower than its speed profile",
+            SettingsWarning,
+            stacklevel=3,
+        )
 
 
 class CommandLineOverrides(list):

@@ -15,7 +15,7 @@ import numpy as np
 from formation_mpc.control.reference import RobotTrack
 from formation_mpc.control.strategies import LeaderGraph, make_strategy
 from formation_mpc.errors import InputError, did_you_mean
-from formation_mpc.settings.schema import Settings, read_text_file, validate
+from formation_mpc.settings.schema import Settings, read_text_file, validate, warn_about
 from formation_mpc.settings.spec import PLAIN_DECIMAL
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
 from formation_mpc.world.path import Path, polyline_stray, sharp_turns, spline_path
@@ -348,6 +348,7 @@ def checked_waypoints(
     if not isinstance(settings, Settings):
         raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
     validate(settings)  # settings built in Python reach here without resolve_settings
+    warn_about(settings)
     if isinstance(path, (str, os.PathLike)):
         label, waypoints = resolve_waypoints(path)
         source = os.fspath(path)
