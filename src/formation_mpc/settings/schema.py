@@ -649,8 +649,8 @@ def warn_about(settings: Settings) -> None:
         warnings.warn(
             f"strategy.lookahead_max_samples: {s.strategy.lookahead_max_samples} samples of path.ds = "
             f"{s.path.ds:g} m let the reference reach {reach:.3g} m ahead over the "
-            f"{s.mpc.horizon * s.mpc.dt:g} s horizon, which asks for {asks:.3g} m/s, less than speed.cruise = {s.speed.cruise:g} m/s: the "
-            "formation will run slower than its speed profile",
+            f"{s.mpc.horizon * s.mpc.dt:g} s horizon, which asks for {asks:.3g} m/s, less than "
+            f"speed.cruise = {s.speed.cruise:g} m/s: the formation will run slower than its speed profile",
             SettingsWarning,
             stacklevel=3,
         )
