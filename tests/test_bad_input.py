@@ -147,11 +147,11 @@ CASES: list[tuple[str, tuple[str, ...], str]] = [
     ("set-bad-key", (*RUN, "--set", "horizon=5"), r"expected a key of the form section\.field"),
     ("set-unknown-key", (*RUN, "--set", "mpc.horizonn=3"),
      r"unknown key mpc\.horizonn \(did you mean 'horizon'"),
-    ("set-dt-zero", (*RUN, "--set", "mpc.dt=0"), r"--set mpc\.dt: expected a value in \(0, 1\] s, got"),
+    ("set-dt-zero", (*RUN, "--set", "mpc.dt=0"), r"--set mpc\.dt: expected a value in \[0\.0001, 1\] s, got"),
     ("set-dt-negative", (*RUN, "--set", "mpc.dt=-0.05"),
-     r"--set mpc\.dt: expected a value in \(0, 1\] s, got"),
+     r"--set mpc\.dt: expected a value in \[0\.0001, 1\] s, got"),
     ("set-dt-absurd", (*RUN, "--set", "mpc.dt=1e9"),
-     r"--set mpc\.dt: expected a value in \(0, 1\] s, got 1000000000\.0"),
+     r"--set mpc\.dt: expected a value in \[0\.0001, 1\] s, got 1000000000\.0"),
     ("set-dt-nan", (*RUN, "--set", "mpc.dt=nan"), r"--set mpc\.dt: expected a finite number"),
     ("set-horizon-zero", (*RUN, "--set", "mpc.horizon=0"),
      r"--set mpc\.horizon: expected a value in \[1, 200\], got 0"),
@@ -218,7 +218,7 @@ CASES: list[tuple[str, tuple[str, ...], str]] = [
      r"back\.csv:4: the path doubles back"),
     ("sweep-bad-set", ("sweep", "--strategies", "single", "--paths", "straight", "--runs", "1", "--set",
      "mpc.dt=0", "--out", "OUT"),
-     r"--set mpc\.dt: expected a value in \(0, 1\] s, got"),
+     r"--set mpc\.dt: expected a value in \[0\.0001, 1\] s, got"),
 ]
 
 
@@ -350,7 +350,8 @@ def test_a_narrower_formation_may_take_a_tighter_turn(tmp_path: Path) -> None:
         ({"path": [[0, 0], ["a", 0]]}, InputError, r"waypoints: expected numbers \(m\)"),
         ({"settings": "paper"}, InputError, r"settings: expected formation_mpc Settings"),
         ({"overrides": "mpc.dt=0.1"}, ConfigError, r"overrides: expected a list of 'section\.field=value'"),
-        ({"overrides": ["mpc.dt=0"]}, ConfigError, r"^mpc\.dt: expected a value in \(0, 1\] s, got 0\.0$"),
+        ({"overrides": ["mpc.dt=0"]}, ConfigError,
+         r"^mpc\.dt: expected a value in \[0\.0001, 1\] s, got 0\.0$"),
         ({"strategy": "triple"}, ConfigError, r"strategy\.name: expected one of single, dual"),
     ],
 )

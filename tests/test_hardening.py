@@ -396,7 +396,7 @@ def test_overlapping_bodies_are_refused_however_the_formation_is_given(tmp_path:
         shape = [str(file)]
     overrides = [*sets, *(f'formation.shape="{s}"' for s in shape)]
     settings = resolve_settings("single", None, overrides)
-    with pytest.raises(InputError, match=r"apart .*not more than two robot radii"):
+    with pytest.raises(InputError, match=r"apart .*less than two robot radii"):
         checked_waypoints(settings, "straight")
 
 

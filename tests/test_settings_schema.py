@@ -30,7 +30,7 @@ def test_every_key_is_listed_with_a_doc_and_every_spec_field_with_its_range() ->
     for k in keys:
         assert k.doc, f"{k.key} has no entry in its section's Attributes"
     by_key = {k.key: k for k in keys}
-    assert by_key["mpc.dt"].accepts == "(0, 1]" and by_key["mpc.dt"].unit == "s"
+    assert by_key["mpc.dt"].accepts == "[0.0001, 1]" and by_key["mpc.dt"].unit == "s"
     assert by_key["strategy.name"].accepts == "single | dual | hybrid"
     assert by_key["weights.q"].accepts == "4 values, each in [0, 1e9]"
     assert by_key["formation.relax_sx"].doc.startswith("Curvature sensitivities")  # a shared entry

@@ -62,7 +62,7 @@ class MpcSettings:
     """
 
     horizon: int = spec(5, lo=1, hi=200)
-    dt: float = spec(0.05, unit="s", lo=0, lo_open=True, hi=1.0)
+    dt: float = spec(0.05, unit="s", lo=1e-4, hi=1.0)
     max_iterations: int = spec(5, lo=1, hi=100)
     du_tolerance: float = spec(0.01, lo=0)
 

@@ -252,7 +252,7 @@ def check_formation(formation: Formation, settings: Settings) -> None:
 
     The same limit holds for ``square`` (its ``formation.spacing``), a grid
     and a formation file: every pair of robots at least two radii
-    (``2 robot.radius_m``) apart, centre to centre, or the bodies touch at
+    (``2 robot.radius_m``) apart, centre to centre, or the bodies overlap at
     rest. Closer than ``2 robot.radius_m + safety.margin_m`` is usable, with a
     :class:`FormationWarning`: the separation the controller and the safety
     filter keep is then wider than the formation itself.
@@ -268,10 +268,10 @@ def check_formation(formation: Formation, settings: Settings) -> None:
     worst = int(np.argmin(dist))
     i, j, d = int(first[worst]), int(second[worst]), float(dist[worst])
     touch = 2.0 * settings.robot.radius_m
-    if d <= touch:
+    if d < touch:
         raise InputError(
             f"formation {formation.name}: robots {i} and {j} are {d:.3g} m apart (centre to centre), "
-            f"not more than two robot radii (2 robot.radius_m = {touch:g} m): their bodies would overlap"
+            f"less than two robot radii (2 robot.radius_m = {touch:g} m): their bodies would overlap"
         )
     keep = touch + settings.safety.margin_m
     if d < keep:
@@ -484,8 +484,10 @@ def check_run_budget(settings: Settings, robots: int, duration_s: float | None =
     limit = settings.goal.max_time_s if duration_s is None else min(duration_s, settings.goal.max_time_s)
     steps = int(math.floor(limit / dt + 1e-9))
     if steps < 1:
+        capped = duration_s is not None and duration_s < settings.goal.max_time_s
+        what = "duration" if capped else "goal.max_time_s"
         raise InputError(
-            f"duration: {limit:g} s is shorter than one control step (mpc.dt = {dt:g} s): nothing would be "
+            f"{what}: {limit:g} s is shorter than one control step (mpc.dt = {dt:g} s): nothing would be "
             "simulated"
         )
     need = run_bytes(steps, robots, settings.mpc.horizon)
