@@ -151,6 +151,19 @@ def test_two_paths_with_one_file_name_get_their_own_rows_and_folders(cli, tmp_pa
     assert lengths == {r["path"] for r in rows}
 
 
+def test_a_comparison_into_an_old_one_leaves_none_of_its_runs(cli, tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    code, _, err = cli("compare", "--strategies", "single", "--paths", "straight,turn", "--out", str(out),
+                       "--duration", "0.1")
+    assert code == 0, err
+    write(out / "single_turn" / "notes.txt", "mine")
+    code, _, err = cli("compare", "--strategies", "single", "--paths", "curved", "--out", str(out),
+                       "--duration", "0.1")
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["single_curved", "single_turn"]
+    assert sorted(p.name for p in (out / "single_turn").iterdir()) == ["notes.txt"]
+
+
 def test_path_labels() -> None:
     assert path_labels(["turn", "x/turn.csv", "y/route.csv"]) == ["turn", "x/turn.csv", "route"]
     with pytest.raises(InputError, match="same path, listed twice"):

@@ -85,10 +85,40 @@ def write_comparison(results: list[Any], out_dir: Path) -> str:
 
     out_dir = Path(out_dir)
     with folder_lock(out_dir, "comparison"):
-        for r in results:
-            r.save(out_dir / run_folder_name(r.metrics["strategy"], r.metrics["path"]))
+        folders = [run_folder_name(r.metrics["strategy"], r.metrics["path"]) for r in results]
+        _remove_old_runs(out_dir, set(folders))
+        for r, folder in zip(results, folders, strict=True):
+            r.save(out_dir / folder)
         metrics = [r.metrics for r in results]
         table = tables_markdown(metrics)
         write_atomic(out_dir / "summary.csv", summary_csv(metrics))
         write_atomic(out_dir / "comparison.md", table)
     return table
+
+
+def _remove_old_runs(out_dir: Path, keep: set[str]) -> None:
+    """Remove the run folders an earlier comparison in ``out_dir`` listed and this one does not write.
+
+    Only the files a run writes (``RUN_FILES``) are removed, and a folder only
+    once it is empty, so nothing else a user put there is lost.
+    """
+    from formation_mpc.outputs.io import RUN_FILES
+
+    summary = out_dir / "summary.csv"
+    try:
+        rows = list(csv.DictReader(io.StringIO(summary.read_text(encoding="utf-8"))))
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return
+    for row in rows:
+        if not row.get("strategy") or not row.get("path"):
+            continue
+        name = run_folder_name(row["strategy"], row["path"])
+        folder = out_dir / name
+        if name in keep or not folder.is_dir():
+            continue
+        for file in RUN_FILES:
+            (folder / file).unlink(missing_ok=True)
+        try:
+            folder.rmdir()
+        except OSError:
+            pass  # something else is in it
