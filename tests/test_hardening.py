@@ -181,7 +181,7 @@ def test_a_second_sweep_into_a_busy_folder_is_refused(cli, tmp_path: Path) -> No
         code, _, err = cli("sweep", "--strategies", "single", "--paths", "straight", "--runs", "1",
                            "--duration", "0.1", "--workers", "1", "--out", str(out))
     assert code == 2
-    assert "in use by another sweep" in error_line(err)
+    assert error_line(err).startswith(f"error: {out}: in use by another sweep")
     assert list(out.iterdir()) == []
     # once free, the same command runs
     code, _, err = cli("sweep", "--strategies", "single", "--paths", "straight", "--runs", "1",
@@ -494,6 +494,29 @@ def test_the_python_api_names_the_field_not_the_option() -> None:
     # the command line names its option
     with pytest.raises(ConfigError, match=r"^--set mpc\.horizon: expected"):
         resolve_settings(None, None, CommandLineOverrides(["mpc.horizon=0"]))
+
+
+def test_experiment_api_errors_name_parameters_not_options() -> None:
+    from formation_mpc.experiments.compare import run_grid
+    from formation_mpc.experiments.sweep import engine, plan_sweep
+
+    def enter_engine(**kwargs) -> None:
+        with engine(**kwargs):
+            pass
+
+    calls = [
+        lambda: plan_sweep(["single"], ["straight"], 0),
+        lambda: plan_sweep(["single"], ["straight"], 1, seed=-1),
+        lambda: plan_sweep(["single", "single"], ["straight"], 1),
+        lambda: plan_sweep(["single"], ["a/r.csv", "./a/r.csv"], 1),
+        lambda: run_grid(["single"], ["a/r.csv", "./a/r.csv"]),
+        lambda: enter_engine(name="spark"),
+        lambda: enter_engine(name="local", workers=0),
+    ]
+    for call in calls:
+        with pytest.raises(InputError) as err:
+            call()
+        assert "--" not in str(err.value), str(err.value)
 
 
 # -- 14. validated once, after the merge -------------------------------------------------------------

@@ -130,11 +130,11 @@ def test_a_local_dask_cluster_gives_the_serial_rows(tasks: list, serial_rows: li
 
 
 def test_engine_options_are_checked(tasks: list) -> None:
-    with pytest.raises(InputError, match=r"--engine: expected local or dask, got 'spark'"):
+    with pytest.raises(InputError, match=r"^engine: expected local or dask, got 'spark'"):
         execute(tasks, "spark")
-    with pytest.raises(InputError, match=r"--scheduler: needs --engine dask"):
+    with pytest.raises(InputError, match=r"^scheduler: needs the dask engine"):
         execute(tasks, "local", scheduler="tcp://127.0.0.1:1")
-    with pytest.raises(InputError, match=r"--workers: expected a whole number of at least 1, got 0"):
+    with pytest.raises(InputError, match=r"^workers: expected a whole number of at least 1, got 0"):
         execute(tasks, "local", workers=0)
 
 

@@ -130,6 +130,9 @@ def _split(value: str, option: str, allowed: tuple[str, ...] | None) -> list[str
     items = [v.strip() for v in value.split(",") if v.strip()]
     if not items:
         raise InputError(f"{option}: expected a comma-separated list, got {value!r}")
+    repeated = sorted({i for i in items if items.count(i) > 1})
+    if repeated:
+        raise InputError(f"{option}: {', '.join(repeated)} listed twice")
     if allowed is not None:
         for item in items:
             if item not in allowed:
@@ -274,6 +277,9 @@ def compare(
     out = _check_out(out)
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
+    from formation_mpc.world.scenarios import path_labels
+
+    path_labels(path_list, "--paths")  # refuses the same path listed twice
     from formation_mpc.experiments.compare import run_grid, write_comparison
 
     results = run_grid(
@@ -424,6 +430,9 @@ def sweep(
         raise InputError(f"--workers: expected 1 to {most} worker processes (4 per CPU), got {workers}")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
+    from formation_mpc.world.scenarios import path_labels
+
+    path_labels(path_list, "--paths")  # refuses the same path listed twice
     from formation_mpc.experiments.sweep import plan_sweep, run_sweep
     from formation_mpc.experiments.sweep_results import summary_table
 

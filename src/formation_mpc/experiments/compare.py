@@ -49,11 +49,11 @@ def run_grid(
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
     for s in settings.values():
         check_run_budget(s, make_formation(s.formation.shape, s.formation.spacing).size, duration_s)
-    labels = path_labels(paths)
+    labels = path_labels(paths, "paths")
     folders = [run_folder_name(s, label) for s in strategies for label in labels]
     clash = next((f for i, f in enumerate(folders) if folders.index(f) != i), None)
     if clash is not None:
-        raise InputError(f"--paths: two runs would share the folder {clash}; rename one of the files")
+        raise InputError(f"paths: two runs would share the folder {clash}; rename one of the files")
     for p in paths:
         resolve_waypoints(p)
     results = []

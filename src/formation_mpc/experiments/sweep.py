@@ -123,10 +123,10 @@ def plan_sweep(
     from formation_mpc.world.scenarios import check_run_budget, checked_waypoints, path_labels
 
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise InputError(f"--runs: expected a positive whole number of runs, got {runs!r}")
+        raise InputError(f"runs: expected a positive whole number of runs, got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
-        raise InputError(f"--seed: expected a whole number from 0 to 2**63 - 1, got {seed!r}")
-    for option, items in (("--strategies", strategies), ("--paths", paths)):
+        raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {seed!r}")
+    for option, items in (("strategies", strategies), ("paths", paths)):
         if not items:
             raise InputError(f"{option}: expected at least one")
         repeated = sorted({i for i in items if items.count(i) > 1})
@@ -144,7 +144,7 @@ def plan_sweep(
                 SweepWarning,
                 stacklevel=2,
             )
-    labels = dict(zip(path_labels(paths), paths, strict=True))
+    labels = dict(zip(path_labels(paths, "paths"), paths, strict=True))
     checked: dict[tuple[str, str], np.ndarray] = {}
     for label, p in labels.items():
         for s in strategies:
@@ -383,12 +383,12 @@ def engine(name: str = "local", workers: int | None = None, scheduler: str | Non
         than one worker, Dask not installed or a scheduler not reachable.
     """
     if name not in ("local", "dask"):
-        raise InputError(f"--engine: expected local or dask, got {name!r}")
+        raise InputError(f"engine: expected local or dask, got {name!r}")
     if scheduler is not None and name != "dask":
-        raise InputError("--scheduler: needs --engine dask")
+        raise InputError("scheduler: needs the dask engine")
     workers = workers if workers is not None else (os.cpu_count() or 1)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise InputError(f"--workers: expected a whole number of at least 1, got {workers!r}")
+        raise InputError(f"workers: expected a whole number of at least 1, got {workers!r}")
     session = _local_engine(workers) if name == "local" else _dask_engine(scheduler, workers)
     with session as run_all:
         yield run_all

@@ -56,8 +56,8 @@ def folder_lock(out_dir: Path, what: str = "run") -> Iterator[None]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             raise InputError(
-                f"--out: {out_dir} is in use by another {what} that is still running; wait for it to end "
-                "or choose another --out"
+                f"{out_dir}: in use by another {what} that is still running; wait for it to end or write "
+                "into another folder"
             ) from None
         yield
     finally:

@@ -284,12 +284,13 @@ def check_formation(formation: Formation, settings: Settings) -> None:
         )
 
 
-def path_labels(paths: list[str]) -> list[str]:
+def path_labels(paths: list[str], option: str = "paths") -> list[str]:
     """Row labels of a list of ``--paths`` values, all distinct.
 
     A built-in path is labelled by its name, a file by its stem; files whose
     stems clash (with each other or with a built-in name) are labelled by
     their path as given instead (``a/route.csv``, ``b/route.csv``).
+    ``option`` names the list in messages (``"--paths"`` on the command line).
 
     Raises
     ------
@@ -305,7 +306,7 @@ def path_labels(paths: list[str]) -> list[str]:
     for i, label in enumerate(labels):
         if labels.index(label) != i:
             first = texts[labels.index(label)]
-            raise InputError(f"--paths: {first} and {texts[i]} are the same path, listed twice")
+            raise InputError(f"{option}: {first} and {texts[i]} are the same path, listed twice")
     return labels
 
 
