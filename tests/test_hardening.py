@@ -508,6 +508,7 @@ def test_experiment_api_errors_name_parameters_not_options() -> None:
         lambda: plan_sweep(["single"], ["straight"], 0),
         lambda: plan_sweep(["single"], ["straight"], 1, seed=-1),
         lambda: plan_sweep(["single", "single"], ["straight"], 1),
+        lambda: plan_sweep(["single", "dual"], ["straight", "turn"], 300_000),
         lambda: plan_sweep(["single"], ["a/r.csv", "./a/r.csv"], 1),
         lambda: run_grid(["single"], ["a/r.csv", "./a/r.csv"]),
         lambda: enter_engine(name="spark"),

@@ -101,6 +101,10 @@ def run_seed(sweep_seed: int, strategy: str, path: str, replicate: int) -> int:
     return (int(words[0]) << 31) ^ int(words[1])
 
 
+MAX_SWEEP_RUNS = 1_000_000
+"""Most runs one sweep plans."""
+
+
 def plan_sweep(
     strategies: list[str],
     paths: list[str],
@@ -132,6 +136,12 @@ def plan_sweep(
         repeated = sorted({i for i in items if items.count(i) > 1})
         if repeated:
             raise InputError(f"{option}: {', '.join(repeated)} listed twice")
+    total = len(strategies) * len(paths) * runs
+    if total > MAX_SWEEP_RUNS:  # every run is planned, and kept in memory, before the first starts
+        raise InputError(
+            f"runs: {len(strategies)} strategies x {len(paths)} paths x {runs} runs is {total} runs, "
+            f"more than {MAX_SWEEP_RUNS} in one sweep"
+        )
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
     for name, chosen in settings.items():
         formation = make_formation(chosen.formation.shape, chosen.formation.spacing)
