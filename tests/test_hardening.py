@@ -151,6 +151,19 @@ def test_two_paths_with_one_file_name_get_their_own_rows_and_folders(cli, tmp_pa
     assert lengths == {r["path"] for r in rows}
 
 
+def test_a_comparison_into_an_old_one_leaves_none_of_its_runs(cli, tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    code, _, err = cli("compare", "--strategies", "single", "--paths", "straight,turn", "--out", str(out),
+                       "--duration", "0.1")
+    assert code == 0, err
+    write(out / "single_turn" / "notes.txt", "mine")
+    code, _, err = cli("compare", "--strategies", "single", "--paths", "curved", "--out", str(out),
+                       "--duration", "0.1")
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["single_curved", "single_turn"]
+    assert sorted(p.name for p in (out / "single_turn").iterdir()) == ["notes.txt"]
+
+
 def test_path_labels() -> None:
     assert path_labels(["turn", "x/turn.csv", "y/route.csv"]) == ["turn", "x/turn.csv", "route"]
     with pytest.raises(InputError, match="same path, listed twice"):
@@ -168,7 +181,7 @@ def test_a_second_sweep_into_a_busy_folder_is_refused(cli, tmp_path: Path) -> No
         code, _, err = cli("sweep", "--strategies", "single", "--paths", "straight", "--runs", "1",
                            "--duration", "0.1", "--workers", "1", "--out", str(out))
     assert code == 2
-    assert "in use by another sweep" in error_line(err)
+    assert error_line(err).startswith(f"error: {out}: in use by another sweep")
     assert list(out.iterdir()) == []
     # once free, the same command runs
     code, _, err = cli("sweep", "--strategies", "single", "--paths", "straight", "--runs", "1",
@@ -396,7 +409,7 @@ def test_overlapping_bodies_are_refused_however_the_formation_is_given(tmp_path:
         shape = [str(file)]
     overrides = [*sets, *(f'formation.shape="{s}"' for s in shape)]
     settings = resolve_settings("single", None, overrides)
-    with pytest.raises(InputError, match=r"apart .*not more than two robot radii"):
+    with pytest.raises(InputError, match=r"apart .*less than two robot radii"):
         checked_waypoints(settings, "straight")
 
 
@@ -418,6 +431,19 @@ def test_a_sample_spacing_the_search_cannot_follow_is_refused() -> None:
         resolve_settings(None, None, ["path.ds=0.001"])
     # the same spacing with a search window that follows v_max is accepted
     assert resolve_settings(None, None, ["path.ds=0.001", "path.search_window=250"]).path.ds == 0.001
+
+
+def test_a_reference_that_cannot_reach_cruise_speed_warns() -> None:
+    from formation_mpc.settings.schema import SettingsWarning
+
+    def caught(overrides: list[str]) -> list[str]:
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always")
+            checked_waypoints(resolve_settings(None, None, overrides), "straight")
+        return [str(w.message) for w in got if issubclass(w.category, SettingsWarning)]
+
+    assert caught([]) == []
+    assert "asks for 0.8 m/s, less than speed.cruise = 3" in caught(["strategy.lookahead_max_samples=2"])[0]
 
 
 # -- 13. messages -------------------------------------------------------------------------------------
@@ -468,6 +494,30 @@ def test_the_python_api_names_the_field_not_the_option() -> None:
     # the command line names its option
     with pytest.raises(ConfigError, match=r"^--set mpc\.horizon: expected"):
         resolve_settings(None, None, CommandLineOverrides(["mpc.horizon=0"]))
+
+
+def test_experiment_api_errors_name_parameters_not_options() -> None:
+    from formation_mpc.experiments.compare import run_grid
+    from formation_mpc.experiments.sweep import engine, plan_sweep
+
+    def enter_engine(**kwargs) -> None:
+        with engine(**kwargs):
+            pass
+
+    calls = [
+        lambda: plan_sweep(["single"], ["straight"], 0),
+        lambda: plan_sweep(["single"], ["straight"], 1, seed=-1),
+        lambda: plan_sweep(["single", "single"], ["straight"], 1),
+        lambda: plan_sweep(["single", "dual"], ["straight", "turn"], 300_000),
+        lambda: plan_sweep(["single"], ["a/r.csv", "./a/r.csv"], 1),
+        lambda: run_grid(["single"], ["a/r.csv", "./a/r.csv"]),
+        lambda: enter_engine(name="spark"),
+        lambda: enter_engine(name="local", workers=0),
+    ]
+    for call in calls:
+        with pytest.raises(InputError) as err:
+            call()
+        assert "--" not in str(err.value), str(err.value)
 
 
 # -- 14. validated once, after the merge -------------------------------------------------------------

@@ -15,7 +15,7 @@ import numpy as np
 from formation_mpc.control.reference import RobotTrack
 from formation_mpc.control.strategies import LeaderGraph, make_strategy
 from formation_mpc.errors import InputError, did_you_mean
-from formation_mpc.settings.schema import Settings, read_text_file, validate
+from formation_mpc.settings.schema import Settings, read_text_file, validate, warn_about
 from formation_mpc.settings.spec import PLAIN_DECIMAL
 from formation_mpc.world.bodies import body_radii, check_formation_fits
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
@@ -254,7 +254,7 @@ def check_formation(formation: Formation, settings: Settings) -> None:
 
     The same limit holds for ``square`` (its ``formation.spacing``), a grid
     and a formation file: every pair of robots at least two radii
-    (``2 robot.radius_m``) apart, centre to centre, or the bodies touch at
+    (``2 robot.radius_m``) apart, centre to centre, or the bodies overlap at
     rest. Closer than ``2 robot.radius_m + safety.margin_m`` is usable, with a
     :class:`FormationWarning`: the separation the controller and the safety
     filter keep is then wider than the formation itself.
@@ -270,10 +270,10 @@ def check_formation(formation: Formation, settings: Settings) -> None:
     worst = int(np.argmin(dist))
     i, j, d = int(first[worst]), int(second[worst]), float(dist[worst])
     touch = 2.0 * settings.robot.radius_m
-    if d <= touch:
+    if d < touch:
         raise InputError(
             f"formation {formation.name}: robots {i} and {j} are {d:.3g} m apart (centre to centre), "
-            f"not more than two robot radii (2 robot.radius_m = {touch:g} m): their bodies would overlap"
+            f"less than two robot radii (2 robot.radius_m = {touch:g} m): their bodies would overlap"
         )
     keep = touch + settings.safety.margin_m
     if d < keep:
@@ -286,12 +286,13 @@ def check_formation(formation: Formation, settings: Settings) -> None:
         )
 
 
-def path_labels(paths: list[str]) -> list[str]:
+def path_labels(paths: list[str], option: str = "paths") -> list[str]:
     """Row labels of a list of ``--paths`` values, all distinct.
 
     A built-in path is labelled by its name, a file by its stem; files whose
     stems clash (with each other or with a built-in name) are labelled by
     their path as given instead (``a/route.csv``, ``b/route.csv``).
+    ``option`` names the list in messages (``"--paths"`` on the command line).
 
     Raises
     ------
@@ -307,7 +308,7 @@ def path_labels(paths: list[str]) -> list[str]:
     for i, label in enumerate(labels):
         if labels.index(label) != i:
             first = texts[labels.index(label)]
-            raise InputError(f"--paths: {first} and {texts[i]} are the same path, listed twice")
+            raise InputError(f"{option}: {first} and {texts[i]} are the same path, listed twice")
     return labels
 
 
@@ -350,6 +351,7 @@ def checked_waypoints(
     if not isinstance(settings, Settings):
         raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
     validate(settings)  # settings built in Python reach here without resolve_settings
+    warn_about(settings)
     if isinstance(path, (str, os.PathLike)):
         label, waypoints = resolve_waypoints(path)
         source = os.fspath(path)
@@ -485,8 +487,10 @@ def check_run_budget(settings: Settings, robots: int, duration_s: float | None =
     limit = settings.goal.max_time_s if duration_s is None else min(duration_s, settings.goal.max_time_s)
     steps = int(math.floor(limit / dt + 1e-9))
     if steps < 1:
+        capped = duration_s is not None and duration_s < settings.goal.max_time_s
+        what = "duration" if capped else "goal.max_time_s"
         raise InputError(
-            f"duration: {limit:g} s is shorter than one control step (mpc.dt = {dt:g} s): nothing would be "
+            f"{what}: {limit:g} s is shorter than one control step (mpc.dt = {dt:g} s): nothing would be "
             "simulated"
         )
     need = run_bytes(steps, robots, settings.mpc.horizon)
