@@ -26,10 +26,12 @@ lines: write its default as ``spec(0.05, unit="m", lo=0, hi=1.0)`` (``lo_open``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import sys
 import typing
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -61,7 +63,7 @@ class MpcSettings:
     """
 
     horizon: int = spec(5, lo=1, hi=200)
-    dt: float = spec(0.05, unit="s", lo=0, lo_open=True, hi=1.0)
+    dt: float = spec(0.05, unit="s", lo=1e-4, hi=1.0)
     max_iterations: int = spec(5, lo=1, hi=100)
     du_tolerance: float = spec(0.01, lo=0)
 
@@ -525,8 +527,14 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
     raise ConfigError(f"{label}: unsupported field type {kind!r}")  # pragma: no cover
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, evaluated once per class (it is slow, and read per field)."""
+    return typing.get_type_hints(cls)
+
+
 def _section_class(name: str) -> type:
-    return typing.get_type_hints(Settings)[name]
+    return _type_hints(Settings)[name]
 
 
 def _merge(
@@ -547,7 +555,7 @@ def _merge(
         if not isinstance(values, dict):
             raise ConfigError(f"{where}[{section}] must be a table of fields, got {values!r}")
         cls = _section_class(section)
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         current = changes.get(section, getattr(settings, section))
         updates = {}
         for name, value in values.items():
@@ -605,7 +613,7 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
         if not isinstance(values, cls):
             kind = type(values).__name__
             raise ConfigError(f"settings.{section.name}: expected {cls.__name__}, got {kind}")
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         for f in fields(cls):
             name = f"{section.name}.{f.name}"
             value = getattr(values, f.name)
@@ -653,6 +661,34 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
     )
     fa = s.faults
     need(fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
+
+
+class SettingsWarning(UserWarning):
+    """Valid settings that combine into something slower or weaker than they seem; the message says what."""
+
+
+def warn_about(settings: Settings) -> None:
+    """:class:`SettingsWarning` for valid combinations that quietly hold a run back.
+
+    The horizon's reference reaches at most ``strategy.lookahead_max_samples``
+    samples of ``path.ds`` ahead, over ``mpc.horizon`` steps of ``mpc.dt``:
+    when that asks for less than ``speed.cruise``, the formation runs slower
+    than its speed profile (measured on the straight path, single leader:
+    top speed 1.3 m/s instead of 3.1 with ``path.ds = 0.001``, 1.8 m/s with
+    ``lookahead_max_samples = 2``, 2.7 m/s with ``mpc.horizon = 10``).
+    """
+    s = settings
+    reach = s.strategy.lookahead_max_samples * s.path.ds
+    asks = reach / (s.mpc.horizon * s.mpc.dt)
+    if asks < s.speed.cruise:
+        warnings.warn(
+            f"strategy.lookahead_max_samples: {s.strategy.lookahead_max_samples} samples of path.ds = "
+            f"{s.path.ds:g} m let the reference reach {reach:.3g} m ahead over the "
+            f"{s.mpc.horizon * s.mpc.dt:g} s horizon, which asks for {asks:.3g} m/s, less than "
+            f"speed.cruise = {s.speed.cruise:g} m/s: the formation will run slower than its speed profile",
+            SettingsWarning,
+            stacklevel=3,
+        )
 
 
 class CommandLineOverrides(list):
