@@ -19,16 +19,25 @@ B(x_k))`` is the tail of the rollout from ``x_k``. So if the filter only ever
 applies inputs whose next state is in ``S``, braking is always available and
 the bodies keep their clearance, whatever the controllers asked for.
 
-Each step the filter applies the controllers' inputs ``u`` when ``f(x, u)`` is
-in ``S`` (no intervention; this is the common case), and otherwise the
-smallest change along the way to braking it can find: the robots of the
-violated pairs (grown until braking them is enough) get
-``u_B + lambda (u - u_B)`` with the largest ``lambda`` in ``[0, 1]`` found by
-bisection. Blends of inputs within the bounds (box and yaw-rate change) stay
-within them. When even the team braking cannot keep ``h >= 0`` (a state
-outside ``S``, from noise or a robot that stopped faster than ``a_max``), the
-filter applies the candidate with the largest ``h`` and counts the step as
-infeasible.
+Every pair is checked four ways, each robot either on its track from
+``f(x_i, u_i)`` or, should it brake this very step without the others
+knowing (a fault), from ``f(x_i, B_i)``; the three ways with a braking robot
+may use up the margin (``fault_slack``), never the bodies. A row that no input
+can bring to ``h >= 0`` (the whole team braking now still enters the keep-out:
+noise, a robot that stopped faster than ``a_max``) gets a *floor*, the value
+braking would reach: the clearance may shrink no further. Braking the whole
+team meets every floor, so the filter always has an answer; a row whose floor
+is below ``-fault_slack`` (contact even braking) makes its robots brake at
+once.
+
+Each step: the controllers' inputs pass unchanged when every row is at or
+above its floor (one compiled call; the common case). Otherwise a QP finds the
+least change, weighted by the bounds, that keeps every linearized row above
+its floor within the input bounds (box, speed after the step, yaw-rate
+change), solved with DAQP and re-linearized up to three times; if that fails,
+the robots of the violated rows are blended toward braking,
+``u_B + lambda (u - u_B)``, with the largest ``lambda`` in ``[0, 1]`` found by
+bisection (``lambda = 0``, the team braking, always meets the floors).
 
 Pure numerics: arrays in, arrays out. The kernels compile with numba when it
 is installed (:func:`formation_mpc.core.jit.njit`).
