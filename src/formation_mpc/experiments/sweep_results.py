@@ -21,7 +21,10 @@ from formation_mpc.experiments.intervals import Interval, t_interval, wilson_int
 RUN_COLUMNS = ("run", "strategy", "path", "seed")
 """The first columns of ``sweep.csv``; the metrics of ``metrics.json`` follow."""
 
-WALL_TIME_COLUMNS = ("wall_time_s", "realtime_factor", "solve_time_median_us", "robot_step_time_median_us")
+WALL_TIME_COLUMNS = (
+    "wall_time_s", "realtime_factor", "solve_time_median_us", "robot_step_time_median_us",
+    "filter_time_median_us",
+)
 """Machine-dependent columns: kept in ``sweep.csv``, left out when comparing runs across machines."""
 
 SUMMARY_METRICS = ("time_to_goal_s", "formation_deviation_mean_m", "formation_deviation_max_m")
