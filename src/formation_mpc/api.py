@@ -10,7 +10,7 @@ Example
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,10 +46,89 @@ class RunResult:
     backend: str
 
     def save(self, out_dir: str | Path) -> None:
-        """Write ``trajectory.csv``, ``metrics.json`` and ``config.toml`` into ``out_dir``."""
-        from formation_mpc.outputs.io import write_run
+        """Write ``trajectory.csv``, ``config.toml``, ``log.npz`` and ``metrics.json`` into ``out_dir``.
 
-        write_run(Path(out_dir), self.log, self.metrics, to_toml(self.scenario.settings))
+        The folder then holds all that :meth:`load`, ``formation-mpc plot``,
+        ``view``, ``animate`` and ``export`` need (see
+        :mod:`formation_mpc.outputs.run_archive`).
+        """
+        from formation_mpc.outputs.io import write_run
+        from formation_mpc.outputs.run_archive import archive_bytes
+
+        write_run(
+            Path(out_dir), self.log, self.metrics, to_toml(self.scenario.settings),
+            archive=archive_bytes(self.scenario, self.log),
+        )
+
+    @classmethod
+    def load(cls, run_dir: str | Path) -> RunResult:
+        """Read a run folder written by :meth:`save` (or ``formation-mpc run --out``) back.
+
+        Raises
+        ------
+        InputError
+            When a file of the folder is missing or unreadable.
+        """
+        from formation_mpc.outputs.run_archive import read_run_folder
+
+        scenario, log, metrics = read_run_folder(run_dir)
+        return cls(scenario, log, metrics, str(metrics.get("backend", "dense")))
+
+    def __repr__(self) -> str:
+        m = self.metrics
+        ttg = m.get("time_to_goal_s")
+        dev = m.get("formation_deviation_mean_m")
+        return (
+            f"RunResult(strategy={m.get('strategy')!r}, path={m.get('path')!r}, "
+            f"robots={self.log.states.shape[1]}, outcome={m.get('outcome')!r}, "
+            f"time_to_goal_s={ttg if ttg is None else round(ttg, 3)}, steps={self.log.steps}, "
+            f"formation_deviation_mean_m={dev if dev is None else round(dev, 4)}, "
+            f"seed={m.get('seed')}, backend={self.backend!r})"
+        )
+
+    def plot(self, path: str | Path | None = None) -> Any:
+        """The run's figure (tracking, speeds, formation) as ``formation-mpc run --plot`` draws it.
+
+        Needs matplotlib. Returns the :class:`matplotlib.figure.Figure`; with
+        ``path``, also writes it there (PNG).
+        """
+        from formation_mpc.outputs.plots import require_matplotlib, run_figure, save_figure
+
+        require_matplotlib()
+        fig = run_figure(self.scenario, self.log, self.metrics)
+        if path is not None:
+            save_figure(fig, path)
+        return fig
+
+    def to_pandas(self) -> Any:
+        """The run as a long :class:`pandas.DataFrame`: one row per robot per recorded state.
+
+        Columns ``t`` (s), ``robot``, ``x``, ``y`` (m), ``theta`` (rad), ``v``
+        (m/s), the input applied from that state ``a`` (m/s^2), ``omega``
+        (rad/s) and the first reference ``ref_x``, ``ref_y`` (m), ``ref_v``
+        (m/s); the final state's input and reference are NaN. Needs pandas
+        (``pip install pandas``).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError(
+                'RunResult.to_pandas needs pandas: pip install pandas (or "formation-mpc[all]")'
+            ) from None
+        log = self.log
+        steps, n = log.steps, log.states.shape[1]
+        pad = np.full((1, n, 2), np.nan)
+        inputs = np.concatenate([log.inputs, pad])
+        refs = np.concatenate([log.references[:, :, [0, 1, 3]], np.full((1, n, 3), np.nan)])
+        columns = {
+            "t": np.repeat(log.t[: steps + 1], n),
+            "robot": np.tile(np.arange(n), steps + 1),
+            **{name: log.states[:, :, c].ravel() for c, name in enumerate(("x", "y", "theta", "v"))},
+            "a": inputs[:, :, 0].ravel(),
+            "omega": inputs[:, :, 1].ravel(),
+            **{name: refs[:, :, c].ravel() for c, name in enumerate(("ref_x", "ref_y", "ref_v"))},
+        }
+        return pd.DataFrame(columns)
 
 
 def simulate(
@@ -80,7 +159,9 @@ def simulate(
     duration_s : float, optional
         Cap on simulated time (s).
     seed : int, optional
-        Seed of the run's random generator (the ``[noise]`` draws).
+        Seed of the run's random generator (the ``[noise]`` draws); default
+        ``settings.noise.seed``, or a fresh one drawn when that is -1. The
+        seed used is in ``metrics["seed"]`` and the saved ``config.toml``.
     """
     if backend not in BACKEND_NAMES:
         raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
@@ -92,6 +173,8 @@ def simulate(
         settings = resolve_settings(
             strategy, Path(config_file) if config_file is not None else None, overrides
         )
+    seed = run_seed(seed, settings)
+    settings = replace(settings, noise=replace(settings.noise, seed=seed))
     scenario = build_scenario(settings, path)
     log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()
     metrics = run_metrics(log, scenario, backend)
@@ -99,3 +182,23 @@ def simulate(
         metrics["strategy"] = strategy
     metrics["seed"] = seed
     return RunResult(scenario, log, metrics, backend)
+
+
+def draw_seed() -> int:
+    """A fresh seed from the operating system's entropy, 0 to 2**32 - 1."""
+    return int(np.random.SeedSequence().entropy % 2**32)
+
+
+def run_seed(seed: int | None, settings: Settings) -> int:
+    """The seed a run uses: ``seed`` if given, else ``settings.noise.seed`` if set (>= 0), else drawn.
+
+    Raises
+    ------
+    InputError
+        For a seed that is not a whole number from 0 to 2**63 - 1.
+    """
+    if seed is None:
+        return settings.noise.seed if settings.noise.seed >= 0 else draw_seed()
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {seed!r}")
+    return int(seed)

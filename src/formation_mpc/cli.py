@@ -10,6 +10,8 @@ import math
 import os
 import sys
 import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -175,10 +177,13 @@ def _write_outputs(
         save_figure(run_figure(scenario, log, result.metrics), out / "figure.png")  # type: ignore[attr-defined]
         typer.echo(f"wrote {out / 'figure.png'}", err=True)
     if animate:
-        from formation_mpc.outputs.animation import write_animation
+        from formation_mpc.outputs.animation import frame_indices, write_animation
+        from formation_mpc.outputs.progress import progress_bar
 
         target = out / f"animation.{animation_format}"
-        frames = write_animation(scenario, log, target)
+        total = frame_indices(log.states.shape[0], scenario.settings.mpc.dt).size
+        with progress_bar("animation frames", total) as advance:
+            frames = write_animation(scenario, log, target, progress=lambda done, _n: advance(to=done))
         typer.echo(f"wrote {target} ({frames} frames)", err=True)
     if "mcap" in exports:
         from formation_mpc.outputs.export_mcap import write_mcap
@@ -212,6 +217,12 @@ def run(
     export: Annotated[
         str | None, typer.Option("--export", help="Also write the run as: mcap (OUT/run.mcap, Foxglove).")
     ] = None,
+    view: Annotated[
+        bool, typer.Option("--view", help="Also write OUT/view.html: the interactive replay (offline).")
+    ] = False,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the metrics as JSON on stdout (instead of one line).")
+    ] = False,
 ) -> None:
     """Simulate one strategy on one path."""
     backend = _check_backend(backend)
@@ -219,6 +230,7 @@ def run(
     seed = _check_seed(seed)
     out = _check_out(out)
     exports = _check_outputs(out, plot, animate, animation_format, export)
+    _check_view(out, view)
     from formation_mpc.api import simulate
 
     result = simulate(
@@ -228,7 +240,9 @@ def run(
     if out is not None:
         _save_run(result, out)
         _write_outputs(result, out, plot, animate, animation_format, exports)
-    typer.echo(_short(result.metrics))
+        if view:
+            _write_view(result, out / "view.html")
+    _print_metrics(result.metrics, json_out)
     if result.metrics["solver_failures"]:
         typer.echo(f"warning: {result.metrics['solver_failures']} robot steps used a fallback plan", err=True)
 
@@ -249,22 +263,28 @@ def compare(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for summary.csv, comparison.md and one folder per run.")
     ] = Path("results"),
+    seed: Annotated[
+        int | None,
+        typer.Option("--seed", help="Seed of the grid; every run's seed derives from it (default: drawn)."),
+    ] = None,
 ) -> None:
     """Run every strategy on every path; print and write the comparison with the paper's tables."""
     from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
 
     backend = _check_backend(backend)
     duration = _check_duration(duration)
+    seed = _check_seed(seed)
     out = _check_out(out)
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.experiments.compare import run_grid, write_comparison
 
-    results = run_grid(
-        strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
-        backend=backend,
-        duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True),
-    )
+    with _lines_progress("compare", len(strategy_list) * len(path_list)) as say:
+        results = run_grid(
+            strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
+            backend=backend,
+            duration_s=duration, progress=lambda m: say(_short(m)), seed=seed,
+        )
     table = write_comparison(results, out)
     typer.echo(table)
     typer.echo(f"wrote {out / 'summary.csv'} and {out / 'comparison.md'}", err=True)
@@ -304,17 +324,25 @@ def reproduce(
     duration: DurationOpt = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Write the figures.")] = True,
     animate: Annotated[bool, typer.Option("--animate/--no-animate", help="Write one GIF per run.")] = True,
+    seed: Annotated[
+        int | None,
+        typer.Option("--seed", help="Seed of the grid; every run's seed derives from it (default: drawn)."),
+    ] = None,
 ) -> None:
     """The paper's experiment grid: Tables II and III beside ours, its findings checked, figures."""
     backend = _check_backend(backend)
     duration = _check_duration(duration)
+    seed = _check_seed(seed)
     out = _check_out(out)
+    from formation_mpc.outputs.report import PAPER_PATH_ORDER, PAPER_STRATEGIES
     from formation_mpc.outputs.report import reproduce as run_reproduction
 
-    _, _, findings = run_reproduction(
-        out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
-        plot=plot, animate=animate, echo=lambda line: typer.echo(line, err=True),
-    )
+    runs = len(PAPER_STRATEGIES) * len(PAPER_PATH_ORDER)
+    with _lines_progress("reproduce", runs * (2 if animate else 1)) as say:
+        _, _, findings = run_reproduction(
+            out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
+            plot=plot, animate=animate, echo=say, seed=seed,
+        )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
@@ -415,6 +443,131 @@ def sweep(
         typer.echo(f"sweep: {result.resumed} of {len(tasks)} runs taken from {partial}", err=True)
     typer.echo(summary_table(result.summary), nl=False)
     typer.echo(f"wrote {', '.join(str(f) for f in result.files)}", err=True)
+
+# -- a saved run: view, plot, animate, export it without re-running --------------------------------------
+
+RunDirArg = Annotated[Path, typer.Argument(help="A run folder written by run --out.", show_default=False)]
+
+
+def _check_view(out: Path | None, view: bool) -> None:
+    """``--view`` needs ``--out`` and plotly; checked before simulating."""
+    if view:
+        if out is None:
+            raise InputError("--view: needs --out DIR to write into")
+        from formation_mpc.outputs.view import require_plotly
+
+        require_plotly()
+
+
+def _write_view(result: object, target: Path) -> None:
+    from formation_mpc.outputs.view import write_view
+
+    try:
+        write_view(result.scenario, result.log, target)  # type: ignore[attr-defined]
+    except OSError as exc:
+        raise InputError(f"{target}: cannot write ({exc.strerror or exc})") from None
+    typer.echo(f"wrote {target}", err=True)
+
+
+@contextmanager
+def _lines_progress(description: str, total: int) -> Iterator[Callable[[str], None]]:
+    """Yields ``say(line)`` for a command's per-item lines: on a terminal a bar (elapsed, ETA) that
+    advances on lines starting ``[`` or naming a run, else each line on stderr as before."""
+    from formation_mpc.outputs.progress import progress_bar, shown
+
+    if not shown():
+        yield lambda line: typer.echo(line, err=True)
+        return
+    with progress_bar(description, total) as advance:
+        yield lambda line: advance(by=0.0 if line.startswith(("figure", "wrote")) else 1.0, note=line[:70])
+
+
+def _print_metrics(metrics: dict, as_json: bool) -> None:
+    """The run's result on stdout: one line, or with ``--json`` the metrics as JSON."""
+    if as_json:
+        from formation_mpc.outputs.io import metrics_json
+
+        typer.echo(metrics_json(metrics), nl=False)
+    else:
+        typer.echo(_short(metrics))
+
+
+def _load_run(run_dir: Path) -> object:
+    from formation_mpc.api import RunResult
+
+    return RunResult.load(run_dir)
+
+
+@app.command("view")
+def view_command(
+    run_dir: RunDirArg,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="HTML file to write (default: RUN_DIR/view.html).")
+    ] = None,
+) -> None:
+    """Write RUN_DIR/view.html: play, pause and scrub through a saved run in any browser, offline."""
+    from formation_mpc.outputs.view import require_plotly
+
+    require_plotly()
+    result = _load_run(run_dir)
+    _write_view(result, out if out is not None else run_dir / "view.html")
+
+
+@app.command("plot")
+def plot_command(run_dir: RunDirArg) -> None:
+    """Write RUN_DIR/figure.png from a saved run: the figure of run --plot."""
+    _check_outputs(run_dir, True, False, "gif", None)
+    _write_outputs(_load_run(run_dir), run_dir, True, False, "gif", [])
+
+
+@app.command("animate")
+def animate_command(
+    run_dir: RunDirArg,
+    animation_format: Annotated[
+        str, typer.Option("--format", help="gif (default) or mp4 (needs ffmpeg).")
+    ] = "gif",
+) -> None:
+    """Write RUN_DIR/animation.gif (or .mp4) from a saved run."""
+    _check_outputs(run_dir, False, True, animation_format, None)
+    _write_outputs(_load_run(run_dir), run_dir, False, True, animation_format, [])
+
+
+@app.command("export")
+def export_command(
+    run_dir: RunDirArg,
+    export_format: Annotated[
+        str, typer.Option("--format", help="mcap (RUN_DIR/run.mcap, Foxglove).")
+    ] = "mcap",
+) -> None:
+    """Write a saved run in another format: mcap (RUN_DIR/run.mcap) for Foxglove and ROS tools."""
+    exports = _check_outputs(run_dir, False, False, "gif", export_format)
+    result = _load_run(run_dir)
+    _write_outputs(result, run_dir, False, False, "gif", exports)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from formation_mpc import __version__
+
+        typer.echo(f"formation-mpc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit."),
+    ] = False,
+    no_progress: Annotated[
+        bool, typer.Option("--no-progress", help="No progress bars (they are drawn only on a terminal).")
+    ] = False,
+) -> None:
+    """Simulate, compare and benchmark decentralized MPC of robot teams carrying a payload in formation."""
+    from formation_mpc.outputs.progress import set_enabled
+
+    set_enabled(not no_progress)
+
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001

@@ -15,7 +15,7 @@ from typing import Any
 from formation_mpc.outputs.report import tables_markdown
 
 SUMMARY_COLUMNS = (
-    "strategy", "path", "backend", "robots", "outcome", "abort_reason", "reached_goal",
+    "strategy", "path", "backend", "seed", "robots", "outcome", "abort_reason", "reached_goal",
     "time_to_goal_s", "sim_time_s", "steps", "formation_deviation_mean_m",
     "formation_deviation_max_m", "shape_error_mean_m", "shape_error_max_m", "payload_margin_m",
     "tracking_error_mean_m", "tracking_error_max_m",
@@ -33,22 +33,31 @@ def run_grid(
     backend: str = "dense",
     duration_s: float | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    seed: int | None = None,
 ) -> list[Any]:
     """Simulate every strategy on every path; returns the :class:`RunResult` list.
 
     All settings are resolved (and so validated) before the first run starts.
+    With ``seed``, each run's seed is
+    :func:`formation_mpc.experiments.sweep.run_seed` of it (replicate 0, the
+    same run as a sweep's first replicate); without, each run draws its own
+    (or takes ``noise.seed`` from the settings). Every run's seed is in its
+    metrics.
     """
     from formation_mpc.api import simulate
+    from formation_mpc.experiments.sweep import run_seed
     from formation_mpc.settings.schema import resolve_settings
     from formation_mpc.world.scenarios import resolve_waypoints
 
     settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
-    for p in paths:
-        resolve_waypoints(p)
+    labels = {p: resolve_waypoints(p)[0] for p in paths}
     results = []
     for strategy in strategies:
         for p in paths:
-            result = simulate(settings=settings[strategy], path=p, backend=backend, duration_s=duration_s)
+            run = None if seed is None else run_seed(seed, strategy, labels[p], 0)
+            result = simulate(
+                settings=settings[strategy], path=p, backend=backend, duration_s=duration_s, seed=run
+            )
             result.metrics["strategy"] = strategy  # the label asked for, e.g. a variant
             results.append(result)
             if progress is not None:

@@ -20,14 +20,18 @@ import numpy as np
 TRAJECTORY_COLUMNS = ("t", "robot", "x", "y", "theta", "v", "a", "omega", "ref_x", "ref_y")
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
+def write_atomic(path: Path, text: str | bytes) -> None:
+    """Write ``text`` (or bytes) to ``path`` through a temporary file and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
+        if isinstance(text, bytes):
+            with os.fdopen(fd, "wb") as binary:
+                binary.write(text)
+        else:
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+                handle.write(text)
         # mkstemp creates 0600; give the file the permissions a plain open() would
         umask = os.umask(0)
         os.umask(umask)
@@ -80,16 +84,22 @@ def metrics_json(metrics: dict[str, Any]) -> str:
     return json.dumps(_jsonable(metrics), indent=2) + "\n"
 
 
-def write_run(out_dir: Path, log: Any, metrics: dict[str, Any], config_toml: str) -> None:
-    """Write ``trajectory.csv``, ``config.toml`` and, last, ``metrics.json`` into ``out_dir``.
+def write_run(
+    out_dir: Path, log: Any, metrics: dict[str, Any], config_toml: str, archive: bytes | None = None
+) -> None:
+    """Write ``trajectory.csv``, ``config.toml``, ``log.npz`` and, last, ``metrics.json`` into ``out_dir``.
 
     A ``metrics.json`` left by an earlier run is removed first, so a folder
     holds a ``metrics.json`` only beside the files of the same, complete run.
+    ``archive`` is the ``log.npz`` content
+    (:func:`formation_mpc.outputs.run_archive.archive_bytes`), skipped when None.
     """
     out_dir = Path(out_dir)
     (out_dir / "metrics.json").unlink(missing_ok=True)
     write_atomic(out_dir / "trajectory.csv", trajectory_csv(log))
     write_atomic(out_dir / "config.toml", config_toml)
+    if archive is not None:
+        write_atomic(out_dir / "log.npz", archive)
     write_atomic(out_dir / "metrics.json", metrics_json(metrics))
 
 

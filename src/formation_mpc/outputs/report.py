@@ -312,6 +312,7 @@ def reproduce(
     strategies: Sequence[str] = PAPER_STRATEGIES,
     paths: Sequence[str] = PAPER_PATH_ORDER,
     echo: Callable[[str], None] | None = None,
+    seed: int | None = None,
 ) -> tuple[str, list[Any], list[Finding]]:
     """Run the paper's grid and write the report with its figures and animations.
 
@@ -331,6 +332,8 @@ def reproduce(
         The grid (the paper's by default).
     echo : callable, optional
         Receives one progress line per finished run, figure and animation.
+    seed : int, optional
+        Seed of the grid, as for :func:`~formation_mpc.experiments.compare.run_grid`.
 
     Returns
     -------
@@ -366,7 +369,7 @@ def reproduce(
 
     results = run_grid(
         list(strategies), list(paths), config_file=config_file, overrides=overrides, backend=backend,
-        duration_s=duration_s, progress=on_run,
+        duration_s=duration_s, progress=on_run, seed=seed,
     )
     write_comparison(results, out)
     files = ReproductionFiles()

@@ -308,6 +308,10 @@ class NoiseSettings:
         yaw rate (rad/s) (0).
     control_delay_steps : int
         Steps between planning an input and applying it (0).
+    seed : int
+        Seed of the run's random generator, 0 to 2**63 - 1; -1 (default) draws
+        one per run. The seed a run used is written to its ``metrics.json``
+        and ``config.toml``, so the run can be repeated exactly.
     """
 
     initial_position_std: float = 0.0
@@ -317,6 +321,7 @@ class NoiseSettings:
     measurement_speed_std: float = 0.0
     actuation_std: float = 0.0
     control_delay_steps: int = 0
+    seed: int = -1
 
 
 @dataclass(frozen=True)
@@ -455,7 +460,7 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
                 value = int(value)
             else:
                 raise ConfigError(f"{label}: expected a whole number, got {value!r}")
-        if abs(value) > 10**9:
+        if abs(value) > 10**9 and (section, name) != ("noise", "seed"):
             raise ConfigError(f"{label}: expected a whole number of magnitude at most 1e9, got {value!r}")
         return value
     if kind is str:
@@ -611,6 +616,7 @@ def validate(settings: Settings, where: str = "") -> None:
     ):
         need(0 <= getattr(s.noise, name) <= 100, f"noise.{name}", "a standard deviation in [0, 100]")
     need(0 <= s.noise.control_delay_steps <= 100, "noise.control_delay_steps", "0 to 100 steps")
+    need(-1 <= s.noise.seed < 2**63, "noise.seed", "-1 (draw one) or a seed from 0 to 2**63 - 1")
     fa = s.faults
     need(fa.stop_robot >= -1, "faults.stop_robot", "a robot index, or -1 for none")
     need(fa.stop_time_s >= 0, "faults.stop_time_s", "a non-negative time (s)")

@@ -1,0 +1,48 @@
+"""Per-time series of a run that viewers and exports show: deviation, clearance, leader edges.
+
+Pure numpy on a run's states; no plotting. Times are the log's ``t`` (``S + 1``
+recorded states, the final one included).
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from typing import Any
+
+import numpy as np
+
+from formation_mpc.sim.metrics import formation_deviation, pair_distances
+
+
+def max_deviation(states: np.ndarray, formation: Any) -> np.ndarray:
+    """Largest side-pair formation deviation at each time (S + 1,), m."""
+    return np.max(formation_deviation(states[:, :, :2], formation), axis=1)
+
+
+def clearance(states: np.ndarray, radius_m: float) -> np.ndarray:
+    """Smallest surface-to-surface distance between two robot discs at each time (S + 1,), m.
+
+    ``min over pairs (||p_i - p_j|| - 2 radius_m)``: negative when two
+    footprints overlap (a contact). ``inf`` for a single robot.
+    """
+    n = states.shape[1]
+    if n < 2:
+        return np.full(states.shape[0], np.inf)
+    pairs = tuple(combinations(range(n), 2))
+    return np.min(pair_distances(states[:, :, :2], pairs), axis=1) - 2.0 * float(radius_m)
+
+
+def leader_edges(scenario: Any, mode: str | None) -> list[tuple[int, int]]:
+    """The leader graph's edges ``(follower, leader)`` in force for ``mode``.
+
+    ``mode`` is a step's entry of ``RunLog.modes`` (``"single"`` or
+    ``"dual"``): a hybrid run uses the graph of that name; any other run its
+    own graph whatever the mode says.
+    """
+    from formation_mpc.control.strategies import dual_leader, single_leader
+
+    graph = scenario.strategy
+    if scenario.settings.strategy.name == "hybrid" and mode in ("single", "dual"):
+        build = single_leader if mode == "single" else dual_leader
+        graph = build(scenario.settings, scenario.formation)
+    return sorted({(c.robot, c.other) for c in graph.couplings})
