@@ -47,7 +47,8 @@ def test_run_exits_zero(dual_turn_run) -> None:
     result, out = dual_turn_run
     assert result.returncode == 0, result.stderr
     assert "Traceback" not in result.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["config.toml", "metrics.json", "trajectory.csv"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["config.toml", "log.npz", "metrics.json", "trajectory.csv"]
 
 
 def test_run_writes_the_trajectory(dual_turn_run) -> None:

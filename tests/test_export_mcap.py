@@ -25,7 +25,7 @@ def run():
 @pytest.fixture(scope="module")
 def messages(run, tmp_path_factory):
     path = tmp_path_factory.mktemp("mcap") / "run.mcap"
-    counts = write_mcap(run.scenario, run.log, path)
+    counts = write_mcap(run.scenario, run.log, path, metrics=run.metrics)
     by_topic: dict[str, list] = defaultdict(list)
     schema_names = {}
     with open(path, "rb") as stream:
@@ -34,6 +34,9 @@ def messages(run, tmp_path_factory):
         for schema, channel, message in reader.iter_messages(log_time_order=True):
             by_topic[channel.topic].append((message.log_time, json.loads(message.data)))
             schema_names[channel.topic] = (schema.name, schema.encoding, channel.message_encoding)
+    with open(path, "rb") as stream:
+        metadata = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+    by_topic["metadata"] = metadata  # type: ignore[assignment]
     return counts, by_topic, schema_names, summary
 
 
@@ -52,9 +55,12 @@ def test_one_pose_message_per_robot_per_step(run, messages):
         for kind in ("pose", "reference", "prediction", "state"):
             assert len(by_topic[f"/robot_{i}/{kind}"]) == steps
     assert len(by_topic["/payload"]) == steps
+    assert len(by_topic["/robots"]) == steps
+    assert len(by_topic["/metrics"]) == steps
     assert len(by_topic["/paths"]) == 1
-    assert summary.statistics.message_count == n * 4 * steps + steps + 1
-    assert dict(Counter({t: len(m) for t, m in by_topic.items()})) == counts
+    assert summary.statistics.message_count == n * 4 * steps + 3 * steps + 1
+    topics = {t: len(m) for t, m in by_topic.items() if t.startswith("/")}
+    assert dict(Counter(topics)) == counts
 
 
 def test_poses_are_the_logged_states(run, messages):
@@ -113,6 +119,8 @@ def test_messages_satisfy_their_json_schemas(messages):
     jsonschema = pytest.importorskip("jsonschema")
     _, by_topic, schema_names, _ = messages
     for topic, msgs in by_topic.items():
+        if not topic.startswith("/"):
+            continue
         schema = SCHEMAS[schema_names[topic][0]]
         jsonschema.Draft7Validator.check_schema(schema)
         for _, msg in msgs[:3]:
@@ -140,4 +148,57 @@ def test_cli_export(cli, tmp_path):
     assert code == 0, err
     with open(out / "run.mcap", "rb") as stream:
         stats = make_reader(stream).get_summary().statistics
-    assert stats.message_count == 10 * 4 * 4 + 10 + 1
+    assert stats.message_count == 10 * 4 * 4 + 3 * 10 + 1
+    with open(out / "run.mcap", "rb") as stream:
+        metadata = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+    saved = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    assert json.loads(metadata["metrics"]["seed"]) == saved["seed"]
+    assert json.loads(metadata["config"]["noise.seed"]) == saved["seed"]
+
+
+def test_step_metrics_topic_against_direct_distances(run, messages):
+    _, by_topic, schema_names, _ = messages
+    assert schema_names["/metrics"][0] == "formation_mpc.StepMetrics"
+    log, radius = run.log, run.scenario.settings.robot.radius_m
+    nominal = run.scenario.settings.formation.spacing
+    for k in (0, 9, log.steps - 1):
+        msg = by_topic["/metrics"][k][1]
+        p = log.states[k, :, :2]
+        n = p.shape[0]
+        centre = [float(np.hypot(*(p[a] - p[b]))) for a in range(n) for b in range(a + 1, n)]
+        assert msg["t"] == pytest.approx(log.t[k])
+        assert msg["min_pair_distance_m"] == pytest.approx(min(centre), abs=1e-12)
+        assert msg["clearance_m"] == pytest.approx(min(centre) - 2 * radius, abs=1e-12)
+        sides = [abs(np.hypot(*(p[a] - p[b])) - nominal) for a, b in run.scenario.formation.side_pairs]
+        assert msg["formation_deviation_max_m"] == pytest.approx(max(sides), abs=1e-12)
+        assert msg["single_leader_weight"] == 1.0  # a single-leader run
+
+
+def test_robot_footprints_in_the_scene(run, messages):
+    _, by_topic, _, _ = messages
+    radius = run.scenario.settings.robot.radius_m
+    k = 5
+    entities = by_topic["/robots"][k][1]["entities"]
+    assert [e["id"] for e in entities] == [f"robot_{i}" for i in range(run.log.states.shape[1])]
+    for i, entity in enumerate(entities):
+        body = entity["cylinders"][0]
+        assert (body["size"]["x"], body["size"]["y"]) == pytest.approx((2 * radius, 2 * radius))
+        pos = body["pose"]["position"]
+        np.testing.assert_allclose([pos["x"], pos["y"]], run.log.states[k, i, :2], atol=1e-12)
+        start, tip = entity["lines"][0]["points"]
+        heading = np.arctan2(tip["y"] - start["y"], tip["x"] - start["x"])
+        assert abs(np.angle(np.exp(1j * (heading - run.log.states[k, i, 2])))) < 1e-9
+
+
+def test_config_and_metrics_are_metadata(run, messages):
+    _, by_topic, _, _ = messages
+    metadata = by_topic["metadata"]
+    assert set(metadata) == {"config", "metrics", "run"}
+    config = metadata["config"]
+    assert json.loads(config["mpc.horizon"]) == run.scenario.settings.mpc.horizon
+    assert json.loads(config["robot.radius_m"]) == run.scenario.settings.robot.radius_m
+    assert json.loads(config["weights.q"]) == list(run.scenario.settings.weights.q)
+    metrics = {k: json.loads(v) for k, v in metadata["metrics"].items()}
+    assert metrics["steps"] == run.metrics["steps"] and metrics["seed"] == run.metrics["seed"]
+    assert metrics["formation_deviation_mean_m"] == run.metrics["formation_deviation_mean_m"]
+    assert metadata["run"]["strategy"] == "single" and metadata["run"]["robots"] == "4"

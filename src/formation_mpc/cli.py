@@ -188,7 +188,7 @@ def _write_outputs(
     if "mcap" in exports:
         from formation_mpc.outputs.export_mcap import write_mcap
 
-        write_mcap(scenario, log, out / "run.mcap")
+        write_mcap(scenario, log, out / "run.mcap", metrics=result.metrics)  # type: ignore[attr-defined]
         typer.echo(f"wrote {out / 'run.mcap'}", err=True)
 
 

@@ -20,7 +20,22 @@ Channels (``{i}`` is the robot index), one message per robot per control step
 * ``/payload`` (``foxglove.SceneUpdate``): one message per step, the payload
   polygon through the robots, coloured by formation deviation;
 * ``/paths`` (``foxglove.SceneUpdate``): one message at t = 0, the centerline
-  and every robot's offset path.
+  and every robot's offset path;
+* ``/robots`` (``foxglove.SceneUpdate``): one message per step, each robot's
+  footprint (a cylinder of radius ``robot.radius_m``, 0.1 m high) and its
+  heading (a line from the centre, 1.6 radii long);
+* ``/metrics`` (``formation_mpc.StepMetrics``): one message per step, numbers
+  for plot panels: ``t`` (s), ``formation_deviation_max_m`` (largest side-pair
+  deviation), ``clearance_m`` (smallest surface-to-surface distance of two
+  footprints, negative on contact), ``min_pair_distance_m`` (centre to
+  centre), ``tracking_error_m`` (formation centroid to centreline) and
+  ``single_leader_weight`` (1 in single-leader mode, 0 in dual; the blend in a
+  hybrid run).
+
+The file's metadata records hold the run: ``config`` (every resolved setting
+as ``section.field``, values JSON-encoded), ``metrics`` (the ``metrics.json``
+mapping, values JSON-encoded, when given) and ``run`` (strategy, path, robot
+count and the formation-mpc version).
 """
 
 from __future__ import annotations
@@ -38,6 +53,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from formation_mpc.world.scenarios import Scenario
 
 FRAME_ID = "world"
+STEP_METRICS = (
+    "t", "formation_deviation_max_m", "clearance_m", "min_pair_distance_m", "tracking_error_m",
+    "single_leader_weight",
+)
+FOOTPRINT_HEIGHT_M = 0.1
 
 
 def require_mcap() -> None:
@@ -79,7 +99,10 @@ _LINE = _obj("foxglove.LinePrimitive", {
     "colors": {"type": "array", "items": _COLOR},
     "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}},
 })
-_ENTITY_ARRAYS = ("arrows", "cubes", "spheres", "cylinders", "triangles", "texts", "models")
+_CYLINDER = _obj("foxglove.CylinderPrimitive", {
+    "pose": _POSE, "size": _VECTOR3, "bottom_scale": _NUMBER, "top_scale": _NUMBER, "color": _COLOR,
+})
+_ENTITY_ARRAYS = ("arrows", "cubes", "spheres", "triangles", "texts", "models")
 _ENTITY = _obj("foxglove.SceneEntity", {
     "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
     "lifetime": {"type": "object", "title": "duration",
@@ -88,6 +111,7 @@ _ENTITY = _obj("foxglove.SceneEntity", {
     "metadata": {"type": "array", "items": _obj("foxglove.KeyValuePair",
                                                 {"key": {"type": "string"}, "value": {"type": "string"}})},
     "lines": {"type": "array", "items": _LINE},
+    "cylinders": {"type": "array", "items": _CYLINDER},
     **{name: {"type": "array"} for name in _ENTITY_ARRAYS},
 })
 
@@ -106,6 +130,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "formation_mpc.RobotState": _obj(
         "formation_mpc.RobotState",
         {name: _NUMBER for name in ("t", "x", "y", "theta", "v", "a", "omega", "ref_x", "ref_y", "ref_v")},
+    ),
+    "formation_mpc.StepMetrics": _obj(
+        "formation_mpc.StepMetrics", {name: _NUMBER for name in STEP_METRICS},
     ),
 }
 
@@ -139,12 +166,82 @@ def _line(points: np.ndarray, loop: bool, rgba: tuple[float, float, float, float
     }
 
 
-def _entity(entity_id: str, t_s: float, lines: list[dict], metadata: dict[str, str]) -> dict[str, Any]:
+def _entity(
+    entity_id: str, t_s: float, lines: list[dict], metadata: dict[str, str],
+    cylinders: list[dict] | None = None,
+) -> dict[str, Any]:
     return {
         "timestamp": stamp(t_s), "frame_id": FRAME_ID, "id": entity_id,
         "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False,
         "metadata": [{"key": k, "value": v} for k, v in metadata.items()],
-        "lines": lines, **{name: [] for name in _ENTITY_ARRAYS},
+        "lines": lines, "cylinders": cylinders or [], **{name: [] for name in _ENTITY_ARRAYS},
+    }
+
+
+def _footprint(i: int, t_s: float, state: np.ndarray, radius_m: float) -> dict[str, Any]:
+    """Robot ``i``'s scene entity: a disc footprint (cylinder) and a heading line."""
+    x, y, theta = (float(c) for c in state[:3])
+    reach = 1.6 * radius_m
+    tip = np.array([[x, y], [x + reach * np.cos(theta), y + reach * np.sin(theta)]])
+    r, g, b = ROBOT_RGB[i % len(ROBOT_RGB)]
+    body = {
+        "pose": pose(x, y, theta) | {"position": {"x": x, "y": y, "z": 0.5 * FOOTPRINT_HEIGHT_M}},
+        "size": {"x": 2.0 * radius_m, "y": 2.0 * radius_m, "z": FOOTPRINT_HEIGHT_M},
+        "bottom_scale": 1.0, "top_scale": 1.0, "color": {"r": r, "g": g, "b": b, "a": 0.9},
+    }
+    return _entity(f"robot_{i}", t_s, [_line(tip, False, (0.05, 0.05, 0.05, 1.0), 0.02)],
+                   {"robot": str(i), "radius_m": f"{radius_m:g}"}, cylinders=[body])
+
+
+# tab10, as in the figures and the HTML view
+ROBOT_RGB = tuple(
+    tuple(int(h[k:k + 2], 16) / 255.0 for k in (1, 3, 5))
+    for h in ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+              "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+)
+
+
+def run_metadata(scenario: Scenario, metrics: dict[str, Any] | None) -> dict[str, dict[str, str]]:
+    """The file's metadata records: ``config``, ``metrics`` (if given) and ``run``; string values."""
+    from formation_mpc import __version__
+    from formation_mpc.outputs.io import _jsonable
+    from formation_mpc.settings.schema import to_dict
+
+    config = {
+        f"{section}.{name}": json.dumps(value)
+        for section, values in to_dict(scenario.settings).items() for name, value in values.items()
+    }
+    records = {"config": config}
+    if metrics is not None:
+        records["metrics"] = {k: json.dumps(v) for k, v in _jsonable(metrics).items()}
+    records["run"] = {
+        "strategy": scenario.settings.strategy.name, "path": scenario.name,
+        "robots": str(scenario.formation.size), "formation_mpc_version": __version__,
+    }
+    return records
+
+
+def step_metrics(scenario: Scenario, log: RunLog) -> dict[str, np.ndarray]:
+    """Each field of ``/metrics`` at every recorded state (S + 1 values each)."""
+    from itertools import combinations
+
+    from formation_mpc.outputs.series import clearance, max_deviation
+    from formation_mpc.sim.metrics import pair_distances, tracking_error
+
+    positions = log.states[:, :, :2]
+    n = positions.shape[1]
+    pairs = tuple(combinations(range(n), 2))
+    blend = np.zeros(log.states.shape[0])
+    if log.blend is not None and len(log.blend):
+        blend[: len(log.blend)] = log.blend
+        blend[len(log.blend):] = log.blend[-1]
+    return {
+        "t": np.asarray(log.t, dtype=float),
+        "formation_deviation_max_m": max_deviation(log.states, scenario.formation),
+        "clearance_m": clearance(log.states, scenario.settings.robot.radius_m),
+        "min_pair_distance_m": np.min(pair_distances(positions, pairs), axis=1),
+        "tracking_error_m": tracking_error(positions, scenario.centerline),
+        "single_leader_weight": blend,
     }
 
 
@@ -159,6 +256,7 @@ def write_mcap(
     log: RunLog,
     path: str | FilePath,
     deviation_scale_m: float = 0.25,
+    metrics: dict[str, Any] | None = None,
 ) -> dict[str, int]:
     """Write a run as MCAP (see the module docstring for channels); returns messages per topic.
 
@@ -170,6 +268,8 @@ def write_mcap(
         Output file; written to a temporary name and renamed when complete.
     deviation_scale_m : float
         Formation deviation (m) drawn fully red on the payload polygon.
+    metrics : dict, optional
+        The run's ``metrics.json`` mapping, stored as the ``metrics`` metadata record.
     """
     require_mcap()
     from mcap.writer import Writer
@@ -184,6 +284,8 @@ def write_mcap(
     n = log.states.shape[1]
     outline = payload_outline(scenario.formation)
     deviation = np.max(formation_deviation(log.states[:, :, :2], scenario.formation), axis=1)
+    per_step = step_metrics(scenario, log)
+    radius = float(scenario.settings.robot.radius_m)
     counts: dict[str, int] = {}
     try:
         with open(tmp, "wb") as stream:
@@ -217,6 +319,10 @@ def write_mcap(
                 channel(f"/robot_{i}/state", "formation_mpc.RobotState")
             channel("/payload", "foxglove.SceneUpdate")
             channel("/paths", "foxglove.SceneUpdate")
+            channel("/robots", "foxglove.SceneUpdate")
+            channel("/metrics", "formation_mpc.StepMetrics")
+            for name, record in run_metadata(scenario, metrics).items():
+                writer.add_metadata(name=name, data=record)
 
             lines = [_line(scenario.centerline.points, False, (0.1, 0.1, 0.1, 1.0), 0.03)]
             for track in scenario.tracks:
@@ -246,6 +352,10 @@ def write_mcap(
                     "payload", t, [_line(polygon, True, colour, 0.04)],
                     {"formation_deviation_m": f"{deviation[k]:.6f}"},
                 )]})
+                send("/robots", t, {"deletions": [], "entities": [
+                    _footprint(i, t, log.states[k, i], radius) for i in range(n)
+                ]})
+                send("/metrics", t, {name: float(v[k]) for name, v in per_step.items()})
             writer.finish()
         tmp.replace(path)
     except BaseException:

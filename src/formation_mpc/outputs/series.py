@@ -23,11 +23,9 @@ def clearance(states: np.ndarray, radius_m: float) -> np.ndarray:
     """Smallest surface-to-surface distance between two robot discs at each time (S + 1,), m.
 
     ``min over pairs (||p_i - p_j|| - 2 radius_m)``: negative when two
-    footprints overlap (a contact). ``inf`` for a single robot.
+    footprints overlap (a contact). A team has at least two robots.
     """
     n = states.shape[1]
-    if n < 2:
-        return np.full(states.shape[0], np.inf)
     pairs = tuple(combinations(range(n), 2))
     return np.min(pair_distances(states[:, :, :2], pairs), axis=1) - 2.0 * float(radius_m)
 
