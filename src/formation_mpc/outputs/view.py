@@ -14,6 +14,10 @@ The page has the scene on the left and three time series on the right:
   footprints; below 0 m is a contact), each with a cursor at the current time.
 
 Play, pause and a time slider drive it; clicking a time series jumps there.
+The scene follows the team (a window 4 m wide around its centroid) or shows
+the whole path (the buttons above it); the mouse wheel zooms.
+Play, Pause and the jump are wired by the page's script (:func:`view_html`);
+the slider is plain Plotly.
 The plotly.js script is embedded in the file (about 5 MB), so the page needs
 no network and no server. Needs the ``plotly`` package (a dependency).
 """
@@ -35,6 +39,7 @@ ROBOT_COLORS = (
     "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
 )
 DISC_POINTS = 32
+FOLLOW_HALF_WIDTH_M = 2.0
 
 
 def require_plotly() -> None:
@@ -70,6 +75,14 @@ def frame_indices(n_states: int, max_frames: int) -> np.ndarray:
     stride = max(1, int(np.ceil((n_states - 1) / (max_frames - 1))))
     idx = np.arange(0, n_states, stride)
     return idx if idx[-1] == n_states - 1 else np.append(idx, n_states - 1)
+
+
+def follow_ranges(state: np.ndarray, half_width_m: float) -> dict[str, list[float]]:
+    """Scene axis ranges centred on the team's centroid: ``half_width_m`` each side in x, 0.6 of it in y."""
+    cx, cy = (float(v) for v in np.mean(state[:, :2], axis=0))
+    hx, hy = half_width_m, 0.6 * half_width_m
+    return {"xaxis.range": [round(cx - hx, 4), round(cx + hx, 4)],
+            "yaxis.range": [round(cy - hy, 4), round(cy + hy, 4)]}
 
 
 class _Scene:
@@ -244,6 +257,8 @@ def _layout(sc: _Scene, ranges: list[tuple[float, float]], frames: np.ndarray) -
     frame_ms = max(20, int(round(1000 * stride * dt)))
     pts = np.concatenate([scenario.centerline.points, log.states[:, :, :2].reshape(-1, 2)])
     lo, hi = pts.min(axis=0) - 0.6, pts.max(axis=0) + 0.6
+    whole = {"xaxis.range": [float(lo[0]), float(hi[0])], "yaxis.range": [float(lo[1]), float(hi[1])]}
+    follow = follow_ranges(log.states[int(frames[0])], FOLLOW_HALF_WIDTH_M)
     series_x = [float(log.t[0]), float(log.t[-1])]
     panel = {"domain": [0.62, 1.0], "range": series_x, "matches": "x4"}
     steps = [{
@@ -257,8 +272,8 @@ def _layout(sc: _Scene, ranges: list[tuple[float, float]], frames: np.ndarray) -
         "height": 760, "margin": {"l": 60, "r": 20, "t": 80, "b": 150},
         "hovermode": "closest", "plot_bgcolor": "#fafafa",
         "legend": {"orientation": "h", "y": -0.2, "yanchor": "top", "x": 0.0, "font": {"size": 10}},
-        "xaxis": {"domain": [0.0, 0.56], "range": [float(lo[0]), float(hi[0])], "title": {"text": "x (m)"}},
-        "yaxis": {"domain": [0.0, 1.0], "range": [float(lo[1]), float(hi[1])], "scaleanchor": "x",
+        "xaxis": {"domain": [0.0, 0.56], "range": follow["xaxis.range"], "title": {"text": "x (m)"}},
+        "yaxis": {"domain": [0.0, 1.0], "range": follow["yaxis.range"], "scaleanchor": "x",
                   "scaleratio": 1, "title": {"text": "y (m)"}},
         "xaxis2": {**panel, "anchor": "y2", "showticklabels": False},
         "yaxis2": {"domain": [0.70, 1.0], "range": list(ranges[0]), "title": {"text": "pair distance (m)"},
@@ -278,12 +293,20 @@ def _layout(sc: _Scene, ranges: list[tuple[float, float]], frames: np.ndarray) -
             "type": "buttons", "direction": "left", "x": 0.0, "y": -0.02, "xanchor": "left", "yanchor": "top",
             "pad": {"t": 40, "r": 10}, "showactive": False,
             "buttons": [
-                {"label": "Play", "method": "animate",
+                {"label": "Play", "method": "skip",
                  "args": [None, {"frame": {"duration": frame_ms, "redraw": False}, "fromcurrent": True,
                                  "transition": {"duration": 0}, "mode": "immediate"}]},
-                {"label": "Pause", "method": "animate",
+                {"label": "Pause", "method": "skip",
                  "args": [[None], {"frame": {"duration": 0, "redraw": False}, "mode": "immediate",
                                    "transition": {"duration": 0}}]},
+            ],
+        }, {
+            "type": "buttons", "direction": "left", "x": 0.56, "y": 1.0,
+            "xanchor": "right", "yanchor": "bottom",
+            "pad": {"b": 4}, "showactive": True, "active": 0, "font": {"size": 11},
+            "buttons": [
+                {"label": "Follow the team", "name": "follow", "method": "skip", "args": [follow]},
+                {"label": "Whole path", "name": "whole", "method": "skip", "args": [whole]},
             ],
         }],
         "sliders": [{
@@ -295,15 +318,42 @@ def _layout(sc: _Scene, ranges: list[tuple[float, float]], frames: np.ndarray) -
     }
 
 
-_SEEK_SCRIPT = """
+_PAGE_SCRIPT = """
 var gd = document.getElementById('{plot_id}');
-var titles = TITLES_JSON;
+var info = FRAME_INFO_JSON, follow = true, shown = FIRST_FRAME;
+// recentre only when the team has moved a quarter of the window from its centre: a relayout
+// per frame would slow playback to a crawl
+function centreOn(name, always) {
+  var c = info[name] && info[name].centre;
+  if (!c) { return; }
+  var L = gd._fullLayout, x = L.xaxis.range, y = L.yaxis.range;
+  var far = Math.abs((x[0] + x[1]) - (c[0][0] + c[0][1])) > 0.25 * (c[0][1] - c[0][0])
+         || Math.abs((y[0] + y[1]) - (c[1][0] + c[1][1])) > 0.25 * (c[1][1] - c[1][0]);
+  if (always || far) {
+    Plotly.relayout(gd, {'xaxis.range': c[0], 'yaxis.range': c[1]}).catch(function () {});
+  }
+}
+// Play and Pause run here: an animation that Pause interrupts rejects its promise, which
+// plotly's own button handler would leave unhandled (a page error); these handle it.
+function animate(args) { Plotly.animate(gd, args[0], args[1]).catch(function () {}); }
+gd.on('plotly_buttonclicked', function (event) {
+  var button = event.button;
+  if (!button || !button.args) { return; }
+  if (button.name === 'follow') { follow = true; centreOn(shown, true); }
+  else if (button.name === 'whole') {
+    follow = false;
+    Plotly.relayout(gd, button.args[0]).catch(function () {});
+  }
+  else { animate(button.args); }
+});
 gd.on('plotly_animatingframe', function (event) {
-  var text = titles[event.name];
-  if (text === undefined) { return; }
-  gd.layout.title.text = text;
+  var frame = info[event.name];
+  if (frame === undefined) { return; }
+  shown = event.name;
+  gd.layout.title.text = frame.title;
   var node = gd.querySelector('.gtitle');
-  if (node) { node.textContent = text; }
+  if (node) { node.textContent = frame.title; }
+  if (follow) { centreOn(event.name, false); }
 });
 gd.on('plotly_click', function (event) {
   var point = event.points && event.points[0];
@@ -313,7 +363,7 @@ gd.on('plotly_click', function (event) {
     var d = Math.abs(parseFloat(steps[s].label) - point.x);
     if (d < gap) { gap = d; best = s; }
   }
-  Plotly.animate(gd, steps[best].args[0], steps[best].args[1]);
+  animate(steps[best].args);
 });
 """
 
@@ -346,7 +396,9 @@ def view_figure(
     moving_ids = list(range(len(static), len(data)))
     frames = [{
         "name": str(int(k)), "traces": moving_ids, "data": sc.dynamic(int(k), ranges),
-        "layout": {"title": {"text": sc.title(int(k))}},
+        "layout": {"title": {"text": sc.title(int(k))}, "meta": {"follow": list(
+            follow_ranges(log.states[int(k)], FOLLOW_HALF_WIDTH_M).values()
+        )}},
     } for k in frames_at]
     return {"data": data, "layout": _layout(sc, ranges, frames_at), "frames": frames}
 
@@ -357,12 +409,15 @@ def view_html(scenario: Any, log: Any, **options: Any) -> str:
     import plotly.io as pio
 
     figure = view_figure(scenario, log, **options)
-    titles = json.dumps({f["name"]: f["layout"]["title"]["text"] for f in figure["frames"]})
-    titles = titles.replace("</", "<\\/")  # never close the script element early
+    info = json.dumps({
+        f["name"]: {"title": f["layout"]["title"]["text"], "centre": f["layout"]["meta"]["follow"]}
+        for f in figure["frames"]
+    }).replace("</", "<\\/")  # never close the script element early
+    first = json.dumps(figure["frames"][0]["name"])
     title = f"formation-mpc: {scenario.settings.strategy.name} on {scenario.name}"
     html = pio.to_html(
         figure, include_plotlyjs=True, full_html=True, auto_play=False, validate=False, div_id=DIV_ID,
-        post_script=_SEEK_SCRIPT.replace("TITLES_JSON", titles),
+        post_script=_PAGE_SCRIPT.replace("FRAME_INFO_JSON", info).replace("FIRST_FRAME", first),
         config={"displaylogo": False, "responsive": True, "scrollZoom": True},
         default_width="100%", default_height="760px",
     )
