@@ -52,13 +52,18 @@ def test_one_pose_message_per_robot_per_step(run, messages):
     steps, n = run.log.steps, run.log.states.shape[1]
     assert steps == 20 and n == 4
     for i in range(n):
-        for kind in ("pose", "reference", "prediction", "state"):
+        for kind in ("pose", "state"):  # every state, the final one included
+            assert len(by_topic[f"/robot_{i}/{kind}"]) == steps + 1
+        for kind in ("reference", "prediction"):  # one per plan: none from the final state
             assert len(by_topic[f"/robot_{i}/{kind}"]) == steps
-    assert len(by_topic["/payload"]) == steps
-    assert len(by_topic["/robots"]) == steps
-    assert len(by_topic["/metrics"]) == steps
+        final = by_topic[f"/robot_{i}/state"][-1][1]
+        assert final["t"] == pytest.approx(run.log.t[-1])
+        assert [final[c] for c in ("x", "y", "theta", "v")] == pytest.approx(list(run.log.states[-1, i]))
+        assert all(final[c] is None for c in ("a", "omega", "ref_x", "ref_y", "ref_v"))
+    for topic in ("/payload", "/robots", "/metrics"):
+        assert len(by_topic[topic]) == steps + 1
     assert len(by_topic["/paths"]) == 1
-    assert summary.statistics.message_count == n * 4 * steps + 3 * steps + 1
+    assert summary.statistics.message_count == n * (4 * steps + 2) + 3 * (steps + 1) + 1
     topics = {t: len(m) for t, m in by_topic.items() if t.startswith("/")}
     assert dict(Counter(topics)) == counts
 
@@ -148,7 +153,7 @@ def test_cli_export(cli, tmp_path):
     assert code == 0, err
     with open(out / "run.mcap", "rb") as stream:
         stats = make_reader(stream).get_summary().statistics
-    assert stats.message_count == 10 * 4 * 4 + 3 * 10 + 1
+    assert stats.message_count == 4 * (4 * 10 + 2) + 3 * 11 + 1
     with open(out / "run.mcap", "rb") as stream:
         metadata = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
     saved = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
@@ -161,7 +166,7 @@ def test_step_metrics_topic_against_direct_distances(run, messages):
     assert schema_names["/metrics"][0] == "formation_mpc.StepMetrics"
     log, radius = run.log, run.scenario.settings.robot.radius_m
     nominal = run.scenario.settings.formation.spacing
-    for k in (0, 9, log.steps - 1):
+    for k in (0, 9, log.steps):
         msg = by_topic["/metrics"][k][1]
         p = log.states[k, :, :2]
         n = p.shape[0]

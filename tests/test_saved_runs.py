@@ -157,7 +157,7 @@ def test_export_and_animate_a_saved_run(cli, tmp_path):
     from mcap.reader import make_reader
 
     with open(out / "run.mcap", "rb") as stream:
-        assert make_reader(stream).get_summary().statistics.message_count == 10 * 4 * 4 + 3 * 10 + 1
+        assert make_reader(stream).get_summary().statistics.message_count == 4 * (4 * 10 + 2) + 3 * 11 + 1
     code, _, err = cli("animate", str(out))
     assert code == 0, err
     from PIL import Image

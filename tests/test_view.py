@@ -150,11 +150,11 @@ def _chromium() -> str:
 
 def _pixel(page, x: float, y: float) -> tuple[float, float]:
     """Page pixel of scene point (x, y) m."""
-    return tuple(page.evaluate(
-        """([x, y]) => {
-            const gd = document.getElementById('%s'), L = gd._fullLayout, box = gd.getBoundingClientRect();
-            return [box.left + L.xaxis._offset + L.xaxis.l2p(x), box.top + L.yaxis._offset + L.yaxis.l2p(y)];
-        }""" % DIV_ID, [x, y]))
+    script = """([x, y, id]) => {
+        const gd = document.getElementById(id), L = gd._fullLayout, box = gd.getBoundingClientRect();
+        return [box.left + L.xaxis._offset + L.xaxis.l2p(x), box.top + L.yaxis._offset + L.yaxis.l2p(y)];
+    }"""
+    return tuple(page.evaluate(script, [x, y, DIV_ID]))
 
 
 def test_view_in_headless_chromium(cli, tmp_path):
@@ -176,7 +176,7 @@ def test_view_in_headless_chromium(cli, tmp_path):
             page = browser.new_page(viewport={"width": 1400, "height": 800}, device_scale_factor=1)
             problems: list[str] = []
             outside: list[str] = []
-            page.on("console", lambda m: problems.append(f"{m.type}: {m.text}") if m.type == "error" else None)
+            page.on("console", lambda m: m.type == "error" and problems.append(f"{m.type}: {m.text}"))
             page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
 
             def offline(route):

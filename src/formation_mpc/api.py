@@ -10,6 +10,7 @@ Example
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,7 @@ from formation_mpc.qp import BACKEND_NAMES
 from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
 from formation_mpc.sim.metrics import run_metrics
 from formation_mpc.sim.simulation import RunLog, Simulation
-from formation_mpc.world.scenarios import Scenario, build_scenario
+from formation_mpc.world.scenarios import Scenario, build_scenario, check_run_budget
 
 
 @dataclass
@@ -140,6 +141,7 @@ def simulate(
     backend: str = "dense",
     duration_s: float | None = None,
     seed: int | None = None,
+    progress: Callable[[float, float], None] | None = None,
 ) -> RunResult:
     """Simulate one run and compute its metrics.
 
@@ -162,6 +164,9 @@ def simulate(
         Seed of the run's random generator (the ``[noise]`` draws); default
         ``settings.noise.seed``, or a fresh one drawn when that is -1. The
         seed used is in ``metrics["seed"]`` and the saved ``config.toml``.
+    progress : callable, optional
+        Called as ``progress(t_s, max_time_s)`` after every control step:
+        simulated time so far and the most the run may take (s).
     """
     if backend not in BACKEND_NAMES:
         raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
@@ -173,10 +178,20 @@ def simulate(
         settings = resolve_settings(
             strategy, Path(config_file) if config_file is not None else None, overrides
         )
-    seed = run_seed(seed, settings)
+    if not isinstance(settings, Settings):
+        raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
+    seed = resolve_seed(seed, settings)
     settings = replace(settings, noise=replace(settings.noise, seed=seed))
     scenario = build_scenario(settings, path)
-    log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()
+    check_run_budget(settings, scenario.formation.size, duration_s)
+    sim = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed)
+    if progress is None:
+        log = sim.run()
+    else:
+        while not sim.done:
+            sim.step()
+            progress(sim.t, sim.max_time_s)
+        log = sim.log()
     metrics = run_metrics(log, scenario, backend)
     if strategy in STRATEGY_VARIANTS:
         metrics["strategy"] = strategy
@@ -189,7 +204,7 @@ def draw_seed() -> int:
     return int(np.random.SeedSequence().entropy % 2**32)
 
 
-def run_seed(seed: int | None, settings: Settings) -> int:
+def resolve_seed(seed: int | None, settings: Settings) -> int:
     """The seed a run uses: ``seed`` if given, else ``settings.noise.seed`` if set (>= 0), else drawn.
 
     Raises

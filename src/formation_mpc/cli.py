@@ -17,7 +17,7 @@ from typing import Annotated
 
 import typer
 
-from formation_mpc.errors import InputError
+from formation_mpc.errors import InputError, did_you_mean
 
 app = typer.Typer(
     add_completion=False,
@@ -55,7 +55,7 @@ DurationOpt = Annotated[
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
     """``--set`` overrides plus ``formation.shape`` from ``--formation``."""
-    items = list(overrides or [])
+    items = _overrides(overrides)
     if formation is not None:
         import json
 
@@ -63,11 +63,21 @@ def _with_formation(overrides: list[str] | None, formation: str | None) -> list[
     return items
 
 
+def _overrides(items: list[str] | None) -> list[str]:
+    """``--set`` items as a list whose errors name ``--set``."""
+    from formation_mpc.settings.schema import CommandLineOverrides
+
+    return CommandLineOverrides(items or [])
+
+
 def _check_backend(name: str) -> str:
     from formation_mpc.qp import BACKEND_NAMES
 
     if name not in BACKEND_NAMES:
-        raise InputError(f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}")
+        raise InputError(
+            f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}"
+            + did_you_mean(name, BACKEND_NAMES)
+        )
     if name == "cvxpy":
         try:
             import cvxpy  # noqa: F401
@@ -125,7 +135,10 @@ def _split(value: str, option: str, allowed: tuple[str, ...] | None) -> list[str
     if allowed is not None:
         for item in items:
             if item not in allowed:
-                raise InputError(f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}")
+                raise InputError(
+                    f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}"
+                    + did_you_mean(item, allowed)
+                )
     return items
 
 
@@ -149,7 +162,10 @@ def _check_outputs(
         if wanted and out is None:
             raise InputError(f"{flag}: needs --out DIR to write into")
     if animation_format not in ("gif", "mp4"):
-        raise InputError(f"--animation-format: expected gif or mp4, got {animation_format!r}")
+        raise InputError(
+            f"--animation-format: expected gif or mp4, got {animation_format!r}"
+            + did_you_mean(animation_format, ("gif", "mp4"))
+        )
     if plot or animate:
         from formation_mpc.outputs.plots import require_matplotlib
 
@@ -232,11 +248,14 @@ def run(
     exports = _check_outputs(out, plot, animate, animation_format, export)
     _check_view(out, view)
     from formation_mpc.api import simulate
+    from formation_mpc.outputs.progress import progress_bar, shown
 
-    result = simulate(
-        strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
-        backend=backend, duration_s=duration, seed=seed,
-    )
+    with progress_bar("simulating", 1.0, unit="s") as advance:
+        result = simulate(
+            strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
+            backend=backend, duration_s=duration, seed=seed,
+            progress=(lambda t, cap: advance(to=t, total=cap)) if shown() else None,
+        )
     if out is not None:
         _save_run(result, out)
         _write_outputs(result, out, plot, animate, animation_format, exports)
@@ -334,19 +353,31 @@ def reproduce(
     duration = _check_duration(duration)
     seed = _check_seed(seed)
     out = _check_out(out)
-    from formation_mpc.outputs.report import PAPER_PATH_ORDER, PAPER_STRATEGIES
-    from formation_mpc.outputs.report import reproduce as run_reproduction
+    from formation_mpc.experiments.reproduce import PAPER_PATH_ORDER, PAPER_STRATEGIES
+    from formation_mpc.experiments.reproduce import reproduce as run_reproduction
 
     runs = len(PAPER_STRATEGIES) * len(PAPER_PATH_ORDER)
     with _lines_progress("reproduce", runs * (2 if animate else 1)) as say:
         _, _, findings = run_reproduction(
-            out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
+            out, config_file=config, overrides=_overrides(set_), backend=backend, duration_s=duration,
             plot=plot, animate=animate, echo=say, seed=seed,
         )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
                f"report: {out / 'report.md'}")
+
+
+@app.command("config")
+def config_keys(
+    section: Annotated[
+        str | None, typer.Option("--section", help="Only this section, e.g. mpc or formation.")
+    ] = None,
+) -> None:
+    """Every settings key: type, default, unit, accepted range and what it does."""
+    from formation_mpc.settings.docs import settings_text
+
+    typer.echo(settings_text(section), nl=False)
 
 
 class _Progress:
@@ -409,7 +440,9 @@ def sweep(
     if engine is None:
         engine = "dask" if scheduler is not None else "local"
     if engine not in ("local", "dask"):
-        raise InputError(f"--engine: expected local or dask, got {engine!r}")
+        raise InputError(
+            f"--engine: expected local or dask, got {engine!r}" + did_you_mean(engine, ("local", "dask"))
+        )
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler: a Dask scheduler needs --engine dask")
     if scheduler is not None and workers is not None:
@@ -422,7 +455,7 @@ def sweep(
     from formation_mpc.experiments.sweep_results import summary_table
 
     tasks = plan_sweep(
-        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=set_ or [],
+        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=_overrides(set_),
         backend=backend, duration_s=duration,
     )
     partial = out / "sweep.partial.csv"

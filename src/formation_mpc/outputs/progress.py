@@ -33,10 +33,11 @@ def shown(console: Any | None = None) -> bool:
 def progress_bar(
     description: str, total: float, console: Any | None = None, unit: str = ""
 ) -> Iterator[Callable[..., None]]:
-    """A bar from 0 to ``total``; yields ``advance(to=None, by=1.0, note="")``.
+    """A bar from 0 to ``total``; yields ``advance(to=None, by=1.0, note="", total=None)``.
 
     ``advance(to=x)`` sets the completed amount, ``advance(by=d)`` adds to it;
-    ``note`` replaces the text after the bar. With no terminal (see
+    ``note`` replaces the text after the bar; ``total`` changes the amount of
+    work. With no terminal (see
     :func:`shown`) the yielded function does nothing.
 
     Parameters
@@ -51,7 +52,7 @@ def progress_bar(
         Shown after the completed/total figures (e.g. ``"s"``).
     """
     if not shown(console):
-        yield lambda to=None, by=1.0, note="": None
+        yield lambda to=None, by=1.0, note="", total=None: None
         return
     from rich.console import Console
     from rich.progress import (
@@ -75,7 +76,11 @@ def progress_bar(
     with bar:
         task = bar.add_task(description, total=total, note="")
 
-        def advance(to: float | None = None, by: float = 1.0, note: str = "") -> None:
+        def advance(
+            to: float | None = None, by: float = 1.0, note: str = "", total: float | None = None
+        ) -> None:
+            if total is not None:
+                bar.update(task, total=total)
             if to is not None:
                 bar.update(task, completed=to, note=note)
             else:

@@ -95,6 +95,9 @@ class _Scene:
         self.scale = deviation_scale_m
         self.deviation = max_deviation(log.states, scenario.formation)
         self.clearance = clearance(log.states, self.radius)
+        from formation_mpc.outputs.io import planned
+
+        self.planned = planned(log)
         from formation_mpc.outputs.plots import payload_outline
 
         self.outline = payload_outline(scenario.formation)
@@ -128,8 +131,8 @@ class _Scene:
             ey += [a[1], tip[1], None]
         traces.append({"x": [None if v is None else round(float(v), 4) for v in ex],
                        "y": [None if v is None else round(float(v), 4) for v in ey]})
-        has_plan = k < log.steps
         for i in range(self.n):
+            has_plan = k < log.steps and bool(self.planned[k, i])
             x, y, theta = state[i, :3]
             disc = self.circle + (x, y)
             reach = 1.6 * self.radius
