@@ -256,6 +256,8 @@ def run(
             backend=backend, duration_s=duration, seed=seed,
             progress=(lambda t, cap: advance(to=t, total=cap)) if shown() else None,
         )
+        ended = result.metrics["sim_time_s"]
+        advance(to=ended, total=ended)  # a run that reached its goal early ends the bar full
     if out is not None:
         _save_run(result, out)
         _write_outputs(result, out, plot, animate, animation_format, exports)
