@@ -148,13 +148,14 @@ def _chromium() -> str:
     return str(executable)
 
 
-def _pixel(page, x: float, y: float) -> tuple[float, float]:
-    """Page pixel of scene point (x, y) m."""
-    script = """([x, y, id]) => {
+def _pixel(page, x: float, y: float, panel: str = "") -> tuple[float, float]:
+    """Page pixel of point (x, y) of a panel: the scene (m), or ``panel="4"`` the clearance (s, m)."""
+    script = """([x, y, id, n]) => {
         const gd = document.getElementById(id), L = gd._fullLayout, box = gd.getBoundingClientRect();
-        return [box.left + L.xaxis._offset + L.xaxis.l2p(x), box.top + L.yaxis._offset + L.yaxis.l2p(y)];
+        const ax = L['xaxis' + n], ay = L['yaxis' + n];
+        return [box.left + ax._offset + ax.l2p(x), box.top + ay._offset + ay.l2p(y)];
     }"""
-    return tuple(page.evaluate(script, [x, y, DIV_ID]))
+    return tuple(page.evaluate(script, [x, y, DIV_ID, panel]))
 
 
 def test_view_in_headless_chromium(cli, tmp_path):
@@ -231,6 +232,14 @@ def test_view_in_headless_chromium(cli, tmp_path):
                                   ".find(t => t.meta === 'robot').x[0]")
             assert moved > disc_x0 + 0.1  # robot 0 drove forward (+x) on screen
             page.screenshot(path=str(tmp_path / "view_played.png"))
+            # clicking the clearance curve at t = 2 s jumps there
+            target = int(np.argmin(np.abs(run.log.t - 2.0)))
+            y_value = float(clearance(run.log.states, radius)[target])
+            spot = _pixel(page, float(run.log.t[target]), y_value, panel="4")
+            page.mouse.click(*spot)
+            page.wait_for_timeout(400)
+            jumped = shown_time()
+            assert jumped[0] == pytest.approx(2.0, abs=0.06) and jumped[0] == jumped[1]
             # the scene follows the team (4 m wide) or shows the whole path
             x_range = f"() => document.getElementById('{DIV_ID}')._fullLayout.xaxis.range"
             width = np.diff(page.evaluate(x_range))[0]

@@ -264,6 +264,10 @@ def run(
         if view:
             _write_view(result, out / "view.html")
     _print_metrics(result.metrics, json_out)
+    noise = result.scenario.settings.noise
+    if seed is None and any(v for k, v in vars(noise).items() if k != "seed"):
+        typer.echo(f"seed {result.metrics['seed']} (drawn; rerun with --seed {result.metrics['seed']} "
+                   "to repeat this noisy run)", err=True)
     if result.metrics["solver_failures"]:
         typer.echo(f"warning: {result.metrics['solver_failures']} robot steps used a fallback plan", err=True)
 

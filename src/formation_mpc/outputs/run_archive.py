@@ -160,7 +160,7 @@ def read_run_folder(run_dir: str | FilePath) -> tuple[Any, Any, dict[str, Any]]:
         raise InputError(f"{folder}: no such run folder (expected the --out folder of a run)")
     for name in ("metrics.json", "config.toml", LOG_FILE):
         if not (folder / name).is_file():
-            hint = " (written by formation-mpc run --out since log.npz exists)" if name == LOG_FILE else ""
+            hint = " (saved before runs kept log.npz: run it again with --out)" if name == LOG_FILE else ""
             raise InputError(f"{folder / name}: missing; not a complete run folder{hint}")
     try:
         metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))

@@ -226,8 +226,8 @@ def _dynamic_styles(sc: _Scene) -> list[dict[str, Any]]:
         {"mode": "lines", "fill": "toself", "name": "payload (shaded by deviation)",
          "line": {"color": "rgba(60,60,60,0.8)", "width": 1.5}, "hoverinfo": "skip"},
         {"mode": "lines+markers", "name": "leader graph (follower to leader)",
-         "line": {"color": "#555", "width": 1.5, "dash": "dot"},
-         "marker": {"symbol": "arrow", "angleref": "previous", "size": 9, "color": "#555"},
+         "line": {"color": "#4b0082", "width": 2, "dash": "dot"},
+         "marker": {"symbol": "arrow", "angleref": "previous", "size": 11, "color": "#4b0082"},
          "hoverinfo": "skip"},
     ]
     for i in range(sc.n):
