@@ -172,6 +172,8 @@ def test_saved_run_commands_reject_bad_input(cli, tmp_path):
         assert code == 2 and err.startswith("error: ") and "no such run folder" in err, (command, err)
     code, _, err = cli("export", str(tmp_path), "--format", "csv")
     assert code == 2 and "mcap" in err
+    code, _, err = cli("run", "--view", "--duration", "0.2")
+    assert code == 2 and err.startswith("error: --view") and "--out" in err
 
 
 def test_run_json_prints_the_metrics_only(cli, tmp_path):
