@@ -223,3 +223,20 @@ def test_package_files_ship():
     if citation.is_file():
         text = citation.read_text(encoding="utf-8")
         assert "Collaborative Transport Using Warehouse Robots with Model Predictive Control" in text
+
+
+def test_a_run_with_a_world_and_body_radii_loads_back(tmp_path):
+    world = tmp_path / "aisle.toml"
+    world.write_text(
+        '[arena]\nx_min = -3.0\ny_min = -4.0\nx_max = 25.0\ny_max = 4.0\n\n'
+        '[[racks]]\nname = "north"\nx_min = 2.0\ny_min = 1.5\nx_max = 18.0\ny_max = 2.5\n',
+        encoding="utf-8",
+    )
+    result = simulate(strategy="dual", path="straight", duration_s=0.5, world=world)
+    result.save(tmp_path / "run")
+    loaded = RunResult.load(tmp_path / "run")
+    assert loaded.scenario.world is not None
+    np.testing.assert_array_equal(loaded.scenario.world.racks, result.scenario.world.racks)
+    np.testing.assert_array_equal(loaded.scenario.world.arena, result.scenario.world.arena)
+    assert loaded.scenario.world.names == ("north",)
+    assert_same_log(result.log, loaded.log)

@@ -100,7 +100,6 @@ def test_time_series_and_cursor(dual_run):
     log, radius = dual_run.log, dual_run.scenario.settings.robot.radius_m
     figure = view_figure(dual_run.scenario, log)
     by_name = {t["name"]: t for t in figure["data"]}
-    np.testing.assert_allclose(by_name["clearance"]["y"], clearance(log.states, radius), atol=1e-4)
     p = log.states[:, :, :2]
     direct = np.min([np.hypot(*(p[:, a] - p[:, b]).T) for a in range(4) for b in range(a + 1, 4)], axis=0)
     np.testing.assert_allclose(by_name["clearance"]["y"], direct - 2 * radius, atol=1e-4)
@@ -234,7 +233,7 @@ def test_view_in_headless_chromium(cli, tmp_path):
             page.screenshot(path=str(tmp_path / "view_played.png"))
             # clicking the clearance curve at t = 2 s jumps there
             target = int(np.argmin(np.abs(run.log.t - 2.0)))
-            y_value = float(clearance(run.log.states, radius)[target])
+            y_value = float(clearance(run.log.states, np.full(4, radius))[target])
             spot = _pixel(page, float(run.log.t[target]), y_value, panel="4")
             page.mouse.click(*spot)
             page.wait_for_timeout(400)

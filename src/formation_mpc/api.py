@@ -22,6 +22,7 @@ from formation_mpc.qp import BACKEND_NAMES
 from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
 from formation_mpc.sim.metrics import run_metrics
 from formation_mpc.sim.simulation import RunLog, Simulation
+from formation_mpc.world.obstacles import World, load_world
 from formation_mpc.world.scenarios import Scenario, build_scenario, check_run_budget
 
 
@@ -142,6 +143,7 @@ def simulate(
     duration_s: float | None = None,
     seed: int | None = None,
     progress: Callable[[float, float], None] | None = None,
+    world: str | Path | World | None = None,
 ) -> RunResult:
     """Simulate one run and compute its metrics.
 
@@ -164,6 +166,9 @@ def simulate(
         Seed of the run's random generator (the ``[noise]`` draws); default
         ``settings.noise.seed``, or a fresh one drawn when that is -1. The
         seed used is in ``metrics["seed"]`` and the saved ``config.toml``.
+    world : str, path or World, optional
+        A world file (racks, arena) or a ready :class:`World`; the bodies
+        must not touch it.
     progress : callable, optional
         Called as ``progress(t_s, max_time_s)`` after every control step:
         simulated time so far and the most the run may take (s).
@@ -171,9 +176,14 @@ def simulate(
     if backend not in BACKEND_NAMES:
         raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
     if duration_s is not None and not (
-        isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0
+        isinstance(duration_s, (int, float)) and not isinstance(duration_s, bool)
+        and math.isfinite(duration_s) and duration_s > 0
     ):
         raise InputError(f"duration_s: expected a positive number of seconds, got {duration_s!r}")
+    if seed is not None and not (
+        isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and 0 <= seed < 2**63
+    ):
+        raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {seed!r}")
     if settings is None:
         settings = resolve_settings(
             strategy, Path(config_file) if config_file is not None else None, overrides
@@ -182,7 +192,9 @@ def simulate(
         raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
     seed = resolve_seed(seed, settings)
     settings = replace(settings, noise=replace(settings.noise, seed=seed))
-    scenario = build_scenario(settings, path)
+    if world is not None and not isinstance(world, World):
+        world = load_world(world)
+    scenario = build_scenario(settings, path, world=world)
     check_run_budget(settings, scenario.formation.size, duration_s)
     sim = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed)
     if progress is None:

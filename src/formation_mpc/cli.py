@@ -48,6 +48,10 @@ SetOpt = Annotated[
     typer.Option("--set", help="Override one setting, e.g. --set mpc.horizon=10 (repeatable)."),
 ]
 BackendOpt = Annotated[str, typer.Option("--backend", help="dense (DAQP, default) or cvxpy (oracle).")]
+WorldOpt = Annotated[
+    Path | None,
+    typer.Option("--world", help="TOML file of racks and the arena's bounds that the bodies must not touch."),
+]
 DurationOpt = Annotated[
     float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
@@ -218,6 +222,7 @@ def run(
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the run's noise draws.")] = None,
+    world: WorldOpt = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
     ] = None,
@@ -253,7 +258,7 @@ def run(
     with progress_bar("simulating", 1.0, unit="s") as advance:
         result = simulate(
             strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
-            backend=backend, duration_s=duration, seed=seed,
+            backend=backend, duration_s=duration, seed=seed, world=world,
             progress=(lambda t, cap: advance(to=t, total=cap)) if shown() else None,
         )
         ended = result.metrics["sim_time_s"]
@@ -285,6 +290,7 @@ def compare(
     set_: SetOpt = None,
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
+    world: WorldOpt = None,
     out: Annotated[
         Path, typer.Option("--out", help="Folder for summary.csv, comparison.md and one folder per run.")
     ] = Path("results"),
@@ -308,7 +314,7 @@ def compare(
         results = run_grid(
             strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
             backend=backend,
-            duration_s=duration, progress=lambda m: say(_short(m)), seed=seed,
+            duration_s=duration, progress=lambda m: say(_short(m)), seed=seed, world=world,
         )
     table = write_comparison(results, out)
     typer.echo(table)
@@ -413,7 +419,10 @@ def sweep(
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, the journal.")
+        Path,
+        typer.Option(
+            "--out", help="Folder for sweep.csv, summary.csv, the journal and sweep.parquet (with pyarrow)."
+        ),
     ],
     seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
     config: ConfigOpt = None,
@@ -453,8 +462,9 @@ def sweep(
         raise InputError("--scheduler: a Dask scheduler needs --engine dask")
     if scheduler is not None and workers is not None:
         raise InputError("--workers: not used with --scheduler (the cluster has its own workers)")
-    if workers is not None and not 1 <= workers <= 4096:
-        raise InputError(f"--workers: expected 1 to 4096 worker processes, got {workers}")
+    most = 4 * (os.cpu_count() or 1)  # each worker holds a simulator in memory (about 200 MB)
+    if workers is not None and not 1 <= workers <= most:
+        raise InputError(f"--workers: expected 1 to {most} worker processes (4 per CPU), got {workers}")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.experiments.sweep import plan_sweep, run_sweep
@@ -470,11 +480,16 @@ def sweep(
             tasks, out, engine_name=engine, workers=workers, scheduler=scheduler, resume=resume,
             progress=_Progress(),
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", None)  # SIGTERM
         typer.echo(
-            f"sweep: interrupted; finished runs are in {partial}: run the same command with --resume",
+            f"sweep: {'terminated' if signum else 'interrupted'}; finished runs are in {partial}: "
+            "run the same command with --resume",
             err=True,
         )
+        if signum:
+            typer.echo("error: terminated", err=True)
+            raise typer.Exit(128 + signum) from None
         raise
     except OSError as exc:
         raise InputError(f"--out: cannot write into {out} ({exc.strerror or exc})") from None
@@ -637,12 +652,30 @@ def _usage_error(exc: Exception) -> str:
     return f"error: {command}: {message} (see {command} --help)"
 
 
+_FILE_OPTIONS = ("--out", "--config", "--json", "--world")
+
+
+def _refuse_empty_names(argv: list[str]) -> None:
+    """An empty file or folder name is refused: as a path it would mean the current folder."""
+    for i, arg in enumerate(argv):
+        option, eq, value = arg.partition("=")
+        if option not in _FILE_OPTIONS:
+            continue
+        if not eq:
+            if i + 1 >= len(argv):
+                continue
+            value = argv[i + 1]
+        if not value.strip():
+            raise InputError(f"{option}: expected a name, got {value!r}")
+
+
 def main() -> None:
     """Entry point: bad input becomes one ``error:`` line and exit status 2."""
     usage_error, click_exception, no_args_is_help = _click_errors()
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
+            _refuse_empty_names(sys.argv[1:])
             code = app(standalone_mode=False, prog_name="formation-mpc")
         except no_args_is_help as exc:
             ctx = getattr(exc, "ctx", None)

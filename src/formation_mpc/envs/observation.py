@@ -31,7 +31,7 @@ Reward of robot ``i`` for one step ``dt``::
     r_i = progress_i - dt * (w_lateral * e_lat_i**2
                              + w_formation * sum over i's side pairs (||p_i - p_j|| - d_ij)**2
                              + w_input * (a_i**2 + omega_i**2))
-          - contact_penalty * [robot i's footprint touches another's]
+          - contact_penalty * [robot i's footprint touches another's: ||p_i - p_j|| < r_i + r_j]
 
 ``progress_i`` is the arc length (m) its nearest path sample advanced this step.
 """
@@ -131,7 +131,6 @@ def robot_rewards(
     """
     dt = scenario.settings.mpc.dt
     n = states.shape[0]
-    radius = scenario.settings.robot.radius_m
     rewards = np.zeros(n)
     for i, track in enumerate(scenario.tracks):
         a, b = int(nearest_before[i]), int(nearest_after[i])
@@ -143,8 +142,11 @@ def robot_rewards(
         dev = float(np.hypot(*(states[i, :2] - states[j, :2]))) - scenario.formation.nominal_distance(i, j)
         rewards[i] -= dt * weights.formation * dev**2
         rewards[j] -= dt * weights.formation * dev**2
-    gaps = np.hypot(*(states[:, None, :2] - states[None, :, :2]).transpose(2, 0, 1))
+    from formation_mpc.world.bodies import body_radii
+
+    radii = body_radii(scenario.formation, scenario.settings.robot.radius_m)
+    gaps = np.hypot(*(states[:, None, :2] - states[None, :, :2]).transpose(2, 0, 1)) - radii[:, None] - radii
     np.fill_diagonal(gaps, np.inf)
-    contact = np.min(gaps, axis=1) < 2.0 * radius
+    contact = np.min(gaps, axis=1) < 0.0
     rewards[contact] -= weights.contact_penalty
     return rewards, contact

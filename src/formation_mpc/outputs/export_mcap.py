@@ -25,7 +25,8 @@ reference fields where none applies):
 * ``/paths`` (``foxglove.SceneUpdate``): one message at t = 0, the centerline
   and every robot's offset path;
 * ``/robots`` (``foxglove.SceneUpdate``): one message per step, each robot's
-  footprint (a cylinder of radius ``robot.radius_m``, 0.1 m high) and its
+  footprint (a cylinder of its body radius, ``robot.radius_m`` unless the
+  formation file gives radii, 0.1 m high) and its
   heading (a line from the centre, 1.6 radii long);
 * ``/metrics`` (``formation_mpc.StepMetrics``): one message per step, numbers
   for plot panels: ``t`` (s), ``formation_deviation_max_m`` (largest side-pair
@@ -232,7 +233,7 @@ def step_metrics(scenario: Scenario, log: RunLog) -> dict[str, np.ndarray]:
     """Each field of ``/metrics`` at every recorded state (S + 1 values each)."""
     from itertools import combinations
 
-    from formation_mpc.outputs.series import clearance, max_deviation
+    from formation_mpc.outputs.series import clearance, max_deviation, robot_radii
     from formation_mpc.sim.metrics import pair_distances, tracking_error
 
     positions = log.states[:, :, :2]
@@ -245,7 +246,7 @@ def step_metrics(scenario: Scenario, log: RunLog) -> dict[str, np.ndarray]:
     return {
         "t": np.asarray(log.t, dtype=float),
         "formation_deviation_max_m": max_deviation(log.states, scenario.formation),
-        "clearance_m": clearance(log.states, scenario.settings.robot.radius_m),
+        "clearance_m": clearance(log.states, robot_radii(scenario)),
         "min_pair_distance_m": np.min(pair_distances(positions, pairs), axis=1),
         "tracking_error_m": tracking_error(positions, scenario.centerline),
         "single_leader_weight": blend,
@@ -293,7 +294,9 @@ def write_mcap(
     outline = payload_outline(scenario.formation)
     deviation = np.max(formation_deviation(log.states[:, :, :2], scenario.formation), axis=1)
     per_step = step_metrics(scenario, log)
-    radius = float(scenario.settings.robot.radius_m)
+    from formation_mpc.outputs.series import robot_radii
+
+    radii = robot_radii(scenario)
     counts: dict[str, int] = {}
     try:
         with open(tmp, "wb") as stream:
@@ -367,7 +370,7 @@ def write_mcap(
                     {"formation_deviation_m": f"{deviation[k]:.6f}"},
                 )]})
                 send("/robots", t, {"deletions": [], "entities": [
-                    _footprint(i, t, log.states[k, i], radius) for i in range(n)
+                    _footprint(i, t, log.states[k, i], float(radii[i])) for i in range(n)
                 ]})
                 send("/metrics", t, {name: float(v[k]) for name, v in per_step.items()})
             writer.finish()

@@ -9,7 +9,8 @@ can be turned into any of them without simulating again:
   scalars as 0-d arrays, ``None`` left out;
 * ``scenario.*``: the path label, the centerline and every robot's track
   (samples, speed profile, centreline heading and curvature, speed cap), the
-  formation's offsets and side pairs, the start states.
+  formation's offsets, side pairs and body radii (if the formation file gives
+  them), the start states, and the world (racks, arena) if the run had one.
 
 Arrays are stored as float64 (or their own integer, boolean or string type),
 so a reloaded run equals the simulated one bit for bit. The settings come from
@@ -60,6 +61,15 @@ def archive_arrays(scenario: Any, log: Any) -> dict[str, np.ndarray]:
     pairs = np.asarray(scenario.formation.side_pairs, dtype=np.int64)
     out["scenario.formation.side_pairs"] = pairs.reshape(-1, 2)
     out["scenario.formation.name"] = np.array(scenario.formation.name)
+    if getattr(scenario.formation, "radii", None) is not None:
+        out["scenario.formation.radii"] = np.asarray(scenario.formation.radii, dtype=float)
+    world = getattr(scenario, "world", None)
+    if world is not None:
+        out["scenario.world.racks"] = np.asarray(world.racks, dtype=float).reshape(-1, 4)
+        out["scenario.world.names"] = np.array(list(world.names), dtype=str)
+        out["scenario.world.source"] = np.array(world.source)
+        if world.arena is not None:
+            out["scenario.world.arena"] = np.asarray(world.arena, dtype=float)
     out["scenario.initial_states"] = np.asarray(scenario.initial_states, dtype=float)
     out["scenario.robots"] = np.array(len(scenario.tracks))
     for i, track in enumerate(scenario.tracks):
@@ -118,11 +128,24 @@ def scenario_from_arrays(data: Any, settings: Any) -> Any:
     from formation_mpc.world.formation import Formation
     from formation_mpc.world.scenarios import Scenario
 
+    radii = data.get("scenario.formation.radii")
     formation = Formation(
         offsets=np.asarray(data["scenario.formation.offsets"], dtype=float),
         side_pairs=tuple((int(i), int(j)) for i, j in np.asarray(data["scenario.formation.side_pairs"])),
         name=str(np.asarray(data["scenario.formation.name"]).item()),
+        radii=None if radii is None else np.asarray(radii, dtype=float),
     )
+    world = None
+    if "scenario.world.racks" in data:
+        from formation_mpc.world.obstacles import World
+
+        arena = data.get("scenario.world.arena")
+        world = World(
+            racks=np.asarray(data["scenario.world.racks"], dtype=float),
+            names=tuple(str(v) for v in np.asarray(data["scenario.world.names"])),
+            arena=None if arena is None else np.asarray(arena, dtype=float),
+            source=str(np.asarray(data["scenario.world.source"]).item()),
+        )
     tracks = []
     for i in range(int(np.asarray(data["scenario.robots"]).item())):
         prefix = f"scenario.tracks.{i}"
@@ -139,6 +162,7 @@ def scenario_from_arrays(data: Any, settings: Any) -> Any:
         strategy=make_strategy(settings, formation),
         tracks=tuple(tracks),
         initial_states=np.asarray(data["scenario.initial_states"], dtype=float),
+        world=world,
     )
 
 

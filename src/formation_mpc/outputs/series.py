@@ -6,12 +6,13 @@ recorded states, the final one included).
 
 from __future__ import annotations
 
-from itertools import combinations
 from typing import Any
 
 import numpy as np
 
-from formation_mpc.sim.metrics import formation_deviation, pair_distances
+from formation_mpc.sim.contacts import clearances
+from formation_mpc.sim.metrics import formation_deviation
+from formation_mpc.world.bodies import body_radii
 
 
 def max_deviation(states: np.ndarray, formation: Any) -> np.ndarray:
@@ -19,15 +20,18 @@ def max_deviation(states: np.ndarray, formation: Any) -> np.ndarray:
     return np.max(formation_deviation(states[:, :, :2], formation), axis=1)
 
 
-def clearance(states: np.ndarray, radius_m: float) -> np.ndarray:
+def robot_radii(scenario: Any) -> np.ndarray:
+    """Footprint radius of each robot (n,), m: the formation file's radii, else ``robot.radius_m``."""
+    return body_radii(scenario.formation, scenario.settings.robot.radius_m)
+
+
+def clearance(states: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Smallest surface-to-surface distance between two robot discs at each time (S + 1,), m.
 
-    ``min over pairs (||p_i - p_j|| - 2 radius_m)``: negative when two
-    footprints overlap (a contact). A team has at least two robots.
+    ``min over pairs (||p_i - p_j|| - r_i - r_j)`` (:func:`formation_mpc.sim.contacts.clearances`):
+    negative when two footprints overlap (a contact). A team has at least two robots.
     """
-    n = states.shape[1]
-    pairs = tuple(combinations(range(n), 2))
-    return np.min(pair_distances(states[:, :, :2], pairs), axis=1) - 2.0 * float(radius_m)
+    return np.min(clearances(states[:, :, :2], np.asarray(radii, dtype=float))[0], axis=1)
 
 
 def leader_edges(scenario: Any, mode: str | None) -> list[tuple[int, int]]:

@@ -3,7 +3,7 @@
 The page has the scene on the left and three time series on the right:
 
 * scene: the centreline and each robot's reference path; each robot as its
-  disc footprint (radius ``robot.radius_m``) with a heading line, its
+  disc footprint (radius ``robot.radius_m``, or the formation file's radii) with a heading line, its
   predicted horizon (dots) and its current reference (cross); the payload as
   the polygon through the robots, shaded from green (no deviation) to red
   (``deviation_scale_m`` or more); the leader graph in force as arrows from
@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from formation_mpc.errors import InputError
-from formation_mpc.outputs.series import clearance, leader_edges, max_deviation
+from formation_mpc.outputs.series import clearance, leader_edges, max_deviation, robot_radii
 
 DIV_ID = "formation-view"
 ROBOT_COLORS = (
@@ -91,10 +91,10 @@ class _Scene:
     def __init__(self, scenario: Any, log: Any, deviation_scale_m: float) -> None:
         self.scenario, self.log = scenario, log
         self.n = log.states.shape[1]
-        self.radius = float(scenario.settings.robot.radius_m)
+        self.radii = robot_radii(scenario)
         self.scale = deviation_scale_m
         self.deviation = max_deviation(log.states, scenario.formation)
-        self.clearance = clearance(log.states, self.radius)
+        self.clearance = clearance(log.states, self.radii)
         from formation_mpc.outputs.io import planned
 
         self.planned = planned(log)
@@ -103,7 +103,7 @@ class _Scene:
         self.outline = payload_outline(scenario.formation)
         self.edges = {m: leader_edges(scenario, m) for m in ("single", "dual", None)}
         circle = np.linspace(0.0, 2.0 * np.pi, DISC_POINTS + 1)
-        self.circle = self.radius * np.column_stack([np.cos(circle), np.sin(circle)])
+        self.circle = np.column_stack([np.cos(circle), np.sin(circle)])  # unit circle
 
     # -- per step -------------------------------------------------------------------------------------
 
@@ -134,8 +134,8 @@ class _Scene:
         for i in range(self.n):
             has_plan = k < log.steps and bool(self.planned[k, i])
             x, y, theta = state[i, :3]
-            disc = self.circle + (x, y)
-            reach = 1.6 * self.radius
+            disc = self.radii[i] * self.circle + (x, y)
+            reach = 1.6 * self.radii[i]
             traces.append({"x": _r(disc[:, 0]), "y": _r(disc[:, 1])})
             traces.append({"x": _r([x, x + reach * np.cos(theta)]), "y": _r([y, y + reach * np.sin(theta)])})
             pred = log.predictions[k, i] if has_plan else np.zeros((0, 4))
@@ -270,6 +270,7 @@ def _layout(sc: _Scene, ranges: list[tuple[float, float]], frames: np.ndarray) -
                                  "transition": {"duration": 0}}],
     } for k in frames]
     name = scenario.settings.strategy.name
+    radii = ", ".join(f"{r:g}" for r in np.unique(sc.radii))
     return {
         "title": {"text": sc.title(int(frames[0])), "x": 0.01, "font": {"size": 14}},
         "height": 760, "margin": {"l": 60, "r": 20, "t": 80, "b": 150},
@@ -288,7 +289,7 @@ def _layout(sc: _Scene, ranges: list[tuple[float, float]], frames: np.ndarray) -
         "yaxis4": {"domain": [0.02, 0.32], "range": list(ranges[2]), "title": {"text": "clearance (m)"},
                    "anchor": "x4"},
         "annotations": [{
-            "text": f"{name} strategy, {scenario.name} path, {sc.n} robots, footprint radius {sc.radius:g} m",
+            "text": f"{name} strategy, {scenario.name} path, {sc.n} robots, footprint radius {radii} m",
             "xref": "paper", "yref": "paper", "x": 0.0, "y": 1.06, "showarrow": False, "xanchor": "left",
             "font": {"size": 11, "color": "#555"},
         }],

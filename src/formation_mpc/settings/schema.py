@@ -362,7 +362,22 @@ class FaultSettings:
         formation break: every robot brakes at up to ``a_max`` and the run
         ends ``aborted`` once all are at rest (1.2 m: above the largest
         deviation the paper's own scenarios reach in the sharp turn, so only
-        a real break trips it; 0 switches the monitor off).
+        a real break trips it; 0 switches the monitor off). Every pair is
+        checked, diagonals included.
+    stop_decel : float
+        Deceleration of the stopped robot to rest (m/s^2) (5.0: its brakes at
+        ``a_max``); 0 stops it dead within one step, an impact that no
+        controller within ``a_max`` can avoid for a robot close behind.
+    squeeze_clearance_m : float
+        A pair whose surfaces come closer than this is squeezed: the team
+        brakes and the run ends ``aborted`` (m) (0.02; the safety filter keeps
+        ``safety.margin_m``, so only a disturbance beyond it trips this).
+    gap_speed_mps : float
+        A robot whose measured speed falls this far below what it predicted
+        for itself, summed over ``gap_window_s``, has a fault: the team brakes
+        and the run ends ``aborted`` (m/s) (0.3; 0 switches it off).
+    gap_window_s : float
+        Window of that sum (s) (0.5).
     """
 
     stop_robot: int = spec(-1, lo=-1)
@@ -370,6 +385,10 @@ class FaultSettings:
     slow_robot: int = spec(-1, lo=-1)
     slow_v_max: float = spec(1.0, unit="m/s", lo=0, lo_open=True)
     break_tolerance_m: float = spec(1.2, unit="m", lo=0)
+    stop_decel: float = spec(5.0, unit="m/s^2", lo=0, hi=1000)
+    squeeze_clearance_m: float = spec(0.02, unit="m", lo=0, hi=1.0)
+    gap_speed_mps: float = spec(0.3, unit="m/s", lo=0, hi=100)
+    gap_window_s: float = spec(0.5, unit="s", lo=0, lo_open=True, hi=100)
 
 
 @dataclass(frozen=True)
@@ -401,11 +420,20 @@ class SafetySettings:
         shared prediction (true).
     filter : bool
         The safety filter between the controllers and the plant (true).
+    noise_sigmas : float
+        The filter widens every pair's keep-out by this many standard
+        deviations of the pair's measured relative position,
+        ``noise_sigmas * sqrt(2) * noise.measurement_position_std`` (and
+        each robot's distance from racks and walls by ``noise_sigmas *
+        noise.measurement_position_std``), so that the clearance it keeps
+        between measured states also holds, with that confidence, between
+        the true ones (3.0; 0 keeps the keep-out of the measured states).
     """
 
     margin_m: float = spec(0.05, unit="m", lo=0, hi=1.0)
     avoidance: bool = spec(True)
     filter: bool = spec(True)
+    noise_sigmas: float = spec(3.0, lo=0, hi=10.0)
 
 
 @dataclass(frozen=True)
@@ -630,6 +658,9 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
     )
     fa = s.faults
     need(fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
+    need(
+        fa.gap_window_s >= s.mpc.dt, "faults.gap_window_s", f"a window of at least mpc.dt = {s.mpc.dt} s",
+    )
 
 
 class CommandLineOverrides(list):
@@ -720,7 +751,7 @@ def read_text_file(path: Path, what: str, max_bytes: int = MAX_FILE_BYTES) -> st
 
 def load_toml(path: Path, what: str = "config file") -> dict[str, Any]:
     """Read a TOML file, turning every failure into a one-line :class:`ConfigError`."""
-    text = read_text_file(path, what)
+    text = re.sub(r"\r(?!\n)", "\n", read_text_file(path, what))  # a lone CR (old Mac files) ends a line too
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
