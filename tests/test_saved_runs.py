@@ -240,3 +240,21 @@ def test_a_run_with_a_world_and_body_radii_loads_back(tmp_path):
     np.testing.assert_array_equal(loaded.scenario.world.arena, result.scenario.world.arena)
     assert loaded.scenario.world.names == ("north",)
     assert_same_log(result.log, loaded.log)
+    # the racks and the arena are in the view and in the MCAP scene
+    from formation_mpc.outputs.view import view_figure
+
+    names = [t.get("name") for t in view_figure(loaded.scenario, loaded.log)["data"]]
+    assert "racks" in names and "arena walls" in names
+    pytest.importorskip("mcap")
+    from mcap.reader import make_reader
+
+    from formation_mpc.outputs.export_mcap import write_mcap
+
+    write_mcap(loaded.scenario, loaded.log, tmp_path / "run.mcap")
+    with open(tmp_path / "run.mcap", "rb") as stream:
+        messages = make_reader(stream).iter_messages(topics=["/paths"])
+        paths = json.loads(next(messages)[2].data)
+    lines = paths["entities"][0]["lines"]
+    assert len(lines) == 1 + 4 + 2  # centreline, four offset paths, the rack, the arena
+    rack = {(p["x"], p["y"]) for p in lines[5]["points"]}
+    assert rack == {(2.0, 1.5), (18.0, 1.5), (18.0, 2.5), (2.0, 2.5)}

@@ -22,8 +22,9 @@ reference fields where none applies):
   omega, ref_x, ref_y, ref_v`` for plot panels;
 * ``/payload`` (``foxglove.SceneUpdate``): one message per step, the payload
   polygon through the robots, coloured by formation deviation;
-* ``/paths`` (``foxglove.SceneUpdate``): one message at t = 0, the centerline
-  and every robot's offset path;
+* ``/paths`` (``foxglove.SceneUpdate``): one message at t = 0, the centerline,
+  every robot's offset path and, for a run with a world, each rack and the
+  arena walls (closed loops);
 * ``/robots`` (``foxglove.SceneUpdate``): one message per step, each robot's
   footprint (a cylinder of its body radius, ``robot.radius_m`` unless the
   formation file gives radii, 0.1 m high) and its
@@ -186,6 +187,20 @@ def _entity(
     }
 
 
+def _world_lines(world: Any) -> list[dict]:
+    """The world's racks and arena walls as closed line loops (grey, black)."""
+    if world is None:
+        return []
+    boxes = [(box, (0.45, 0.45, 0.45, 1.0)) for box in world.racks]
+    if world.arena is not None:
+        boxes.append((world.arena, (0.05, 0.05, 0.05, 1.0)))
+    out = []
+    for (x0, y0, x1, y1), rgba in boxes:
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
+        out.append(_line(corners, True, rgba, 0.03))
+    return out
+
+
 def _footprint(i: int, t_s: float, state: np.ndarray, radius_m: float) -> dict[str, Any]:
     """Robot ``i``'s scene entity: a disc footprint (cylinder) and a heading line."""
     x, y, theta = (float(c) for c in state[:3])
@@ -338,6 +353,7 @@ def write_mcap(
             lines = [_line(scenario.centerline.points, False, (0.1, 0.1, 0.1, 1.0), 0.03)]
             for track in scenario.tracks:
                 lines.append(_line(track.path.points, False, (0.3, 0.5, 0.9, 0.6), 0.015))
+            lines += _world_lines(getattr(scenario, "world", None))
             send("/paths", 0.0, {"deletions": [], "entities": [
                 _entity("paths", 0.0, lines, {"path": scenario.name})
             ]})

@@ -2,7 +2,8 @@
 
 The page has the scene on the left and three time series on the right:
 
-* scene: the centreline and each robot's reference path; each robot as its
+* scene: the centreline and each robot's reference path, the world's racks
+  and arena walls (a run with ``--world``); each robot as its
   disc footprint (radius ``robot.radius_m``, or the formation file's radii) with a heading line, its
   predicted horizon (dots) and its current reference (cross); the payload as
   the polygon through the robots, shaded from green (no deviation) to red
@@ -165,6 +166,36 @@ class _Scene:
         )
 
 
+def _box_outline(box: np.ndarray) -> tuple[list, list]:
+    x0, y0, x1, y1 = (float(v) for v in box)
+    return [x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0]
+
+
+def _world_traces(world: Any) -> list[dict[str, Any]]:
+    """The world's racks (filled grey, one trace) and arena walls (outline), if the run had a world."""
+    if world is None:
+        return []
+    traces = []
+    if len(world.racks):
+        xs, ys = [], []
+        for box in world.racks:
+            bx, by = _box_outline(box)
+            xs += [*bx, None]
+            ys += [*by, None]
+        traces.append({
+            "type": "scatter", "mode": "lines", "x": xs, "y": ys, "fill": "toself", "name": "racks",
+            "fillcolor": "rgba(120,120,120,0.45)", "line": {"color": "#555", "width": 1},
+            "xaxis": "x", "yaxis": "y", "hoverinfo": "skip",
+        })
+    if world.arena is not None:
+        ax, ay = _box_outline(world.arena)
+        traces.append({
+            "type": "scatter", "mode": "lines", "x": ax, "y": ay, "name": "arena walls",
+            "line": {"color": "#222", "width": 2}, "xaxis": "x", "yaxis": "y", "hoverinfo": "skip",
+        })
+    return traces
+
+
 def _static_traces(sc: _Scene) -> tuple[list[dict[str, Any]], list[tuple[float, float]]]:
     """Traces that never move (paths, whole time series) and the y range of each series panel."""
     scenario, log = sc.scenario, sc.log
@@ -174,6 +205,7 @@ def _static_traces(sc: _Scene) -> tuple[list[dict[str, Any]], list[tuple[float, 
         "line": {"color": "#444", "dash": "dash", "width": 1}, "xaxis": "x", "yaxis": "y",
         "hoverinfo": "skip",
     }]
+    traces += _world_traces(getattr(scenario, "world", None))
     for i, track in enumerate(scenario.tracks):
         traces.append({
             "type": "scatter", "mode": "lines", "x": _r(track.path.x), "y": _r(track.path.y),
