@@ -215,10 +215,10 @@ def test_package_files_ship():
     assert (root / "py.typed").is_file()
     repo = root.parents[1]
     for name in ("paper_single.toml", "paper_dual.toml", "rigid_dual.toml"):
-        bundled = root / "configs" / name
-        assert bundled.is_file()
-        if (repo / "configs" / name).is_file():  # a source checkout: the copies agree
-            assert bundled.read_bytes() == (repo / "configs" / name).read_bytes()
+        assert (root / "configs" / name).is_file()
+    # a source checkout: every config file of the repository is in the package, the same bytes
+    for source in sorted((repo / "configs").glob("*.toml")):
+        assert (root / "configs" / source.name).read_bytes() == source.read_bytes(), source.name
     citation = (repo / "CITATION.cff")
     if citation.is_file():
         text = citation.read_text(encoding="utf-8")
