@@ -328,6 +328,10 @@ class NoiseSettings:
         yaw rate (rad/s) (0).
     control_delay_steps : int
         Steps between planning an input and applying it (0).
+    seed : int
+        Seed of the run's random generator, 0 to 2**63 - 1; -1 (default) draws
+        one per run. The seed a run used is written to its ``metrics.json``
+        and ``config.toml``, so the run can be repeated exactly.
     """
 
     initial_position_std: float = spec(0.0, unit="m", lo=0, hi=100)
@@ -337,6 +341,7 @@ class NoiseSettings:
     measurement_speed_std: float = spec(0.0, unit="m/s", lo=0, hi=100)
     actuation_std: float = spec(0.0, unit="m/s^2, rad/s", lo=0, hi=100)
     control_delay_steps: int = spec(0, unit="steps", lo=0, hi=100)
+    seed: int = spec(-1, lo=-1, hi=2**63 - 1)
 
 
 @dataclass(frozen=True)
@@ -500,7 +505,7 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
                 value = int(value)
             else:
                 raise ConfigError(f"{label}: expected a whole number, got {value!r}")
-        if abs(value) > 10**9:
+        if abs(value) > 10**9 and (section, name) != ("noise", "seed"):
             raise ConfigError(f"{label}: expected a whole number of magnitude at most 1e9, got {value!r}")
         return int(value)
     if kind is str:
