@@ -54,8 +54,9 @@ def _min_gap(states: np.ndarray) -> float:
     return min(float(np.min(np.hypot(*(pos[:, i] - pos[:, j]).T))) for i in range(n) for j in range(i + 1, n))
 
 
-def _run(avoidance: bool, keep: bool = False, duration_s: float | None = None):  # noqa: ANN202
-    settings = resolve_settings("dual", None, [f"safety.avoidance={str(avoidance).lower()}"])
+def _run(avoidance: bool, keep: bool = False, duration_s: float | None = None, safety_filter: bool = True):  # noqa: ANN202
+    flags = [f"safety.avoidance={str(avoidance).lower()}", f"safety.filter={str(safety_filter).lower()}"]
+    settings = resolve_settings("dual", None, flags)
     sim = Simulation(build_scenario(settings, "turn"), duration_s=duration_s)
     for c in sim.controllers:
         c.keep_problems = keep
@@ -79,8 +80,9 @@ def test_dense_agrees_with_cvxpy_on_problems_whose_separation_rows_bind() -> Non
 
 def test_separation_keeps_the_dual_turn_apart_where_it_was_squeezed() -> None:
     d = 2 * 0.15 + 0.05
-    _, off = _run(False)
-    _, on = _run(True)
-    assert off.outcome == on.outcome == "goal"
-    assert _min_gap(off.states) < 0.25  # without the rows two robots come within 0.2 m
+    # the safety filter off in both: what the rows alone do
+    _, off = _run(False, safety_filter=False)
+    _, on = _run(True, safety_filter=False)
+    assert off.outcome == "collision" and on.outcome == "goal"
+    assert _min_gap(off.states) < 0.25  # without the rows two robots come within 0.2 m: their bodies touch
     assert _min_gap(on.states) >= d - 1e-3
