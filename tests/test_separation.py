@@ -55,7 +55,9 @@ def _min_gap(states: np.ndarray) -> float:
 
 
 def _run(avoidance: bool, keep: bool = False, duration_s: float | None = None):  # noqa: ANN202
-    settings = resolve_settings("dual", None, [f"safety.avoidance={str(avoidance).lower()}"])
+    # the safety filter off: what is measured is the MPC's own separation rows
+    overrides = [f"safety.avoidance={str(avoidance).lower()}", "safety.filter=false"]
+    settings = resolve_settings("dual", None, overrides)
     sim = Simulation(build_scenario(settings, "turn"), duration_s=duration_s)
     for c in sim.controllers:
         c.keep_problems = keep
@@ -81,6 +83,6 @@ def test_separation_keeps_the_dual_turn_apart_where_it_was_squeezed() -> None:
     d = 2 * 0.15 + 0.05
     _, off = _run(False)
     _, on = _run(True)
-    assert off.outcome == on.outcome == "goal"
+    assert off.outcome == "collision" and on.outcome == "goal"
     assert _min_gap(off.states) < 0.25  # without the rows two robots come within 0.2 m
     assert _min_gap(on.states) >= d - 1e-3
