@@ -49,7 +49,8 @@ def test_paper_scenarios_still_reach_their_goal() -> None:
 
 
 def test_without_the_filter_the_paper_dual_turn_touches_and_is_a_collision() -> None:
-    off = simulate(strategy="dual", path="turn", overrides=["safety.filter=false"])
+    # both safety layers off: the filter and the MPC's separation rows (either alone keeps them apart)
+    off = simulate(strategy="dual", path="turn", overrides=["safety.filter=false", "safety.avoidance=false"])
     m = off.metrics
     assert m["contact_steps"] > 0 and m["min_clearance_m"] < 0
     assert m["outcome"] == "collision" and not m["reached_goal"] and not m["valid"]
