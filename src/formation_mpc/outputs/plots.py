@@ -197,11 +197,9 @@ def body_radii_of(scenario: Scenario, log: RunLog) -> np.ndarray:
 
 def first_contact_index(scenario: Scenario, log: RunLog) -> int | None:
     """Index of the first recorded state in which two bodies overlap, or None."""
-    from formation_mpc.sim.contacts import clearances
+    from formation_mpc.sim.contacts import contact_summary
 
-    clear, _pairs = clearances(log.states[:, :, :2], body_radii_of(scenario, log))
-    touching = np.any(clear < 0.0, axis=1)
-    return int(np.argmax(touching)) if np.any(touching) else None
+    return contact_summary(log.states, body_radii_of(scenario, log), log.t)["first_contact_step"]
 
 
 def draw_bodies(ax: Axes, state: np.ndarray, radii: np.ndarray, gid: str, edge: str = "0.1") -> None:

@@ -12,6 +12,8 @@ from itertools import combinations
 
 import numpy as np
 
+from formation_mpc.sim.pair_chunks import CHUNK_BYTES, all_pair_index, distances, step_chunks
+
 
 def clearances(positions: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, tuple[tuple[int, int], ...]]:
     """Surface-to-surface clearance of every pair at every time.
@@ -37,8 +39,14 @@ def clearances(positions: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, tu
     return dist - (radii[i] + radii[j])[None, :], pairs
 
 
-def contact_summary(states: np.ndarray, radii: np.ndarray, t: np.ndarray) -> dict[str, object]:
+def contact_summary(
+    states: np.ndarray, radii: np.ndarray, t: np.ndarray, budget_bytes: int = CHUNK_BYTES
+) -> dict[str, object]:
     """``min_clearance_m``, ``contact_steps`` and the first contact of a run.
+
+    The states are taken a chunk of times at a time
+    (:mod:`formation_mpc.sim.pair_chunks`, ``budget_bytes`` per chunk); the
+    values are those of :func:`clearances` over the whole run, bit for bit.
 
     Parameters
     ----------
@@ -48,25 +56,36 @@ def contact_summary(states: np.ndarray, radii: np.ndarray, t: np.ndarray) -> dic
         Body radii (m).
     t : ndarray, shape (S,)
         Time of each state (s).
+    budget_bytes : int
+        Memory budget of one chunk (bytes).
 
     Returns
     -------
     dict
         ``min_clearance_m`` (m), ``contact_steps`` (recorded states with any
-        overlap) and ``first_contact``: None, or a text naming the pair, the
-        time, the overlap and the two speeds.
+        overlap), ``first_contact``: None, or a text naming the pair, the
+        time, the overlap and the two speeds, and ``first_contact_step``: the
+        index of that state, or None.
     """
-    clear, pairs = clearances(states[:, :, :2], radii)
-    touching = np.any(clear < 0.0, axis=1)
-    first = None
-    if np.any(touching):
-        k = int(np.argmax(touching))
-        p = int(np.argmin(clear[k]))
-        first = contact_text(pairs[p], float(t[k]), float(-clear[k, p]), states[k])
+    first_robot, second_robot = all_pair_index(states.shape[1])
+    touch = (radii[first_robot] + radii[second_robot])[None, :]
+    lows, steps, first, first_step = [], 0, None, None
+    for rows in step_chunks(states.shape[0], first_robot.size, budget_bytes):
+        clear = distances(states[rows, :, :2], first_robot, second_robot) - touch
+        touching = np.any(clear < 0.0, axis=1)
+        lows.append(np.min(clear))
+        steps += int(np.sum(touching))
+        if first is None and np.any(touching):
+            k = int(np.argmax(touching))
+            p = int(np.argmin(clear[k]))
+            first_step = rows.start + k
+            pair = (int(first_robot[p]), int(second_robot[p]))
+            first = contact_text(pair, float(t[first_step]), float(-clear[k, p]), states[first_step])
     return {
-        "min_clearance_m": float(np.min(clear)),
-        "contact_steps": int(np.sum(touching)),
+        "min_clearance_m": float(np.min(lows)),
+        "contact_steps": steps,
         "first_contact": first,
+        "first_contact_step": first_step,
     }
 
 

@@ -18,10 +18,16 @@ Definitions (all distances in m):
 
 from __future__ import annotations
 
-from itertools import combinations
-
 import numpy as np
 
+from formation_mpc.sim.pair_chunks import (
+    CHUNK_BYTES,
+    all_pair_index,
+    chunk_steps,
+    chunked_sum,
+    distances,
+    step_chunks,
+)
 from formation_mpc.sim.safety_metrics import safety_metrics
 from formation_mpc.world.formation import Formation
 from formation_mpc.world.path import Path, distance_to_polyline
@@ -31,7 +37,7 @@ def pair_distances(positions: np.ndarray, pairs: tuple[tuple[int, int], ...]) ->
     """Distance of each pair at each time: positions (S, n, 2) -> (S, len(pairs))."""
     i = np.array([p[0] for p in pairs])
     j = np.array([p[1] for p in pairs])
-    return np.linalg.norm(positions[:, i, :] - positions[:, j, :], axis=-1)
+    return distances(positions, i, j)
 
 
 def formation_deviation(positions: np.ndarray, formation: Formation) -> np.ndarray:
@@ -51,16 +57,44 @@ def shape_error(positions: np.ndarray, formation: Formation) -> np.ndarray:
     return np.abs(pair_distances(positions, pairs) - nominal)
 
 
+def shape_error_stats(
+    positions: np.ndarray, formation: Formation, budget_bytes: int = CHUNK_BYTES
+) -> tuple[float, float]:
+    """Mean and max of :func:`shape_error` over every time and pair (m), in the memory of one chunk.
+
+    The positions (S, n, 2) are taken a chunk of times at a time
+    (:mod:`formation_mpc.sim.pair_chunks`, ``budget_bytes`` per chunk); the
+    values are those of ``np.mean`` and ``np.max`` of the full array, bit for bit.
+    """
+    first, second = all_pair_index(formation.size)
+    pairs_ij = zip(first.tolist(), second.tolist(), strict=True)
+    nominal = np.array([formation.nominal_distance(i, j) for i, j in pairs_ij])
+    steps, pairs = positions.shape[0], first.size
+    highs: list[float] = []
+
+    def errors():
+        for rows in step_chunks(steps, pairs, budget_bytes):
+            err = np.abs(distances(positions[rows], first, second) - nominal)
+            highs.append(np.max(err))
+            yield err
+
+    total = chunked_sum(errors(), steps * pairs, chunk_steps(pairs, budget_bytes) * pairs)
+    return float(total / (steps * pairs)), float(np.max(highs))
+
+
 def tracking_error(positions: np.ndarray, centerline: Path) -> np.ndarray:
     """Distance of the formation centroid from the centerline at each time (S,), m."""
     return distance_to_polyline(centerline, positions.mean(axis=1))
 
 
-def min_pair_distance(positions: np.ndarray) -> float:
-    """Smallest distance between any two robots at any time (m)."""
-    n = positions.shape[1]
-    pairs = tuple(combinations(range(n), 2))
-    return float(np.min(pair_distances(positions, pairs)))
+def min_pair_distance(positions: np.ndarray, budget_bytes: int = CHUNK_BYTES) -> float:
+    """Smallest distance between any two robots at any time (m), a chunk of times at a time."""
+    first, second = all_pair_index(positions.shape[1])
+    lows = [
+        np.min(distances(positions[rows], first, second))
+        for rows in step_chunks(positions.shape[0], first.size, budget_bytes)
+    ]
+    return float(np.min(lows))
 
 
 def control_effort(inputs: np.ndarray) -> float:
@@ -86,15 +120,15 @@ def summarize(
     """
     moving = positions[1:] if positions.shape[0] > 1 else positions
     dev = formation_deviation(moving, formation)
-    shape = shape_error(moving, formation)
+    shape_mean, shape_max = shape_error_stats(moving, formation)
     track = tracking_error(moving, centerline)
     return {
         "formation_deviation_mean_m": float(np.mean(dev)),
         "formation_deviation_max_m": float(np.max(dev)),
-        "shape_error_mean_m": float(np.mean(shape)),
-        "shape_error_max_m": float(np.max(shape)),
+        "shape_error_mean_m": shape_mean,
+        "shape_error_max_m": shape_max,
         "payload_tolerance_m": float(payload_tolerance_m),
-        "payload_margin_m": float(payload_tolerance_m - np.max(shape)),
+        "payload_margin_m": float(payload_tolerance_m - shape_max),
         "tracking_error_mean_m": float(np.mean(track)),
         "tracking_error_max_m": float(np.max(track)),
         "min_pair_distance_m": min_pair_distance(positions),

@@ -17,6 +17,7 @@ from formation_mpc.control.strategies import LeaderGraph, make_strategy
 from formation_mpc.errors import InputError, did_you_mean
 from formation_mpc.settings.schema import Settings, read_text_file, validate, warn_about
 from formation_mpc.settings.spec import PLAIN_DECIMAL
+from formation_mpc.sim.pair_chunks import PAIR_STEP_BYTES, chunk_bytes
 from formation_mpc.world.bodies import body_radii, check_formation_fits
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
 from formation_mpc.world.obstacles import World, check_paths_clear
@@ -456,12 +457,16 @@ def run_bytes(steps: int, robots: int, horizon: int) -> int:
     """Memory a run of ``steps`` control steps needs for its log and its metrics (bytes), an upper bound.
 
     The log keeps per step and robot the predicted horizon (``4 (T + 1)``
-    numbers) and about 16 more; the metrics compare every pair of robots at
-    every step, about 7 arrays of 8-byte numbers per pair and step at their
-    peak.
+    numbers) and about 16 more. The metrics over the side pairs (at most 3
+    per robot) hold a few arrays of them over the whole run; those over every
+    pair go over the ``steps + 1`` recorded states a chunk at a time and need
+    one chunk and the pair tables
+    (:func:`formation_mpc.sim.pair_chunks.chunk_bytes`).
     """
     pairs = robots * (robots - 1) // 2
-    return 8 * steps * robots * (4 * (horizon + 1) + 16) + 56 * steps * pairs
+    log = 8 * steps * robots * (4 * (horizon + 1) + 16)
+    sides = PAIR_STEP_BYTES * 3 * robots * (steps + 1)
+    return log + sides + chunk_bytes(steps + 1, pairs)
 
 
 def check_run_budget(settings: Settings, robots: int, duration_s: float | None = None) -> int:
