@@ -61,6 +61,7 @@ def simulate(
     backend: str = "dense",
     duration_s: float | None = None,
     seed: int | None = None,
+    preset: str | None = None,
 ) -> RunResult:
     """Simulate one run and compute its metrics.
 
@@ -81,6 +82,9 @@ def simulate(
         Cap on simulated time (s).
     seed : int, optional
         Seed of the run's random generator (the ``[noise]`` draws).
+    preset : str, optional
+        A preset name (:mod:`formation_mpc.settings.presets`) as the base
+        settings instead of Table I (ignored when ``settings`` is given).
     """
     if backend not in BACKEND_NAMES:
         raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
@@ -90,7 +94,7 @@ def simulate(
         raise InputError(f"duration_s: expected a positive number of seconds, got {duration_s!r}")
     if settings is None:
         settings = resolve_settings(
-            strategy, Path(config_file) if config_file is not None else None, overrides
+            strategy, Path(config_file) if config_file is not None else None, overrides, preset=preset
         )
     scenario = build_scenario(settings, path)
     log = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed).run()

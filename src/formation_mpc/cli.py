@@ -49,6 +49,21 @@ BackendOpt = Annotated[str, typer.Option("--backend", help="dense (DAQP, default
 DurationOpt = Annotated[
     float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
+PresetOpt = Annotated[
+    str | None,
+    typer.Option("--preset", help="Start from a named configuration (see formation-mpc presets)."),
+]
+
+
+def _preset_strategies(preset: str | None, strategies: str | None, default: str | None) -> str | None:
+    """``--strategies`` as given, else the preset's strategies, else ``default``."""
+    if preset is not None:
+        from formation_mpc.settings.presets import preset_strategies
+
+        found = preset_strategies(preset)  # an unknown name fails here, before any run
+        if strategies is None:
+            return ",".join(found)
+    return strategies if strategies is not None else default
 
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
@@ -200,6 +215,7 @@ def run(
     out: Annotated[
         Path | None, typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
     ] = None,
+    preset: PresetOpt = None,
     plot: Annotated[
         bool, typer.Option("--plot", help="Also write OUT/figure.png: tracking, speeds, formation.")
     ] = False,
@@ -223,7 +239,7 @@ def run(
 
     result = simulate(
         strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
-        backend=backend, duration_s=duration, seed=seed,
+        backend=backend, duration_s=duration, seed=seed, preset=preset,
     )
     if out is not None:
         _save_run(result, out)
@@ -236,8 +252,9 @@ def run(
 @app.command()
 def compare(
     strategies: Annotated[
-        str, typer.Option("--strategies", help="Comma-separated strategies.")
-    ] = "single,dual",
+        str | None,
+        typer.Option("--strategies", help="Comma-separated strategies (default: preset's, or single,dual)."),
+    ] = None,
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")] = (
         "straight,turn,curved"
     ),
@@ -249,6 +266,7 @@ def compare(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for summary.csv, comparison.md and one folder per run.")
     ] = Path("results"),
+    preset: PresetOpt = None,
 ) -> None:
     """Run every strategy on every path; print and write the comparison with the paper's tables."""
     from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
@@ -256,6 +274,7 @@ def compare(
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
+    strategies = _preset_strategies(preset, strategies, "single,dual")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.experiments.compare import run_grid, write_comparison
@@ -263,7 +282,7 @@ def compare(
     results = run_grid(
         strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
         backend=backend,
-        duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True),
+        duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True), preset=preset,
     )
     table = write_comparison(results, out)
     typer.echo(table)
@@ -304,16 +323,28 @@ def reproduce(
     duration: DurationOpt = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Write the figures.")] = True,
     animate: Annotated[bool, typer.Option("--animate/--no-animate", help="Write one GIF per run.")] = True,
+    preset: PresetOpt = None,
+    columns: Annotated[
+        bool,
+        typer.Option(
+            "--columns/--no-columns",
+            help="Also run paper-scripts (or, with --preset, the default) for the side-by-side table.",
+        ),
+    ] = True,
 ) -> None:
     """The paper's experiment grid: Tables II and III beside ours, its findings checked, figures."""
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
+    from formation_mpc.outputs.report import PAPER_STRATEGIES
     from formation_mpc.outputs.report import reproduce as run_reproduction
 
+    strategies = _preset_strategies(preset, None, ",".join(PAPER_STRATEGIES))
+    beside = (["default"] if preset is not None else ["paper-scripts"]) if columns else []
     _, _, findings = run_reproduction(
         out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
         plot=plot, animate=animate, echo=lambda line: typer.echo(line, err=True),
+        strategies=(strategies or "").split(","), preset=preset, beside=beside,
     )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
@@ -344,12 +375,15 @@ class _Progress:
 
 @app.command()
 def sweep(
-    strategies: Annotated[str, typer.Option("--strategies", help="Comma-separated strategies.")],
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
         Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, the journal.")
     ],
+    strategies: Annotated[
+        str | None, typer.Option("--strategies", help="Comma-separated strategies (default: the preset's).")
+    ] = None,
+    preset: PresetOpt = None,
     seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
@@ -388,6 +422,9 @@ def sweep(
         raise InputError("--workers: not used with --scheduler (the cluster has its own workers)")
     if workers is not None and not 1 <= workers <= 4096:
         raise InputError(f"--workers: expected 1 to 4096 worker processes, got {workers}")
+    strategies = _preset_strategies(preset, strategies, None)
+    if strategies is None:
+        raise InputError("--strategies: expected a comma-separated list of strategies (or a --preset)")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.experiments.sweep import plan_sweep, run_sweep
@@ -395,7 +432,7 @@ def sweep(
 
     tasks = plan_sweep(
         strategy_list, path_list, runs, seed=seed, config_file=config, overrides=set_ or [],
-        backend=backend, duration_s=duration,
+        backend=backend, duration_s=duration, preset=preset,
     )
     partial = out / "sweep.partial.csv"
     try:
@@ -415,6 +452,14 @@ def sweep(
         typer.echo(f"sweep: {result.resumed} of {len(tasks)} runs taken from {partial}", err=True)
     typer.echo(summary_table(result.summary), nl=False)
     typer.echo(f"wrote {', '.join(str(f) for f in result.files)}", err=True)
+
+
+@app.command()
+def presets() -> None:
+    """List the named configurations for --preset, one a line: name, strategies, what it is."""
+    from formation_mpc.settings.presets import presets_listing
+
+    typer.echo(presets_listing())
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001

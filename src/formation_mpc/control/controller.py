@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from formation_mpc.control.input_costs import InputCostBackend, uses_input_costs
 from formation_mpc.qp import Backend, Bounds, MpcProblem, StateTerms
 from formation_mpc.settings.schema import Settings
 from formation_mpc.world.model import linearize, rollout
@@ -104,6 +105,43 @@ class CompiledNumerics:
         return self._kernels.input_change(u_new, u_old)
 
 
+def scripts_linearize(
+    x_bar: np.ndarray, u_bar: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The authors' scripts' linearization (``mpc.linearization = "scripts"``).
+
+    ``predict_motion`` copies the measured state into ``xbar[:, 0]`` and
+    fills only x, y and yaw of the later steps, so the speed of the
+    linearization point is 0 after the first step; ``get_linear_model_matrix``
+    returns ``C = np.zeros(NX)``. ``A`` and ``B`` are eq. 14 at that point.
+    """
+    point = np.array(x_bar, dtype=float, copy=True)
+    point[1:, 3] = 0.0
+    A, B, _ = linearize(point, u_bar, dt)
+    return A, B, np.zeros((point.shape[0], 4))
+
+
+class ScriptsLinearization:
+    """``numerics`` with :func:`scripts_linearize` in place of its ``linearize``."""
+
+    def __init__(self, numerics: ReferenceNumerics | CompiledNumerics) -> None:
+        self._numerics = numerics
+
+    def rollout(self, x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """The wrapped numerics' rollout."""
+        return self._numerics.rollout(x0, u, dt)
+
+    def linearize(
+        self, x_bar: np.ndarray, u_bar: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`scripts_linearize`."""
+        return scripts_linearize(x_bar, u_bar, dt)
+
+    def change(self, u_new: np.ndarray, u_old: np.ndarray) -> float:
+        """The wrapped numerics' input change."""
+        return self._numerics.change(u_new, u_old)
+
+
 def _contiguous(terms: StateTerms) -> StateTerms:
     """``terms`` with C-contiguous float arrays (itself when they already are)."""
     arrays = (terms.rows, terms.targets, terms.weights)
@@ -167,9 +205,11 @@ class RobotController:
         self.fast = bool(getattr(backend, "fast", False)) if fast is None else bool(fast)
         self.keep_problems = keep_problems
         self.problems: list[MpcProblem] = []
-        self.numerics: ReferenceNumerics | CompiledNumerics = (
+        self.numerics: ReferenceNumerics | CompiledNumerics | ScriptsLinearization = (
             CompiledNumerics() if self.fast else ReferenceNumerics()
         )
+        if settings.mpc.linearization == "scripts":
+            self.numerics = ScriptsLinearization(self.numerics)
         lim = settings.limits
         self.bounds = Bounds(
             a_max=lim.a_max,
@@ -186,6 +226,11 @@ class RobotController:
         ])
         # the backend's own iteration loop (fast path only; the loop below is its definition)
         self._iterate = getattr(backend, "iterate", None) if self.fast else None
+        if settings.mpc.linearization != "trajectory" or settings.mpc.prediction != "rollout":
+            self._iterate = None  # the compiled loop linearizes on the trajectory and shares the rollout
+        if uses_input_costs(settings):  # the scripts' jerk and rate terms: readable QP only
+            self.backend = InputCostBackend(settings.weights.jerk, settings.weights.rate_from_applied)
+            self._iterate = None
         self.plan: np.ndarray | None = None
         self.consecutive_fallbacks = 0
 
@@ -232,6 +277,7 @@ class RobotController:
         dt = mpc.dt
         numerics = self.numerics
         x_bar = numerics.rollout(x0, u_bar, dt)
+        linear = self.settings.mpc.prediction == "linear"
         qp_times: list[float] = []
         failures = 0
         solved = False
@@ -256,6 +302,8 @@ class RobotController:
             solved = True
             if du < mpc.du_tolerance:
                 break
+        if linear and solved:  # the scripts share the last QP's own prediction (x.value)
+            x_bar = problem.predict(u_bar)
         return u_bar, x_bar, iterations, qp_times, failures, solved
 
     def _finish(

@@ -122,3 +122,61 @@ def formation_terms(
         deadband = np.zeros((horizon, 3))
         deadband[:, :2] = deadband_m
     return StateTerms(rows=rows, targets=targets, weights=weights, deadband=deadband)
+
+
+def heading_terms(reference_yaw: np.ndarray, weight: float) -> StateTerms:
+    """``w (theta_k - theta_ref_k)^2`` (rad): the authors' scripts' extra heading row.
+
+    Both scripts, ``linear_mpc_control``: ``cost += 1000.0 *
+    cvxpy.square(x[2, t] - xref[2, t])``, on top of ``Q``'s yaw weight.
+    """
+    horizon = reference_yaw.shape[0]
+    rows = np.zeros((horizon, 1, STATE_SIZE))
+    rows[:, 0, 2] = 1.0
+    return StateTerms(
+        rows=rows,
+        targets=np.array(reference_yaw, dtype=float).reshape(horizon, 1),
+        weights=np.full((horizon, 1), float(weight)),
+    )
+
+
+def speed_matching_terms(
+    leader_xy: np.ndarray,
+    offset: np.ndarray,
+    reference_speed: np.ndarray,
+    gain: float,
+    bias: float,
+    weight: float,
+) -> StateTerms:
+    """Single-Leader.py's "dynamic speed matching" as one row per step.
+
+    The script's ``v_error = x[3, t] - target_speed`` with ``target_speed =
+    v_ref + gain * (-(p - p_leader) . d) + bias * |d|``, ``p`` the robot's
+    position (a decision variable), ``p_leader`` the leader's prediction and
+    ``d`` the formation offset to the leader *unrotated* (its
+    ``dx_target, dy_target``). Moved to one side, the row is
+    ``gain d_x x + gain d_y y + v`` with target
+    ``v_ref + gain (p_leader . d) + bias |d|``.
+
+    Parameters
+    ----------
+    leader_xy : ndarray, shape (T, 2)
+        The leader's predicted positions (m).
+    offset : ndarray, shape (2,)
+        ``d``, the robot's formation offset from its leader (m).
+    reference_speed : ndarray, shape (T,)
+        ``v_ref`` (m/s).
+    gain, bias : float
+        Gains (1/s) (the script: 1.5 and 0.5).
+    weight : float
+        Row weight (s^2/m^2) (the script: 10).
+    """
+    horizon = reference_speed.shape[0]
+    d = np.asarray(offset, dtype=float)
+    rows = np.zeros((horizon, 1, STATE_SIZE))
+    rows[:, 0, 0] = gain * d[0]
+    rows[:, 0, 1] = gain * d[1]
+    rows[:, 0, 3] = 1.0
+    target = reference_speed + gain * (leader_xy @ d) + bias * float(np.hypot(*d))
+    weights = np.full((horizon, 1), float(weight))
+    return StateTerms(rows=rows, targets=target.reshape(horizon, 1), weights=weights)

@@ -144,3 +144,96 @@ def reference_states(
     v = track.speed[indices]
     v = np.minimum(np.maximum(np.minimum(v + boost, track.speed_cap[indices]), v), v_max)
     return np.column_stack([path.x[indices], path.y[indices], yaw, v])
+
+
+def scripts_unlock_limit(
+    leader_nearest: int,
+    leader_curvature: float,
+    offset_norm: float,
+    samples: int,
+    shift_gain: float,
+    behind: bool,
+    last_index: int,
+) -> int:
+    """The authors' scripts' unlock limit, one sample for the whole horizon (``unlock_rule = "scripts"``).
+
+    ``max(0, leader_nearest - samples)``; for a robot behind its leader's
+    row, plus ``round(offset_norm * kappa * shift_gain)`` with the *signed*
+    centerline curvature ``kappa`` at the leader's nearest sample, at most
+    ``last_index`` (both scripts' ``run_formation_simulation``: ``unlock_limit
+    = max(0, target_inds[0] - 4)``, ``shift = int(round(offset_mag * kappa * 4))``
+    for ``i in [2, 3]``).
+
+    Parameters
+    ----------
+    leader_nearest : int
+        The leader's nearest sample this step.
+    leader_curvature : float
+        Signed centerline curvature there (1/m).
+    offset_norm : float
+        The robot's distance from the formation centre (m).
+    samples : int
+        Samples behind the leader.
+    shift_gain : float
+        Curvature shift gain (m).
+    behind : bool
+        Whether the robot is behind its leader's row (only then is it shifted).
+    last_index : int
+        Largest sample index.
+    """
+    limit = max(0, int(leader_nearest) - int(samples))
+    if behind:
+        limit = min(last_index, limit + int(round(offset_norm * leader_curvature * shift_gain)))
+    return limit
+
+
+def adjusted_reference_speed(
+    speed: np.ndarray,
+    indices: np.ndarray,
+    samples: int,
+    floor: float,
+    end_zero_samples: int,
+    leader_floor: float,
+) -> np.ndarray:
+    """Reference speeds with the scripts' floors and zero end (m/s).
+
+    ``max(v, floor)`` where ``index < samples - end_zero_samples``, 0 beyond
+    (both scripts' ``calc_ref_trajectory``; Dual-Leader.py floors at 1.0,
+    Single-Leader.py does not), then ``max(v, leader_floor)`` everywhere (the
+    dual script's front robots, 2.5 m/s). With ``floor = 0``,
+    ``end_zero_samples = 0`` and ``leader_floor = 0`` it returns ``speed``.
+
+    Parameters
+    ----------
+    speed : ndarray, shape (T,)
+        Reference speeds at ``indices`` (m/s).
+    indices : ndarray, shape (T,)
+        Reference samples.
+    samples : int
+        Number of samples of the robot's path.
+    floor, leader_floor : float
+        Floors (m/s).
+    end_zero_samples : int
+        Samples at the end with a zero reference speed.
+    """
+    v = np.asarray(speed, dtype=float)
+    if end_zero_samples > 0 or floor > 0:
+        inside = np.asarray(indices) < samples - end_zero_samples
+        v = np.where(inside, np.maximum(v, floor), 0.0)
+    if leader_floor > 0:
+        v = np.maximum(v, leader_floor)
+    return v
+
+
+def reference_yaw_curvature(reference_yaw: np.ndarray, reference_speed: np.ndarray, dt: float) -> np.ndarray:
+    """Curvature from consecutive reference headings (1/m) (``relax_curvature = "reference-yaw"``).
+
+    ``(yaw_{k+1} - yaw_k) / (v_k dt + 1e-3)`` for ``k < T - 1`` and 0 at the
+    last step (both scripts' ``linear_mpc_control``: ``kappa = dyaw / ds``
+    with ``ds = xref[3, t] * DT + 1e-3``).
+    """
+    yaw = np.asarray(reference_yaw, dtype=float)
+    v = np.asarray(reference_speed, dtype=float)
+    kappa = np.zeros(yaw.size)
+    kappa[:-1] = np.diff(yaw) / (v[:-1] * dt + 1e-3)
+    return kappa

@@ -79,7 +79,12 @@ def _front_to_back(formation: Formation) -> tuple[int, ...]:
 
 
 def single_leader(settings: Settings, formation: Formation) -> LeaderGraph:
-    """Every robot follows robot 0 (eq. 16, with the heading term)."""
+    """Every robot follows robot 0 (eq. 16, with the heading term).
+
+    With ``strategy.single_graph = "scripts"``, :func:`scripts_single_leader`.
+    """
+    if settings.strategy.single_graph == "scripts":
+        return scripts_single_leader(settings, formation)
     w = settings.weights
     others = [i for i in range(formation.size) if i != 0]
     behind = [i for i in others if formation.offsets[i, 0] < formation.offsets[0, 0] - 1e-6]
@@ -92,17 +97,52 @@ def single_leader(settings: Settings, formation: Formation) -> LeaderGraph:
     )
 
 
+def scripts_single_leader(settings: Settings, formation: Formation) -> LeaderGraph:
+    """Single-Leader.py's graph: the front row follows robot 0, the rest the robot ahead in their column.
+
+    Single-Leader.py, ``run_formation_simulation``: ``leader_idx = 0 if i in
+    [1, 2] else 1`` (robot 3 follows robot 1, not robot 0), and every robot
+    but 0 is unlocked by robot 0 (``if i != 0: unlock_limit =
+    max(0, target_inds[0] - 4)``), robot 1 beside it included. Each follower
+    matches its speed to the robot it follows.
+    """
+    w = settings.weights
+    front = set(formation.front_row())
+    follows = {}
+    for i in range(formation.size):
+        if i == 0:
+            continue
+        ahead = None if i in front else formation.ahead_in_column(i)
+        follows[i] = 0 if ahead is None else ahead
+    order = (0, *[i for i in _front_to_back(formation) if i != 0])
+    return LeaderGraph(
+        name="single",
+        couplings=tuple(
+            Coupling(i, j, w.formation_x, w.formation_y, w.formation_theta) for i, j in follows.items()
+        ),
+        solve_order=order,
+        unlock_leader={i: 0 for i in follows},
+        boost_leader=dict(follows),
+    )
+
+
 def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
     """The front row leads as peers (eq. 18); the rest follow the robot ahead in their column (eq. 17)."""
     w = settings.weights
-    if settings.strategy.peer_coupling == "paper":
+    coupling = settings.strategy.peer_coupling
+    # "scripts": Dual-Leader.py adds every formation entry with tight_weight_x, tight_weight_y and
+    # a heading row, the front pair's as the rear robots'
+    heading = w.formation_theta if coupling == "scripts" else 0.0
+    if coupling == "paper":
         peer_x, peer_y = 0.0, w.formation_y
-    else:
+    elif coupling == "full":
         peer_x, peer_y = w.formation_y, w.formation_y
+    else:
+        peer_x, peer_y = w.formation_x, w.formation_y
     front = formation.front_row()
     couplings = []
     for a, b in zip(front, front[1:], strict=False):
-        couplings += [Coupling(a, b, peer_x, peer_y), Coupling(b, a, peer_x, peer_y)]
+        couplings += [Coupling(a, b, peer_x, peer_y, heading), Coupling(b, a, peer_x, peer_y, heading)]
     follows = {}
     for i in range(formation.size):
         if i in front:
@@ -111,7 +151,7 @@ def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
         if leader is None:  # pragma: no cover - every robot off the front row has one ahead
             raise InputError(f"formation: robot {i} has no robot ahead of it to follow")
         follows[i] = leader
-        couplings.append(Coupling(i, leader, w.formation_x, w.formation_y))
+        couplings.append(Coupling(i, leader, w.formation_x, w.formation_y, heading))
     couplings.sort(key=lambda c: (c.robot, c.other))
     return LeaderGraph(
         name="dual",

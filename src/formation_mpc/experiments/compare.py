@@ -33,16 +33,18 @@ def run_grid(
     backend: str = "dense",
     duration_s: float | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    preset: str | None = None,
 ) -> list[Any]:
     """Simulate every strategy on every path; returns the :class:`RunResult` list.
 
-    All settings are resolved (and so validated) before the first run starts.
+    All settings are resolved (and so validated) before the first run starts;
+    with ``preset``, each strategy's settings start from that preset's.
     """
     from formation_mpc.api import simulate
     from formation_mpc.settings.schema import resolve_settings
     from formation_mpc.world.scenarios import resolve_waypoints
 
-    settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
+    settings = {s: resolve_settings(s, config_file, overrides, preset=preset) for s in strategies}
     for p in paths:
         resolve_waypoints(p)
     results = []

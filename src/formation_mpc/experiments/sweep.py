@@ -103,6 +103,7 @@ def plan_sweep(
     overrides: list[str] | None = None,
     backend: str = "dense",
     duration_s: float | None = None,
+    preset: str | None = None,
 ) -> list[SweepTask]:
     """Every run of the sweep, strategy-major, then path, then replicate.
 
@@ -124,7 +125,7 @@ def plan_sweep(
         repeated = sorted({i for i in items if items.count(i) > 1})
         if repeated:
             raise InputError(f"{option}: {', '.join(repeated)} listed twice")
-    settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
+    settings = {s: resolve_settings(s, config_file, overrides, preset=preset) for s in strategies}
     labels: dict[str, str] = {}
     checked: dict[tuple[str, str], np.ndarray] = {}
     for p in paths:

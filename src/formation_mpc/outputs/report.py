@@ -233,6 +233,54 @@ def findings_markdown(ours: Sequence[Finding], paper: Sequence[Finding] | None =
     return "\n".join(lines) + "\n"
 
 
+def _finding_label(f: Finding) -> str:
+    return f"({f.key}) {f.path}"
+
+
+def columns_markdown(columns: Sequence[tuple[str, Sequence[dict[str, Any]]]]) -> str:
+    """The paper beside other sets of runs: Tables II and III and the findings, one column each.
+
+    Parameters
+    ----------
+    columns : sequence of (label, metrics list)
+        Each column's label (e.g. ``"paper-scripts"``, ``"default"``) and its run metrics.
+    """
+    labels = ["paper", *(label for label, _ in columns)]
+    by_column = [{(m["strategy"], m["path"]): m for m in metrics} for _, metrics in columns]
+    head = "| configuration | path | quantity | " + " | ".join(labels) + " |"
+    rule = "|---|---|---|" + "---:|" * len(labels)
+    lines = ["### Time to goal and formation deviation", "", head, rule]
+    quantities = (
+        ("time to goal (s)", "time_to_goal_s", 2, PAPER_TIME_TO_GOAL_S),
+        ("mean deviation (m)", "formation_deviation_mean_m", 4, None),
+        ("max deviation (m)", "formation_deviation_max_m", 4, None),
+        ("min pair distance (m)", "min_pair_distance_m", 4, None),
+    )
+    for strategy in PAPER_STRATEGIES:
+        for path in PAPER_PATH_ORDER:
+            name = STRATEGY_NAMES.get(strategy, strategy)
+            for text, key, digits, _ in quantities:
+                paper = {
+                    "time_to_goal_s": PAPER_TIME_TO_GOAL_S.get((strategy, path)),
+                    "formation_deviation_mean_m": PAPER_DEVIATION_M.get((strategy, path), (None, None))[0],
+                    "formation_deviation_max_m": PAPER_DEVIATION_M.get((strategy, path), (None, None))[1],
+                }.get(key)
+                cells = [_num(paper, digits)]
+                for runs in by_column:
+                    m = runs.get((strategy, path))
+                    cells.append("not run" if m is None else _num(m.get(key), digits))
+                lines.append(f"| {name} | {path} | {text} | " + " | ".join(cells) + " |")
+    findings = [paper_findings(paper_metrics())] + [paper_findings(metrics) for _, metrics in columns]
+    lines += ["", "### The paper's findings", "", "| finding | claim | " + " | ".join(labels) + " |",
+              "|---|---|" + "---|" * len(labels)]
+    for n, f in enumerate(findings[0]):
+        cells = ["yes" if column[n].reproduced else "no" for column in findings]
+        lines.append(f"| {_finding_label(f)} | {f.claim} | " + " | ".join(cells) + " |")
+    counts = [f"{sum(x.reproduced for x in column)} of {len(column)}" for column in findings]
+    lines.append("| **held** | | " + " | ".join(counts) + " |")
+    return "\n".join(lines) + "\n"
+
+
 @dataclass
 class ReproductionFiles:
     """What :func:`reproduce` wrote, relative to its output folder."""
@@ -248,8 +296,14 @@ def report_markdown(
     files: ReproductionFiles,
     wall_time_s: float | None = None,
     notes: Sequence[str] = (),
+    columns: Sequence[tuple[str, Sequence[dict[str, Any]]]] = (),
+    title: str = "ours",
 ) -> str:
-    """The whole ``report.md``: tables, findings, figures and per-run files."""
+    """The whole ``report.md``: tables, findings, figures and per-run files.
+
+    ``columns`` (label, metrics) adds a section with the paper, these runs
+    (labelled ``title``) and each column side by side (:func:`columns_markdown`).
+    """
     from formation_mpc import __version__
 
     ours = paper_findings(metrics_list)
@@ -269,7 +323,16 @@ def report_markdown(
         lines += ["", f"Simulated, plotted and animated in {wall_time_s:.1f} s of wall time."]
     for note in notes:
         lines += ["", note]
-    lines += ["", "## Tables", "", tables_markdown(metrics_list), "## The paper's findings", "",
+    if columns:
+        ordered = sorted([(title, metrics_list), *columns], key=lambda c: c[0] == "default")
+        lines += ["", "## The paper, its authors' scripts and the equations side by side", "",
+                  "Columns: the paper's Tables II and III; each set of runs of this report "
+                  "(`paper-scripts`: the authors' published scripts as settings, "
+                  "`formation-mpc presets`; `default`: the paper's equations as written). "
+                  "docs/fidelity.md explains which mechanism moves which number.", "",
+                  columns_markdown(ordered)]
+    which = [f"The runs below: `{title}`.", ""] if columns else []
+    lines += ["", "## Tables", "", *which, tables_markdown(metrics_list), "## The paper's findings", "",
               findings_markdown(ours, paper)]
     if files.grid_figures:
         lines += ["## Figures", ""]
@@ -312,6 +375,8 @@ def reproduce(
     strategies: Sequence[str] = PAPER_STRATEGIES,
     paths: Sequence[str] = PAPER_PATH_ORDER,
     echo: Callable[[str], None] | None = None,
+    preset: str | None = None,
+    beside: Sequence[str] = (),
 ) -> tuple[str, list[Any], list[Finding]]:
     """Run the paper's grid and write the report with its figures and animations.
 
@@ -331,6 +396,14 @@ def reproduce(
         The grid (the paper's by default).
     echo : callable, optional
         Receives one progress line per finished run, figure and animation.
+    preset : str, optional
+        Base settings of the runs (a preset name, e.g. ``"paper-scripts"``);
+        Table I when omitted.
+    beside : sequence of str
+        Further sets of runs for the side-by-side section, metrics only (no
+        folders, figures or animations): preset names, or ``"default"`` for
+        the paper's equations (Table I). They get ``duration_s`` but not
+        ``config_file`` or ``overrides``.
 
     Returns
     -------
@@ -366,8 +439,16 @@ def reproduce(
 
     results = run_grid(
         list(strategies), list(paths), config_file=config_file, overrides=overrides, backend=backend,
-        duration_s=duration_s, progress=on_run,
+        duration_s=duration_s, progress=on_run, preset=preset,
     )
+    columns = []
+    for label in beside:
+        say(f"runs of {label} for the side-by-side columns")
+        runs = run_grid(
+            list(strategies), list(paths), backend=backend, duration_s=duration_s,
+            preset=None if label == "default" else label,
+        )
+        columns.append((label, [r.metrics for r in runs]))
     write_comparison(results, out)
     files = ReproductionFiles()
     for r in results:
@@ -406,8 +487,11 @@ def reproduce(
         notes.append("Settings changed from the paper's: " + ", ".join(f"`{o}`" for o in overrides) + ".")
     if config_file is not None:
         notes.append(f"Settings read from `{config_file}`.")
+    if preset is not None:
+        notes.append(f"Settings of preset `{preset}` (`formation-mpc presets`).")
     markdown = report_markdown(
-        [r.metrics for r in results], files, wall_time_s=time.perf_counter() - start, notes=notes
+        [r.metrics for r in results], files, wall_time_s=time.perf_counter() - start, notes=notes,
+        columns=columns, title=preset or "default",
     )
     write_atomic(out / "report.md", markdown)
     say(f"wrote {out / 'report.md'}")

@@ -40,12 +40,26 @@ class MpcSettings:
     du_tolerance : float
         Stop iterating when the summed absolute input change is below this
         (m/s^2 and rad/s added) (authors' scripts: 0.01).
+    linearization : str
+        Point and affine term of the linearized model (eq. 14): ``"trajectory"``
+        (default: the predicted trajectory, speed included, and the exact
+        ``C = f - A x_bar - B u_bar``) or ``"scripts"`` (the authors' scripts:
+        ``predict_motion`` fills x, y and yaw of ``xbar`` but leaves its speed at
+        0 after the measured first step, and ``get_linear_model_matrix`` returns
+        ``C = np.zeros(NX)``; Single-Leader.py and Dual-Leader.py alike).
+    prediction : str
+        The prediction a robot shares with the others: ``"rollout"`` (default:
+        the nonlinear model under the planned inputs) or ``"linear"`` (the
+        scripts: ``pred_trajectories[i] = (ox, oy)``, the last QP's own
+        linear-model states ``x.value``).
     """
 
     horizon: int = 5
     dt: float = 0.05
     max_iterations: int = 5
     du_tolerance: float = 0.01
+    linearization: str = "trajectory"
+    prediction: str = "rollout"
 
 
 @dataclass(frozen=True)
@@ -71,6 +85,30 @@ class WeightSettings:
         Extra penalty on the cross-track error to the robot's own path.
     velocity : float
         Velocity tracking weight on ``v - v_ref``.
+    heading : float
+        Extra weight on ``(theta - theta_ref)^2``, every robot, beside ``q``'s
+        (1/rad^2) (0: off, the paper's eq. 8; the authors' scripts add 1000,
+        ``cost += 1000.0 * cvxpy.square(yaw_error)`` in ``linear_mpc_control``
+        of both scripts).
+    matching : float
+        Velocity weight of a robot that matches its leader's speed with
+        ``strategy.speed_adjust = "matching"`` (replaces ``velocity`` there)
+        (10: Single-Leader.py, ``cost += 10.0 * cvxpy.square(v_error)``).
+    terminal_stage : bool
+        Whether the lateral, velocity, heading and formation rows weigh the
+        last predicted state ``x_T`` too (true). The authors' scripts add them
+        in ``for t in range(T)`` on ``x[:, t]``, i.e. on ``x_1 .. x_{T-1}`` only
+        (``x_0`` is fixed), and ``x_T`` gets only ``Qf`` (false).
+    jerk : float
+        Weight on the second difference of the planned accelerations,
+        ``sum_t (a_{t+2} - 2 a_{t+1} + a_t)^2`` (s^4/m^2) (0: off, eq. 8 has
+        none; Single-Leader.py ``cost += 500.0 * cvxpy.square(jerk)``,
+        Dual-Leader.py 100).
+    rate_from_applied : bool
+        Whether the input-rate cost ``rd`` and the yaw-rate-change bound also
+        act between the input applied last and ``u_0`` (true, eq. 13 read
+        across control steps). The scripts apply both only inside the
+        horizon (``if t < (T - 1)``: ``u[:, t + 1] - u[:, t]``) (false).
     """
 
     q: tuple[float, ...] = (500.0, 500.0, 20.0, 1.0)
@@ -82,6 +120,11 @@ class WeightSettings:
     formation_theta: float = 500.0
     lateral: float = 300.0
     velocity: float = 5.0
+    heading: float = 0.0
+    matching: float = 10.0
+    terminal_stage: bool = True
+    jerk: float = 0.0
+    rate_from_applied: bool = True
 
 
 @dataclass(frozen=True)
@@ -126,11 +169,19 @@ class PathSettings:
         authors' choice) or ``"not-a-knot"`` (scipy's default).
     search_window : int
         Samples searched ahead of the last nearest index, never back (10).
+    sampling : str
+        Where the spline is sampled: ``"arc-length"`` (default: every ``ds``
+        metres along the curve) or ``"parameter"`` (the scripts' planner,
+        ``cubic_spline_planner.calc_spline_course``: every ``ds`` of the
+        chord-length parameter, ``np.arange(0, s[-1], ds)``, so samples are
+        further apart than ``ds`` in a sharp turn and every index-based rule,
+        look-ahead clamp and unlock gap, reaches further there).
     """
 
     ds: float = 0.1
     spline_bc: str = "natural"
     search_window: int = 10
+    sampling: str = "arc-length"
 
 
 @dataclass(frozen=True)
@@ -154,6 +205,26 @@ class SpeedSettings:
         harder braking than this, before corners and the path end (2.0; the
         paper gives none; 0 switches it off). The speed boost is capped by
         the same limit towards the goal.
+    profile : str
+        Which curvature feeds eq. 19: ``"own-path"`` (default: each robot's own
+        offset path, with a cosine taper to 0 at its end) or ``"scripts"``
+        (the authors' ``run_formation_simulation``: the centerline's signed
+        ``k / (1 - k |offset|)`` with ``|offset|`` the robot's distance from the
+        formation centre, 0.354 m for every robot of the square, so all four
+        share one profile; and ``calc_speed_profile``'s taper, whose factor
+        ``0.5 (1 + cos(pi i / N))`` on sample ``-i`` is 0 ``N`` samples before
+        the end and rises back to 0.98 at the last).
+    reference_floor : float
+        Reference speed at least this (m/s), except over the last
+        ``end_zero_samples`` (0: off; Dual-Leader.py ``calc_ref_trajectory``:
+        ``max(sp[index], 1.0) if index < ncourse - 5``).
+    leader_floor : float
+        The leading robots' (front row's) reference speed at least this, to
+        the very end (m/s) (0: off; Dual-Leader.py:
+        ``xref[3, :] = np.maximum(xref[3, :], 2.5)`` for robots 0 and 1).
+    end_zero_samples : int
+        Reference speed 0 at the last this many samples of a robot's path
+        (0: off; both scripts' ``calc_ref_trajectory``: 5).
     """
 
     cruise: float = 3.0
@@ -162,6 +233,10 @@ class SpeedSettings:
     min_speed: float = 0.5
     taper_samples: int = 10
     max_decel: float = 2.0
+    profile: str = "own-path"
+    reference_floor: float = 0.0
+    leader_floor: float = 0.0
+    end_zero_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -187,6 +262,28 @@ class FormationSettings:
         Half-width of the allowed window on each formation x/y row (m): a
         deviation within it costs nothing, beyond it only the excess is
         penalized (0: off, the paper's plain squares; at most 10).
+    offset_paths : str
+        Each robot's own path: ``"lateral"`` (default: the centerline moved
+        sideways by the robot's lateral offset, ending level with the
+        robot's slot; Single-Leader.py's ``get_offset_path`` too) or
+        ``"rigid"`` (Dual-Leader.py's ``run_formation_simulation``: the
+        centerline moved by the whole rotated offset, so a rear robot's path
+        lies ``along`` metres behind along the path).
+    offset_yaw : str
+        Heading that turns a pair's offset into x, y: ``"midpoint"`` (default:
+        the centerline midway between the two robots' references) or
+        ``"reference"`` (the scripts: ``yaw = xref[2, t]``, the robot's own
+        reference heading at step ``t``).
+    relax_curvature : str
+        Curvature of eqs. 20-21: ``"path"`` (default: the centerline's at the
+        same midway sample) or ``"reference-yaw"`` (the scripts:
+        ``(xref[2, t + 1] - xref[2, t]) / (xref[3, t] * DT + 1e-3)``, the change
+        of the robot's own consecutive reference headings).
+    heading_target : str
+        Target of the formation heading row ``w_theta``: ``"leader"`` (default:
+        eq. 16's ``theta_0``, the leader's predicted heading) or ``"reference"``
+        (the scripts: ``heading_error = x[2, t] - yaw`` with ``yaw = xref[2, t]``,
+        the robot's own reference heading).
     """
 
     shape: str = "square"
@@ -195,6 +292,10 @@ class FormationSettings:
     relax_sy: float = 0.5
     payload_tolerance_m: float = 0.1
     deadband_m: float = 0.0
+    offset_paths: str = "lateral"
+    offset_yaw: str = "midpoint"
+    relax_curvature: str = "path"
+    heading_target: str = "leader"
 
 
 @dataclass(frozen=True)
@@ -208,8 +309,11 @@ class StrategySettings:
         lead, 2 follows 0 and 3 follows 1) or ``"hybrid"`` (dual on straight
         stretches, single through sharp turns; the dual column of Table I).
     peer_coupling : str
-        Dual-leader front coupling: ``"paper"`` (eq. 18, the y-component only)
-        or ``"full"`` (both components of the path-frame offset).
+        Dual-leader front coupling: ``"paper"`` (eq. 18, the y-component only),
+        ``"full"`` (both components of the path-frame offset, weight ``w_y``
+        on each) or ``"scripts"`` (Dual-Leader.py: both components with
+        ``w_x`` and ``w_y`` and the heading row ``w_theta``, as for a rear
+        robot: robots 0 and 1 get ``formation_constraint`` entries like 2 and 3).
     formation_frame : str
         Frame of the formation weights ``w_x``, ``w_y``: ``"global"`` (the
         paper's eqs. 16-17: global x and y, so after a 90-degree turn the
@@ -253,6 +357,45 @@ class StrategySettings:
         in the 0.25 s horizon, so it binds only above cruise speed; the
         authors' scripts clamp to 2 (single) or 5 (dual) samples, which caps
         the formation's speed well below the profile).
+    single_graph : str
+        Single leader's graph: ``"star"`` (default, eq. 16: robots 1-3 follow
+        robot 0, robots behind it unlocked by it) or ``"scripts"``
+        (Single-Leader.py: ``leader_idx = 0 if i in [1, 2] else 1``, robot 3
+        follows robot 1; and ``if i != 0: unlock_limit = ...``, robot 1, level
+        with robot 0, is unlocked by robot 0 too).
+    peer_prediction : str
+        Prediction a front robot reads of a peer not yet solved in this step:
+        ``"shifted"`` (default: last step's, shifted by one step) or
+        ``"previous"`` (Dual-Leader.py: robot 0 reads ``pred_trajectories[1]``
+        as robot 1 left it last step, index ``t`` against its own ``t``).
+    unlock_rule : str
+        Path unlocking (IV-F): ``"gap"`` (default: per horizon step, the
+        leader's reference sample minus ``unlock_gap_m``, moved forward by
+        ``unlock_curvature_gain |kappa|``) or ``"scripts"`` (both scripts: one
+        limit for the whole horizon, the leader's nearest sample minus
+        ``unlock_samples``, plus ``round(|offset| kappa unlock_shift_gain)``
+        samples with the signed centerline curvature ``kappa`` at the leader's
+        nearest sample and ``|offset|`` the rear robot's distance from the
+        formation centre).
+    unlock_samples : int
+        Scripts' unlock: samples behind the leader's nearest (4:
+        ``max(0, target_inds[0] - 4)``).
+    unlock_shift_gain : float
+        Scripts' unlock: curvature shift gain (m) (4:
+        ``int(round(offset_mag * kappa * 4))``).
+    speed_adjust : str
+        How a follower adjusts its speed to its leader: ``"boost"`` (default,
+        IV-E: the reference speed is raised by ``boost_gain`` times the
+        along-track lag, capped by ``boost_cap``), ``"matching"``
+        (Single-Leader.py's "dynamic speed matching": the velocity row's target
+        becomes ``v_ref - boost_gain (p - p_leader) . d + matching_bias |d|``
+        with ``d`` the unrotated formation offset to the leader, weighted
+        ``weights.matching``: a robot further behind than ``d`` is asked to go
+        slower, the opposite of IV-E) or ``"none"`` (Dual-Leader.py: its
+        ``apply_speed_matching = False``).
+    matching_bias : float
+        ``"matching"``: extra target speed per metre of offset to the leader
+        (1/s) (0.5: ``target_speed += 0.5 * offset_mag``).
     """
 
     name: str = "single"
@@ -269,6 +412,13 @@ class StrategySettings:
     hybrid_lookahead_m: float = 2.0
     hybrid_min_dwell_s: float = 1.0
     hybrid_blend_s: float = 0.5
+    single_graph: str = "star"
+    peer_prediction: str = "shifted"
+    unlock_rule: str = "gap"
+    unlock_samples: int = 4
+    unlock_shift_gain: float = 4.0
+    speed_adjust: str = "boost"
+    matching_bias: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -411,10 +561,22 @@ STRATEGY_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 _VECTOR_LENGTHS = {("weights", "q"): 4, ("weights", "qf"): 4, ("weights", "r"): 2, ("weights", "rd"): 2}
 _CHOICES = {
     ("path", "spline_bc"): ("natural", "not-a-knot"),
+    ("path", "sampling"): ("arc-length", "parameter"),
     ("strategy", "name"): STRATEGIES,
-    ("strategy", "peer_coupling"): ("paper", "full"),
+    ("strategy", "peer_coupling"): ("paper", "full", "scripts"),
     ("strategy", "formation_frame"): ("global", "path"),
     ("strategy", "lookahead_speed"): ("measured", "reference"),
+    ("mpc", "linearization"): ("trajectory", "scripts"),
+    ("mpc", "prediction"): ("rollout", "linear"),
+    ("speed", "profile"): ("own-path", "scripts"),
+    ("formation", "offset_paths"): ("lateral", "rigid"),
+    ("formation", "offset_yaw"): ("midpoint", "reference"),
+    ("formation", "relax_curvature"): ("path", "reference-yaw"),
+    ("formation", "heading_target"): ("leader", "reference"),
+    ("strategy", "single_graph"): ("star", "scripts"),
+    ("strategy", "peer_prediction"): ("shifted", "previous"),
+    ("strategy", "unlock_rule"): ("gap", "scripts"),
+    ("strategy", "speed_adjust"): ("boost", "matching", "none"),
 }
 
 
@@ -546,12 +708,16 @@ def validate(settings: Settings, where: str = "") -> None:
     for name in ("q", "qf", "r", "rd"):
         need(all(w >= 0 for w in getattr(s.weights, name)), f"weights.{name}", "non-negative weights")
     need(all(w > 0 for w in s.weights.r), "weights.r", "positive weights (they keep the QP strictly convex)")
-    for name in ("formation_x", "formation_y", "formation_theta", "lateral", "velocity"):
+    scalar_weights = (
+        "formation_x", "formation_y", "formation_theta", "lateral", "velocity", "heading", "matching",
+        "jerk",
+    )
+    for name in scalar_weights:
         need(getattr(s.weights, name) >= 0, f"weights.{name}", "a non-negative weight")
     # Table I's largest weight is 8000; far larger ones only make the QP ill-conditioned
     for name in ("q", "qf", "r", "rd"):
         need(max(getattr(s.weights, name)) <= 1e9, f"weights.{name}", "weights of at most 1e9")
-    for name in ("formation_x", "formation_y", "formation_theta", "lateral", "velocity"):
+    for name in scalar_weights:
         need(getattr(s.weights, name) <= 1e9, f"weights.{name}", "a weight of at most 1e9")
     lim = s.limits
     need(lim.v_max > 0, "limits.v_max", "a positive speed (m/s)")
@@ -575,6 +741,12 @@ def validate(settings: Settings, where: str = "") -> None:
     need(0 <= sp.min_speed <= sp.cruise, "speed.min_speed", f"between 0 and speed.cruise = {sp.cruise}")
     need(0 <= sp.taper_samples <= 100_000, "speed.taper_samples", "0 to 100000 samples")
     need(0 <= sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
+    for name in ("reference_floor", "leader_floor"):
+        need(
+            0 <= getattr(sp, name) <= lim.v_max, f"speed.{name}",
+            f"a speed in [0, limits.v_max = {lim.v_max}]",
+        )
+    need(0 <= sp.end_zero_samples <= 100_000, "speed.end_zero_samples", "0 to 100000 samples")
     need(0 < s.formation.spacing <= 100, "formation.spacing", "a distance in (0, 100] m")
     tol = s.formation.payload_tolerance_m
     need(0 < tol <= 100, "formation.payload_tolerance_m", "a distance in (0, 100] m")
@@ -597,6 +769,9 @@ def validate(settings: Settings, where: str = "") -> None:
     need(0 <= st.hybrid_min_dwell_s <= 1e3, "strategy.hybrid_min_dwell_s", "a time in [0, 1000] s")
     need(0 <= st.hybrid_blend_s <= 1e3, "strategy.hybrid_blend_s", "a time in [0, 1000] s")
     need(0 <= st.lookahead_max_samples <= 10_000, "strategy.lookahead_max_samples", "0 to 10000 samples")
+    need(0 <= st.unlock_samples <= 10_000, "strategy.unlock_samples", "0 to 10000 samples")
+    need(abs(st.unlock_shift_gain) <= 1e3, "strategy.unlock_shift_gain", "a gain in [-1000, 1000] (m)")
+    need(0 <= st.matching_bias <= 1e3, "strategy.matching_bias", "a gain in [0, 1000] (1/s)")
     g = s.goal
     need(0 < g.tolerance <= 1e3, "goal.tolerance", "a distance in (0, 1000] m")
     need(0 < g.stop_speed <= 100, "goal.stop_speed", "a speed in (0, 100] m/s")
@@ -671,13 +846,16 @@ def resolve_settings(
     strategy: str | None = None,
     config_file: Path | None = None,
     overrides: list[str] | None = None,
+    preset: str | None = None,
 ) -> Settings:
     """Settings from the paper defaults, a config file and ``--set`` overrides.
 
     The paper's Table I column of the chosen strategy is the base (a variant
     such as ``"dual-full"`` adds its settings to it); a config file, then the
     overrides, replace fields of it. ``strategy`` (the CLI's ``--strategy``)
-    wins over a strategy named in the file.
+    wins over a strategy named in the file. With ``preset`` (a name of
+    :mod:`formation_mpc.settings.presets`), the preset's settings for the
+    strategy are the base instead (without a strategy, the preset's own).
     """
     file_data = load_toml(config_file) if config_file is not None else {}
     set_data = parse_set(overrides or [])
@@ -698,7 +876,12 @@ def resolve_settings(
             f"strategy.name: expected one of {', '.join(names)}, got {chosen!r}"
             + _suggest(str(chosen), names)
         )
-    settings = paper_config(chosen or "single")
+    if preset is not None:
+        from formation_mpc.settings.presets import preset_settings
+
+        settings = preset_settings(preset, chosen)
+    else:
+        settings = paper_config(chosen or "single")
     if variant:
         settings = apply_overrides(settings, variant)
     if file_data:

@@ -14,6 +14,7 @@ import numpy as np
 
 from formation_mpc.control.controller import RobotController
 from formation_mpc.control.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
+from formation_mpc.control.fidelity_terms import fidelity_robot_terms, uses_fidelity_terms
 from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead
 from formation_mpc.control.hybrid import update as hybrid_update
 from formation_mpc.control.reference import (
@@ -168,7 +169,8 @@ class Simulation:
             self.hybrid = HybridState()
         # the compiled term builder follows the controllers (numba present and a fast backend)
         plain = s.formation.deadband_m == 0.0
-        self.fast_terms = all(c.fast for c in self.controllers) and plain
+        self.fidelity_terms = uses_fidelity_terms(s)  # the scripts' mechanisms: readable builder only
+        self.fast_terms = all(c.fast for c in self.controllers) and plain and not self.fidelity_terms
         if self.fast_terms:
             from formation_mpc.core.terms_kernel import fill_robot_terms
 
@@ -221,6 +223,8 @@ class Simulation:
         """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now."""
         if self.fast_terms:
             return self._robot_terms_compiled(i)
+        if self.fidelity_terms:
+            return fidelity_robot_terms(self, i)
         return self.robot_terms_reference(i)
 
     def _couplings_as_arrays(self, i: int) -> tuple:
@@ -397,7 +401,7 @@ class Simulation:
             modes.append(self.graph.name if self.hybrid is None else self.hybrid.mode)
             blends.append(float(self.graph.name == "single") if self.hybrid is None else self.hybrid.blend)
             # shift everyone's last prediction by one step: read until re-solved
-            last = self.shared.predictions
+            last = self.previous_predictions = self.shared.predictions
             ext = step(last[:, -1], self.shared.plans[:, -1], dt)
             self.shared.predictions = np.concatenate([last[:, 1:], ext[:, None, :]], axis=1)
             u_now = np.zeros((n, 2))

@@ -81,6 +81,7 @@ def spline_path(
     max_turn_deg: float = 170.0,
     max_samples: int = 200_000,
     min_leg_m: float = 1e-6,
+    sampling: str = "arc-length",
 ) -> Path:
     """Cubic spline through ``waypoints``, resampled every ``ds`` metres of arc length.
 
@@ -106,6 +107,12 @@ def spline_path(
     min_leg_m : float
         Smallest distance between consecutive waypoints (m); closer ones are
         a repeat in all but name and make the spline numerically degenerate.
+    sampling : str
+        ``"arc-length"`` (default: samples ``ds`` apart along the curve) or
+        ``"parameter"`` (the authors' ``cubic_spline_planner.calc_spline_course``:
+        ``np.arange(0, s[-1], ds)`` in the chord-length parameter, so samples
+        lie further apart than ``ds`` where the spline is longer than its
+        chords, as in a sharp turn, and the final waypoint is left out).
 
     Raises
     ------
@@ -177,6 +184,9 @@ def spline_path(
     if s.size < 2:
         raise InputError(f"waypoints: the path is only {length:.3g} m long, less than one sample")
     tt = np.interp(s, s_fine, fine)
+    if sampling == "parameter":
+        tt = np.arange(0.0, t[-1], ds)
+        s = np.interp(tt, fine, s_fine)
     # total turning of the tangent between consecutive samples, on a grid that resolves every
     # leg however short: a cusp (the spline stops and reverses) or a small loop turns a lot
     check = np.unique(np.concatenate([

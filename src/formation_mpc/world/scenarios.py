@@ -18,7 +18,7 @@ from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import Settings
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
 from formation_mpc.world.path import Path, spline_path
-from formation_mpc.world.speed import speed_profile, stop_cap
+from formation_mpc.world.speed import scripts_speed_profile, speed_profile, stop_cap
 
 BUILTIN_WAYPOINTS: dict[str, list[tuple[float, float]]] = {
     # the authors' waypoints (m)
@@ -335,6 +335,24 @@ class Scenario:
     initial_states: np.ndarray
 
 
+def rigid_offset_path(centerline: Path, along: float, lateral: float) -> Path:
+    """The centerline moved by the offset ``(along, lateral)`` turned by its heading at each sample.
+
+    Dual-Leader.py, ``run_formation_simulation``: ``x_offset = cos(yaw) dx -
+    sin(yaw) dy``, ``y_offset = sin(yaw) dx + cos(yaw) dy`` on every sample,
+    so a rear robot's path lies ``along`` metres behind along the path. The
+    samples keep the centerline's heading; the curvature is that of the
+    lateral offset curve, ``kappa / (1 - kappa lateral)``, and ``s`` the
+    moved samples' chord lengths.
+    """
+    moved = path_to_global(np.tile([along, lateral], (len(centerline), 1)), centerline.yaw)
+    sideways = centerline.offset(lateral)
+    x = centerline.x + moved[:, 0]
+    y = centerline.y + moved[:, 1]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    return Path(x=x, y=y, yaw=centerline.yaw.copy(), curvature=sideways.curvature, s=s)
+
+
 def build_scenario(
     settings: Settings, path: str | np.ndarray = "straight", name: str | None = None
 ) -> Scenario:
@@ -354,11 +372,14 @@ def build_scenario(
         label, waypoints = resolve_waypoints(path)
     else:
         label, waypoints = "waypoints", np.asarray(path, dtype=float)
-    centerline = spline_path(waypoints, settings.path.ds, settings.path.spline_bc)
+    centerline = spline_path(
+        waypoints, settings.path.ds, settings.path.spline_bc, sampling=settings.path.sampling
+    )
     formation = make_formation(settings.formation.shape, settings.formation.spacing)
     strategy = make_strategy(settings, formation)
     ds = settings.path.ds
     front = float(np.max(formation.offsets[:, 0]))
+    centre = formation.offsets.mean(axis=0)
     tracks = []
     for along, lateral in formation.offsets:
         # the formation stops with its front row at the path end
@@ -368,15 +389,25 @@ def build_scenario(
                 f"path: {centerline.length:.2f} m is too short for a formation "
                 f"{front - float(np.min(formation.offsets[:, 0])):.2f} m deep"
             )
-        own = centerline.offset(lateral).truncated(goal_index)
+        if settings.formation.offset_paths == "rigid":
+            goal_index = len(centerline) - 1
+            own = rigid_offset_path(centerline, along, lateral)
+        else:
+            own = centerline.offset(lateral).truncated(goal_index)
         if not np.all(np.isfinite(own.curvature)):
             raise InputError(
                 f"path: a turn is too sharp for the formation (radius below {abs(lateral):.2f} m)"
             )
+        if settings.speed.profile == "scripts":
+            centre_distance = float(np.hypot(along - centre[0], lateral - centre[1]))
+            curvature = centerline.curvature[: goal_index + 1]
+            speed = scripts_speed_profile(curvature, centre_distance, settings.speed)
+        else:
+            speed = speed_profile(own.curvature, settings.speed, own.s)
         tracks.append(
             RobotTrack(
                 path=own,
-                speed=speed_profile(own.curvature, settings.speed, own.s),
+                speed=speed,
                 center_yaw=centerline.yaw[: goal_index + 1],
                 center_curvature=centerline.curvature[: goal_index + 1],
                 speed_cap=stop_cap(own.s, settings.speed.max_decel, settings.limits.v_max),

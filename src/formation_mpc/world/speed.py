@@ -63,3 +63,43 @@ def stop_cap(arc_length: np.ndarray, decel: float, v_max: float) -> np.ndarray:
     if decel <= 0:
         return np.full(s.size, float(v_max))
     return np.minimum(np.sqrt(2.0 * decel * (s[-1] - s)), v_max)
+
+
+def scripts_speed_profile(
+    center_curvature: np.ndarray, offset_norm: float, settings: SpeedSettings
+) -> np.ndarray:
+    """The authors' scripts' profile of one robot (``speed.profile = "scripts"``) (m/s).
+
+    Both scripts' ``run_formation_simulation`` feed eq. 19 with the
+    centerline's signed curvature turned into ``k / (1 - k |offset|)``
+    (unchanged where ``|1 - k |offset|| <= 1e-3``), ``|offset|`` being the
+    robot's distance from the formation centre, so the four robots of the
+    square share one profile. ``calc_speed_profile`` then uses ``cruise``
+    where ``|k| < epsilon``, floors at ``min_speed``, and multiplies sample
+    ``-i`` (``i = 1 .. N``) by ``0.5 (1 + cos(pi i / N))``: 0 at ``N`` samples
+    before the end, 0.98 at the last sample.
+
+    Parameters
+    ----------
+    center_curvature : ndarray, shape (N,)
+        Signed centerline curvature at the robot's samples (1/m).
+    offset_norm : float
+        The robot's distance from the formation centre (m).
+    settings : SpeedSettings
+        Cruise speed, ``k_curv``, ``epsilon``, floor, taper length.
+    """
+    k = np.asarray(center_curvature, dtype=float)
+    scale = 1.0 - k * offset_norm
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ck = np.where(np.abs(scale) > 1e-3, k / scale, k)
+        v = np.where(
+            np.abs(ck) < settings.epsilon,
+            settings.cruise,
+            np.minimum(settings.cruise, settings.k_curv / (np.abs(ck) + settings.epsilon)),
+        )
+    v = np.maximum(v, settings.min_speed)
+    n = min(settings.taper_samples, v.size)
+    if n > 0:
+        i = np.arange(1, n + 1)
+        v[-i] *= 0.5 * (1.0 + np.cos(np.pi * i / n))
+    return v

@@ -1,0 +1,141 @@
+"""Named, shipped configurations: TOML files in ``formation_mpc/settings/presets/``.
+
+A preset file holds a ``[preset]`` table and settings sections, read as a
+config file over the Table I column of the preset's strategy
+(``[strategy] name``). Its ``[preset]`` table has a one-line ``description``;
+a group preset lists ``members`` (other presets, one per strategy) and no
+settings. Adding a preset is dropping a file into the folder.
+
+Example
+-------
+>>> from formation_mpc.settings.presets import preset_settings
+>>> preset_settings("paper-scripts", "dual").speed.leader_floor   # doctest: +SKIP
+2.5
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from formation_mpc.errors import ConfigError
+from formation_mpc.settings.schema import STRATEGIES, Settings, apply_overrides, load_toml, paper_config
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One preset file.
+
+    Attributes
+    ----------
+    name : str
+        The file's stem, e.g. ``"paper-scripts-single"``.
+    description : str
+        One line from its ``[preset]`` table.
+    strategy : str or None
+        The strategy its settings are for (None for a group).
+    members : tuple of str
+        A group's member presets (empty for a plain preset).
+    data : dict
+        Its settings sections (``{section: {field: value}}``).
+    file : Path
+        Where it is.
+    """
+
+    name: str
+    description: str
+    strategy: str | None
+    members: tuple[str, ...]
+    data: dict[str, Any]
+    file: Path
+
+
+def preset_dir() -> Path:
+    """The folder of the shipped preset files."""
+    return Path(str(resources.files("formation_mpc.settings") / "presets"))
+
+
+def preset_names() -> list[str]:
+    """Names of every shipped preset, sorted."""
+    return sorted(p.stem for p in preset_dir().glob("*.toml"))
+
+
+def load_preset(name: str) -> Preset:
+    """Read and check preset ``name``.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name (with the nearest one) or a malformed file.
+    """
+    names = preset_names()
+    if name not in names:
+        close = difflib.get_close_matches(str(name), names, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else f" (presets: {', '.join(names)})"
+        raise ConfigError(f"--preset: unknown preset {name!r}{hint}")
+    file = preset_dir() / f"{name}.toml"
+    data = load_toml(file)
+    meta = data.pop("preset", None)
+    if not isinstance(meta, dict) or not isinstance(meta.get("description"), str):
+        raise ConfigError(f"{file}: expected a [preset] table with a description")
+    members = tuple(meta.get("members", ()))
+    if members:
+        if data:
+            raise ConfigError(f"{file}: a group preset lists members and no settings")
+        for member in members:
+            if load_preset(member).members:
+                raise ConfigError(f"{file}: member {member!r} is itself a group")
+        return Preset(name, meta["description"], None, members, {}, file)
+    section = data.get("strategy", {})
+    strategy = section.get("name") if isinstance(section, dict) else None
+    if strategy not in STRATEGIES:
+        raise ConfigError(f"{file}: expected [strategy] name, one of {', '.join(STRATEGIES)}")
+    return Preset(name, meta["description"], strategy, (), data, file)
+
+
+def expand(name: str) -> list[Preset]:
+    """The plain presets that ``name`` stands for: itself, or a group's members."""
+    preset = load_preset(name)
+    return [load_preset(m) for m in preset.members] if preset.members else [preset]
+
+
+def preset_strategies(name: str) -> list[str]:
+    """The strategies of preset ``name`` (a group's, in its order)."""
+    return [p.strategy for p in expand(name) if p.strategy is not None]
+
+
+def preset_for(name: str, strategy: str | None) -> Preset:
+    """The plain preset of ``name`` for ``strategy`` (a group's member of that strategy).
+
+    Raises
+    ------
+    ConfigError
+        When the preset has no member for ``strategy``.
+    """
+    members = expand(name)
+    if strategy is None:
+        return members[0]
+    for p in members:
+        if p.strategy == strategy:
+            return p
+    have = ", ".join(str(p.strategy) for p in members)
+    raise ConfigError(f"--preset {name}: no settings for strategy {strategy!r} (it has: {have})")
+
+
+def preset_settings(name: str, strategy: str | None = None) -> Settings:
+    """Settings of preset ``name`` for ``strategy``: its Table I column with the file's sections over it."""
+    p = preset_for(name, strategy)
+    return apply_overrides(paper_config(p.strategy or "single"), p.data, where=f"{p.file}: ")
+
+
+def presets_listing() -> str:
+    """One line per preset: name, strategies, description."""
+    lines = []
+    for name in preset_names():
+        p = load_preset(name)
+        what = ", ".join(preset_strategies(name))
+        lines.append(f"{name:22s} {what:13s} {p.description}")
+    return "\n".join(lines)
