@@ -74,3 +74,40 @@ def test_compare_takes_the_strategies_from_the_preset(cli, tmp_path: Path) -> No
                          "--out", str(tmp_path))
     assert code == 0, err
     assert (tmp_path / "single_straight").is_dir() and (tmp_path / "dual_straight").is_dir()
+
+
+def test_reproduce_with_a_preset_writes_three_columns(cli, tmp_path: Path) -> None:
+    code, out, err = cli("reproduce", "--preset", "paper-scripts", "--duration", "0.5", "--no-plot",
+                         "--no-animate", "--out", str(tmp_path))
+    assert code == 0, err
+    report = (tmp_path / "report.md").read_text()
+    assert "| configuration | path | quantity | paper | paper-scripts | default |" in report
+    assert "| **held** | | 9 of 9 |" in report
+    assert (tmp_path / "summary.csv").is_file() and (tmp_path / "single_turn").is_dir()
+    assert "findings reproduced" in out
+
+
+# Table II and III of the paper; the judged tolerances of the paper-scripts preset
+PAPER = {
+    ("single", "straight"): (12.1, 0.0469, 0.2150), ("single", "turn"): (14.8, 0.0706, 0.4019),
+    ("single", "curved"): (14.1, 0.1007, 0.4794), ("dual", "straight"): (21.7, 0.0362, 0.0768),
+    ("dual", "turn"): (19.4, 0.0621, 0.4674), ("dual", "curved"): (22.8, 0.0590, 0.1372),
+}
+
+
+@pytest.mark.slow
+def test_paper_scripts_preset_reproduces_the_papers_results(cli, tmp_path: Path) -> None:
+    import csv
+
+    code, out, err = cli("reproduce", "--preset", "paper-scripts", "--no-plot", "--no-animate", "--no-columns",
+                         "--out", str(tmp_path))
+    assert code == 0, err
+    held = int(out.strip().splitlines()[-1].split()[0])
+    assert held >= 8
+    with (tmp_path / "summary.csv").open() as handle:
+        rows = {(r["strategy"], r["path"]): r for r in csv.DictReader(handle)}
+    for key, (time_s, mean, peak) in PAPER.items():
+        r = rows[key]
+        assert abs(float(r["time_to_goal_s"]) / time_s - 1) <= 0.15, key
+        assert abs(float(r["formation_deviation_mean_m"]) - mean) <= 0.015, key
+        assert abs(float(r["formation_deviation_max_m"]) - peak) <= 0.1, key

@@ -178,3 +178,14 @@ def test_cli_reproduce_bad_input_writes_nothing(monkeypatch, capsys, tmp_path):
     assert exc.value.code == 2 and err.startswith("error: ") and "mpc.horizon" in err
     assert "Traceback" not in err
     assert not (tmp_path / "r").exists()
+
+
+def test_columns_markdown_puts_the_paper_beside_each_set_of_runs() -> None:
+    from formation_mpc.outputs.report import columns_markdown, paper_metrics
+
+    worse = [dict(m, time_to_goal_s=(m["time_to_goal_s"] + (20 if m["strategy"] == "single" else 0)))
+             for m in paper_metrics()]
+    text = columns_markdown([("a", paper_metrics()), ("b", worse)])
+    assert "| finding | claim | paper | a | b |" in text
+    assert "| **held** | | 9 of 9 | 9 of 9 | 6 of 9 |" in text
+    assert "| Single leader | straight | time to goal (s) | 12.10 | 12.10 | 32.10 |" in text

@@ -82,6 +82,19 @@ PUBLISHED_DUAL = {
 }
 
 
+# The authors' scripts themselves, run headless (a natural spline planner supplied, the course chosen;
+# the dual script with Table I's values put in), as measured outside this project: time to goal (s),
+# mean and max deviation (m), smallest pair distance (m) where it was reported.
+SCRIPTS_REPORTED: dict[tuple[str, str], tuple[float, float, float, float | None]] = {
+    ("single", "straight"): (12.45, 0.0437, 0.2238, None),
+    ("single", "turn"): (15.20, 0.0630, 0.3181, None),
+    ("single", "curved"): (15.75, 0.1048, 0.4915, 0.0085),
+    ("dual", "straight"): (22.95, 0.0367, 0.0921, None),
+    ("dual", "turn"): (19.75, 0.0681, 0.4557, None),
+    ("dual", "curved"): (23.10, 0.0577, 0.1354, None),
+}
+
+
 def _get(settings: Settings, name: str) -> Any:
     section, key = name.split(".")
     return getattr(getattr(settings, section), key)
@@ -180,15 +193,29 @@ def ablation_markdown(rows: list[Variant], results: dict[str, list[dict[str, Any
     """The tables of ``docs/fidelity_table.md``: findings per row, then every number."""
     findings_paper = paper_findings(paper_metrics())
     short = [f"{f.key}-{f.path[0]}" for f in findings_paper]
-    base = {f"{f.key}-{f.path[0]}": f.reproduced for f in paper_findings(results["S0"])}
+    bases = {
+        start: {f"{f.key}-{f.path[0]}": f.reproduced for f in paper_findings(results[f"{start}0"])}
+        for start in ("S", "D")
+    }
     lines = [
-        "| row | configuration | held | " + " | ".join(short) + " | changed against S0 |",
+        "| row | configuration | held | " + " | ".join(short) + " | changed (S: against S0, D: D0) |",
         "|---|---|---:|" + "---|" * len(short) + "---|",
         "| P | the paper | 9 | " + " | ".join("x" for _ in short) + " | |",
     ]
+    reported = [
+        {"strategy": s, "path": p, "time_to_goal_s": v[0], "formation_deviation_mean_m": v[1],
+         "formation_deviation_max_m": v[2]}
+        for (s, p), v in SCRIPTS_REPORTED.items()
+    ]
+    marks = {f"{f.key}-{f.path[0]}": f.reproduced for f in paper_findings(reported)}
+    lines.append(
+        f"| R | the authors' scripts, reported | {sum(marks.values())} | "
+        + " | ".join("x" if marks[k] else "." for k in short) + " | |"
+    )
     for v in rows:
         found = paper_findings(results[v.row])
         marks = {f"{f.key}-{f.path[0]}": f.reproduced for f in found}
+        base = bases[v.row[0]]
         changed = [("+" if marks[k] else "-") + k for k in short if marks[k] != base[k]]
         lines.append(
             f"| {v.row} | {v.label} | {sum(marks.values())} | "
@@ -202,11 +229,16 @@ def ablation_markdown(rows: list[Variant], results: dict[str, list[dict[str, Any
         ("Max formation deviation (m)", "formation_deviation_max_m", 4),
         ("Smallest centre-to-centre distance of any pair (m)", "min_pair_distance_m", 4),
     )
+    sections_keys = [k for _, k, _ in sections]
     for title, key, digits in sections:
         lines += ["", f"### {title}", "", "| row | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
         if key in paper[("single", "straight")]:
             cells = [_cell(paper[(s, p)][key], digits) for s in PAPER_STRATEGIES for p in PAPER_PATH_ORDER]
             lines.append("| P | " + " | ".join(cells) + " |")
+        column = sections_keys.index(key)
+        grid = [(s, p) for s in PAPER_STRATEGIES for p in PAPER_PATH_ORDER]
+        cells = [_cell(SCRIPTS_REPORTED[k][column], digits) for k in grid]
+        lines.append("| R | " + " | ".join(cells) + " |")
         for v in rows:
             lines.append(f"| {v.row} | " + " | ".join(_cell(m[key], digits) for m in results[v.row]) + " |")
     return "\n".join(lines) + "\n"
