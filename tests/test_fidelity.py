@@ -66,7 +66,7 @@ def test_parameter_sampling_spaces_samples_wider_in_the_turn_and_drops_the_end()
     param = spline_path(turn, 0.1, sampling="parameter")
     assert len(param) == len(np.arange(0.0, 20.0, 0.1)) == 200  # chord length 20 m, end excluded
     steps = np.hypot(np.diff(param.x), np.diff(param.y))
-    assert steps.max() > 0.12 and np.allclose(np.diff(arc.s)[:-1], 0.1, atol=1e-6)
+    assert 0.12 < steps.max() < 0.13 and np.allclose(np.diff(arc.s)[:-1], 0.1, atol=1e-6)
     assert np.allclose(np.diff(param.s), steps, rtol=1e-3)
 
 
@@ -213,3 +213,21 @@ def test_every_mechanism_differs_for_some_strategy() -> None:
     for strategy in ("single", "dual"):
         diffs |= set(differing_fields(preset_settings("paper-scripts", strategy), paper_config(strategy)))
     assert [m.key for m in MECHANISMS if not diffs & set(m.fields)] == []
+
+
+def test_linearization_at_zero_speed_needs_no_affine_term() -> None:
+    from formation_mpc.world.model import linearize
+
+    _, _, C = linearize(np.array([[1.0, 2.0, 0.7, 0.0]]), np.array([[0.3, 0.1]]), 0.05)
+    assert np.all(C == 0.0)
+
+
+@pytest.mark.parametrize("strategy", ["single", "dual"])
+def test_paper_scripts_straight_deviation_is_along_the_path(strategy: str) -> None:
+    from formation_mpc import simulate
+
+    result = simulate(settings=preset_settings("paper-scripts", strategy), path="straight")
+    states = result.log.states
+    assert np.max(np.abs(states[:, :, 1] - states[0, :, 1])) < 1e-12
+    assert np.max(np.abs(states[:, :, 2])) < 1e-12
+    assert result.metrics["formation_deviation_mean_m"] > 0.02

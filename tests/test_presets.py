@@ -99,8 +99,8 @@ PAPER = {
 def test_paper_scripts_preset_reproduces_the_papers_results(cli, tmp_path: Path) -> None:
     import csv
 
-    code, out, err = cli("reproduce", "--preset", "paper-scripts", "--no-plot", "--no-animate", "--no-columns",
-                         "--out", str(tmp_path))
+    code, out, err = cli("reproduce", "--preset", "paper-scripts", "--no-plot", "--no-animate",
+                         "--no-columns", "--out", str(tmp_path))
     assert code == 0, err
     held = int(out.strip().splitlines()[-1].split()[0])
     assert held >= 8
