@@ -52,16 +52,21 @@ def lateral_terms(reference: np.ndarray, path_yaw: np.ndarray, weight: float) ->
     return StateTerms(rows=rows, targets=targets, weights=np.full((horizon, 1), float(weight)))
 
 
-def velocity_terms(reference_speed: np.ndarray, weight: float) -> StateTerms:
-    """``w (v_k - v_ref_k)^2`` (m/s)."""
-    horizon = reference_speed.shape[0]
+def _component_terms(reference: np.ndarray, component: int, weight: float) -> StateTerms:
+    """``w (x_k[component] - reference_k)^2``: one row per step on one state component."""
+    horizon = reference.shape[0]
     rows = np.zeros((horizon, 1, STATE_SIZE))
-    rows[:, 0, 3] = 1.0
+    rows[:, 0, component] = 1.0
     return StateTerms(
         rows=rows,
-        targets=np.array(reference_speed, dtype=float).reshape(horizon, 1),
+        targets=np.array(reference, dtype=float).reshape(horizon, 1),
         weights=np.full((horizon, 1), float(weight)),
     )
+
+
+def velocity_terms(reference_speed: np.ndarray, weight: float) -> StateTerms:
+    """``w (v_k - v_ref_k)^2`` (m/s)."""
+    return _component_terms(reference_speed, 3, weight)
 
 
 def formation_terms(
@@ -130,14 +135,7 @@ def heading_terms(reference_yaw: np.ndarray, weight: float) -> StateTerms:
     Both scripts, ``linear_mpc_control``: ``cost += 1000.0 *
     cvxpy.square(x[2, t] - xref[2, t])``, on top of ``Q``'s yaw weight.
     """
-    horizon = reference_yaw.shape[0]
-    rows = np.zeros((horizon, 1, STATE_SIZE))
-    rows[:, 0, 2] = 1.0
-    return StateTerms(
-        rows=rows,
-        targets=np.array(reference_yaw, dtype=float).reshape(horizon, 1),
-        weights=np.full((horizon, 1), float(weight)),
-    )
+    return _component_terms(reference_yaw, 2, weight)
 
 
 def speed_matching_terms(
