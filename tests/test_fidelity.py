@@ -60,6 +60,14 @@ def test_rigid_offset_path_moves_rear_paths_back_along_the_path() -> None:
     assert np.allclose(rear_left.yaw, line.yaw)
 
 
+def test_lateral_full_paths_run_every_robot_to_the_centerline_end() -> None:
+    base = paper_config("single")
+    full = apply_overrides(base, {"formation": {"offset_paths": "lateral-full"}})
+    short, long = build_scenario(base, "straight"), build_scenario(full, "straight")
+    assert short.tracks[2].goal[0] == pytest.approx(19.5) and long.tracks[2].goal[0] == pytest.approx(20.0)
+    assert np.allclose(long.tracks[2].path.y, 0.25) and long.tracks[2].last_index == long.tracks[0].last_index
+
+
 def test_parameter_sampling_spaces_samples_wider_in_the_turn_and_drops_the_end() -> None:
     turn = np.array([[0, 0], [5, 0], [10, 0], [15, 0], [15, 2], [15, 5]], dtype=float)
     arc = spline_path(turn, 0.1)

@@ -265,7 +265,8 @@ class FormationSettings:
     offset_paths : str
         Each robot's own path: ``"lateral"`` (default: the centerline moved
         sideways by the robot's lateral offset, ending level with the
-        robot's slot; Single-Leader.py's ``get_offset_path`` too) or
+        robot's slot), ``"lateral-full"`` (Single-Leader.py's ``get_offset_path``:
+        the same sideways move, every robot's path to the centerline's end) or
         ``"rigid"`` (Dual-Leader.py's ``run_formation_simulation``: the
         centerline moved by the whole rotated offset, so a rear robot's path
         lies ``along`` metres behind along the path).
@@ -569,7 +570,7 @@ _CHOICES = {
     ("mpc", "linearization"): ("trajectory", "scripts"),
     ("mpc", "prediction"): ("rollout", "linear"),
     ("speed", "profile"): ("own-path", "scripts"),
-    ("formation", "offset_paths"): ("lateral", "rigid"),
+    ("formation", "offset_paths"): ("lateral", "lateral-full", "rigid"),
     ("formation", "offset_yaw"): ("midpoint", "reference"),
     ("formation", "relax_curvature"): ("path", "reference-yaw"),
     ("formation", "heading_target"): ("leader", "reference"),

@@ -392,6 +392,9 @@ def build_scenario(
         if settings.formation.offset_paths == "rigid":
             goal_index = len(centerline) - 1
             own = rigid_offset_path(centerline, along, lateral)
+        elif settings.formation.offset_paths == "lateral-full":
+            goal_index = len(centerline) - 1
+            own = centerline.offset(lateral)
         else:
             own = centerline.offset(lateral).truncated(goal_index)
         if not np.all(np.isfinite(own.curvature)):
