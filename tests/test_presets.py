@@ -111,3 +111,9 @@ def test_paper_scripts_preset_reproduces_the_papers_results(cli, tmp_path: Path)
         assert abs(float(r["time_to_goal_s"]) / time_s - 1) <= 0.15, key
         assert abs(float(r["formation_deviation_mean_m"]) - mean) <= 0.015, key
         assert abs(float(r["formation_deviation_max_m"]) - peak) <= 0.1, key
+
+
+def test_sweep_needs_strategies_or_a_preset(cli, tmp_path: Path) -> None:
+    code, out, err = cli("sweep", "--paths", "straight", "--runs", "1", "--out", str(tmp_path / "s"))
+    assert code == 2 and err.startswith("error: --strategies:")
+    assert not (tmp_path / "s").exists()
