@@ -179,8 +179,8 @@ def test_default_settings_use_none_of_the_scripts_mechanisms() -> None:
 def test_fidelity_builder_with_defaults_equals_the_default_builder(strategy: str) -> None:
     settings = replace(paper_config(strategy), goal=replace(paper_config(strategy).goal, max_time_s=3.0))
     log = Simulation(build_scenario(settings, "turn")).run()
-    sim = Simulation(build_scenario(settings, "turn"))
-    sim.state = sim.measured = log.states[-1].copy()
+    sim = Simulation(build_scenario(settings, "turn")).team
+    sim.measured = log.states[-1].copy()
     sim.shared.predictions = log.predictions[-1].copy()
     sim.nearest = log.progress[-1].copy()
     for i in sim.graph.solve_order:
@@ -196,7 +196,7 @@ def test_fidelity_builder_with_defaults_equals_the_default_builder(strategy: str
 
 def test_peer_prediction_previous_reads_last_steps_unshifted_prediction() -> None:
     settings = preset_settings("paper-scripts", "dual")
-    sim = Simulation(build_scenario(settings, "straight"))
+    sim = Simulation(build_scenario(settings, "straight")).team
     sim.previous_predictions = sim.shared.predictions + 1.0
     from formation_mpc.control.fidelity_terms import _prediction_of
 

@@ -39,6 +39,11 @@ def test_group_preset_picks_the_member_of_the_strategy() -> None:
     assert preset_settings("paper-scripts", "dual") == preset_settings("paper-scripts-dual")
     single = resolve_settings("single", preset="paper-scripts", overrides=["mpc.horizon=6"])
     assert single.mpc.horizon == 6 and single.strategy.unlock_rule == "scripts"
+    for strategy in ("single", "dual"):  # the authors' robots were points: no safety layer, default bodies
+        scripts = preset_settings("paper-scripts", strategy)
+        assert not (scripts.safety.avoidance or scripts.safety.filter or scripts.safety.stop_on_contact)
+        assert scripts.robot == paper_config(strategy).robot
+        assert preset_settings(f"paper-{strategy}").safety == paper_config(strategy).safety
 
 
 def test_presets_ship_as_package_data() -> None:
@@ -106,9 +111,14 @@ def test_paper_scripts_preset_reproduces_the_papers_results(cli, tmp_path: Path)
     assert held >= 8
     with (tmp_path / "summary.csv").open() as handle:
         rows = {(r["strategy"], r["path"]): r for r in csv.DictReader(handle)}
+    # point robots in the scripts: with 0.15 m bodies two single-leader runs touch, and go on to the goal
+    collisions = {("single", "straight"), ("single", "curved")}
+    assert {k for k, r in rows.items() if r["outcome"] == "collision"} == collisions
+    assert all(r["outcome"] == "goal" for k, r in rows.items() if k not in collisions)
     for key, (time_s, mean, peak) in PAPER.items():
         r = rows[key]
-        assert abs(float(r["time_to_goal_s"]) / time_s - 1) <= 0.15, key
+        reached = r["time_to_goal_s"] or r["goal_reached_s"]
+        assert abs(float(reached) / time_s - 1) <= 0.15, key
         assert abs(float(r["formation_deviation_mean_m"]) - mean) <= 0.015, key
         assert abs(float(r["formation_deviation_max_m"]) - peak) <= 0.1, key
 

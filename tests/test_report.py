@@ -13,7 +13,8 @@ from PIL import Image
 
 from formation_mpc.cli import main
 from formation_mpc.errors import InputError
-from formation_mpc.outputs.report import paper_findings, paper_metrics, reproduce, tables_markdown
+from formation_mpc.experiments.reproduce import reproduce
+from formation_mpc.outputs.report import paper_findings, paper_metrics, tables_markdown
 
 ORDER = [("a", "straight"), ("a", "turn"), ("a", "curved"), ("b", "straight"), ("b", "turn"),
          ("b", "curved"), ("c", "straight"), ("c", "curved"), ("d", "turn")]
@@ -89,6 +90,23 @@ def test_runs_that_miss_the_goal_or_are_missing():
     missing = [f for f in findings if f.path == "turn"]
     assert len(missing) == 3 and not any(f.reproduced for f in missing)
     assert all("no dual run" in f.evidence for f in missing)
+
+
+def test_a_collision_that_went_on_is_judged_on_its_goal_time_and_shown_as_a_collision():
+    data = all_agree()
+    data[0].update(time_to_goal_s=None, goal_reached_s=10.0, outcome="collision", min_clearance_m=-0.02)
+    findings = paper_findings(data)
+    first = findings[0]
+    assert first.reproduced and "single 10.00 s (collision)" in first.evidence
+    data[0]["goal_reached_s"] = 25.0  # later than dual's 20 s: the finding fails on the number
+    assert not paper_findings(data)[0].reproduced
+    data[0]["goal_reached_s"] = None  # braked at the contact, never at the goal
+    assert not paper_findings(data)[0].reproduced
+    data[0]["goal_reached_s"] = 10.0
+    lines = tables_markdown(data).splitlines()
+    row = next(line for line in lines if line.startswith("| Single leader | straight"))
+    cells = [c.strip() for c in row.strip("|").split("|")][2:]
+    assert cells == ["10.00", "12.1", "-2.10", "collision", "-0.0200"]
 
 
 def test_paper_findings_does_not_change_its_input():

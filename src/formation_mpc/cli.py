@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from formation_mpc.errors import InputError
+from formation_mpc.errors import InputError, did_you_mean
 
 app = typer.Typer(
     add_completion=False,
@@ -46,6 +46,10 @@ SetOpt = Annotated[
     typer.Option("--set", help="Override one setting, e.g. --set mpc.horizon=10 (repeatable)."),
 ]
 BackendOpt = Annotated[str, typer.Option("--backend", help="dense (DAQP, default) or cvxpy (oracle).")]
+WorldOpt = Annotated[
+    Path | None,
+    typer.Option("--world", help="TOML file of racks and the arena's bounds that the bodies must not touch."),
+]
 DurationOpt = Annotated[
     float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
@@ -68,7 +72,7 @@ def _preset_strategies(preset: str | None, strategies: str | None, default: str 
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
     """``--set`` overrides plus ``formation.shape`` from ``--formation``."""
-    items = list(overrides or [])
+    items = _overrides(overrides)
     if formation is not None:
         import json
 
@@ -76,11 +80,21 @@ def _with_formation(overrides: list[str] | None, formation: str | None) -> list[
     return items
 
 
+def _overrides(items: list[str] | None) -> list[str]:
+    """``--set`` items as a list whose errors name ``--set``."""
+    from formation_mpc.settings.schema import CommandLineOverrides
+
+    return CommandLineOverrides(items or [])
+
+
 def _check_backend(name: str) -> str:
     from formation_mpc.qp import BACKEND_NAMES
 
     if name not in BACKEND_NAMES:
-        raise InputError(f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}")
+        raise InputError(
+            f"--backend: expected one of {', '.join(BACKEND_NAMES)}, got {name!r}"
+            + did_you_mean(name, BACKEND_NAMES)
+        )
     if name == "cvxpy":
         try:
             import cvxpy  # noqa: F401
@@ -135,10 +149,16 @@ def _split(value: str, option: str, allowed: tuple[str, ...] | None) -> list[str
     items = [v.strip() for v in value.split(",") if v.strip()]
     if not items:
         raise InputError(f"{option}: expected a comma-separated list, got {value!r}")
+    repeated = sorted({i for i in items if items.count(i) > 1})
+    if repeated:
+        raise InputError(f"{option}: {', '.join(repeated)} listed twice")
     if allowed is not None:
         for item in items:
             if item not in allowed:
-                raise InputError(f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}")
+                raise InputError(
+                    f"{option}: unknown {item!r}; expected some of {', '.join(allowed)}"
+                    + did_you_mean(item, allowed)
+                )
     return items
 
 
@@ -162,7 +182,10 @@ def _check_outputs(
         if wanted and out is None:
             raise InputError(f"{flag}: needs --out DIR to write into")
     if animation_format not in ("gif", "mp4"):
-        raise InputError(f"--animation-format: expected gif or mp4, got {animation_format!r}")
+        raise InputError(
+            f"--animation-format: expected gif or mp4, got {animation_format!r}"
+            + did_you_mean(animation_format, ("gif", "mp4"))
+        )
     if plot or animate:
         from formation_mpc.outputs.plots import require_matplotlib
 
@@ -212,6 +235,7 @@ def run(
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the run's noise draws.")] = None,
+    world: WorldOpt = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
     ] = None,
@@ -239,7 +263,7 @@ def run(
 
     result = simulate(
         strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
-        backend=backend, duration_s=duration, seed=seed, preset=preset,
+        backend=backend, duration_s=duration, seed=seed, world=world, preset=preset,
     )
     if out is not None:
         _save_run(result, out)
@@ -263,6 +287,7 @@ def compare(
     set_: SetOpt = None,
     backend: BackendOpt = "dense",
     duration: DurationOpt = None,
+    world: WorldOpt = None,
     out: Annotated[
         Path, typer.Option("--out", help="Folder for summary.csv, comparison.md and one folder per run.")
     ] = Path("results"),
@@ -277,12 +302,16 @@ def compare(
     strategies = _preset_strategies(preset, strategies, "single,dual")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
+    from formation_mpc.world.scenarios import path_labels
+
+    path_labels(path_list, "--paths")  # refuses the same path listed twice
     from formation_mpc.experiments.compare import run_grid, write_comparison
 
     results = run_grid(
         strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
         backend=backend,
-        duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True), preset=preset,
+        duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True), world=world,
+        preset=preset,
     )
     table = write_comparison(results, out)
     typer.echo(table)
@@ -336,13 +365,13 @@ def reproduce(
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
+    from formation_mpc.experiments.reproduce import reproduce as run_reproduction
     from formation_mpc.outputs.report import PAPER_STRATEGIES
-    from formation_mpc.outputs.report import reproduce as run_reproduction
 
     strategies = _preset_strategies(preset, None, ",".join(PAPER_STRATEGIES))
     beside = (["default"] if preset is not None else ["paper-scripts"]) if columns else []
     _, _, findings = run_reproduction(
-        out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
+        out, config_file=config, overrides=_overrides(set_), backend=backend, duration_s=duration,
         plot=plot, animate=animate, echo=lambda line: typer.echo(line, err=True),
         strategies=(strategies or "").split(","), preset=preset, beside=beside,
     )
@@ -350,6 +379,18 @@ def reproduce(
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
                f"report: {out / 'report.md'}")
+
+
+@app.command("config")
+def config_keys(
+    section: Annotated[
+        str | None, typer.Option("--section", help="Only this section, e.g. mpc or formation.")
+    ] = None,
+) -> None:
+    """Every settings key: type, default, unit, accepted range and what it does."""
+    from formation_mpc.settings.docs import settings_text
+
+    typer.echo(settings_text(section), nl=False)
 
 
 class _Progress:
@@ -378,7 +419,10 @@ def sweep(
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for sweep.csv, summary.csv, sweep.parquet, the journal.")
+        Path,
+        typer.Option(
+            "--out", help="Folder for sweep.csv, summary.csv, the journal and sweep.parquet (with pyarrow)."
+        ),
     ],
     strategies: Annotated[
         str | None, typer.Option("--strategies", help="Comma-separated strategies (default: the preset's).")
@@ -415,23 +459,29 @@ def sweep(
     if engine is None:
         engine = "dask" if scheduler is not None else "local"
     if engine not in ("local", "dask"):
-        raise InputError(f"--engine: expected local or dask, got {engine!r}")
+        raise InputError(
+            f"--engine: expected local or dask, got {engine!r}" + did_you_mean(engine, ("local", "dask"))
+        )
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler: a Dask scheduler needs --engine dask")
     if scheduler is not None and workers is not None:
         raise InputError("--workers: not used with --scheduler (the cluster has its own workers)")
-    if workers is not None and not 1 <= workers <= 4096:
-        raise InputError(f"--workers: expected 1 to 4096 worker processes, got {workers}")
+    most = 4 * (os.cpu_count() or 1)  # each worker holds a simulator in memory (about 200 MB)
+    if workers is not None and not 1 <= workers <= most:
+        raise InputError(f"--workers: expected 1 to {most} worker processes (4 per CPU), got {workers}")
     strategies = _preset_strategies(preset, strategies, None)
     if strategies is None:
         raise InputError("--strategies: expected a comma-separated list of strategies (or a --preset)")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
+    from formation_mpc.world.scenarios import path_labels
+
+    path_labels(path_list, "--paths")  # refuses the same path listed twice
     from formation_mpc.experiments.sweep import plan_sweep, run_sweep
     from formation_mpc.experiments.sweep_results import summary_table
 
     tasks = plan_sweep(
-        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=set_ or [],
+        strategy_list, path_list, runs, seed=seed, config_file=config, overrides=_overrides(set_),
         backend=backend, duration_s=duration, preset=preset,
     )
     partial = out / "sweep.partial.csv"
@@ -440,11 +490,16 @@ def sweep(
             tasks, out, engine_name=engine, workers=workers, scheduler=scheduler, resume=resume,
             progress=_Progress(),
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", None)  # SIGTERM
         typer.echo(
-            f"sweep: interrupted; finished runs are in {partial}: run the same command with --resume",
+            f"sweep: {'terminated' if signum else 'interrupted'}; finished runs are in {partial}: "
+            "run the same command with --resume",
             err=True,
         )
+        if signum:
+            typer.echo("error: terminated", err=True)
+            raise typer.Exit(128 + signum) from None
         raise
     except OSError as exc:
         raise InputError(f"--out: cannot write into {out} ({exc.strerror or exc})") from None
@@ -490,12 +545,30 @@ def _usage_error(exc: Exception) -> str:
     return f"error: {command}: {message} (see {command} --help)"
 
 
+_FILE_OPTIONS = ("--out", "--config", "--json", "--world")
+
+
+def _refuse_empty_names(argv: list[str]) -> None:
+    """An empty file or folder name is refused: as a path it would mean the current folder."""
+    for i, arg in enumerate(argv):
+        option, eq, value = arg.partition("=")
+        if option not in _FILE_OPTIONS:
+            continue
+        if not eq:
+            if i + 1 >= len(argv):
+                continue
+            value = argv[i + 1]
+        if not value.strip():
+            raise InputError(f"{option}: expected a name, got {value!r}")
+
+
 def main() -> None:
     """Entry point: bad input becomes one ``error:`` line and exit status 2."""
     usage_error, click_exception, no_args_is_help = _click_errors()
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
+            _refuse_empty_names(sys.argv[1:])
             code = app(standalone_mode=False, prog_name="formation-mpc")
         except no_args_is_help as exc:
             ctx = getattr(exc, "ctx", None)

@@ -1,6 +1,6 @@
 """One robot's cost terms with the authors' scripts' mechanisms as options (readable, numpy).
 
-The simulator's default term builder (``Simulation.robot_terms_reference`` and
+The simulator's default term builder (``TeamPlanner.robot_terms_reference`` and
 its compiled twin) implements the paper's equations. The authors' published
 scripts (``Single-Leader.py``, ``Dual-Leader.py``) do several things the
 equations do not say; each is a setting (see ``docs/fidelity.md``):
@@ -55,7 +55,7 @@ from formation_mpc.settings.schema import Settings
 from formation_mpc.world.formation import path_to_global, relax_offset
 
 if TYPE_CHECKING:  # pragma: no cover
-    from formation_mpc.sim.simulation import Simulation
+    from formation_mpc.control.team import TeamPlanner
 
 # the settings this builder reads beyond the default builder's
 FIDELITY_TERM_FIELDS: tuple[tuple[str, str], ...] = (
@@ -82,7 +82,7 @@ def uses_fidelity_terms(settings: Settings) -> bool:
     )
 
 
-def _unlock_limit(sim: Simulation, i: int, leader: int | None) -> np.ndarray | None:
+def _unlock_limit(sim: TeamPlanner, i: int, leader: int | None) -> np.ndarray | None:
     """Furthest reference sample of robot ``i`` at each horizon step (IV-F), or None."""
     if leader is None:
         return None
@@ -110,7 +110,7 @@ def _unlock_limit(sim: Simulation, i: int, leader: int | None) -> np.ndarray | N
     )
 
 
-def _boost(sim: Simulation, i: int, nearest: int) -> float:
+def _boost(sim: TeamPlanner, i: int, nearest: int) -> float:
     """IV-E's speed boost of robot ``i`` (m/s); 0 unless ``speed_adjust = "boost"``."""
     s = sim.settings
     leader = sim.graph.boost_leader.get(i)
@@ -124,7 +124,7 @@ def _boost(sim: Simulation, i: int, nearest: int) -> float:
     return speed_boost(lag, s.strategy.boost_gain, s.strategy.boost_cap)
 
 
-def _prediction_of(sim: Simulation, i: int, other: int) -> np.ndarray:
+def _prediction_of(sim: TeamPlanner, i: int, other: int) -> np.ndarray:
     """The prediction of ``other`` that robot ``i`` reads (T + 1, 4)."""
     order = sim.graph.solve_order
     solved_before = other in order and i in order and order.index(other) < order.index(i)
@@ -134,7 +134,7 @@ def _prediction_of(sim: Simulation, i: int, other: int) -> np.ndarray:
     return sim.shared.predictions[other]
 
 
-def _speed_terms(sim: Simulation, i: int, ref: np.ndarray) -> StateTerms:
+def _speed_terms(sim: TeamPlanner, i: int, ref: np.ndarray) -> StateTerms:
     """The velocity row: plain tracking, or Single-Leader.py's speed matching."""
     s = sim.settings
     w = s.weights
@@ -148,7 +148,7 @@ def _speed_terms(sim: Simulation, i: int, ref: np.ndarray) -> StateTerms:
     return velocity_terms(ref[:, 3], w.velocity)
 
 
-def _formation_parts(sim: Simulation, i: int, ref: np.ndarray, idx: np.ndarray) -> list[StateTerms]:
+def _formation_parts(sim: TeamPlanner, i: int, ref: np.ndarray, idx: np.ndarray) -> list[StateTerms]:
     """Formation terms of robot ``i`` against each robot it couples to (eqs. 16-18, 20-21)."""
     sc, s = sim.scenario, sim.settings
     fo = s.formation
@@ -179,7 +179,7 @@ def _formation_parts(sim: Simulation, i: int, ref: np.ndarray, idx: np.ndarray) 
     return parts
 
 
-def fidelity_robot_terms(sim: Simulation, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+def fidelity_robot_terms(sim: TeamPlanner, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
     """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now.
 
     The default builder's steps, each with its scripts option: nearest

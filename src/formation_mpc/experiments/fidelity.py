@@ -74,6 +74,8 @@ MECHANISMS: tuple[Mechanism, ...] = (
     Mechanism("linear-prediction", ("mpc.prediction",), "shares the QP's linear prediction"),
     Mechanism("v-min", ("limits.v_min",), "v >= -5 m/s"),
     Mechanism("goal", ("goal.tolerance",), "goal: stopped within 3 m of the end"),
+    Mechanism("safety-layer", ("safety.avoidance", "safety.filter", "safety.stop_on_contact"),
+              "point robots: no separation constraints, no safety filter, no stop on contact"),
 )
 
 # Dual-Leader.py as published, where it differs from Table I (its first lines and its cost)

@@ -22,6 +22,7 @@ from itertools import combinations
 
 import numpy as np
 
+from formation_mpc.sim.safety_metrics import safety_metrics
 from formation_mpc.world.formation import Formation
 from formation_mpc.world.path import Path, distance_to_polyline
 
@@ -124,6 +125,7 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
         "abort_reason": log.abort_reason,
         "reached_goal": log.outcome == "goal",
         "time_to_goal_s": log.time_to_goal_s,
+        "goal_reached_s": log.goal_reached_s,
         "sim_time_s": sim_time,
         "steps": log.steps,
         **geometric,
@@ -140,4 +142,5 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
         "wall_time_s": float(log.wall_time_s),
         "realtime_factor": float(sim_time / log.wall_time_s) if log.wall_time_s > 0 else None,
     }
+    out.update(safety_metrics(log, scenario))
     return out
