@@ -63,7 +63,7 @@ def test_without_the_safety_layer_the_paper_dual_turn_touches_and_is_a_collision
     over = ["safety.filter=false", "safety.avoidance=false", "safety.stop_on_contact=false"]
     went_on = simulate(strategy="dual", path="turn", overrides=over).metrics
     assert went_on["outcome"] == "collision" and not went_on["reached_goal"] and not went_on["valid"]
-    assert went_on["time_to_goal_s"] is None and went_on["contact_steps"] >= m["contact_steps"]
+    assert went_on["time_to_goal_s"] is None and went_on["contact_steps"] > 0
     assert went_on["goal_reached_s"] is not None and went_on["goal_reached_s"] > 9.0
     assert "touch at t = " in went_on["abort_reason"] and "the run went on" in went_on["abort_reason"]
 

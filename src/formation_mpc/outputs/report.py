@@ -269,7 +269,10 @@ def columns_markdown(columns: Sequence[tuple[str, Sequence[dict[str, Any]]]]) ->
     by_column = [{(m["strategy"], m["path"]): m for m in metrics} for _, metrics in columns]
     head = "| configuration | path | quantity | " + " | ".join(labels) + " |"
     rule = "|---|---|---|" + "---:|" * len(labels)
-    lines = ["### Time to goal and formation deviation", "", head, rule]
+    lines = ["### Time to goal and formation deviation", "",
+             "A time of a run whose outcome is `collision` is when it reached its goal after its bodies "
+             "touched (`goal_reached_s`, `safety.stop_on_contact = false`): no success; the minimum "
+             "clearance is surface to surface, negative where bodies overlap.", "", head, rule]
     quantities = (
         ("time to goal (s)", "time_to_goal_s", 2, PAPER_TIME_TO_GOAL_S),
         ("mean deviation (m)", "formation_deviation_mean_m", 4, None),
