@@ -58,6 +58,14 @@ def test_without_the_safety_layer_the_paper_dual_turn_touches_and_is_a_collision
     assert np.all(np.abs(off.log.states[-1, :, 3]) < 1e-3)  # braked to rest
     on = simulate(strategy="dual", path="turn").metrics
     assert on["contact_steps"] == 0 and on["outcome"] == "goal" and on["filter_interventions"] > 0
+    assert m["goal_reached_s"] is None and m["time_to_goal_s"] is None  # braked before its goal
+    # going on through the contact (the paper-scripts presets): still a collision, the goal time kept apart
+    over = ["safety.filter=false", "safety.avoidance=false", "safety.stop_on_contact=false"]
+    went_on = simulate(strategy="dual", path="turn", overrides=over).metrics
+    assert went_on["outcome"] == "collision" and not went_on["reached_goal"] and not went_on["valid"]
+    assert went_on["time_to_goal_s"] is None and went_on["contact_steps"] > 0
+    assert went_on["goal_reached_s"] is not None and went_on["goal_reached_s"] > 9.0
+    assert "touch at t = " in went_on["abort_reason"] and "the run went on" in went_on["abort_reason"]
 
 
 @pytest.mark.parametrize("robot, t_stop", [(0, 6.0), (3, 3.0)])

@@ -18,6 +18,7 @@ import numpy as np
 
 from formation_mpc.control.controller import RobotController
 from formation_mpc.control.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
+from formation_mpc.control.fidelity_terms import fidelity_robot_terms, uses_fidelity_terms
 from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead
 from formation_mpc.control.hybrid import update as hybrid_update
 from formation_mpc.control.layout import term_rows
@@ -145,7 +146,8 @@ class TeamPlanner:
             self.single_graph = single_leader(s, scenario.formation)
             self.hybrid = HybridState()
         # the compiled term builder follows the controllers (numba present and a fast backend)
-        self.fast_terms = all(c.compiled for c in self.controllers)
+        self.fidelity_terms = uses_fidelity_terms(s)  # the scripts' mechanisms: readable builder only
+        self.fast_terms = all(c.compiled for c in self.controllers) and not self.fidelity_terms
         if self.fast_terms:
             from formation_mpc.core.terms_kernel import fill_robot_terms
 
@@ -212,6 +214,8 @@ class TeamPlanner:
         """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now."""
         if self.fast_terms:
             return self._robot_terms_compiled(i)
+        if self.fidelity_terms:
+            return fidelity_robot_terms(self, i)
         return self.robot_terms_reference(i)
 
     def _couplings_as_arrays(self, i: int) -> tuple:
@@ -348,7 +352,7 @@ class TeamPlanner:
 
     def shift_shared(self) -> None:
         """Move every robot's last prediction on by one step: what others read until it re-plans."""
-        last = self.shared.predictions
+        last = self.previous_predictions = self.shared.predictions
         ext = step(last[:, -1], self.shared.plans[:, -1], self.settings.mpc.dt)
         self.shared.predictions = np.concatenate([last[:, 1:], ext[:, None, :]], axis=1)
 

@@ -37,6 +37,8 @@ def reproduce(
     paths: Sequence[str] = PAPER_PATH_ORDER,
     echo: Callable[[str], None] | None = None,
     seed: int | None = None,
+    preset: str | None = None,
+    beside: Sequence[str] = (),
 ) -> tuple[str, list[Any], list[Finding]]:
     """Run the paper's grid and write the report with its figures and animations.
 
@@ -58,6 +60,14 @@ def reproduce(
         Receives one progress line per finished run, figure and animation.
     seed : int, optional
         Seed of the grid, as for :func:`~formation_mpc.experiments.compare.run_grid`.
+    preset : str, optional
+        Base settings of the runs (a preset name, e.g. ``"paper-scripts"``);
+        Table I when omitted.
+    beside : sequence of str
+        Further sets of runs for the side-by-side section, metrics only (no
+        folders, figures or animations): preset names, or ``"default"`` for
+        the paper's equations (Table I). They get ``duration_s`` but not
+        ``config_file`` or ``overrides``.
 
     Returns
     -------
@@ -85,6 +95,8 @@ def reproduce(
         done[0] += 1
         ttg = m.get("time_to_goal_s")
         reached = f"goal in {ttg:.2f} s" if ttg is not None else m.get("outcome", "")
+        if ttg is None and m.get("goal_reached_s") is not None:  # went on through a contact
+            reached += f" (goal reached in {m['goal_reached_s']:.2f} s after bodies touched)"
         say(
             f"[{done[0]}/{total}] {m['strategy']} {m['path']}: {reached}, deviation mean "
             f"{m['formation_deviation_mean_m']:.4f} m, max {m['formation_deviation_max_m']:.4f} m "
@@ -93,8 +105,16 @@ def reproduce(
 
     results = run_grid(
         list(strategies), list(paths), config_file=config_file, overrides=overrides, backend=backend,
-        duration_s=duration_s, progress=on_run, seed=seed,
+        duration_s=duration_s, progress=on_run, seed=seed, preset=preset,
     )
+    columns = []
+    for label in beside:
+        say(f"runs of {label} for the side-by-side columns")
+        runs = run_grid(
+            list(strategies), list(paths), backend=backend, duration_s=duration_s,
+            preset=None if label == "default" else label, seed=seed,
+        )
+        columns.append((label, [r.metrics for r in runs]))
     write_comparison(results, out)
     files = ReproductionFiles()
     for r in results:
@@ -133,8 +153,11 @@ def reproduce(
         notes.append("Settings changed from the paper's: " + ", ".join(f"`{o}`" for o in overrides) + ".")
     if config_file is not None:
         notes.append(f"Settings read from `{config_file}`.")
+    if preset is not None:
+        notes.append(f"Settings of preset `{preset}` (`formation-mpc presets`).")
     markdown = report_markdown(
-        [r.metrics for r in results], files, wall_time_s=time.perf_counter() - start, notes=notes
+        [r.metrics for r in results], files, wall_time_s=time.perf_counter() - start, notes=notes,
+        columns=columns, title=preset or "default",
     )
     write_atomic(out / "report.md", markdown)
     say(f"wrote {out / 'report.md'}")

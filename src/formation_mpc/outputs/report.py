@@ -79,6 +79,21 @@ def _value_text(value: float | None, unit: str, digits: int) -> str:
     return "not reached" if value is None else f"{value:.{digits}f} {unit}"
 
 
+def goal_time(m: dict[str, Any]) -> float | None:
+    """When the run reached its goal (s): ``time_to_goal_s``, else ``goal_reached_s`` (None if never).
+
+    ``goal_reached_s`` is set for a run that went on through a contact
+    (``safety.stop_on_contact = false``) and reached its goal: outcome
+    ``collision``, shown beside the time wherever it is used.
+    """
+    ttg = m.get("time_to_goal_s")
+    return ttg if ttg is not None else m.get("goal_reached_s")
+
+
+def _metric(m: dict[str, Any], metric: str) -> Any:
+    return goal_time(m) if metric == "time_to_goal_s" else m.get(metric)
+
+
 def _check(
     claim: _Claim,
     path: str,
@@ -89,10 +104,14 @@ def _check(
     if single is None or dual is None:
         missing = " and ".join(s for s, m in (("single", single), ("dual", dual)) if m is None)
         return Finding(claim.key, path, claim.claim, False, f"no {missing} run on this path")
-    a, b = single.get(claim.metric), dual.get(claim.metric)
-    evidence = (
-        f"single {_value_text(a, claim.unit, claim.digits)}, dual {_value_text(b, claim.unit, claim.digits)}"
-    )
+    a, b = _metric(single, claim.metric), _metric(dual, claim.metric)
+
+    def shown(value: float | None, m: dict[str, Any]) -> str:
+        text = _value_text(value, claim.unit, claim.digits)
+        outcome = m.get("outcome", "goal")
+        return text if value is None or outcome == "goal" else f"{text} ({outcome})"
+
+    evidence = f"single {shown(a, single)}, dual {shown(b, dual)}"
     if claim.metric == "time_to_goal_s":
         # a run that never reached the goal is slower than one that did
         a_val = float("inf") if a is None else float(a)
@@ -184,18 +203,22 @@ def tables_markdown(metrics_list: Sequence[dict[str, Any]]) -> str:
     lines = [
         "### Table II: time to reach the goal (s)",
         "",
-        "| configuration | path | ours | paper | difference | our outcome |",
-        "|---|---|---:|---:|---:|---|",
+        "| configuration | path | ours | paper | difference | our outcome | min clearance (m) |",
+        "|---|---|---:|---:|---:|---|---:|",
     ]
     for m in metrics_list:
         key = (m["strategy"], m["path"])
-        ours, paper = m.get("time_to_goal_s"), PAPER_TIME_TO_GOAL_S.get(key)
+        ours, paper = goal_time(m), PAPER_TIME_TO_GOAL_S.get(key)
         name = STRATEGY_NAMES.get(m["strategy"], m["strategy"])
         lines.append(
             f"| {name} | {m['path']} | {_num(ours, 2)} | {_num(paper, 1)} | {_diff(ours, paper, 2)} | "
-            f"{m.get('outcome', 'n/a')} |"
+            f"{m.get('outcome', 'n/a')} | {_num(m.get('min_clearance_m'), 4)} |"
         )
     lines += [
+        "",
+        "A time beside the outcome `collision` is when a run that went on through a contact "
+        "(`safety.stop_on_contact = false`) reached its goal (`goal_reached_s`): bodies touched, "
+        "so it is no success; a negative clearance is the bodies' overlap.",
         "",
         "### Table III: formation deviation from the nominal distance (m)",
         "",
@@ -230,6 +253,64 @@ def findings_markdown(ours: Sequence[Finding], paper: Sequence[Finding] | None =
     return "\n".join(lines) + "\n"
 
 
+def _finding_label(f: Finding) -> str:
+    return f"({f.key}) {f.path}"
+
+
+def columns_markdown(columns: Sequence[tuple[str, Sequence[dict[str, Any]]]]) -> str:
+    """The paper beside other sets of runs: Tables II and III and the findings, one column each.
+
+    Parameters
+    ----------
+    columns : sequence of (label, metrics list)
+        Each column's label (e.g. ``"paper-scripts"``, ``"default"``) and its run metrics.
+    """
+    labels = ["paper", *(label for label, _ in columns)]
+    by_column = [{(m["strategy"], m["path"]): m for m in metrics} for _, metrics in columns]
+    head = "| configuration | path | quantity | " + " | ".join(labels) + " |"
+    rule = "|---|---|---|" + "---:|" * len(labels)
+    lines = ["### Time to goal and formation deviation", "",
+             "A time of a run whose outcome is `collision` is when it reached its goal after its bodies "
+             "touched (`goal_reached_s`, `safety.stop_on_contact = false`): no success; the minimum "
+             "clearance is surface to surface, negative where bodies overlap.", "", head, rule]
+    quantities = (
+        ("time to goal (s)", "time_to_goal_s", 2, PAPER_TIME_TO_GOAL_S),
+        ("mean deviation (m)", "formation_deviation_mean_m", 4, None),
+        ("max deviation (m)", "formation_deviation_max_m", 4, None),
+        ("min pair distance (m)", "min_pair_distance_m", 4, None),
+        ("min clearance (m)", "min_clearance_m", 4, None),
+        ("outcome", "outcome", 0, None),
+    )
+    for strategy in PAPER_STRATEGIES:
+        for path in PAPER_PATH_ORDER:
+            name = STRATEGY_NAMES.get(strategy, strategy)
+            for text, key, digits, _ in quantities:
+                paper = {
+                    "time_to_goal_s": PAPER_TIME_TO_GOAL_S.get((strategy, path)),
+                    "formation_deviation_mean_m": PAPER_DEVIATION_M.get((strategy, path), (None, None))[0],
+                    "formation_deviation_max_m": PAPER_DEVIATION_M.get((strategy, path), (None, None))[1],
+                }.get(key)
+                cells = [_num(paper, digits)]
+                for runs in by_column:
+                    m = runs.get((strategy, path))
+                    if m is None:
+                        cells.append("not run")
+                    elif key == "outcome":
+                        cells.append(str(m.get(key, "n/a")))
+                    else:
+                        cells.append(_num(_metric(m, key), digits))
+                lines.append(f"| {name} | {path} | {text} | " + " | ".join(cells) + " |")
+    findings = [paper_findings(paper_metrics())] + [paper_findings(metrics) for _, metrics in columns]
+    lines += ["", "### The paper's findings", "", "| finding | claim | " + " | ".join(labels) + " |",
+              "|---|---|" + "---|" * len(labels)]
+    for n, f in enumerate(findings[0]):
+        cells = ["yes" if column[n].reproduced else "no" for column in findings]
+        lines.append(f"| {_finding_label(f)} | {f.claim} | " + " | ".join(cells) + " |")
+    counts = [f"{sum(x.reproduced for x in column)} of {len(column)}" for column in findings]
+    lines.append("| **held** | | " + " | ".join(counts) + " |")
+    return "\n".join(lines) + "\n"
+
+
 @dataclass
 class ReproductionFiles:
     """What :func:`reproduce` wrote, relative to its output folder."""
@@ -245,8 +326,14 @@ def report_markdown(
     files: ReproductionFiles,
     wall_time_s: float | None = None,
     notes: Sequence[str] = (),
+    columns: Sequence[tuple[str, Sequence[dict[str, Any]]]] = (),
+    title: str = "ours",
 ) -> str:
-    """The whole ``report.md``: tables, findings, figures and per-run files."""
+    """The whole ``report.md``: tables, findings, figures and per-run files.
+
+    ``columns`` (label, metrics) adds a section with the paper, these runs
+    (labelled ``title``) and each column side by side (:func:`columns_markdown`).
+    """
     from formation_mpc import __version__
 
     ours = paper_findings(metrics_list)
@@ -266,7 +353,16 @@ def report_markdown(
         lines += ["", f"Simulated, plotted and animated in {wall_time_s:.1f} s of wall time."]
     for note in notes:
         lines += ["", note]
-    lines += ["", "## Tables", "", tables_markdown(metrics_list), "## The paper's findings", "",
+    if columns:
+        ordered = sorted([(title, metrics_list), *columns], key=lambda c: c[0] == "default")
+        lines += ["", "## The paper, its authors' scripts and the equations side by side", "",
+                  "Columns: the paper's Tables II and III; each set of runs of this report "
+                  "(`paper-scripts`: the authors' published scripts as settings, "
+                  "`formation-mpc presets`; `default`: the paper's equations as written). "
+                  "docs/fidelity.md explains which mechanism moves which number.", "",
+                  columns_markdown(ordered)]
+    which = [f"The runs below: `{title}`.", ""] if columns else []
+    lines += ["", "## Tables", "", *which, tables_markdown(metrics_list), "## The paper's findings", "",
               findings_markdown(ours, paper)]
     if files.grid_figures:
         lines += ["## Figures", ""]

@@ -159,6 +159,7 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
         "abort_reason": log.abort_reason,
         "reached_goal": log.outcome == "goal",
         "time_to_goal_s": log.time_to_goal_s,
+        "goal_reached_s": log.goal_reached_s,
         "sim_time_s": sim_time,
         "steps": log.steps,
         **geometric,
