@@ -9,7 +9,13 @@ from formation_mpc import simulate
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import paper_config
-from formation_mpc.world.formation import grid_formation, make_formation, square_formation
+from formation_mpc.world.formation import (
+    grid_formation,
+    make_formation,
+    path_to_global,
+    relax_offset,
+    square_formation,
+)
 
 
 def test_grid_2x2_is_the_paper_square() -> None:
@@ -111,3 +117,40 @@ def test_unlock_gap_depends_on_the_pair_not_on_the_last_graph() -> None:
     assert sim.unlock_gap(4, 2) == pytest.approx(0.4)
     assert sim.unlock_gap(4, 0) == pytest.approx(0.9)
     assert sim.unlock_gap(2, 0) == pytest.approx(0.4)
+
+
+# ----------------------------------------------------------------- eqs. 20-21 and the path frame
+
+
+def test_relax_offset_eqs20_21_hand_computed() -> None:
+    """dx' = dx (1 + kappa sx), dy' = dy (1 + kappa sy) with the signed curvature (left turn > 0)."""
+    offset = np.array([0.5, -0.4])
+    kappa = np.array([0.0, 1.0, -1.0, 2.0])
+    relaxed = relax_offset(offset, kappa, sx=0.3, sy=0.5)
+    expected = [
+        [0.5, -0.4],  # straight: unchanged
+        [0.5 * 1.3, -0.4 * 1.5],  # left turn stretches both components
+        [0.5 * 0.7, -0.4 * 0.5],  # right turn shrinks them
+        [0.5 * 1.6, -0.4 * 2.0],
+    ]
+    np.testing.assert_allclose(relaxed, expected, rtol=1e-12)
+    # sx and sy act on their own component only
+    np.testing.assert_allclose(relax_offset(offset, np.array([1.0]), 0.0, 0.5), [[0.5, -0.6]])
+    np.testing.assert_allclose(relax_offset(offset, np.array([1.0]), 0.3, 0.0), [[0.65, -0.4]])
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2, np.pi, -np.pi / 2, 0.6])
+def test_path_to_global_rotates_along_onto_the_tangent_and_lateral_onto_the_left_normal(yaw: float) -> None:
+    tangent = np.array([np.cos(yaw), np.sin(yaw)])
+    normal = np.array([-np.sin(yaw), np.cos(yaw)])
+    out = path_to_global(np.array([[1.0, 0.0], [0.0, 1.0], [0.3, -0.2]]), np.full(3, yaw))
+    np.testing.assert_allclose(out, [tangent, normal, 0.3 * tangent - 0.2 * normal], rtol=0, atol=1e-12)
+
+
+def test_path_to_global_hand_computed_quarter_turn() -> None:
+    # heading +90 deg: ahead is +y, left is -x
+    np.testing.assert_allclose(path_to_global(np.array([[0.5, 0.25]]), np.array([np.pi / 2])),
+                               [[-0.25, 0.5]], rtol=0, atol=1e-12)
+    # each row uses its own heading
+    out = path_to_global(np.array([[1.0, 0.0], [1.0, 0.0]]), np.array([0.0, np.pi]))
+    np.testing.assert_allclose(out, [[1.0, 0.0], [-1.0, 0.0]], rtol=0, atol=1e-12)
