@@ -16,6 +16,7 @@ from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import PAPER_PATHS, build_scenario
 from problem_factory import random_problem
 from test_condense import demanding_problem
+from test_cvxpy_backend import quadratic_model
 
 PROBLEMS = [(seed, horizon) for seed in range(8) for horizon in (3, 5, 10)]
 
@@ -39,8 +40,20 @@ def test_random_problems_same_controls(
         np.testing.assert_allclose(got.u, expected.u, rtol=0, atol=1e-5)
 
 
-def test_enough_problem_instances() -> None:
-    assert len(PROBLEMS) >= 20
+def test_the_oracle_problems_exercise_the_bounds() -> None:
+    """The agreement above means something only if the bounds bind: in at least a third of the
+    problems the unconstrained optimum breaks a bound, and the constrained solution does not."""
+    binding = 0
+    for seed, horizon in PROBLEMS:
+        rng = np.random.default_rng(seed)
+        for problem in (random_problem(rng, horizon), demanding_problem(seed, horizon)):
+            _, g, hess = quadratic_model(problem)
+            free = np.linalg.solve(hess, -g).reshape(horizon, 2)
+            solved = DenseBackend(fast=False).solve(problem)
+            assert solved.ok
+            assert problem.constraint_violation(solved.u) <= 1e-6
+            binding += int(problem.constraint_violation(free) > 1e-3)
+    assert binding >= 2 * len(PROBLEMS) / 3
 
 
 @pytest.mark.parametrize("path", PAPER_PATHS)

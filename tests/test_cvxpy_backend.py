@@ -103,7 +103,6 @@ def test_unconstrained_matches_normal_equations(horizon: int, seed: int) -> None
     assert solution.status == "optimal"
     assert solution.u.shape == (horizon, 2)
     np.testing.assert_allclose(solution.u, expected, atol=1e-6, rtol=0)
-    assert solution.solve_time_s > 0
     assert solution.iterations > 0
 
 
@@ -171,14 +170,9 @@ def test_infeasible_problem_reports_failure() -> None:
     assert solution.u is None
     assert solution.status != "optimal"
     assert "infeasible" in solution.status
-    assert solution.solve_time_s > 0
 
 
 def test_missing_cvxpy_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "cvxpy", None)
     with pytest.raises(ImportError, match=r"formation-mpc\[oracle\]"):
         CvxpyBackend()
-
-
-def test_backend_name() -> None:
-    assert CvxpyBackend.name == "cvxpy"

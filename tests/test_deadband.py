@@ -178,10 +178,6 @@ def oracle() -> CvxpyBackend:
     return CvxpyBackend()
 
 
-def test_enough_problem_instances() -> None:
-    assert len(PROBLEMS) >= 20
-
-
 @pytest.mark.parametrize("fast", [False, None], ids=["reference", "default"])
 @pytest.mark.parametrize(("seed", "horizon"), PROBLEMS)
 def test_dense_agrees_with_the_oracle(

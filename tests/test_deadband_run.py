@@ -8,10 +8,13 @@ from formation_mpc import simulate
 from formation_mpc.sim.metrics import control_effort
 
 
-def test_zero_window_is_the_plain_run() -> None:
+def test_a_vanishing_window_is_the_plain_run() -> None:
+    """A window of 1e-12 m takes the dead-band path (slack rows, the readable term builder) and
+    must give the plain run's states to within what such a window can move them."""
     a = simulate(strategy="dual", path="turn", duration_s=4.0)
-    b = simulate(strategy="dual", path="turn", duration_s=4.0, overrides=["formation.deadband_m=0.0"])
-    np.testing.assert_array_equal(a.log.states, b.log.states)
+    b = simulate(strategy="dual", path="turn", duration_s=4.0, overrides=["formation.deadband_m=1e-12"])
+    np.testing.assert_allclose(a.log.states, b.log.states, rtol=0, atol=1e-6)
+    assert np.max(np.abs(a.log.states[-1] - a.log.states[0])) > 1.0  # the team moved
 
 
 def test_window_changes_the_run_and_bounds_nothing_else() -> None:

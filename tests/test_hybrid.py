@@ -74,9 +74,11 @@ def test_hybrid_switches_on_the_turn_and_logs_its_modes() -> None:
     modes = r.log.modes
     assert set(modes) == {"dual", "single"}
     assert r.metrics["mode_switches"] >= 2
-    assert r.metrics["time_in_single_s"] + r.metrics["time_in_dual_s"] == pytest.approx(
-        r.metrics["sim_time_s"]
-    )
+    dt = r.scenario.settings.mpc.dt
+    assert r.metrics["time_in_single_s"] == pytest.approx(np.sum(modes == "single") * dt, abs=1e-9)
+    assert r.metrics["time_in_dual_s"] == pytest.approx(np.sum(modes == "dual") * dt, abs=1e-9)
+    # single-leader through the turn only: some of the run, not all of it
+    assert 0.5 <= r.metrics["time_in_single_s"] <= r.metrics["sim_time_s"] - 5.0
     # blend moves by at most dt / blend time per step: the controls see no jump in weights
     assert np.max(np.abs(np.diff(r.log.blend))) <= 0.05 / 0.5 + 1e-12
 

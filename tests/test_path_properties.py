@@ -16,7 +16,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 
 from formation_mpc.errors import InputError
@@ -78,6 +78,7 @@ def test_spline_path_gives_an_input_error_or_a_valid_path(waypoints: np.ndarray,
         path = spline_path(waypoints, ds, bc)
     except InputError as exc:
         assert str(exc).startswith(("waypoints: ", "path.ds: ")), str(exc)
+        event("refused")
         return
     assert_valid_path(path, waypoints, ds)
 
@@ -89,7 +90,10 @@ def test_cleaned_waypoints_give_an_input_error_or_a_valid_path(waypoints: np.nda
         warnings.simplefilter("ignore", WaypointWarning)
         try:
             cleaned = clean_waypoints(waypoints)
-        except InputError:
+        except InputError as exc:
+            # the message names the waypoints or the waypoint that was refused
+            assert str(exc).startswith("waypoint"), str(exc)
+            event("refused by clean_waypoints")
             return
     try:
         path = spline_path(cleaned, ds)

@@ -130,7 +130,8 @@ def test_straight_path_targets_dual_leader_eqs17_18() -> None:
     place(sim, 2, 35)
     terms, _, _ = sim.robot_terms_reference(2)
     assert [c.other for c in sim.couplings_of(2)] == [0]
-    np.testing.assert_allclose(terms.targets[:, 6:8], sim.shared.predictions[0][1:, :2] + (-0.5, 0.0), atol=1e-12)
+    leader = sim.shared.predictions[0][1:, :2]
+    np.testing.assert_allclose(terms.targets[:, 6:8], leader + (-0.5, 0.0), atol=1e-12)
     np.testing.assert_allclose(terms.weights[:, 6:9], [[8000.0, 3000.0, 0.0]] * 5)
     place(sim, 0, 40)
     terms, _, _ = sim.robot_terms_reference(0)

@@ -71,7 +71,7 @@ def test_the_runs_finish(runs: dict[str, RunResult], key: str) -> None:
 
 
 @pytest.mark.parametrize("key", list(RUNS))
-def test_every_applied_input_is_the_first_of_a_plan_within_bounds(runs: dict[str, RunResult], key: str) -> None:
+def test_every_applied_input_is_the_first_of_a_plan_within_bounds(runs: dict, key: str) -> None:
     r = runs[key]
     log, s = r.log, r.scenario.settings
     dt, lim = s.mpc.dt, s.limits
@@ -126,7 +126,8 @@ def test_reference_sample_lookahead_and_progress(runs: dict[str, RunResult], key
     if s.strategy.lookahead_speed == "reference" and not unlocked.any():
         for i, track in enumerate(r.scenario.tracks):
             ahead = np.rint(track.speed[progress[:, i]] * s.mpc.dt / s.path.ds).astype(int)
-            expected = np.minimum(progress[:, i] + np.minimum(ahead, s.strategy.lookahead_max_samples), last[i])
+            ahead = np.minimum(ahead, s.strategy.lookahead_max_samples)
+            expected = np.minimum(progress[:, i] + ahead, last[i])
             np.testing.assert_array_equal(idx[:, i], expected)
 
 
