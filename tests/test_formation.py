@@ -154,3 +154,49 @@ def test_path_to_global_hand_computed_quarter_turn() -> None:
     # each row uses its own heading
     out = path_to_global(np.array([[1.0, 0.0], [1.0, 0.0]]), np.array([0.0, np.pi]))
     np.testing.assert_allclose(out, [[1.0, 0.0], [-1.0, 0.0]], rtol=0, atol=1e-12)
+
+
+def test_offsets_formation_limits_at_their_edges() -> None:
+    from formation_mpc.world.formation import offsets_formation
+
+    # 100 m is allowed, beyond is not; a non-finite offset is refused even when small
+    assert offsets_formation(np.array([[100.0, 0.0], [99.0, 0.0]])).size == 2
+    with pytest.raises(InputError, match="within"):
+        offsets_formation(np.array([[100.5, 0.0], [99.0, 0.0]]), name="f")
+    with pytest.raises(InputError, match="finite"):
+        offsets_formation(np.array([[np.nan, 0.0], [1.0, 0.0]]))
+    with pytest.raises(InputError, match="pairs"):
+        offsets_formation(np.zeros((3, 3)))
+    # robots exactly 0.05 m apart are allowed; the message names the closest pair
+    assert offsets_formation(np.array([[0.0, 0.0], [0.05, 0.0]])).size == 2
+    with pytest.raises(InputError, match="robots 1 and 2 are 0.040 m apart"):
+        offsets_formation(np.array([[0.0, 0.0], [1.0, 0.0], [1.04, 0.0]]))
+
+
+def test_offsets_formation_neighbours_are_below_one_and_a_half_spacings() -> None:
+    from formation_mpc.world.formation import offsets_formation
+
+    # a row 1 m apart plus one robot 1.5 m from its neighbour: that pair is not a side
+    f = offsets_formation(np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 2.5]]), name="row")
+    assert f.side_pairs == ((0, 1),)
+    assert f.name == "row"
+    f = offsets_formation(np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 2.4]]))
+    assert f.side_pairs == ((0, 1), (1, 2))
+    assert f.name == "file"
+    # spacing below 1 m: the threshold scales with it (1.5 x 0.4 = 0.6)
+    f = offsets_formation(np.array([[0.0, 0.0], [0.0, 0.4], [0.0, 1.05]]))
+    assert f.side_pairs == ((0, 1),)
+
+
+def test_formation_file_name_and_messages(tmp_path) -> None:
+    file = tmp_path / "pair.toml"
+    file.write_text("offsets = [[0.5, 0.0], [-0.5, 0.0]]\n")
+    assert make_formation(str(file)).name == str(file)
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    with pytest.raises(InputError, match="no 'offsets' list"):
+        make_formation(str(empty))
+    extra = tmp_path / "extra.toml"
+    extra.write_text("offsets = [[0.5, 0.0], [-0.5, 0.0]]\nname = 'x'\n")
+    with pytest.raises(InputError, match="unknown key 'name'"):
+        make_formation(str(extra))

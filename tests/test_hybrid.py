@@ -88,3 +88,64 @@ def test_hybrid_stays_dual_on_the_gentle_curves() -> None:
     d = simulate(strategy="dual", path="curved")
     assert r.metrics["mode_switches"] == 0
     np.testing.assert_array_equal(r.log.states, d.log.states)
+
+
+# ----------------------------------------------------------------- switching rules at their edges
+
+EXACT = replace(SETTINGS, hybrid_min_dwell_s=1.0, hybrid_blend_s=0.5)
+
+
+def test_thresholds_are_strict_and_a_switch_waits_exactly_the_dwell() -> None:
+    """Enter above 0.6 (not at it), leave below 0.3 (not at it); dt 0.25 s makes 1 s exact."""
+    dt = 0.25
+    assert update(HybridState(), 0.6, EXACT, dt).mode == "dual"
+    state = update(HybridState(), 0.61, EXACT, dt)
+    assert (state.mode, state.switches, state.since_switch_s) == ("single", 1, 0.0)
+    for k in range(1, 4):
+        state = update(state, 0.0, EXACT, dt)  # 0.25, 0.5, 0.75 s: within the dwell
+        assert state.mode == "single" and state.since_switch_s == pytest.approx(0.25 * k)
+    state = update(state, 0.3, EXACT, dt)  # dwell reached, but 0.3 is not below 0.3
+    assert state.mode == "single"
+    state = update(state, 0.29, EXACT, dt)
+    assert (state.mode, state.switches, state.since_switch_s) == ("dual", 2, 0.0)
+    # the dwell restarts after the switch back: a sharp turn right after waits for it
+    state = update(state, 0.9, EXACT, dt)
+    assert state.mode == "dual" and state.switches == 2
+
+
+def test_a_sharp_turn_in_single_mode_is_not_a_new_switch() -> None:
+    state = HybridState(mode="single", blend=1.0, since_switch_s=5.0, switches=1)
+    state = update(state, 0.9, EXACT, 0.05)
+    assert (state.mode, state.switches, state.blend) == ("single", 1, 1.0)
+
+
+def test_blend_ramps_back_down_after_leaving_single_mode() -> None:
+    dt = 0.05
+    state = HybridState(mode="single", blend=1.0, since_switch_s=5.0, switches=1)
+    state = update(state, 0.0, EXACT, dt)
+    assert state.mode == "dual" and state.blend == pytest.approx(0.9)
+    for k in range(2, 11):
+        state = update(state, 0.0, EXACT, dt)
+        assert state.blend == pytest.approx(max(1.0 - 0.1 * k, 0.0), abs=1e-12)
+    # ten steps of 0.1 leave a round-off residue (1e-16); the next step lands on 0 exactly
+    state = update(state, 0.0, EXACT, dt)
+    assert state.blend == 0.0
+
+
+def test_zero_blend_time_switches_the_weights_at_once() -> None:
+    state = update(HybridState(), 0.9, replace(EXACT, hybrid_blend_s=0.0), 0.05)
+    assert state.blend == 1.0
+
+
+def test_curvature_ahead_at_the_end_of_the_path_is_zero() -> None:
+    kappa = np.full(100, 0.5)
+    assert curvature_ahead(kappa, 100, 20) == 0.0
+    assert curvature_ahead(kappa, 99, 0) == 0.5
+
+
+def test_blended_couplings_at_the_ends_hold_one_graph_only() -> None:
+    dual = LeaderGraph("dual", (Coupling(2, 0, 8.0, 3.0),), (0, 1, 2), {}, {})
+    single = LeaderGraph("single", (Coupling(2, 0, 1.0, 3.0, 5.0),), (0, 1, 2), {}, {})
+    assert blended_couplings(dual, single, 1.0, 2) == (Coupling(2, 0, 1.0, 3.0, 5.0),)
+    assert blended_couplings(dual, single, 0.0, 2) == (Coupling(2, 0, 8.0, 3.0),)
+    assert blended_couplings(dual, single, 0.5, 1) == ()

@@ -153,3 +153,86 @@ def test_run_metrics_of_a_hand_built_timeout(straight_scenario) -> None:
     assert metrics["steps"] == 1
     assert metrics["backend"] == "cvxpy"
     assert metrics["tracking_error_mean_m"] == pytest.approx(0.2, abs=1e-12)
+
+
+# ----------------------------------------------------------------- every key, the edges
+
+RUN_KEYS = {
+    "strategy", "path", "backend", "robots", "outcome", "abort_reason", "reached_goal", "time_to_goal_s",
+    "sim_time_s", "steps", "formation_deviation_mean_m", "formation_deviation_max_m", "shape_error_mean_m",
+    "shape_error_max_m", "payload_tolerance_m", "payload_margin_m", "tracking_error_mean_m",
+    "tracking_error_max_m", "min_pair_distance_m", "control_effort", "solver_failures", "qp_failures",
+    "qp_solves", "solve_time_median_us", "robot_step_time_median_us", "iterations_mean", "time_in_single_s",
+    "time_in_dual_s", "mode_switches", "wall_time_s", "realtime_factor",
+}
+
+
+def test_run_metrics_keys_and_the_values_a_hand_built_run_gives() -> None:
+    from dataclasses import replace
+
+    settings = paper_config("single")
+    settings = replace(settings, formation=replace(settings.formation, payload_tolerance_m=0.3))
+    scenario = build_scenario(settings, "straight")
+    start = scenario.initial_states
+    states = np.stack([start + [0.1 * k, 0.0, 0.0, 0.0] for k in range(4)])
+    states[2, 1, 1] += 0.05  # robot 1 off by 5 cm at one step: side 0-1 is 0.55 m there
+    log = hand_built_log(states, "goal", 0.15)
+    log.inputs[1, 0] = (1.0, -0.5)
+    log.modes = np.array(["single", "dual", "single"], dtype=object)
+    log.mode_switches = 2
+    m = run_metrics(log, scenario, "dense")
+    assert set(m) == RUN_KEYS
+    assert m["robots"] == 4
+    assert m["control_effort"] == pytest.approx(3.0)  # up 1.5 then back down 1.5
+    assert m["time_in_single_s"] == pytest.approx(0.1, abs=1e-12)
+    assert m["time_in_dual_s"] == pytest.approx(0.05, abs=1e-12)
+    assert m["mode_switches"] == 2
+    assert m["payload_tolerance_m"] == 0.3
+    assert m["payload_margin_m"] == pytest.approx(0.3 - m["shape_error_max_m"], abs=1e-12)
+    assert m["formation_deviation_max_m"] == pytest.approx(0.05, abs=1e-9)
+    assert m["shape_error_mean_m"] > 0
+    assert m["solve_time_median_us"] == pytest.approx(300.0, rel=1e-12)
+    assert m["robot_step_time_median_us"] == pytest.approx(1000.0, rel=1e-12)
+
+
+def test_run_metrics_of_an_empty_run_and_zero_wall_time(straight_scenario) -> None:
+    from dataclasses import replace
+
+    start = straight_scenario.initial_states
+    log = hand_built_log(np.stack([start, start]), "timeout", None)
+    log = replace(
+        log, states=start[None], inputs=log.inputs[:0], references=log.references[:0],
+        predictions=log.predictions[:0], progress=log.progress[:0], step_times_s=log.step_times_s[:0],
+        iterations=log.iterations[:0], fallbacks=log.fallbacks[:0], qp_times_s=np.zeros(0), wall_time_s=0.0,
+    )
+    m = run_metrics(log, straight_scenario, "dense")
+    assert m["steps"] == 0 and m["iterations_mean"] == 0.0
+    assert m["solve_time_median_us"] is None and m["robot_step_time_median_us"] is None
+    assert m["realtime_factor"] is None
+    assert m["time_in_single_s"] == 0.0 and m["time_in_dual_s"] == 0.0
+    assert m["control_effort"] == 0.0
+    assert np.isfinite(m["formation_deviation_mean_m"])  # the start row alone is measured
+
+
+def test_control_effort_hand_computed() -> None:
+    from formation_mpc.sim.metrics import control_effort
+
+    inputs = np.zeros((4, 2, 2))
+    inputs[1, 0] = (1.0, -0.5)
+    inputs[2, 0] = (1.0, 0.5)
+    inputs[3, 1] = (0.0, 2.0)
+    assert control_effort(inputs) == 1.5 + 1.0 + 1.5 + 2.0
+    assert control_effort(inputs[:2]) == 1.5  # two steps: one change
+    assert control_effort(inputs[:1]) == 0.0
+    one_robot = np.array([[[0.0, 0.0]], [[0.5, 0.25]]])
+    assert control_effort(one_robot) == 0.75
+
+
+def test_summarize_default_payload_tolerance_and_a_single_row() -> None:
+    f = square_formation(0.5)
+    positions = (f.offsets + [1.0, 0.0])[None]
+    center = spline_path(np.array([[0.0, 0.0], [5.0, 0.0]]), 0.1)
+    out = summarize(positions, f, center)
+    assert out["payload_tolerance_m"] == 0.1
+    assert out["payload_margin_m"] == pytest.approx(0.1, abs=1e-12)
+    assert out["formation_deviation_max_m"] == pytest.approx(0.0, abs=1e-12)

@@ -215,3 +215,12 @@ def test_random_waypoints_give_evenly_spaced_continuous_paths(waypoints: np.ndar
     direction = np.arctan2(np.diff(path.y), np.diff(path.x))
     gap = np.angle(np.exp(1j * (direction - path.yaw[:-1])))
     assert np.max(np.abs(gap)) < np.pi / 2
+
+
+def test_distance_to_a_one_sample_path_is_the_distance_to_that_point() -> None:
+    one = Path(x=np.array([1.0]), y=np.array([2.0]), yaw=np.zeros(1), curvature=np.zeros(1), s=np.zeros(1))
+    np.testing.assert_allclose(distance_to_polyline(one, np.array([[4.0, 6.0], [1.0, 2.0]])), [5.0, 0.0])
+    zeros = np.zeros(2)
+    two = Path(x=np.array([0.0, 2.0]), y=zeros, yaw=zeros, curvature=zeros, s=np.array([0, 2.0]))
+    np.testing.assert_allclose(distance_to_polyline(two, np.array([[1.0, 3.0], [3.0, 0.0], [-1.0, -1.0]])),
+                               [3.0, 1.0, np.sqrt(2.0)])

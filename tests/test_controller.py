@@ -1,0 +1,161 @@
+"""One robot's iterative MPC (control/controller.py, section IV-C) against hand-worked plans.
+
+A scripted backend returns chosen plans, so the re-linearization loop, the
+stopping rule (summed |du| below ``du_tolerance``), the warm start and the
+fallbacks (shifted plan within the input bounds, then braking) can be checked
+step by step; the braking plan and the clipping are worked out by hand.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from formation_mpc.control.controller import ReferenceNumerics, RobotController, braking_plan
+from formation_mpc.control.costs import tracking_terms
+from formation_mpc.qp import Bounds
+from formation_mpc.qp.dense import DenseBackend
+from formation_mpc.qp.problem import MpcProblem, QpSolution
+from formation_mpc.settings.schema import paper_config
+from formation_mpc.world.model import linearize, rollout
+
+SETTINGS = paper_config("single")
+BOUNDS = Bounds(a_max=5.0, omega_max=2.0, v_min=0.0, v_max=5.0, domega_step_max=0.25)
+
+
+class Scripted:
+    """A backend returning the plans it is given, in order (None = a failed solve)."""
+
+    fast = False
+
+    def __init__(self, plans: list[np.ndarray | None]) -> None:
+        self.plans = list(plans)
+        self.problems: list[MpcProblem] = []
+
+    def solve(self, problem: MpcProblem) -> QpSolution:
+        self.problems.append(problem)
+        u = self.plans.pop(0)
+        if u is None:
+            return QpSolution(u=None, status="scripted_failure", solve_time_s=1e-6)
+        return QpSolution(u=np.array(u, dtype=float), status="optimal", solve_time_s=2e-6, iterations=1)
+
+
+def terms(horizon: int = 5):
+    ref = np.column_stack([np.linspace(0.1, 0.5, horizon), np.zeros(horizon), np.zeros(horizon),
+                           np.full(horizon, 2.0)])
+    return tracking_terms(ref, np.asarray(SETTINGS.weights.q), np.asarray(SETTINGS.weights.qf))
+
+
+def test_braking_plan_hand_computed() -> None:
+    """v = 1 m/s, dt 0.05 s, a_max 5: a = -5 until stopped (v 0.75, 0.5, 0.25, 0), then 0;
+    omega from 1.0 rad/s towards 0 by at most 0.25 rad/s per step."""
+    u = braking_plan(np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.3, 1.0]), BOUNDS, 6, 0.05)
+    np.testing.assert_allclose(u[:, 0], [-5, -5, -5, -5, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(u[:, 1], [0.75, 0.5, 0.25, 0.0, 0.0, 0.0], atol=1e-12)
+    # slow enough to stop within one step: a = -v / dt exactly
+    u = braking_plan(np.array([0.0, 0.0, 0.0, 0.1]), np.array([0.0, -0.1]), BOUNDS, 2, 0.05)
+    np.testing.assert_allclose(u, [[-2.0, 0.0], [0.0, 0.0]], atol=1e-12)
+
+
+def test_warm_start_shifts_the_plan_and_repeats_its_last_input() -> None:
+    c = RobotController(SETTINGS, Scripted([]), fast=False)
+    np.testing.assert_array_equal(c.warm_start(), np.zeros((5, 2)))
+    c.plan = np.arange(10.0).reshape(5, 2)
+    np.testing.assert_array_equal(c.warm_start(), [[2, 3], [4, 5], [6, 7], [8, 9], [8, 9]])
+
+
+def test_clip_holds_the_inputs_and_the_yaw_rate_change_bound() -> None:
+    c = RobotController(SETTINGS, Scripted([]), fast=False)
+    step = SETTINGS.limits.domega_max * SETTINGS.mpc.dt  # 0.25 rad/s per step
+    w_max = SETTINGS.limits.omega_max
+    u = np.array([[9.0, 2.0], [-9.0, 2.0], [1.0, 3.0], [0.0, -3.0], [0.0, 0.0]])
+    out = c._clip(u, np.array([0.0, 1.5]))
+    np.testing.assert_allclose(out[:, 0], [5.0, -5.0, 1.0, 0.0, 0.0])
+    np.testing.assert_allclose(out[:, 1], [1.75, 2.0, w_max, w_max - step, w_max - 2 * step])
+
+
+def test_reference_numerics_change_is_the_summed_absolute_difference() -> None:
+    assert ReferenceNumerics().change(np.array([[1.0, -2.0], [0.5, 0.0]]), np.zeros((2, 2))) == 3.5
+
+
+def test_iterations_stop_when_the_plan_stops_changing() -> None:
+    """Iterate until sum |du| < 0.01: plans A, A + 0.001 (change 0.01 * ... below the tolerance)."""
+    a = np.tile([1.0, 0.2], (5, 1))
+    b = a + 0.0009  # summed change 10 * 0.0009 = 0.009 < 0.01
+    backend = Scripted([a, b, a, a, a])
+    c = RobotController(SETTINGS, backend, fast=False)
+    x0 = np.array([0.0, 0.0, 0.0, 1.0])
+    result = c.solve(x0, np.zeros(2), terms())
+    assert result.iterations == 2 and len(backend.problems) == 2
+    assert result.fallback is None and result.qp_failures == 0
+    np.testing.assert_array_equal(result.u, b)
+    np.testing.assert_allclose(result.prediction, rollout(x0, b, 0.05), atol=1e-12)
+    np.testing.assert_array_equal(c.plan, b)
+    # the first problem is linearized around the warm start (zeros), the second around plan a
+    first, second = backend.problems
+    np.testing.assert_array_equal(first.u_guess, np.zeros((5, 2)))
+    np.testing.assert_allclose(first.A, linearize(rollout(x0, np.zeros((5, 2)), 0.05)[:-1], np.zeros((5, 2)),
+                                                  0.05)[0])
+    np.testing.assert_allclose(second.A, linearize(rollout(x0, a, 0.05)[:-1], a, 0.05)[0])
+    np.testing.assert_array_equal(second.x0, x0)
+    assert second.bounds.domega_step_max == pytest.approx(0.25)
+    assert result.qp_times_s == [2e-6, 2e-6]
+
+
+def test_iterations_are_capped_at_max_iterations() -> None:
+    plans = [np.full((5, 2), k + 1.0) for k in range(10)]
+    c = RobotController(SETTINGS, Scripted(plans), fast=False)
+    result = c.solve(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(2), terms())
+    assert result.iterations == SETTINGS.mpc.max_iterations == 5
+    np.testing.assert_array_equal(result.u, plans[4])
+
+
+def test_failed_solve_keeps_the_last_good_iterate() -> None:
+    a = np.tile([0.5, 0.1], (5, 1))
+    c = RobotController(SETTINGS, Scripted([a, None]), fast=False)
+    result = c.solve(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(2), terms())
+    assert result.iterations == 2 and result.qp_failures == 1
+    assert result.fallback is None
+    np.testing.assert_array_equal(result.u, a)
+
+
+def test_fallbacks_shift_then_brake() -> None:
+    """No plan: brake. A plan: shifted (and clipped) for T - 1 failed steps, then brake; a success resets."""
+    x0 = np.array([0.0, 0.0, 0.0, 1.0])
+    c = RobotController(SETTINGS, Scripted([None] * 20 + [np.zeros((5, 2))]), fast=False)
+    first = c.solve(x0, np.array([0.0, 1.0]), terms())
+    assert first.fallback == "brake"
+    np.testing.assert_allclose(first.u, braking_plan(x0, np.array([0.0, 1.0]), c.bounds, 5, 0.05))
+    c.plan = np.tile([9.0, 0.0], (5, 1))  # a plan beyond the bounds: the shifted plan is clipped
+    c.consecutive_fallbacks = 0
+    kinds = []
+    for _ in range(6):
+        r = c.solve(x0, np.zeros(2), terms())
+        kinds.append(r.fallback)
+        if r.fallback == "shifted":
+            assert np.all(np.abs(r.u[:, 0]) <= 5.0)
+        np.testing.assert_allclose(r.prediction, rollout(x0, r.u, 0.05), atol=1e-12)
+    assert kinds == ["shifted"] * 4 + ["brake", "brake"]
+    c.backend.plans = [np.zeros((5, 2))] * 5
+    assert c.solve(x0, np.zeros(2), terms()).fallback is None
+    assert c.consecutive_fallbacks == 0
+
+
+def test_solution_is_the_qp_optimum_of_the_last_linearization() -> None:
+    """With the real dense backend: the final plan solves the problem built around it (a fixed point
+    of the re-linearization, to the tolerance), and beats nearby feasible plans on that problem."""
+    settings = replace(SETTINGS, mpc=replace(SETTINGS.mpc, max_iterations=20, du_tolerance=1e-9))
+    c = RobotController(settings, DenseBackend(fast=False), fast=False, keep_problems=True)
+    x0 = np.array([0.0, 0.05, 0.1, 1.0])
+    result = c.solve(x0, np.zeros(2), terms())
+    assert result.fallback is None and result.iterations < 20
+    last = c.problems[-1]
+    np.testing.assert_allclose(last.u_guess, result.u, atol=1e-6)
+    best = last.cost(result.u)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        other = result.u + 1e-3 * rng.normal(size=result.u.shape)
+        if last.constraint_violation(other) == 0.0:
+            assert last.cost(other) >= best - 1e-9
