@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from formation_mpc.qp.cvxpy_ import CvxpyBackend
 from formation_mpc.qp.dense import DenseBackend
-from formation_mpc.settings.schema import paper_config
+from formation_mpc.settings.schema import paper_config, resolve_settings
 from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import PAPER_PATHS, build_scenario
 from problem_factory import random_problem
@@ -68,3 +70,32 @@ def test_short_simulations_agree(strategy: str, path: str) -> None:
     np.testing.assert_allclose(dense.states[..., :2], oracle.states[..., :2], rtol=0, atol=1e-3)
     # the robots did move, so agreement is not trivial
     assert np.min(np.hypot(*(dense.states[-1, :, :2] - dense.states[0, :, :2]).T)) > 0.5
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.sampled_from(["single", "dual", "hybrid", "dual-full"]),
+    st.lists(st.floats(0.05, 20.0), min_size=4, max_size=4),
+    st.sampled_from(["global", "path"]),
+    st.floats(-0.8, 0.8),
+    st.floats(0.0, 0.05),
+)
+def test_dense_agrees_with_the_oracle_on_problems_of_random_settings(
+    oracle: CvxpyBackend, strategy: str, qf_scale: list[float], frame: str, sy: float, deadband: float
+) -> None:
+    """The problems a run builds with qf != q, either formation frame, another relaxation and a
+    dead-band or none: the dense backend's controls equal the oracle's on the same data."""
+    q = (800.0, 600.0, 30.0, 2.0)
+    qf = [a * b for a, b in zip(q, qf_scale, strict=True)]
+    overrides = [f"weights.q={list(q)}", f"weights.qf={qf}", f'strategy.formation_frame="{frame}"',
+                 f"formation.relax_sy={sy}", f"formation.deadband_m={deadband}"]
+    sim = Simulation(build_scenario(resolve_settings(strategy, None, overrides), "curved"), duration_s=0.6)
+    for controller in sim.controllers:
+        controller.keep_problems = True
+    sim.run()
+    problems = [c.problems[k] for c in sim.controllers for k in (0, len(c.problems) // 2, -1)]
+    for problem in problems:
+        np.testing.assert_allclose(problem.state_terms.weights[-1, :4], qf)
+        expected, got = oracle.solve(problem), DenseBackend(fast=False).solve(problem)
+        assert expected.ok and got.ok
+        np.testing.assert_allclose(got.u, expected.u, rtol=0, atol=1e-5)
