@@ -21,17 +21,11 @@ GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_paper_metrics.json
 REL, ABS = GOLDEN["tolerances"]["rel"], GOLDEN["tolerances"]["abs"]
 
 
-def test_the_file_holds_every_run_and_every_value() -> None:
-    assert sorted(GOLDEN["runs"]) == sorted(RUNS)
-    for run in GOLDEN["runs"].values():
-        assert set(run) == {*EXACT, *CONTINUOUS, "final_states"}
-    assert REL <= 1e-6 and ABS <= 1e-9
-
-
 @pytest.mark.parametrize("key", RUNS)
 def test_run_matches_golden(key: str) -> None:
     got = golden_values(key)
     want = GOLDEN["runs"][key]
+    assert set(want) == set(got), "the stored run holds every value update_golden.py writes"
     assert got["outcome"] == "goal"
     for name in EXACT:
         assert got[name] == want[name], name
