@@ -12,6 +12,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from formation_mpc.control.controller import ReferenceNumerics, RobotController, braking_plan
 from formation_mpc.control.costs import tracking_terms
@@ -159,3 +161,47 @@ def test_solution_is_the_qp_optimum_of_the_last_linearization() -> None:
         other = result.u + 1e-3 * rng.normal(size=result.u.shape)
         if last.constraint_violation(other) == 0.0:
             assert last.cost(other) >= best - 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(2, 8),
+    st.integers(1, 6),
+    st.floats(1e-4, 0.1),
+    st.lists(st.floats(0.01, 5.0), min_size=4, max_size=4),
+    st.floats(1.0, 6.0),
+    st.floats(0.5, 3.0),
+    st.integers(0, 2**31 - 1),
+)
+def test_compiled_iteration_equals_the_readable_loop_on_random_settings(
+    horizon: int, iterations: int, tolerance: float, weights: list[float], a_max: float, omega_max: float,
+    seed: int,
+) -> None:
+    """The fused loop of the fast backend (core/iterate_kernels.py) against the readable
+    controller loop with the readable backend, for other horizons, iteration caps, tolerances,
+    input weights and limits."""
+    base = paper_config("dual")
+    s = replace(
+        base,
+        mpc=replace(base.mpc, horizon=horizon, max_iterations=iterations, du_tolerance=tolerance),
+        weights=replace(base.weights, r=tuple(weights[:2]), rd=tuple(weights[2:])),
+        limits=replace(base.limits, a_max=a_max, omega_max=omega_max, v_min=0.0),
+    )
+    rng = np.random.default_rng(seed)
+    x0 = np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi), rng.uniform(0.0, 2.0)])
+    ref = np.column_stack([
+        x0[0] + np.cos(x0[2]) * np.arange(1, horizon + 1) * 0.1 + rng.normal(0, 0.05, horizon),
+        x0[1] + np.sin(x0[2]) * np.arange(1, horizon + 1) * 0.1 + rng.normal(0, 0.05, horizon),
+        x0[2] + rng.normal(0, 0.2, horizon),
+        rng.uniform(0.5, 3.0, horizon),
+    ])
+    q = np.array([500.0, 400.0, 20.0, 1.0])
+    t = tracking_terms(ref, q, q * rng.uniform(0.1, 10.0, 4))
+    u_prev = np.array([0.0, rng.uniform(-0.5, 0.5) * omega_max])
+    fused = RobotController(s, DenseBackend(fast=True))
+    readable = RobotController(s, DenseBackend(fast=False))
+    assert fused.fast and fused._iterate is not None and not readable.fast
+    a, b = fused.solve(x0, u_prev, t), readable.solve(x0, u_prev, t)
+    assert (a.iterations, a.qp_failures, a.fallback) == (b.iterations, b.qp_failures, b.fallback)
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(a.prediction, b.prediction, rtol=0, atol=1e-7)
