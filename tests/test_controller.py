@@ -56,6 +56,10 @@ def test_braking_plan_hand_computed() -> None:
     u = braking_plan(np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.3, 1.0]), BOUNDS, 6, 0.05)
     np.testing.assert_allclose(u[:, 0], [-5, -5, -5, -5, 0, 0], atol=1e-12)
     np.testing.assert_allclose(u[:, 1], [0.75, 0.5, 0.25, 0.0, 0.0, 0.0], atol=1e-12)
+    # reversing at 1 m/s and turning right: a = +5 until stopped, omega up to 0 by 0.25 per step
+    u = braking_plan(np.array([0.0, 0.0, 0.0, -1.0]), np.array([0.0, -1.0]), BOUNDS, 6, 0.05)
+    np.testing.assert_allclose(u[:, 0], [5, 5, 5, 5, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(u[:, 1], [-0.75, -0.5, -0.25, 0.0, 0.0, 0.0], atol=1e-12)
     # slow enough to stop within one step: a = -v / dt exactly
     u = braking_plan(np.array([0.0, 0.0, 0.0, 0.1]), np.array([0.0, -0.1]), BOUNDS, 2, 0.05)
     np.testing.assert_allclose(u, [[-2.0, 0.0], [0.0, 0.0]], atol=1e-12)
@@ -76,6 +80,23 @@ def test_clip_holds_the_inputs_and_the_yaw_rate_change_bound() -> None:
     out = c._clip(u, np.array([0.0, 1.5]))
     np.testing.assert_allclose(out[:, 0], [5.0, -5.0, 1.0, 0.0, 0.0])
     np.testing.assert_allclose(out[:, 1], [1.75, 2.0, w_max, w_max - step, w_max - 2 * step])
+    # the same to the right: clipped at -omega_max
+    out = c._clip(-u, np.array([0.0, -1.5]))
+    np.testing.assert_allclose(out[:, 1], [-1.75, -2.0, -w_max, -w_max + step, -w_max + 2 * step])
+
+
+def test_contiguous_copies_only_what_is_not_c_contiguous() -> None:
+    from formation_mpc.control.controller import _contiguous
+
+    t = terms()
+    assert _contiguous(t) is t
+    strided = replace(t, rows=np.asfortranarray(t.rows), targets=t.targets.astype(np.float32))
+    out = _contiguous(strided)
+    assert out is not strided
+    for a in (out.rows, out.targets, out.weights):
+        assert a.flags.c_contiguous and a.dtype == np.float64
+    np.testing.assert_array_equal(out.rows, t.rows)
+    np.testing.assert_allclose(out.targets, t.targets, rtol=1e-6)
 
 
 def test_reference_numerics_change_is_the_summed_absolute_difference() -> None:

@@ -189,6 +189,43 @@ def test_unlocking_holds_a_rear_robot_behind_its_leader_ivf() -> None:
 
 
 # ----------------------------------------------------------------- compiled twin, random settings
+def run_both_builders(sim: Simulation) -> int:
+    """Run ``sim``, building every robot's terms with the compiled and the readable builder and
+    asserting they agree; returns the number of builds compared."""
+    assert sim.fast_terms, "the compiled term builder is in use with numba and the dense backend"
+    compiled = sim.robot_terms
+    calls = 0
+
+    def both(i: int):
+        nonlocal calls
+        start = int(sim.nearest[i])
+        fast_terms, fast_ref, fast_idx = compiled(i)
+        fast_nearest = int(sim.nearest[i])
+        sim.nearest[i] = start
+        terms, ref, idx = sim.robot_terms_reference(i)
+        assert fast_nearest == int(sim.nearest[i])
+        np.testing.assert_array_equal(fast_idx, idx)
+        np.testing.assert_allclose(fast_ref, ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast_terms.rows, terms.rows, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast_terms.targets, terms.targets, rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(fast_terms.weights, terms.weights)
+        calls += 1
+        return fast_terms, fast_ref, fast_idx
+
+    sim.robot_terms = both
+    sim.run()
+    return calls
+
+
+@pytest.mark.parametrize("strategy", ["single", "dual"])
+def test_compiled_terms_equal_the_readable_when_headings_read_whole_turns_more(strategy: str) -> None:
+    """Both builders unwrap the reference and the coupling headings: robots whose heading reads
+    2 pi more (or less) than their neighbours' get the same terms from both."""
+    sim = Simulation(build_scenario(resolve_settings(strategy, None, []), arc_waypoints(1.0)), duration_s=1.0)
+    sim.state[:, 2] += 2 * np.pi * np.array([1.0, 0.0, -1.0, 2.0])
+    assert run_both_builders(sim) == 20 * 4
+
+
 
 SETTINGS_DRAWS = st.fixed_dictionaries({
     "strategy": st.sampled_from(["single", "dual", "hybrid", "dual-full"]),
@@ -226,26 +263,4 @@ def test_compiled_terms_equal_the_readable_on_random_settings(d: dict) -> None:
     ]
     path = {"curved": "curved", "turn-left": arc_waypoints(1.0), "turn-right": arc_waypoints(-1.0)}[d["path"]]
     sim = Simulation(build_scenario(resolve_settings(d["strategy"], None, overrides), path), duration_s=1.5)
-    assert sim.fast_terms, "the compiled term builder is in use with numba and the dense backend"
-    compiled = sim.robot_terms
-    calls = 0
-
-    def both(i: int):
-        nonlocal calls
-        start = int(sim.nearest[i])
-        fast_terms, fast_ref, fast_idx = compiled(i)
-        fast_nearest = int(sim.nearest[i])
-        sim.nearest[i] = start
-        terms, ref, idx = sim.robot_terms_reference(i)
-        assert fast_nearest == int(sim.nearest[i])
-        np.testing.assert_array_equal(fast_idx, idx)
-        np.testing.assert_allclose(fast_ref, ref, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(fast_terms.rows, terms.rows, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(fast_terms.targets, terms.targets, rtol=0, atol=1e-10)
-        np.testing.assert_array_equal(fast_terms.weights, terms.weights)
-        calls += 1
-        return fast_terms, fast_ref, fast_idx
-
-    sim.robot_terms = both
-    sim.run()
-    assert calls == 30 * sim.scenario.formation.size
+    assert run_both_builders(sim) == 30 * sim.scenario.formation.size
