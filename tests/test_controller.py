@@ -127,6 +127,17 @@ def test_iterations_stop_when_the_plan_stops_changing() -> None:
     assert result.qp_times_s == [2e-6, 2e-6]
 
 
+def test_a_change_equal_to_the_tolerance_is_not_converged() -> None:
+    """The loop stops when sum |du| < du_tolerance, strictly: a change of exactly 0.01 iterates again."""
+    b = np.zeros((5, 2))
+    b[0, 0] = 0.01
+    backend = Scripted([b, b])
+    controller = RobotController(SETTINGS, backend, fast=False)
+    result = controller.solve(np.array([0, 0, 0, 1.0]), np.zeros(2), terms())
+    assert result.iterations == 2
+    assert 0.0 <= result.step_time_s < 60.0 and result.step_time_s >= sum(result.qp_times_s) - 1e-3
+
+
 def test_iterations_are_capped_at_max_iterations() -> None:
     plans = [np.full((5, 2), k + 1.0) for k in range(10)]
     c = RobotController(SETTINGS, Scripted(plans), fast=False)

@@ -194,9 +194,16 @@ def test_formation_file_name_and_messages(tmp_path) -> None:
     assert make_formation(str(file)).name == str(file)
     empty = tmp_path / "empty.toml"
     empty.write_text("")
-    with pytest.raises(InputError, match="no 'offsets' list"):
+    with pytest.raises(InputError, match=r"empty.toml: no 'offsets' list; expected only offsets"):
         make_formation(str(empty))
     extra = tmp_path / "extra.toml"
-    extra.write_text("offsets = [[0.5, 0.0], [-0.5, 0.0]]\nname = 'x'\n")
-    with pytest.raises(InputError, match="unknown key 'name'"):
+    extra.write_text("offsets = [[0.5, 0.0], [-0.5, 0.0]]\nspacing = 0.5\n")
+    with pytest.raises(InputError, match=r": unknown key 'spacing'; expected only offsets"):
         make_formation(str(extra))
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(1, 2), (1, 3), (3, 1), (2, 1)])
+def test_single_row_and_single_column_grids_are_formations(rows: int, cols: int) -> None:
+    f = grid_formation(rows, cols, 0.5)
+    assert f.size == rows * cols
+    assert len(f.side_pairs) == rows * (cols - 1) + cols * (rows - 1)

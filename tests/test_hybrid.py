@@ -103,11 +103,11 @@ def test_thresholds_are_strict_and_a_switch_waits_exactly_the_dwell() -> None:
     assert (state.mode, state.switches, state.since_switch_s) == ("single", 1, 0.0)
     for k in range(1, 4):
         state = update(state, 0.0, EXACT, dt)  # 0.25, 0.5, 0.75 s: within the dwell
-        assert state.mode == "single" and state.since_switch_s == pytest.approx(0.25 * k)
-    state = update(state, 0.3, EXACT, dt)  # dwell reached, but 0.3 is not below 0.3
-    assert state.mode == "single"
-    state = update(state, 0.29, EXACT, dt)
+        assert state.mode == "single" and state.since_switch_s == 0.25 * k
+    state = update(state, 0.29, EXACT, dt)  # 1.0 s: the dwell is over exactly now
     assert (state.mode, state.switches, state.since_switch_s) == ("dual", 2, 0.0)
+    # 0.3 is not below the exit threshold 0.3
+    assert update(HybridState("single", 1.0, 5.0, 1), 0.3, EXACT, dt).mode == "single"
     # the dwell restarts after the switch back: a sharp turn right after waits for it
     state = update(state, 0.9, EXACT, dt)
     assert state.mode == "dual" and state.switches == 2

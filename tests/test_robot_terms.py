@@ -168,6 +168,12 @@ def test_speed_boost_reaches_the_reference_of_a_robot_behind_ie() -> None:
     place(sim, 1, 53)
     _, ref, idx = sim.robot_terms_reference(1)
     np.testing.assert_allclose(ref[:, 3], track.speed[idx], atol=0)
+    # robot 2, half a metre behind robot 0 in the formation: its lag counts from that slot
+    track2 = sim.scenario.tracks[2]
+    sim.shared.indices[0] = np.arange(80, 85)  # far ahead: path unlocking does not bind
+    place(sim, 2, 41)  # 0.4 m behind its slot 0.5 m behind robot 0 at sample 50
+    _, ref, idx = sim.robot_terms_reference(2)
+    np.testing.assert_allclose(ref[:, 3], track2.speed[idx] + 0.6, atol=1e-9)
     # the leader is never boosted
     place(sim, 0, 20)
     _, ref, idx = sim.robot_terms_reference(0)
