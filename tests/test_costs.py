@@ -96,7 +96,7 @@ def test_formation_cost_eq18_paper_mode_weighs_y_only() -> None:
 
 @pytest.mark.parametrize("psi", [0.0, np.pi / 2, 0.9, -2.0])
 def test_formation_cost_path_frame_weighs_along_and_cross_track(psi: float) -> None:
-    target = np.array([[1.0, -1.0]])
+    target = np.array([[2.0, -0.5]])
     terms = formation_terms(target, np.array([0.0]), 1000.0, 3000.0, 0.0, frame_yaw=np.array([psi]))
     tangent = np.array([np.cos(psi), np.sin(psi)])
     normal = np.array([-np.sin(psi), np.cos(psi)])
@@ -105,7 +105,7 @@ def test_formation_cost_path_frame_weighs_along_and_cross_track(psi: float) -> N
     assert cost(terms, states) == pytest.approx(1000 * 0.01 + 3000 * 0.04)
     # at psi = pi/2 the along-track direction is global y: the weights swap relative to the global frame
     if psi == np.pi / 2:
-        states = np.array([[1.1, -1.0, 0.0, 0.0]])  # 0.1 m in global x = 0.1 m to the right
+        states = np.array([[2.1, -0.5, 0.0, 0.0]])  # 0.1 m in global x = 0.1 m to the right
         assert cost(terms, states) == pytest.approx(3000 * 0.01)
 
 
@@ -116,3 +116,10 @@ def test_formation_deadband_costs_only_the_excess() -> None:
     assert cost(terms, states) == pytest.approx(200 * 0.03**2 + 50 * 0.01)
     with pytest.raises(ValueError, match="deadband_m"):
         formation_terms(np.zeros((1, 2)), np.zeros(1), 1.0, 1.0, 1.0, deadband_m=-0.1)
+
+
+def test_no_deadband_array_without_a_window() -> None:
+    """A zero window leaves ``deadband`` None: the plain least-squares rows (and the fast path)."""
+    assert formation_terms(np.zeros((2, 2)), np.zeros(2), 1.0, 1.0, 1.0, deadband_m=0.0).deadband is None
+    windowed = formation_terms(np.zeros((2, 2)), np.zeros(2), 1.0, 1.0, 1.0, deadband_m=0.1).deadband
+    np.testing.assert_array_equal(windowed, [[0.1, 0.1, 0.0]] * 2)

@@ -207,3 +207,33 @@ def test_single_row_and_single_column_grids_are_formations(rows: int, cols: int)
     f = grid_formation(rows, cols, 0.5)
     assert f.size == rows * cols
     assert len(f.side_pairs) == rows * (cols - 1) + cols * (rows - 1)
+
+
+def test_front_row_is_the_largest_along_offset_ordered_left_to_right() -> None:
+    from formation_mpc.world.formation import Formation
+
+    wide = grid_formation(2, 4, 0.5)  # lateral offsets (0.75) exceed along offsets (0.25)
+    assert wide.front_row() == (0, 1, 2, 3)
+    assert square_formation(0.5).front_row(tolerance=0.0) == (0, 1)
+    # numbered right to left: the front row still reads left (largest lateral) to right
+    f = Formation(offsets=np.array([[0.5, -0.25], [0.5, 0.25], [-0.5, 0.0]]), side_pairs=((0, 1),))
+    assert f.front_row() == (1, 0)
+
+
+def test_ahead_in_column_prefers_the_column_then_the_nearest_row_then_the_nearest_lateral() -> None:
+    from formation_mpc.world.formation import Formation
+
+    offsets = np.array([
+        [1.0, 0.3],  # 0: ahead, same column as robot 3, two rows up
+        [0.5, 0.0],  # 1: one row up, another column, 0.3 m to the side
+        [0.5, 0.5],  # 2: one row up, another column, 0.2 m to the side
+        [0.0, 0.3],  # 3
+        [0.0, 0.0],  # 4: same row as 3
+    ])
+    f = Formation(offsets=offsets, side_pairs=((0, 1),))
+    assert f.ahead_in_column(3) == 0
+    assert f.ahead_in_column(3, tolerance=0.0) == 0
+    assert f.ahead_in_column(4) == 1
+    assert f.ahead_in_column(0, tolerance=0.0) is None  # a robot in the same row is not ahead
+    no_column = Formation(offsets=np.delete(offsets, 0, axis=0), side_pairs=((0, 1),))
+    assert no_column.ahead_in_column(2) == 1  # robot 2 here is the old robot 3: 0.2 m beats 0.3 m

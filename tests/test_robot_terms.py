@@ -188,6 +188,11 @@ def test_unlocking_holds_a_rear_robot_behind_its_leader_ivf() -> None:
     place(sim, 2, 30)
     _, _, idx = sim.robot_terms_reference(2)
     np.testing.assert_array_equal(idx, [16, 17, 18, 19, 20])
+    # a single-leader grid: robot 4 is two rows behind robot 0, so one row spacing (0.5 m) more
+    grid = make_sim("single", "straight", ['formation.shape="grid:3x2:0.5"'])
+    grid.shared.indices[0] = np.arange(50, 55)
+    place(grid, 4, 60)
+    np.testing.assert_array_equal(grid.robot_terms_reference(4)[2], [41, 42, 43, 44, 45])
     # a robot well behind is not held back: its own look-ahead (below the limit) decides
     place(sim, 2, 5)
     _, _, idx = sim.robot_terms_reference(2)

@@ -71,3 +71,13 @@ def test_hybrid_starts_on_the_dual_graph_and_unknown_names_are_refused() -> None
 def test_coupling_scaled_multiplies_every_weight() -> None:
     c = make_strategy(paper_config("single"), SQUARE).couplings[0].scaled(0.25)
     assert (c.w_x, c.w_y, c.w_theta) == (250.0, 750.0, 125.0)
+
+
+def test_dual_graph_couples_every_front_row_neighbour_and_is_named_dual() -> None:
+    from formation_mpc.control.strategies import dual_leader
+    from formation_mpc.world.formation import grid_formation
+
+    graph = dual_leader(paper_config("dual"), grid_formation(2, 3, 0.5))
+    assert graph.name == "dual"
+    pairs = {(c.robot, c.other) for c in graph.couplings}
+    assert pairs == {(0, 1), (1, 0), (1, 2), (2, 1), (3, 0), (4, 1), (5, 2)}
