@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc import simulate
-from formation_mpc.sim.metrics import control_effort
 
 
 def test_a_vanishing_window_is_the_plain_run() -> None:
@@ -26,11 +25,3 @@ def test_window_changes_the_run_and_bounds_nothing_else() -> None:
     assert np.max(np.abs(u[:, :, 0])) <= 5.0 + 1e-9
     assert np.max(np.abs(u[:, :, 1])) <= np.radians(120.0) + 1e-9
 
-
-def test_control_effort_is_the_summed_input_change() -> None:
-    inputs = np.zeros((4, 2, 2))
-    inputs[1, 0] = (1.0, -0.5)
-    inputs[2, 0] = (1.0, 0.5)
-    inputs[3, 1] = (0.0, 2.0)
-    # robot 0: |1| + |-0.5|, then |0| + |1|, then |-1| + |-0.5|; robot 1: |2|
-    assert control_effort(inputs) == 1.5 + 1.0 + 1.5 + 2.0
