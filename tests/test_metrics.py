@@ -236,3 +236,17 @@ def test_summarize_default_payload_tolerance_and_a_single_row() -> None:
     assert out["payload_tolerance_m"] == 0.1
     assert out["payload_margin_m"] == pytest.approx(0.1, abs=1e-12)
     assert out["formation_deviation_max_m"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_squeezed_side_deviates_as_much_as_a_stretched_one() -> None:
+    """| d_ij - nominal |: the right side 0.1 m closer gives front and rear sides of 0.4 m, 0.1 m off."""
+    from formation_mpc.sim.metrics import shape_error
+
+    squeezed = NOMINAL.copy()
+    squeezed[[1, 3], 1] += 0.1
+    dev = formation_deviation(squeezed[None], SQUARE)[0]
+    expected = {(0, 1): 0.1, (2, 3): 0.1, (0, 2): 0.0, (1, 3): 0.0}
+    np.testing.assert_allclose(dev, [expected[p] for p in SQUARE.side_pairs], atol=1e-15)
+    shape = shape_error(squeezed[None], SQUARE)[0]
+    diagonal = np.sqrt(0.5) - np.hypot(0.5, 0.4)  # the diagonals shrink too: still a positive error
+    assert np.all(shape >= 0) and np.max(shape) == pytest.approx(max(0.1, diagonal), abs=1e-12)
