@@ -237,3 +237,22 @@ def test_compiled_iteration_equals_the_readable_loop_on_random_settings(
     assert (a.iterations, a.qp_failures, a.fallback) == (b.iterations, b.qp_failures, b.fallback)
     np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-7)
     np.testing.assert_allclose(a.prediction, b.prediction, rtol=0, atol=1e-7)
+
+
+def test_problems_are_kept_only_on_request() -> None:
+    c = RobotController(SETTINGS, Scripted([np.zeros((5, 2))] * 5), fast=False)
+    assert c.keep_problems is False
+    c.solve(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(2), terms())
+    assert c.problems == []
+
+
+def test_compiled_numerics_input_jacobian_follows_horizon_and_step() -> None:
+    from formation_mpc.control.controller import CompiledNumerics
+
+    numerics, readable = CompiledNumerics(), ReferenceNumerics()
+    rng = np.random.default_rng(5)
+    for horizon, dt in ((5, 0.05), (5, 0.1), (3, 0.1), (3, 0.1), (7, 0.02)):
+        x_bar, u_bar = rng.normal(size=(horizon, 4)), rng.normal(size=(horizon, 2))
+        for got, want in zip(numerics.linearize(x_bar, u_bar, dt), readable.linearize(x_bar, u_bar, dt),
+                             strict=True):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)

@@ -237,3 +237,16 @@ def test_ahead_in_column_prefers_the_column_then_the_nearest_row_then_the_neares
     assert f.ahead_in_column(0, tolerance=0.0) is None  # a robot in the same row is not ahead
     no_column = Formation(offsets=np.delete(offsets, 0, axis=0), side_pairs=((0, 1),))
     assert no_column.ahead_in_column(2) == 1  # robot 2 here is the old robot 3: 0.2 m beats 0.3 m
+
+
+def test_grid_pairs_names_and_spacing_limits() -> None:
+    f = grid_formation(2, 3, 0.5)
+    assert sorted(f.side_pairs) == sorted([(0, 1), (1, 2), (3, 4), (4, 5), (0, 3), (1, 4), (2, 5)])
+    assert f.name == "grid:2x3:0.5"
+    assert square_formation(0.5).name == "square"
+    assert grid_formation(1, 2, 100.0).size == 2  # 100 m is the largest spacing allowed
+    for spacing in (100.5, 0.0, float("nan")):
+        with pytest.raises(InputError, match="spacing"):
+            grid_formation(2, 2, spacing)
+    with pytest.raises(InputError, match="at least 2 robots, got 1x1"):
+        grid_formation(1, 1, 0.5)
