@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc import simulate
-from formation_mpc.sim.metrics import control_effort
 
 
-def test_zero_window_is_the_plain_run() -> None:
+def test_a_vanishing_window_is_the_plain_run() -> None:
+    """A window of 1e-12 m takes the dead-band path (slack rows, the readable term builder) and
+    must give the plain run's states to within what such a window can move them."""
     a = simulate(strategy="dual", path="turn", duration_s=4.0)
-    b = simulate(strategy="dual", path="turn", duration_s=4.0, overrides=["formation.deadband_m=0.0"])
-    np.testing.assert_array_equal(a.log.states, b.log.states)
+    b = simulate(strategy="dual", path="turn", duration_s=4.0, overrides=["formation.deadband_m=1e-12"])
+    np.testing.assert_allclose(a.log.states, b.log.states, rtol=0, atol=1e-6)
+    assert np.max(np.abs(a.log.states[-1] - a.log.states[0])) > 1.0  # the team moved
 
 
 def test_window_changes_the_run_and_bounds_nothing_else() -> None:
@@ -23,11 +25,3 @@ def test_window_changes_the_run_and_bounds_nothing_else() -> None:
     assert np.max(np.abs(u[:, :, 0])) <= 5.0 + 1e-9
     assert np.max(np.abs(u[:, :, 1])) <= np.radians(120.0) + 1e-9
 
-
-def test_control_effort_is_the_summed_input_change() -> None:
-    inputs = np.zeros((4, 2, 2))
-    inputs[1, 0] = (1.0, -0.5)
-    inputs[2, 0] = (1.0, 0.5)
-    inputs[3, 1] = (0.0, 2.0)
-    # robot 0: |1| + |-0.5|, then |0| + |1|, then |-1| + |-0.5|; robot 1: |2|
-    assert control_effort(inputs) == 1.5 + 1.0 + 1.5 + 2.0

@@ -9,7 +9,13 @@ from formation_mpc import simulate
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import paper_config
-from formation_mpc.world.formation import grid_formation, make_formation, square_formation
+from formation_mpc.world.formation import (
+    grid_formation,
+    make_formation,
+    path_to_global,
+    relax_offset,
+    square_formation,
+)
 
 
 def test_grid_2x2_is_the_paper_square() -> None:
@@ -111,3 +117,136 @@ def test_unlock_gap_depends_on_the_pair_not_on_the_last_graph() -> None:
     assert sim.unlock_gap(4, 2) == pytest.approx(0.4)
     assert sim.unlock_gap(4, 0) == pytest.approx(0.9)
     assert sim.unlock_gap(2, 0) == pytest.approx(0.4)
+
+
+# ----------------------------------------------------------------- eqs. 20-21 and the path frame
+
+
+def test_relax_offset_eqs20_21_hand_computed() -> None:
+    """dx' = dx (1 + kappa sx), dy' = dy (1 + kappa sy) with the signed curvature (left turn > 0)."""
+    offset = np.array([0.5, -0.4])
+    kappa = np.array([0.0, 1.0, -1.0, 2.0])
+    relaxed = relax_offset(offset, kappa, sx=0.3, sy=0.5)
+    expected = [
+        [0.5, -0.4],  # straight: unchanged
+        [0.5 * 1.3, -0.4 * 1.5],  # left turn stretches both components
+        [0.5 * 0.7, -0.4 * 0.5],  # right turn shrinks them
+        [0.5 * 1.6, -0.4 * 2.0],
+    ]
+    np.testing.assert_allclose(relaxed, expected, rtol=1e-12)
+    # sx and sy act on their own component only
+    np.testing.assert_allclose(relax_offset(offset, np.array([1.0]), 0.0, 0.5), [[0.5, -0.6]])
+    np.testing.assert_allclose(relax_offset(offset, np.array([1.0]), 0.3, 0.0), [[0.65, -0.4]])
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2, np.pi, -np.pi / 2, 0.6])
+def test_path_to_global_rotates_along_onto_the_tangent_and_lateral_onto_the_left_normal(yaw: float) -> None:
+    tangent = np.array([np.cos(yaw), np.sin(yaw)])
+    normal = np.array([-np.sin(yaw), np.cos(yaw)])
+    out = path_to_global(np.array([[1.0, 0.0], [0.0, 1.0], [0.3, -0.2]]), np.full(3, yaw))
+    np.testing.assert_allclose(out, [tangent, normal, 0.3 * tangent - 0.2 * normal], rtol=0, atol=1e-12)
+
+
+def test_path_to_global_hand_computed_quarter_turn() -> None:
+    # heading +90 deg: ahead is +y, left is -x
+    np.testing.assert_allclose(path_to_global(np.array([[0.5, 0.25]]), np.array([np.pi / 2])),
+                               [[-0.25, 0.5]], rtol=0, atol=1e-12)
+    # each row uses its own heading
+    out = path_to_global(np.array([[1.0, 0.0], [1.0, 0.0]]), np.array([0.0, np.pi]))
+    np.testing.assert_allclose(out, [[1.0, 0.0], [-1.0, 0.0]], rtol=0, atol=1e-12)
+
+
+def test_offsets_formation_limits_at_their_edges() -> None:
+    from formation_mpc.world.formation import offsets_formation
+
+    # 100 m is allowed, beyond is not; a non-finite offset is refused even when small
+    assert offsets_formation(np.array([[100.0, 0.0], [99.0, 0.0]])).size == 2
+    with pytest.raises(InputError, match="within"):
+        offsets_formation(np.array([[100.5, 0.0], [99.0, 0.0]]), name="f")
+    with pytest.raises(InputError, match="finite"):
+        offsets_formation(np.array([[np.nan, 0.0], [1.0, 0.0]]))
+    with pytest.raises(InputError, match="pairs"):
+        offsets_formation(np.zeros((3, 3)))
+    # robots exactly 0.05 m apart are allowed; the message names the closest pair
+    assert offsets_formation(np.array([[0.0, 0.0], [0.05, 0.0]])).size == 2
+    with pytest.raises(InputError, match="robots 1 and 2 are 0.040 m apart"):
+        offsets_formation(np.array([[0.0, 0.0], [1.0, 0.0], [1.04, 0.0]]))
+
+
+def test_offsets_formation_neighbours_are_below_one_and_a_half_spacings() -> None:
+    from formation_mpc.world.formation import offsets_formation
+
+    # a row 1 m apart plus one robot 1.5 m from its neighbour: that pair is not a side
+    f = offsets_formation(np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 2.5]]), name="row")
+    assert f.side_pairs == ((0, 1),)
+    assert f.name == "row"
+    f = offsets_formation(np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 2.4]]))
+    assert f.side_pairs == ((0, 1), (1, 2))
+    assert f.name == "file"
+    # spacing below 1 m: the threshold scales with it (1.5 x 0.4 = 0.6)
+    f = offsets_formation(np.array([[0.0, 0.0], [0.0, 0.4], [0.0, 1.05]]))
+    assert f.side_pairs == ((0, 1),)
+
+
+def test_formation_file_name_and_messages(tmp_path) -> None:
+    file = tmp_path / "pair.toml"
+    file.write_text("offsets = [[0.5, 0.0], [-0.5, 0.0]]\n")
+    assert make_formation(str(file)).name == str(file)
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    with pytest.raises(InputError, match=r"empty.toml: no 'offsets' list; expected only offsets"):
+        make_formation(str(empty))
+    extra = tmp_path / "extra.toml"
+    extra.write_text("offsets = [[0.5, 0.0], [-0.5, 0.0]]\nspacing = 0.5\n")
+    with pytest.raises(InputError, match=r": unknown key 'spacing'; expected only offsets"):
+        make_formation(str(extra))
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(1, 2), (1, 3), (3, 1), (2, 1)])
+def test_single_row_and_single_column_grids_are_formations(rows: int, cols: int) -> None:
+    f = grid_formation(rows, cols, 0.5)
+    assert f.size == rows * cols
+    assert len(f.side_pairs) == rows * (cols - 1) + cols * (rows - 1)
+
+
+def test_front_row_is_the_largest_along_offset_ordered_left_to_right() -> None:
+    from formation_mpc.world.formation import Formation
+
+    wide = grid_formation(2, 4, 0.5)  # lateral offsets (0.75) exceed along offsets (0.25)
+    assert wide.front_row() == (0, 1, 2, 3)
+    assert square_formation(0.5).front_row(tolerance=0.0) == (0, 1)
+    # numbered right to left: the front row still reads left (largest lateral) to right
+    f = Formation(offsets=np.array([[0.5, -0.25], [0.5, 0.25], [-0.5, 0.0]]), side_pairs=((0, 1),))
+    assert f.front_row() == (1, 0)
+
+
+def test_ahead_in_column_prefers_the_column_then_the_nearest_row_then_the_nearest_lateral() -> None:
+    from formation_mpc.world.formation import Formation
+
+    offsets = np.array([
+        [1.0, 0.3],  # 0: ahead, same column as robot 3, two rows up
+        [0.5, 0.0],  # 1: one row up, another column, 0.3 m to the side
+        [0.5, 0.5],  # 2: one row up, another column, 0.2 m to the side
+        [0.0, 0.3],  # 3
+        [0.0, 0.0],  # 4: same row as 3
+    ])
+    f = Formation(offsets=offsets, side_pairs=((0, 1),))
+    assert f.ahead_in_column(3) == 0
+    assert f.ahead_in_column(3, tolerance=0.0) == 0
+    assert f.ahead_in_column(4) == 1
+    assert f.ahead_in_column(0, tolerance=0.0) is None  # a robot in the same row is not ahead
+    no_column = Formation(offsets=np.delete(offsets, 0, axis=0), side_pairs=((0, 1),))
+    assert no_column.ahead_in_column(2) == 1  # robot 2 here is the old robot 3: 0.2 m beats 0.3 m
+
+
+def test_grid_pairs_names_and_spacing_limits() -> None:
+    f = grid_formation(2, 3, 0.5)
+    assert sorted(f.side_pairs) == sorted([(0, 1), (1, 2), (3, 4), (4, 5), (0, 3), (1, 4), (2, 5)])
+    assert f.name == "grid:2x3:0.5"
+    assert square_formation(0.5).name == "square"
+    assert grid_formation(1, 2, 100.0).size == 2  # 100 m is the largest spacing allowed
+    for spacing in (100.5, 0.0, float("nan")):
+        with pytest.raises(InputError, match="spacing"):
+            grid_formation(2, 2, spacing)
+    with pytest.raises(InputError, match="at least 2 robots, got 1x1"):
+        grid_formation(1, 1, 0.5)
