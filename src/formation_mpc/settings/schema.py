@@ -386,6 +386,41 @@ class SafetySettings:
 
 
 @dataclass(frozen=True)
+class EstimatorSettings:
+    """Each robot's state estimator: an extended Kalman filter on the unicycle.
+
+    The filter predicts with the robot's commanded inputs and corrects with
+    its noisy measurement; the robot plans from the estimate and shares
+    predictions built from it (:mod:`formation_mpc.sim.estimator`). The
+    standard deviations are the filter's noise model, not the noise drawn
+    (that is ``[noise]``).
+
+    Attributes
+    ----------
+    enabled : bool
+        Filter the measurements (false: plan from the raw measurement, as
+        the paper does).
+    position_std_m : float
+        Assumed measurement noise of x and y (m) (0.02).
+    heading_std_rad : float
+        Assumed measurement noise of the heading (rad) (0.02).
+    speed_std : float
+        Assumed measurement noise of the speed (m/s) (0.02).
+    accel_std : float
+        Assumed noise on the applied acceleration (m/s^2) (0.04).
+    yaw_rate_std : float
+        Assumed noise on the applied yaw rate (rad/s) (0.04).
+    """
+
+    enabled: bool = False
+    position_std_m: float = 0.02
+    heading_std_rad: float = 0.02
+    speed_std: float = 0.02
+    accel_std: float = 0.04
+    yaw_rate_std: float = 0.04
+
+
+@dataclass(frozen=True)
 class Settings:
     """All sections of a run's configuration."""
 
@@ -401,6 +436,7 @@ class Settings:
     faults: FaultSettings = field(default_factory=FaultSettings)
     robot: RobotSettings = field(default_factory=RobotSettings)
     safety: SafetySettings = field(default_factory=SafetySettings)
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
 
 STRATEGIES = ("single", "dual", "hybrid")
@@ -619,6 +655,8 @@ def validate(settings: Settings, where: str = "") -> None:
     need(fa.break_tolerance_m >= 0, "faults.break_tolerance_m", "a non-negative distance (m)")
     need(0 < s.robot.radius_m <= 5.0, "robot.radius_m", "a radius in (0, 5] (m)")
     need(0 <= s.safety.margin_m <= 1.0, "safety.margin_m", "a clearance in [0, 1] (m)")
+    for name in ("position_std_m", "heading_std_rad", "speed_std", "accel_std", "yaw_rate_std"):
+        need(0 <= getattr(s.estimator, name) <= 100, f"estimator.{name}", "a standard deviation in [0, 100]")
 
 
 def parse_set(assignments: list[str]) -> dict[str, dict[str, Any]]:

@@ -27,6 +27,7 @@ from formation_mpc.control.reference import (
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateTerms, make_backend
+from formation_mpc.sim.estimator import make_estimator
 from formation_mpc.world.formation import path_to_global, relax_offset
 from formation_mpc.world.model import rollout, step
 from formation_mpc.world.scenarios import Scenario
@@ -159,6 +160,7 @@ class Simulation:
         self.state[:, :2] += self.rng.normal(0.0, noise.initial_position_std, (n, 2))
         self.state[:, 2] += self.rng.normal(0.0, noise.initial_heading_std, n)
         self.measured = self.state.copy()
+        self.estimator = make_estimator(s)  # None unless [estimator] enabled
         # hybrid: both graphs, blended by the mode state
         self.graph = scenario.strategy
         self.hybrid: HybridState | None = None
@@ -343,7 +345,7 @@ class Simulation:
     # -- the loop --------------------------------------------------------------------------
 
     def measure(self) -> np.ndarray:
-        """The states the controllers see: the true states plus measurement noise."""
+        """The states the controllers see: the true states plus measurement noise, filtered if enabled."""
         noise = self.settings.noise
         n = self.state.shape[0]
         std = np.array([
@@ -351,8 +353,10 @@ class Simulation:
             noise.measurement_heading_std, noise.measurement_speed_std,
         ])
         if not np.any(std):  # no draw at all: a noise-free run uses no random numbers
-            return self.state.copy()
-        return self.state + self.rng.normal(0.0, 1.0, (n, 4)) * std
+            z = self.state.copy()
+        else:
+            z = self.state + self.rng.normal(0.0, 1.0, (n, 4)) * std
+        return z if self.estimator is None else self.estimator.correct(z)
 
     def braking_inputs(self) -> np.ndarray:
         """Inputs that brake every robot at up to ``a_max`` and bring its yaw rate to 0."""
@@ -439,6 +443,8 @@ class Simulation:
                 self.state[stopped_robot] = states[-1][stopped_robot]
                 self.state[stopped_robot, 3] = 0.0
             self.u_prev = u_now
+            if self.estimator is not None:  # odometry: the inputs the robots commanded
+                self.estimator.predict(u_now)
             states.append(self.state.copy())
             inputs.append(u_now)
             refs.append(ref_now)
