@@ -417,6 +417,91 @@ def sweep(
     typer.echo(f"wrote {', '.join(str(f) for f in result.files)}", err=True)
 
 
+def _noise(position: float | None, heading: float | None, actuation: float | None) -> list[str]:
+    """``--set`` overrides of the measurement and actuation noise options that were given."""
+    items = []
+    for key, value, option in (
+        ("measurement_position_std", position, "--noise-position"),
+        ("measurement_heading_std", heading, "--noise-heading"),
+        ("actuation_std", actuation, "--noise-actuation"),
+    ):
+        if value is None:
+            continue
+        if not (math.isfinite(value) and 0 <= value <= 100):
+            raise InputError(f"{option}: expected a standard deviation in [0, 100], got {value}")
+        items.append(f"noise.{key}={value!r}")
+    return items
+
+
+@app.command()
+def tune(
+    strategy: StrategyOpt = None,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    paths: Annotated[
+        str, typer.Option("--paths", help="Comma-separated paths scored.")
+    ] = "turn,curved,composite",
+    formations: Annotated[
+        str, typer.Option("--formations", help="Comma-separated formation shapes scored.")
+    ] = "square,grid:3x2:0.5",
+    runs: Annotated[int, typer.Option("--runs", help="Seeded runs per path and formation in a trial.")] = 4,
+    trials: Annotated[int, typer.Option("--trials", help="Trials the study holds when done.")] = 30,
+    jobs: Annotated[int, typer.Option("--jobs", help="Processes adding trials to the study.")] = 1,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the sampler and of the runs.")] = 0,
+    noise_position: Annotated[float, typer.Option("--noise-position", help="Measurement noise (m).")] = 0.02,
+    noise_heading: Annotated[float, typer.Option("--noise-heading", help="Heading noise (rad).")] = 0.02,
+    noise_actuation: Annotated[float, typer.Option("--noise-actuation", help="Input noise.")] = 0.04,
+    storage: Annotated[
+        Path | None, typer.Option("--storage", help="Optuna journal file (default OUT/study.journal).")
+    ] = None,
+    study_name: Annotated[str, typer.Option("--study", help="Study name in the journal.")] = "tune",
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for trials.csv, pareto.csv, best.toml, pareto.png.")
+    ] = Path("results/tune"),
+) -> None:
+    """Search the settings the paper leaves open: success, deviation and time over seeded noisy runs."""
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise InputError('tune needs Optuna: pip install "formation-mpc[tune]"') from None
+    seed = _check_seed(seed)
+    out = _check_out(out)
+    if not 1 <= trials <= 100_000:
+        raise InputError(f"--trials: expected 1 to 100000 trials, got {trials}")
+    if not 1 <= jobs <= 256:
+        raise InputError(f"--jobs: expected 1 to 256 processes, got {jobs}")
+    if not study_name.strip():
+        raise InputError("--study: expected a name")
+    storage = storage if storage is not None else out / "study.journal"
+    if storage.exists() and storage.is_dir():
+        raise InputError(f"--storage: {storage} is a folder, expected a file name")
+    from formation_mpc.experiments.tune import describe, plan_evaluation, run_study
+    from formation_mpc.outputs.tune_results import write_results
+
+    overrides = [*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])]
+    ev = plan_evaluation(
+        strategy, config, overrides, _split(paths, "--paths", None), _split(formations, "--formations", None),
+        runs, seed,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    storage.parent.mkdir(parents=True, exist_ok=True)
+
+    def progress(study, target: int) -> None:  # noqa: ANN001
+        done = [t for t in study.get_trials(deepcopy=False) if t.values is not None]
+        if done:
+            last = max(done, key=lambda t: t.datetime_complete)
+            typer.echo(f"tune: {len(done)}/{target} trial {last.number}: {describe(last)}", err=True)
+
+    try:
+        study = run_study(storage, study_name, seed, ev, trials, jobs, progress)
+    except KeyboardInterrupt:
+        typer.echo(f"tune: interrupted; the finished trials are in {storage}: run the same command to resume",
+                   err=True)
+        raise
+    files = write_results(study, ev, out, "formation-mpc tune " + " ".join(sys.argv[2:]))
+    typer.echo(f"wrote {', '.join(str(f) for f in files)}", err=True)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
     """Library warnings (repaired input) as ``warning: ...`` lines; others as Python shows them."""
     if category.__module__.startswith("formation_mpc"):
