@@ -49,6 +49,22 @@ BackendOpt = Annotated[str, typer.Option("--backend", help="dense (DAQP, default
 DurationOpt = Annotated[
     float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
+RunsOpt = Annotated[
+    int,
+    typer.Option("--runs", help="Seeded runs per cell; above 1 also OUT/intervals.md, findings judged."),
+]
+GridSeedOpt = Annotated[
+    int, typer.Option("--seed", help="Seed of the --runs runs (each run's derives from it).")
+]
+NoisePositionOpt = Annotated[
+    float | None, typer.Option("--noise-position", help="Measurement noise of x and y (m).")
+]
+NoiseHeadingOpt = Annotated[
+    float | None, typer.Option("--noise-heading", help="Heading measurement noise (rad).")
+]
+NoiseActuationOpt = Annotated[
+    float | None, typer.Option("--noise-actuation", help="Noise on each applied input (m/s^2, rad/s).")
+]
 
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
@@ -249,6 +265,11 @@ def compare(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for summary.csv, comparison.md and one folder per run.")
     ] = Path("results"),
+    runs: RunsOpt = 1,
+    seed: GridSeedOpt = 0,
+    noise_position: NoisePositionOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_actuation: NoiseActuationOpt = None,
 ) -> None:
     """Run every strategy on every path; print and write the comparison with the paper's tables."""
     from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
@@ -256,18 +277,22 @@ def compare(
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
+    runs, seed = _check_runs(runs), _check_seed(seed)
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
+    overrides = [*_noise(noise_position, noise_heading, noise_actuation), *_with_formation(set_, formation)]
     from formation_mpc.experiments.compare import run_grid, write_comparison
 
     results = run_grid(
-        strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
+        strategy_list, path_list, config_file=config, overrides=overrides,
         backend=backend,
         duration_s=duration, progress=lambda m: typer.echo(_short(m), err=True),
     )
     table = write_comparison(results, out)
     typer.echo(table)
     typer.echo(f"wrote {out / 'summary.csv'} and {out / 'comparison.md'}", err=True)
+    if runs > 1:
+        _intervals(out, strategy_list, path_list, runs, seed, config, overrides, backend, duration)
 
 
 @app.command()
@@ -304,21 +329,34 @@ def reproduce(
     duration: DurationOpt = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Write the figures.")] = True,
     animate: Annotated[bool, typer.Option("--animate/--no-animate", help="Write one GIF per run.")] = True,
+    runs: RunsOpt = 1,
+    seed: GridSeedOpt = 0,
+    noise_position: NoisePositionOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_actuation: NoiseActuationOpt = None,
 ) -> None:
     """The paper's experiment grid: Tables II and III beside ours, its findings checked, figures."""
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     out = _check_out(out)
+    runs, seed = _check_runs(runs), _check_seed(seed)
+    overrides = [*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])]
+    from formation_mpc.outputs.report import PAPER_PATH_ORDER, PAPER_STRATEGIES
     from formation_mpc.outputs.report import reproduce as run_reproduction
 
     _, _, findings = run_reproduction(
-        out, config_file=config, overrides=set_ or [], backend=backend, duration_s=duration,
+        out, config_file=config, overrides=overrides, backend=backend, duration_s=duration,
         plot=plot, animate=animate, echo=lambda line: typer.echo(line, err=True),
     )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
                f"report: {out / 'report.md'}")
+    if runs > 1:
+        _intervals(
+            out, list(PAPER_STRATEGIES), list(PAPER_PATH_ORDER), runs, seed, config, overrides, backend,
+            duration,
+        )
 
 
 class _Progress:
@@ -433,6 +471,27 @@ def _noise(position: float | None, heading: float | None, actuation: float | Non
     return items
 
 
+def _check_runs(runs: int) -> int:
+    if not 1 <= runs <= 1_000_000:
+        raise InputError(f"--runs: expected 1 to 1000000 runs, got {runs}")
+    return runs
+
+
+def _intervals(
+    out: Path, strategies: list[str], paths: list[str], runs: int, seed: int, config: Path | None,
+    overrides: list[str], backend: str, duration: float | None,
+) -> None:
+    """The grid ``runs`` times: OUT/intervals.md and OUT/runs.csv; the judged findings printed."""
+    from formation_mpc.outputs.intervals_report import write_interval_report
+
+    _, judgements = write_interval_report(
+        out, strategies, paths, runs, seed, config, overrides, backend, duration, progress=_Progress()
+    )
+    for j in judgements:
+        typer.echo(f"({j.key}) {j.path}: {j.claim}: {j.verdict}; {j.evidence}")
+    typer.echo(f"wrote {out / 'intervals.md'} and {out / 'runs.csv'}", err=True)
+
+
 @app.command()
 def tune(
     strategy: StrategyOpt = None,
@@ -455,6 +514,9 @@ def tune(
         Path | None, typer.Option("--storage", help="Optuna journal file (default OUT/study.journal).")
     ] = None,
     study_name: Annotated[str, typer.Option("--study", help="Study name in the journal.")] = "tune",
+    enqueue: Annotated[
+        list[Path] | None, typer.Option("--enqueue", help="A settings TOML to try early (repeatable).")
+    ] = None,
     out: Annotated[
         Path, typer.Option("--out", help="Folder for trials.csv, pareto.csv, best.toml, pareto.png.")
     ] = Path("results/tune"),
@@ -477,6 +539,7 @@ def tune(
         raise InputError(f"--storage: {storage} is a folder, expected a file name")
     from formation_mpc.experiments.tune import describe, plan_evaluation, run_study
     from formation_mpc.outputs.tune_results import write_results
+    from formation_mpc.settings.schema import resolve_settings
 
     overrides = [*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])]
     ev = plan_evaluation(
@@ -493,7 +556,8 @@ def tune(
             typer.echo(f"tune: {len(done)}/{target} trial {last.number}: {describe(last)}", err=True)
 
     try:
-        study = run_study(storage, study_name, seed, ev, trials, jobs, progress)
+        start = [resolve_settings(strategy, f, overrides) for f in enqueue or []]
+        study = run_study(storage, study_name, seed, ev, trials, jobs, progress, start)
     except KeyboardInterrupt:
         typer.echo(f"tune: interrupted; the finished trials are in {storage}: run the same command to resume",
                    err=True)

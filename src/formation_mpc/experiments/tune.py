@@ -299,6 +299,23 @@ def enqueue_baseline(study: Any, strategy: str) -> bool:
     return True
 
 
+def enqueue_settings(study: Any, settings: list[Settings]) -> int:
+    """Enqueue those ``settings`` (projected on :data:`SPACE`) the study has not seen; return how many.
+
+    Known good configurations (``--enqueue FILE``) start the search from them.
+    """
+    seen = [t.params for t in study.get_trials(deepcopy=False) if t.params]
+    seen += [t.system_attrs.get("fixed_params") for t in study.get_trials(deepcopy=False)]
+    added = 0
+    for s in settings:
+        params = {p.key: settings_value(s, p.key) for p in SPACE}
+        if params not in seen:
+            study.enqueue_trial(params, user_attrs={"enqueued": True})
+            seen.append(params)
+            added += 1
+    return added
+
+
 def _finished(study: Any) -> int:
     from optuna.trial import TrialState
 
@@ -341,9 +358,9 @@ def _worker_entry(args: tuple) -> None:
 
 def run_study(
     storage_file: Path, name: str, seed: int, ev: Evaluation, trials: int, jobs: int = 1,
-    progress: Callable[[Any, int], None] | None = None,
+    progress: Callable[[Any, int], None] | None = None, start: list[Settings] | None = None,
 ) -> Any:
-    """Prepare the study (stale trials failed, baseline enqueued) and fill it with ``jobs`` processes.
+    """Prepare the study (stale trials failed, baseline and ``start`` enqueued); fill it with ``jobs``.
 
     This process is one of the ``jobs``; the others are spawned and share the
     journal. Returns the study.
@@ -351,6 +368,7 @@ def run_study(
     study = open_study(storage_file, name, seed, ev)
     fail_stale_trials(study)
     enqueue_baseline(study, ev.base.strategy.name)
+    enqueue_settings(study, start or [])
     study.set_user_attr("strategy", ev.base.strategy.name)
     if jobs == 1:
         run_worker(storage_file, name, seed, ev, trials, progress)
