@@ -56,7 +56,8 @@ def test_time_when_runs_missed_the_goal():
     rows += _rows("dual", "turn", [12.0, 12.1], [0.1, 0.1], [0.2, 0.2])
     by = {(j.key, j.path): j for j in judge(rows)}
     assert by[("a", "turn")].verdict == FAILS  # single never got there: not sooner
-    assert by[("a", "straight")].verdict == UNDECIDED and "no single and dual runs" in by[("a", "straight")].evidence
+    straight = by[("a", "straight")]
+    assert straight.verdict == UNDECIDED and "no single and dual runs" in straight.evidence
 
 
 def test_compare_with_runs_writes_intervals(cli, tmp_path):

@@ -100,7 +100,7 @@ def test_tune_writes_a_toml_that_run_accepts(cli, tmp_path):
     for name in ("trials.csv", "pareto.csv", "best.toml", "pareto.png", "study.journal"):
         assert (out / name).exists(), name
     assert "tune: 2/2" in err
-    code, stdout, err = cli("run", "--config", str(out / "best.toml"), "--path", "straight", "--duration", "2")
+    code, _, err = cli("run", "--config", str(out / "best.toml"), "--path", "straight", "--duration", "2")
     assert code == 0, err
 
 
