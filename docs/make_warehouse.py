@@ -94,7 +94,8 @@ def main() -> None:
     args = parser.parse_args()
     lines = [
         "| configuration | formation | path | strategy | runs | success (95% Wilson lower bound) | contacts "
-        "| aborts | deviation max <= 0.15 m | deviation max p95 (m) | time to goal (s) | paper single, no noise (s) "
+        "| aborts | deviation max <= 0.15 m | deviation max p95 (m) | time to goal (s) "
+        "| paper single, no noise (s) "
         "| ratio |",
         "|---|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
