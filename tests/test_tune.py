@@ -109,3 +109,14 @@ def test_tune_bad_input_is_one_line(cli, tmp_path):
     assert code == 2 and err.startswith("error: --trials")
     code, _, err = cli("tune", "--paths", "nowhere", "--out", str(tmp_path / "x"))
     assert code == 2 and err.startswith("error: ") and "Traceback" not in err
+
+
+def test_a_narrowed_study_searches_only_its_params_and_keeps_the_full_baseline(tmp_path):
+    ev = plan_evaluation(
+        "dual", None, NOISE, ["straight"], ["square"], runs=1, seed=5, searched=["mpc.horizon"]
+    )
+    study = run_study(tmp_path / "n.journal", "s", 2, ev, trials=2)
+    baseline, other = complete(study)
+    assert baseline.user_attrs["baseline"] and set(other.params) == {"mpc.horizon"}
+    with pytest.raises(InputError, match="--params"):
+        plan_evaluation("dual", None, NOISE, ["straight"], ["square"], runs=1, seed=5, searched=["mpc.nope"])

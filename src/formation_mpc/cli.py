@@ -517,6 +517,9 @@ def tune(
     enqueue: Annotated[
         list[Path] | None, typer.Option("--enqueue", help="A settings TOML to try early (repeatable).")
     ] = None,
+    params: Annotated[
+        str | None, typer.Option("--params", help="Comma-separated settings to search (default: all).")
+    ] = None,
     out: Annotated[
         Path, typer.Option("--out", help="Folder for trials.csv, pareto.csv, best.toml, pareto.png.")
     ] = Path("results/tune"),
@@ -544,7 +547,7 @@ def tune(
     overrides = [*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])]
     ev = plan_evaluation(
         strategy, config, overrides, _split(paths, "--paths", None), _split(formations, "--formations", None),
-        runs, seed,
+        runs, seed, _split(params, "--params", None) if params is not None else None,
     )
     out.mkdir(parents=True, exist_ok=True)
     storage.parent.mkdir(parents=True, exist_ok=True)

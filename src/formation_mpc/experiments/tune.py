@@ -150,6 +150,9 @@ class Evaluation:
     reference_s : dict
         ``"formation/path"`` -> the paper's single leader's time to goal without
         noise (s).
+    searched : tuple of str
+        Keys of :data:`SPACE` the study searches; the others keep the base's
+        values (the baseline trial sets them all to Table I's).
     """
 
     base: Settings
@@ -158,13 +161,14 @@ class Evaluation:
     runs: int
     seed: int
     reference_s: dict[str, float]
+    searched: tuple[str, ...] = tuple(p.key for p in SPACE)
 
     def fingerprint(self) -> str:
         """What makes two studies score alike: base settings, paths, formations, runs, seed."""
         text = json.dumps(
             [
                 to_toml(self.base), [(n, w.tolist()) for n, w in self.paths], self.formations, self.runs,
-                self.seed,
+                self.seed, self.searched,
             ]
         )
         return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -235,7 +239,7 @@ def open_study(storage_file: Path, name: str, seed: int, ev: Evaluation | None =
     import optuna
     from optuna.storages.journal import JournalFileBackend, JournalStorage
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)  # an interrupted trial is reported by the caller
     storage = JournalStorage(JournalFileBackend(str(storage_file)))
     existing = 0
     if _has_study(storage, name):
@@ -307,8 +311,9 @@ def enqueue_settings(study: Any, settings: list[Settings]) -> int:
     seen = [t.params for t in study.get_trials(deepcopy=False) if t.params]
     seen += [t.system_attrs.get("fixed_params") for t in study.get_trials(deepcopy=False)]
     added = 0
+    searched = study.user_attrs.get("searched") or [p.key for p in SPACE]
     for s in settings:
-        params = {p.key: settings_value(s, p.key) for p in SPACE}
+        params = {p.key: settings_value(s, p.key) for p in SPACE if p.key in searched}
         if params not in seen:
             study.enqueue_trial(params, user_attrs={"enqueued": True})
             seen.append(params)
@@ -336,7 +341,9 @@ def run_worker(
     def objective(trial: Any) -> tuple[float, ...]:
         trial.set_user_attr("host", socket.gethostname())
         trial.set_user_attr("pid", os.getpid())
-        params = {p.key: _suggest(trial, p) for p in SPACE}
+        params = {p.key: _suggest(trial, p) for p in SPACE if p.key in ev.searched}
+        if trial.user_attrs.get("baseline"):
+            params = baseline_params(ev.base.strategy.name)
         values = score(apply_params(ev.base, params), ev)
         for key, value in values.items():
             trial.set_user_attr(key, value)
@@ -367,9 +374,10 @@ def run_study(
     """
     study = open_study(storage_file, name, seed, ev)
     fail_stale_trials(study)
+    study.set_user_attr("strategy", ev.base.strategy.name)
+    study.set_user_attr("searched", list(ev.searched))
     enqueue_baseline(study, ev.base.strategy.name)
     enqueue_settings(study, start or [])
-    study.set_user_attr("strategy", ev.base.strategy.name)
     if jobs == 1:
         run_worker(storage_file, name, seed, ev, trials, progress)
         return open_study(storage_file, name, seed)
@@ -405,8 +413,12 @@ def plan_evaluation(
     formations: list[str],
     runs: int,
     seed: int,
+    searched: list[str] | None = None,
 ) -> Evaluation:
-    """Resolve and check everything a study needs before its first run (bad input raises InputError)."""
+    """Resolve and check everything a study needs before its first run (bad input raises InputError).
+
+    ``searched``: keys of :data:`SPACE` to search (default: all).
+    """
     from formation_mpc.settings.schema import resolve_settings
     from formation_mpc.world.scenarios import checked_waypoints
 
@@ -419,9 +431,14 @@ def plan_evaluation(
     labels = [label for label, _ in checked]
     if len(set(labels)) < len(labels):
         raise InputError(f"--paths: a path is listed twice ({', '.join(labels)})")
+    keys = [p.key for p in SPACE]
+    for key in searched or []:
+        if key not in keys:
+            raise InputError(f"--params: unknown {key!r}; expected some of {', '.join(keys)}")
     return Evaluation(
         base=base, paths=checked, formations=tuple(formations), runs=runs, seed=seed,
         reference_s=reference_times(checked, tuple(formations)),
+        searched=tuple(searched) if searched else tuple(keys),
     )
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from formation_mpc.experiments.sweep_results import rows_csv
-from formation_mpc.experiments.tune import OBJECTIVES, SPACE, Evaluation, apply_params
+from formation_mpc.experiments.tune import OBJECTIVES, SPACE, Evaluation, apply_params, baseline_params
 from formation_mpc.outputs.io import write_atomic
 from formation_mpc.settings.schema import NoiseSettings, to_toml
 
@@ -80,7 +80,8 @@ def write_results(study: Any, ev: Evaluation, out: Path, command: str) -> list[P
         "The file holds the controller only (no noise)."
     )
     # the controller, not the test conditions: the noise it was scored under is in the header
-    settings = replace(apply_params(ev.base, best.params), noise=NoiseSettings())
+    params = baseline_params(ev.base.strategy.name) if best.user_attrs.get("baseline") else best.params
+    settings = replace(apply_params(ev.base, params), noise=NoiseSettings())
     write_atomic(files[2], "\n".join(header) + "\n\n" + to_toml(settings))
     plot = _plot(rows, out / "pareto.png")
     return files + ([plot] if plot is not None else [])
