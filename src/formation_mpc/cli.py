@@ -553,10 +553,13 @@ def tune(
     storage.parent.mkdir(parents=True, exist_ok=True)
 
     def progress(study, target: int) -> None:  # noqa: ANN001
-        done = [t for t in study.get_trials(deepcopy=False) if t.values is not None]
+        trials = study.get_trials(deepcopy=False)
+        done = [t for t in trials if t.values is not None]
+        failed = sum(t.state.name == "FAIL" for t in trials)
         if done:
             last = max(done, key=lambda t: t.datetime_complete)
-            typer.echo(f"tune: {len(done)}/{target} trial {last.number}: {describe(last)}", err=True)
+            note = f" ({failed} failed)" if failed else ""
+            typer.echo(f"tune: {len(done)}/{target} trial {last.number}: {describe(last)}{note}", err=True)
 
     try:
         start = [resolve_settings(strategy, f, overrides) for f in enqueue or []]

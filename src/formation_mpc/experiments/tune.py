@@ -9,7 +9,7 @@ every other trial (common random numbers), on several paths and formations:
   largest formation deviation (m);
 * time (minimize): the mean over successful runs of the time to goal over the
   paper's single leader's without noise on the same path and formation (1:
-  as fast as the paper; 10 when no run succeeds).
+  as fast as the paper; 10 when no run succeeds; see :func:`reference_times`).
 
 The paper's Table I (the base strategy's column, no estimator) is enqueued as
 the study's first trial, so the front is read against it. The study lives in
@@ -177,15 +177,24 @@ class Evaluation:
 def reference_times(
     paths: tuple[tuple[str, np.ndarray], ...], formations: tuple[str, ...]
 ) -> dict[str, float]:
-    """Time to goal (s) of the paper's single leader without noise on every path and formation."""
+    """Time to goal (s) of the paper's single leader without noise on every path and formation.
+
+    Where it does not reach the goal with a formation (a 4-row grid on the
+    turn), the square's time on the same path stands in; NaN if neither does.
+    """
     from formation_mpc.api import simulate
 
-    out = {}
-    for shape in formations:
+    def time_to_goal(shape: str, waypoints: np.ndarray) -> float:
         settings = apply_overrides(paper_config("single"), {"formation": {"shape": shape}})
-        for label, waypoints in paths:
-            ttg = simulate(settings=settings, path=waypoints).metrics["time_to_goal_s"]
-            out[f"{shape}/{label}"] = float(ttg) if ttg is not None else math.nan
+        ttg = simulate(settings=settings, path=waypoints).metrics["time_to_goal_s"]
+        return float(ttg) if ttg is not None else math.nan
+
+    out = {}
+    for label, waypoints in paths:
+        square = time_to_goal("square", waypoints)
+        for shape in formations:
+            own = square if shape == "square" else time_to_goal(shape, waypoints)
+            out[f"{shape}/{label}"] = own if math.isfinite(own) else square
     return out
 
 
@@ -208,8 +217,9 @@ def score(settings: Settings, ev: Evaluation) -> dict[str, float]:
                 ok = succeeded(m, s.robot.radius_m)
                 success.append(ok)
                 deviation.append(m["formation_deviation_max_m"])
-                if ok:
-                    ratio.append(m["time_to_goal_s"] / ev.reference_s[f"{shape}/{label}"])
+                reference = ev.reference_s[f"{shape}/{label}"]
+                if ok and math.isfinite(reference):
+                    ratio.append(m["time_to_goal_s"] / reference)
     return {
         "success_rate": float(np.mean(success)),
         "deviation_p95_m": float(np.percentile(deviation, 95)),
