@@ -7,8 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from formation_mpc.experiments.findings import HOLDS, UNDECIDED, Judgement, judge, show_interval
-from formation_mpc.experiments.paper_results import PAPER_DEVIATION_M, PAPER_TIME_TO_GOAL_S
 from formation_mpc.experiments.sweep_results import rows_csv, summarize
+from formation_mpc.outputs.paper_results import PAPER_DEVIATION_M, PAPER_TIME_TO_GOAL_S
 from formation_mpc.outputs.report import STRATEGY_NAMES
 
 
