@@ -7,7 +7,14 @@ from pathlib import Path
 from typing import Any
 
 from formation_mpc.experiments.sweep_results import rows_csv
-from formation_mpc.experiments.tune import OBJECTIVES, SPACE, Evaluation, apply_params, baseline_params
+from formation_mpc.experiments.tune import (
+    NO_SUCCESS_TIME_RATIO,
+    OBJECTIVES,
+    SPACE,
+    Evaluation,
+    apply_params,
+    baseline_params,
+)
 from formation_mpc.outputs.io import write_atomic
 from formation_mpc.settings.schema import NoiseSettings, to_toml
 
@@ -95,19 +102,25 @@ def _plot(rows: list[dict[str, Any]], target: Path) -> Path | None:
         import matplotlib.pyplot as plt
     except ImportError:
         return None
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = plt.subplots(figsize=(7.0, 4.6))
+    shown = [r for r in rows if r["time_ratio"] < NO_SUCCESS_TIME_RATIO]  # some run succeeded
     points = ax.scatter(
-        [r["time_ratio"] for r in rows], [r["deviation_p95_m"] for r in rows],
-        c=[r["success_rate"] for r in rows], cmap="viridis", vmin=0.0, vmax=1.0,
-        s=[60 if r["pareto"] else 20 for r in rows],
-        edgecolors=["k" if r["pareto"] else "none" for r in rows],
+        [r["time_ratio"] for r in shown], [r["deviation_p95_m"] for r in shown],
+        c=[r["success_rate"] for r in shown], cmap="viridis", vmin=0.0, vmax=1.0,
+        s=[60 if r["pareto"] else 20 for r in shown],
+        edgecolors=["k" if r["pareto"] else "none" for r in shown],
     )
+    notes = [f"{len(rows) - len(shown)} of {len(rows)} trials: no run succeeded (not shown)"]
     for r in rows:
         if r["baseline"]:
-            ax.annotate(
-                "paper (Table I)", (r["time_ratio"], r["deviation_p95_m"]),
-                textcoords="offset points", xytext=(6, 6),
+            notes.append(
+                "paper's Table I: success {:.2f}, deviation p95 {:.2f} m".format(
+                    r["success_rate"], r["deviation_p95_m"]
+                )
             )
+            if r in shown:
+                ax.scatter([r["time_ratio"]], [r["deviation_p95_m"]], marker="x", color="r", s=60)
+    ax.text(0.02, 0.98, "\n".join(notes), transform=ax.transAxes, va="top", fontsize=8)
     ax.axhline(DEVIATION_TARGET_M, color="grey", lw=0.8, ls="--")
     ax.axvline(TIME_TARGET_RATIO, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("time to goal / paper's single leader without noise")
