@@ -4,9 +4,9 @@ Under 2 cm and 0.02 rad of measurement noise and 0.04 of actuation noise, one
 `formation-mpc sweep` per configuration and formation (the square and a 3x2 grid) over
 the paths the study tuned on (turn, curved, composite) and two it never saw
 (docs/paths/right.csv, a right-angle right turn, and docs/paths/uturn.csv, a U-turn).
-Each configuration gets the same seeds. A run succeeds when it reached the goal, did not abort and no two bodies touched (centres never closer
-than 2 x 0.15 m). Writes the sweeps under results/warehouse/ (a rerun resumes
-them) and the table to docs/warehouse_table.md.
+Each configuration gets the same seeds. A run succeeds when it reached the goal, did not
+abort and no two bodies touched (centres never closer than 2 x 0.15 m). Writes the sweeps
+under results/warehouse/ (a rerun resumes them) and the table to docs/warehouse_table.md.
 """
 
 from __future__ import annotations
