@@ -610,6 +610,9 @@ def tune(
         raise
     files = write_results(study, ev, out, "formation-mpc tune " + " ".join(sys.argv[2:]))
     typer.echo(f"wrote {', '.join(str(f) for f in files)}", err=True)
+    if files and out / "pareto.png" not in files:
+        typer.echo('warning: no pareto.png: the plot needs matplotlib: pip install "formation-mpc[tune]"',
+                   err=True)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001

@@ -365,8 +365,21 @@ def run_worker(
             progress(study, trials)
 
 
+def _stop_worker(signum: int, frame: Any) -> None:
+    """SIGTERM from the parent: stop the trial in progress once (Optuna marks it failed)."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
 def _worker_entry(args: tuple) -> None:
-    """Entry of a ``--jobs`` worker process: Ctrl-C fails its trial (Optuna does) and ends it quietly."""
+    """Entry of a ``--jobs`` worker process.
+
+    Ctrl-C at a terminal reaches every process of the group; a worker ignores
+    it and stops when its parent sends SIGTERM, so it is interrupted exactly
+    once, fails its trial and ends quietly.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _stop_worker)
     try:
         run_worker(*args)
     except KeyboardInterrupt:
@@ -403,9 +416,9 @@ def run_study(
     try:
         run_worker(storage_file, name, seed, ev, trials, progress)
     except KeyboardInterrupt:
-        for w in workers:  # a Ctrl-C at the terminal reached them too; a signal to this process alone did not
+        for w in workers:
             if w.is_alive() and w.pid is not None:
-                os.kill(w.pid, signal.SIGINT)
+                os.kill(w.pid, signal.SIGTERM)
         raise
     finally:
         for w in workers:
