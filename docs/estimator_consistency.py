@@ -14,7 +14,7 @@ from scipy import stats
 
 from formation_mpc.experiments.estimator_check import check_consistency, turning_inputs
 from formation_mpc.settings.schema import resolve_settings
-from formation_mpc.sim.estimator import NoiseModel, nees
+from formation_mpc.sim.ekf import NoiseModel, nees
 from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.model import wrap_angle
 from formation_mpc.world.scenarios import build_scenario

@@ -8,7 +8,7 @@ from scipy import stats
 
 from formation_mpc.api import simulate
 from formation_mpc.experiments.estimator_check import check_consistency, turning_inputs
-from formation_mpc.sim.estimator import Ekf, NoiseModel, nees
+from formation_mpc.sim.ekf import Ekf, NoiseModel, nees
 from formation_mpc.world.model import step
 
 NOISE = NoiseModel(position_std=0.02, heading_std=0.02, speed_std=0.02, accel_std=0.04, yaw_rate_std=0.04)

@@ -20,6 +20,7 @@ from formation_mpc.control.controller import RobotController
 from formation_mpc.control.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
 from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead
 from formation_mpc.control.hybrid import update as hybrid_update
+from formation_mpc.control.layout import term_rows
 from formation_mpc.control.protocol import Controller, Observation, clip_input
 from formation_mpc.control.reference import (
     along_track_lag,
@@ -29,9 +30,10 @@ from formation_mpc.control.reference import (
     speed_boost,
     unlock_limits,
 )
+from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, candidate_pairs, separation_rows
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
-from formation_mpc.qp import Backend, StateTerms
+from formation_mpc.qp import Backend, StateInequalities, StateTerms
 from formation_mpc.world.formation import path_to_global, relax_offset
 from formation_mpc.world.model import rollout, step
 from formation_mpc.world.scenarios import Scenario
@@ -143,12 +145,12 @@ class TeamPlanner:
             self.single_graph = single_leader(s, scenario.formation)
             self.hybrid = HybridState()
         # the compiled term builder follows the controllers (numba present and a fast backend)
-        plain = s.formation.deadband_m == 0.0
-        self.fast_terms = all(c.fast for c in self.controllers) and plain
+        self.fast_terms = all(c.compiled for c in self.controllers)
         if self.fast_terms:
             from formation_mpc.core.terms_kernel import fill_robot_terms
 
             self._fill_terms = fill_robot_terms
+            self._pack_terms_static()
         self._last_index = np.array([tr.last_index for tr in scenario.tracks])
         self._coupling_arrays: dict[int, tuple] = {}
         self._q = np.asarray(s.weights.q, dtype=float)
@@ -156,6 +158,9 @@ class TeamPlanner:
         self._row_spacing = scenario.formation.row_spacing
         self.nearest = np.zeros(n, dtype=int)
         self.measured = np.array(initial_states, dtype=float)
+        self._neighbours: list[np.ndarray] | None = None
+        self.use_core: bool | None = None
+        self.core = None
         horizon = s.mpc.horizon
         self.shared = SharedPlans(
             predictions=np.stack([rollout(x, np.zeros((horizon, 2)), s.mpc.dt) for x in self.measured]),
@@ -224,44 +229,57 @@ class TeamPlanner:
             self._coupling_arrays[i] = arrays
         return arrays
 
-    def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
-        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.core.terms_kernel`)."""
+    def _pack_terms_static(self) -> None:
+        """Pack once per run what the compiled term builder reads: every robot's track and the settings."""
         sc = self.scenario
         s = self.settings
         st = s.strategy
         w = s.weights
-        track = sc.tracks[i]
-        path = track.path
-        horizon = s.mpc.horizon
+        center = (np.ascontiguousarray(sc.centerline.yaw, dtype=float),
+                  np.ascontiguousarray(sc.centerline.curvature, dtype=float))
+        self._track_packs = [
+            tuple(np.ascontiguousarray(a, dtype=float)
+                  for a in (tr.path.x, tr.path.y, tr.path.yaw, tr.speed, tr.speed_cap)) + center
+            for tr in sc.tracks
+        ]
+        cfg = np.array([
+            s.mpc.dt, s.path.ds, st.unlock_curvature_gain, st.boost_gain, st.boost_cap, s.limits.v_max,
+            w.lateral, w.velocity, s.formation.relax_sx, s.formation.relax_sy, s.formation.deadband_m,
+            *w.q, *w.qf,
+        ], dtype=float)
+        icfg = np.array([
+            s.path.search_window, st.lookahead_speed == "measured", st.lookahead_max_samples,
+            st.formation_frame == "path",
+        ], dtype=np.int64)
+        self._terms_settings = (cfg, icfg)
+
+    def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.core.terms_kernel`)."""
+        sc = self.scenario
+        horizon = self.settings.mpc.horizon
         others, rel, cw, others_last = self._couplings_as_arrays(i)
-        m = 6 + 3 * others.size
-        rows = np.empty((horizon, m, 4))
-        targets = np.empty((horizon, m))
-        weights = np.empty((horizon, m))
-        ref = np.empty((horizon, 4))
-        idx = np.empty(horizon, dtype=np.int64)
+        m = term_rows(others.size)
+        out = (
+            np.empty((horizon, m, 4)), np.empty((horizon, m)), np.empty((horizon, m)), np.empty((horizon, m)),
+            np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64),
+        )
         leader = self.graph.unlock_leader.get(i)
         boost_leader = self.graph.boost_leader.get(i)
-        has_boost = boost_leader is not None
-        self.nearest[i] = self._fill_terms(
-            self.measured[i], path.x, path.y, path.yaw, track.speed, track.speed_cap,
-            sc.centerline.yaw, sc.centerline.curvature,
-            int(self.nearest[i]), s.path.search_window, s.mpc.dt, s.path.ds,
-            st.lookahead_speed == "measured", st.lookahead_max_samples,
-            leader is not None,
-            self.shared.indices[leader if leader is not None else i],
-            int(self._last_index[leader if leader is not None else i]),
-            self.unlock_gap(i, leader) if leader is not None else 0.0, st.unlock_curvature_gain,
-            has_boost,
-            self.measured[boost_leader if has_boost else i, :2],
-            sc.formation.relative_offset(i, boost_leader if has_boost else i),
-            st.boost_gain, st.boost_cap, s.limits.v_max,
-            self._q, self._qf, w.lateral, w.velocity,
-            self.shared.predictions[others], self.shared.indices[others], others_last, rel, cw,
-            s.formation.relax_sx, s.formation.relax_sy, st.formation_frame == "path",
-            rows, targets, weights, ref, idx,
+        lead = i if leader is None else leader
+        boost = i if boost_leader is None else boost_leader
+        nav = (
+            int(self.nearest[i]), self.shared.indices[lead], int(self._last_index[lead]),
+            self.unlock_gap(i, leader) if leader is not None else 0.0, leader is not None,
+            boost_leader is not None, self.measured[boost, :2].copy(), sc.formation.relative_offset(i, boost),
         )
-        return StateTerms(rows=rows, targets=targets, weights=weights), ref, idx
+        coupling = (self.shared.predictions[others], self.shared.indices[others], others_last, rel, cw)
+        self.nearest[i] = self._fill_terms(
+            self.measured[i], self._track_packs[i], nav, coupling, self._terms_settings, out
+        )
+        rows, targets, weights, deadband, ref, idx = out
+        terms = StateTerms(rows=rows, targets=targets, weights=weights,
+                           deadband=deadband if self.settings.formation.deadband_m > 0 else None)
+        return terms, ref, idx
 
     def robot_terms_reference(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
         """The readable definition of :meth:`robot_terms`, function by function."""
@@ -342,16 +360,21 @@ class TeamPlanner:
         """
         self.measured = measured
         self.update_mode()
-        self.shift_shared()
         s = self.settings
         n = measured.shape[0]
         out = TeamPlan.empty(n, s.mpc.horizon)
+        if solve and self._use_core():
+            assert self.core is not None
+            self.core.plan(measured, u_prev, out)  # shifts the shared predictions itself
+            return out
+        self.shift_shared()
+        self._neighbours = self.nearby_robots() if solve and s.safety.avoidance else None
         for i in self.graph.solve_order if solve else ():
             if i in self.user:
                 self._plan_user(i, u_prev, t, out)
                 continue
             terms, ref, idx = self.robot_terms(i)
-            result = self.controllers[i].solve(measured[i], u_prev[i], terms)
+            result = self.controllers[i].solve(measured[i], u_prev[i], terms, self.separation(i))
             self.shared.predictions[i] = result.prediction
             self.shared.indices[i] = idx
             self.shared.plans[i] = result.u
@@ -364,6 +387,51 @@ class TeamPlanner:
             out.qp_times_s.extend(result.qp_times_s)
             out.qp_failures += result.qp_failures
         return out
+
+    def _use_core(self) -> bool:
+        """Plan on the compiled core: every robot an MPC robot on a compiled backend, no problems kept.
+
+        Decided at the first step and kept for the run (the core holds the plans from then on);
+        set :attr:`use_core` to False before the first step to plan robot by robot.
+        """
+        if self.use_core is None:
+            self.use_core = (
+                self.fast_terms and not self.user and not any(c.keep_problems for c in self.controllers)
+            )
+            if self.use_core:
+                from formation_mpc.control.team_core import TeamCore
+
+                self.core = TeamCore(self)
+        return self.use_core
+
+    @property
+    def min_distance_m(self) -> float:
+        """Required distance between robot centres: ``2 robot.radius_m + safety.margin_m`` (m)."""
+        return 2.0 * self.settings.robot.radius_m + self.settings.safety.margin_m
+
+    def nearby_robots(self) -> list[np.ndarray]:
+        """For each robot, the others whose predictions can come within reach this step.
+
+        Two predictions over the horizon move at most ``v_max T dt`` each from the
+        measured positions, so robots farther apart than ``d + ACTIVATION_M +
+        2 v_max T dt`` never get a separation row.
+        """
+        s = self.settings
+        reach = 2.0 * max(abs(s.limits.v_max), abs(s.limits.v_min)) * s.mpc.horizon * s.mpc.dt
+        return candidate_pairs(self.measured[:, :2], self.min_distance_m + ACTIVATION_M + reach)
+
+    def separation(self, i: int) -> StateInequalities | None:
+        """Robot ``i``'s separation rows against its nearby neighbours' shared predictions, or None."""
+        near = None if self._neighbours is None else self._neighbours[i]
+        if near is None or near.size == 0:
+            return None
+        preds = self.shared.predictions
+        gap = np.min(np.hypot(*(preds[near, 1:, :2] - preds[i, None, 1:, :2]).transpose(2, 0, 1)), axis=1)
+        close = np.flatnonzero(gap < self.min_distance_m + ACTIVATION_M)
+        if close.size == 0:
+            return None
+        chosen = near[close[np.argsort(gap[close], kind="stable")][:MAX_NEIGHBOURS]]
+        return separation_rows(preds[i, 1:, :2], preds[chosen, 1:, :2], self.min_distance_m)
 
     def _plan_user(self, i: int, u_prev: np.ndarray, t: float, out: TeamPlan) -> None:
         """Robot ``i``'s input from its user controller, clipped to the limits; its rollout is shared."""

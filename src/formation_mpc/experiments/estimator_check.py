@@ -2,7 +2,7 @@
 
 Many independent robots run the same commanded inputs through the plant of
 :mod:`formation_mpc.world.model`, with input noise and measurement noise drawn
-as the filter assumes; each is filtered by :class:`~formation_mpc.sim.estimator.Ekf`.
+as the filter assumes; each is filtered by :class:`~formation_mpc.sim.ekf.Ekf`.
 At every step the sample covariance of the estimation errors is compared with
 the filter's mean covariance, and the normalized estimation error squared
 (NEES) is averaged over the robots: for a consistent filter it is 4 on
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from formation_mpc.sim.estimator import Ekf, NoiseModel, nees
+from formation_mpc.sim.ekf import Ekf, NoiseModel, nees
 from formation_mpc.world.model import step, wrap_angle
 
 

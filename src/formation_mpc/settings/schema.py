@@ -26,6 +26,7 @@ lines: write its default as ``spec(0.05, unit="m", lo=0, hi=1.0)`` (``lo_open``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import sys
@@ -353,11 +354,26 @@ class FaultSettings:
     slow_v_max : float
         That robot's speed limit (m/s).
     break_tolerance_m : float
-        A side pair further than this from its nominal distance is a
+        A pair further than this beyond its nominal distance is a
         formation break: every robot brakes at up to ``a_max`` and the run
         ends ``aborted`` once all are at rest (1.2 m: above the largest
         deviation the paper's own scenarios reach in the sharp turn, so only
-        a real break trips it; 0 switches the monitor off).
+        a real break trips it; 0 switches the monitor off). Every pair is
+        checked, diagonals included.
+    stop_decel : float
+        Deceleration of the stopped robot to rest (m/s^2) (5.0: its brakes at
+        ``a_max``); 0 stops it dead within one step, an impact that no
+        controller within ``a_max`` can avoid for a robot close behind.
+    squeeze_clearance_m : float
+        A pair whose surfaces come closer than this is squeezed: the team
+        brakes and the run ends ``aborted`` (m) (0.02; the safety filter keeps
+        ``safety.margin_m``, so only a disturbance beyond it trips this).
+    gap_speed_mps : float
+        A robot whose measured speed falls this far below what it predicted
+        for itself, summed over ``gap_window_s``, has a fault: the team brakes
+        and the run ends ``aborted`` (m/s) (0.3; 0 switches it off).
+    gap_window_s : float
+        Window of that sum (s) (0.5).
     """
 
     stop_robot: int = spec(-1, lo=-1)
@@ -365,6 +381,10 @@ class FaultSettings:
     slow_robot: int = spec(-1, lo=-1)
     slow_v_max: float = spec(1.0, unit="m/s", lo=0, lo_open=True)
     break_tolerance_m: float = spec(1.2, unit="m", lo=0)
+    stop_decel: float = spec(5.0, unit="m/s^2", lo=0, hi=1000)
+    squeeze_clearance_m: float = spec(0.02, unit="m", lo=0, hi=1.0)
+    gap_speed_mps: float = spec(0.3, unit="m/s", lo=0, hi=100)
+    gap_window_s: float = spec(0.5, unit="s", lo=0, lo_open=True, hi=100)
 
 
 @dataclass(frozen=True)
@@ -396,11 +416,20 @@ class SafetySettings:
         shared prediction (true).
     filter : bool
         The safety filter between the controllers and the plant (true).
+    noise_sigmas : float
+        The filter widens every pair's keep-out by this many standard
+        deviations of the pair's relative position in its state estimate
+        (position and heading uncertainty, the latter over the braking
+        distance; each robot's distance from racks and walls by this many of
+        one robot's), so that the clearance it keeps between estimated states
+        also holds, with that confidence, between the true ones (3.0; no
+        widening without measurement noise; 0 for none).
     """
 
     margin_m: float = spec(0.05, unit="m", lo=0, hi=1.0)
     avoidance: bool = spec(True)
     filter: bool = spec(True)
+    noise_sigmas: float = spec(3.0, lo=0, hi=10.0)
 
 
 @dataclass(frozen=True)
@@ -409,7 +438,7 @@ class EstimatorSettings:
 
     The filter predicts with the robot's commanded inputs and corrects with
     its noisy measurement; the robot plans from the estimate and shares
-    predictions built from it (:mod:`formation_mpc.sim.estimator`). The
+    predictions built from it (:mod:`formation_mpc.sim.ekf`). The
     standard deviations are the filter's noise model, not the noise drawn
     (that is ``[noise]``).
 
@@ -533,8 +562,14 @@ def _coerce(section: str, name: str, kind: Any, value: Any, where: str) -> Any:
     raise ConfigError(f"{label}: unsupported field type {kind!r}")  # pragma: no cover
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, evaluated once per class (it is slow, and read per field)."""
+    return typing.get_type_hints(cls)
+
+
 def _section_class(name: str) -> type:
-    return typing.get_type_hints(Settings)[name]
+    return _type_hints(Settings)[name]
 
 
 def _merge(
@@ -555,7 +590,7 @@ def _merge(
         if not isinstance(values, dict):
             raise ConfigError(f"{where}[{section}] must be a table of fields, got {values!r}")
         cls = _section_class(section)
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         current = changes.get(section, getattr(settings, section))
         updates = {}
         for name, value in values.items():
@@ -613,7 +648,7 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
         if not isinstance(values, cls):
             kind = type(values).__name__
             raise ConfigError(f"settings.{section.name}: expected {cls.__name__}, got {kind}")
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         for f in fields(cls):
             name = f"{section.name}.{f.name}"
             value = getattr(values, f.name)
@@ -661,6 +696,9 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
     )
     fa = s.faults
     need(fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
+    need(
+        fa.gap_window_s >= s.mpc.dt, "faults.gap_window_s", f"a window of at least mpc.dt = {s.mpc.dt} s",
+    )
 
 
 class CommandLineOverrides(list):

@@ -54,6 +54,7 @@ class Plant:
         initial_states: np.ndarray,
         rng: np.random.Generator,
         input_filter: InputFilter | None = None,
+        safety=None,
     ) -> None:
         n = initial_states.shape[0]
         for name in ("stop_robot", "slow_robot"):
@@ -63,6 +64,7 @@ class Plant:
         self.settings = settings
         self.rng = rng
         self.input_filter = input_filter
+        self.safety = safety  # a SafetyLayer: the stopped robot brakes to rest (faults.stop_decel)
         noise = settings.noise
         self.state = np.array(initial_states, dtype=float)
         self.state[:, :2] += rng.normal(0.0, noise.initial_position_std, (n, 2))
@@ -116,6 +118,16 @@ class Plant:
         applied = u_now.copy()
         if s.noise.actuation_std > 0 and not braking:
             applied += self.rng.normal(0.0, s.noise.actuation_std, applied.shape)
+        if self.safety is not None:
+            stopped = self.safety.stop_fault(t, self.state, applied, self.u_prev)
+            if stopped >= 0:
+                u_now = u_now.copy()
+                u_now[stopped] = applied[stopped]
+            before = self.state.copy()
+            self.state = step(self.state, applied, s.mpc.dt)
+            self.safety.after_step(stopped, before, self.state)
+            self.u_prev = u_now
+            return u_now
         stopped = self.stopped_robot(t)
         if stopped >= 0:
             applied[stopped] = 0.0
