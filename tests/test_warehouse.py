@@ -9,12 +9,15 @@ import pytest
 from formation_mpc.api import simulate
 
 WAREHOUSE = Path(__file__).resolve().parents[1] / "configs" / "warehouse.toml"
-NOISE = ["noise.measurement_position_std=0.02", "noise.measurement_heading_std=0.02", "noise.actuation_std=0.04"]
+NOISE = [
+    "noise.measurement_position_std=0.02", "noise.measurement_heading_std=0.02", "noise.actuation_std=0.04",
+]
 
 
 @pytest.mark.parametrize("shape", ["square", "grid:3x2:0.5"])
 def test_the_noisy_turn_reaches_the_goal_without_contact_within_the_payload_tolerance(shape):
-    m = simulate(config_file=WAREHOUSE, path="turn", overrides=[*NOISE, f'formation.shape="{shape}"'], seed=11).metrics
+    overrides = [*NOISE, f'formation.shape="{shape}"']
+    m = simulate(config_file=WAREHOUSE, path="turn", overrides=overrides, seed=11).metrics
     assert m["outcome"] == "goal"
     assert m["min_pair_distance_m"] >= 0.30  # bodies of 0.15 m never touch
     assert m["formation_deviation_max_m"] <= 0.15
