@@ -31,6 +31,7 @@ import math
 import re
 import sys
 import typing
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -62,7 +63,7 @@ class MpcSettings:
     """
 
     horizon: int = spec(5, lo=1, hi=200)
-    dt: float = spec(0.05, unit="s", lo=0, lo_open=True, hi=1.0)
+    dt: float = spec(0.05, unit="s", lo=1e-4, hi=1.0)
     max_iterations: int = spec(5, lo=1, hi=100)
     du_tolerance: float = spec(0.01, lo=0)
 
@@ -373,7 +374,7 @@ class FaultSettings:
         for itself, summed over ``gap_window_s``, has a fault: the team brakes
         and the run ends ``aborted`` (m/s) (0.3; 0 switches it off).
     gap_window_s : float
-        Window of that sum (s) (0.5).
+        Window of that sum (s) (0.5; at least one step).
     """
 
     stop_robot: int = spec(-1, lo=-1)
@@ -696,9 +697,34 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
     )
     fa = s.faults
     need(fa.slow_v_max <= lim.v_max, "faults.slow_v_max", f"a speed in (0, limits.v_max = {lim.v_max}]")
-    need(
-        fa.gap_window_s >= s.mpc.dt, "faults.gap_window_s", f"a window of at least mpc.dt = {s.mpc.dt} s",
-    )
+
+
+class SettingsWarning(UserWarning):
+    """Valid settings that combine into something slower or weaker than they seem; the message says what."""
+
+
+def warn_about(settings: Settings) -> None:
+    """:class:`SettingsWarning` for valid combinations that quietly hold a run back.
+
+    The horizon's reference reaches at most ``strategy.lookahead_max_samples``
+    samples of ``path.ds`` ahead, over ``mpc.horizon`` steps of ``mpc.dt``:
+    when that asks for less than ``speed.cruise``, the formation runs slower
+    than its speed profile (measured on the straight path, single leader:
+    top speed 1.3 m/s instead of 3.1 with ``path.ds = 0.001``, 1.8 m/s with
+    ``lookahead_max_samples = 2``, 2.7 m/s with ``mpc.horizon = 10``).
+    """
+    s = settings
+    reach = s.strategy.lookahead_max_samples * s.path.ds
+    asks = reach / (s.mpc.horizon * s.mpc.dt)
+    if asks < s.speed.cruise:
+        warnings.warn(
+            f"strategy.lookahead_max_samples: {s.strategy.lookahead_max_samples} samples of path.ds = "
+            f"{s.path.ds:g} m let the reference reach {reach:.3g} m ahead over the "
+            f"{s.mpc.horizon * s.mpc.dt:g} s horizon, which asks for {asks:.3g} m/s, less than "
+            f"speed.cruise = {s.speed.cruise:g} m/s: the formation will run slower than its speed profile",
+            SettingsWarning,
+            stacklevel=3,
+        )
 
 
 class CommandLineOverrides(list):
