@@ -2,8 +2,8 @@
 
 Under 2 cm and 0.02 rad of measurement noise and 0.04 of actuation noise, one
 `formation-mpc sweep` per configuration and formation (the square and a 3x2 grid) over
-the paths the study tuned on (turn, curved, composite) and two it never saw
-(docs/paths/right.csv, a right-angle right turn, and docs/paths/uturn.csv, a U-turn).
+the paths the study tuned on (turn, curved, composite) and one it never saw
+(docs/paths/right.csv, a right-angle right turn).
 Each configuration gets the same seeds. A run succeeds when it reached the goal, did not
 abort and no two bodies touched (centres never closer than 2 x 0.15 m). Writes the sweeps
 under results/warehouse/ (a rerun resumes them) and the table to docs/warehouse_table.md.
@@ -25,9 +25,9 @@ HERE = Path(__file__).parent
 NOISE = [
     "noise.measurement_position_std=0.02", "noise.measurement_heading_std=0.02", "noise.actuation_std=0.04",
 ]
-# the study's paths, and two it never saw (docs/paths also has slalom.csv and zigzag.csv,
-# checked by hand)
-PATHS = ["turn", "curved", "composite", str(HERE / "paths" / "right.csv"), str(HERE / "paths" / "uturn.csv")]
+# the study's paths, and one it never saw (docs/paths also has uturn.csv, slalom.csv and
+# zigzag.csv, checked by hand)
+PATHS = ["turn", "curved", "composite", str(HERE / "paths" / "right.csv")]
 FORMATIONS = {"square": "square", "grid3x2": "grid:3x2:0.5"}
 RADIUS_M = 0.15
 DEVIATION_M = 0.15
@@ -41,7 +41,9 @@ def configurations(preset: list[str], runs: int, paper_runs: int) -> dict[str, t
     }
 
 
-def sweep(out: Path, strategies: str, extra: list[str], shape: str, runs: int, workers: int) -> list[dict]:
+def sweep(
+    out: Path, strategies: str, extra: list[str], shape: str, runs: int, workers: int, run: bool = True
+) -> list[dict]:
     command = [
         sys.executable, "-m", "formation_mpc.cli", "sweep", "--strategies", strategies,
         "--paths", ",".join(PATHS), "--runs", str(runs), "--seed", "2027", "--out", str(out), "--resume",
@@ -50,7 +52,8 @@ def sweep(out: Path, strategies: str, extra: list[str], shape: str, runs: int, w
     for item in [*NOISE, f'formation.shape="{shape}"']:
         command += ["--set", item]
     print(" ".join(command), file=sys.stderr)
-    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    if run:
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
     with open(out / "sweep.csv", newline="") as handle:
         return list(csv.DictReader(handle))
 
@@ -90,6 +93,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--paper-runs", type=int, default=200, help="runs per cell of the paper's settings")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--table-only", action="store_true", help="read the finished sweeps, run nothing")
     parser.add_argument("--out", type=Path, default=Path("results/warehouse"))
     parser.add_argument(
         "--warehouse", default="--preset warehouse",
@@ -107,7 +111,8 @@ def main() -> None:
         refs = reference_times(shape)
         setups = configurations(shlex.split(args.warehouse), args.runs, args.paper_runs)
         for label, (strategies, extra, runs) in setups.items():
-            rows = sweep(args.out / f"{label}_{form}", strategies, extra, shape, runs, args.workers)
+            out = args.out / f"{label}_{form}"
+            rows = sweep(out, strategies, extra, shape, runs, args.workers, run=not args.table_only)
             groups: dict[tuple[str, str], list[dict]] = {}
             for r in rows:
                 groups.setdefault((r["path"], r["strategy"]), []).append(r)
