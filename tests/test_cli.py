@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -47,7 +48,8 @@ def test_run_exits_zero(dual_turn_run) -> None:
     result, out = dual_turn_run
     assert result.returncode == 0, result.stderr
     assert "Traceback" not in result.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["config.toml", "metrics.json", "trajectory.csv"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["config.toml", "log.npz", "metrics.json", "trajectory.csv"]
 
 
 def test_run_writes_the_trajectory(dual_turn_run) -> None:
@@ -86,7 +88,11 @@ def test_run_writes_the_metrics(dual_turn_run) -> None:
 
 def test_run_writes_a_config_that_round_trips(dual_turn_run) -> None:
     _, out = dual_turn_run
-    assert resolve_settings(None, out / "config.toml") == paper_config("dual")
+    seed = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["seed"]
+    paper = paper_config("dual")
+    # the resolved config, with the seed the run drew
+    expected = replace(paper, noise=replace(paper.noise, seed=seed))
+    assert resolve_settings(None, out / "config.toml") == expected
 
 
 def test_compare_writes_a_summary(tmp_path: Path) -> None:
