@@ -59,12 +59,18 @@ def sweep(
 
 
 def reference_times(shape: str) -> dict[str, float]:
-    """The paper's single leader without noise: time to goal on every path (s)."""
+    """The paper's single leader without noise: time to goal on every path (s).
+
+    Where it does not reach the goal with ``shape``, its time with the square stands in
+    (as in ``formation-mpc tune``).
+    """
     from formation_mpc.api import simulate
 
     out = {}
     for p in PATHS:
         m = simulate(strategy="single", path=p, overrides=[f'formation.shape="{shape}"']).metrics
+        if m["time_to_goal_s"] is None:
+            m = simulate(strategy="single", path=p).metrics
         out[m["path"]] = m["time_to_goal_s"]
     return out
 
@@ -120,11 +126,12 @@ def main() -> None:
                 c = cell(members, refs.get(path))
                 time = "n/a" if c["time"] is None else f"{c['time']:.2f}"
                 ratio = "n/a" if c["ratio"] is None else f"{c['ratio']:.3f}"
+                reference = "n/a" if c["reference"] is None else f"{c['reference']:.2f}"
                 lines.append(
                     f"| {label} | {shape} | {path} | {strategy} | {c['runs']} | "
                     f"{c['rate']:.3f} ({c['low']:.3f}) | {c['contacts']} | {c['aborts']} | "
                     f"{c['dev_ok']:.3f} | "
-                    f"{c['dev_p95']:.3f} | {time} | {c['reference']:.2f} | {ratio} |"
+                    f"{c['dev_p95']:.3f} | {time} | {reference} | {ratio} |"
                 )
     table = HERE / "warehouse_table.md"
     table.write_text("\n".join(lines) + "\n")
