@@ -143,6 +143,7 @@ def simulate(
     duration_s: float | None = None,
     seed: int | None = None,
     progress: Callable[[float, float], None] | None = None,
+    preset: str | None = None,
     world: str | Path | World | None = None,
 ) -> RunResult:
     """Simulate one run and compute its metrics.
@@ -166,6 +167,10 @@ def simulate(
         Seed of the run's random generator (the ``[noise]`` draws); default
         ``settings.noise.seed``, or a fresh one drawn when that is -1. The
         seed used is in ``metrics["seed"]`` and the saved ``config.toml``.
+        Seed of the run's random generator (the ``[noise]`` draws).
+    preset : str, optional
+        A preset name (:mod:`formation_mpc.settings.presets`) as the base
+        settings instead of Table I (ignored when ``settings`` is given).
     world : str, path or World, optional
         A world file (racks, arena) or a ready :class:`World`; the bodies
         must not touch it.
@@ -186,7 +191,7 @@ def simulate(
         raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {seed!r}")
     if settings is None:
         settings = resolve_settings(
-            strategy, Path(config_file) if config_file is not None else None, overrides
+            strategy, Path(config_file) if config_file is not None else None, overrides, preset=preset
         )
     if not isinstance(settings, Settings):
         raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")

@@ -59,9 +59,6 @@ RunsOpt = Annotated[
     int,
     typer.Option("--runs", help="Seeded runs per cell; above 1 also OUT/intervals.md, findings judged."),
 ]
-GridSeedOpt = Annotated[
-    int, typer.Option("--seed", help="Seed of the --runs runs (each run's derives from it).")
-]
 NoisePositionOpt = Annotated[
     float | None, typer.Option("--noise-position", help="Measurement noise of x and y (m).")
 ]
@@ -71,6 +68,21 @@ NoiseHeadingOpt = Annotated[
 NoiseActuationOpt = Annotated[
     float | None, typer.Option("--noise-actuation", help="Noise on each applied input (m/s^2, rad/s).")
 ]
+PresetOpt = Annotated[
+    str | None,
+    typer.Option("--preset", help="Start from a named configuration (see formation-mpc presets)."),
+]
+
+
+def _preset_strategies(preset: str | None, strategies: str | None, default: str | None) -> str | None:
+    """``--strategies`` as given, else the preset's strategies, else ``default``."""
+    if preset is not None:
+        from formation_mpc.settings.presets import preset_strategies
+
+        found = preset_strategies(preset)  # an unknown name fails here, before any run
+        if strategies is None:
+            return ",".join(found)
+    return strategies if strategies is not None else default
 
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
@@ -245,6 +257,7 @@ def run(
     out: Annotated[
         Path | None, typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
     ] = None,
+    preset: PresetOpt = None,
     plot: Annotated[
         bool, typer.Option("--plot", help="Also write OUT/figure.png: tracking, speeds, formation.")
     ] = False,
@@ -277,7 +290,7 @@ def run(
     with progress_bar("simulating", 1.0, unit="s") as advance:
         result = simulate(
             strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
-            backend=backend, duration_s=duration, seed=seed, world=world,
+            backend=backend, duration_s=duration, seed=seed, world=world, preset=preset,
             progress=(lambda t, cap: advance(to=t, total=cap)) if shown() else None,
         )
         ended = result.metrics["sim_time_s"]
@@ -299,8 +312,9 @@ def run(
 @app.command()
 def compare(
     strategies: Annotated[
-        str, typer.Option("--strategies", help="Comma-separated strategies.")
-    ] = "single,dual",
+        str | None,
+        typer.Option("--strategies", help="Comma-separated strategies (default: preset's, or single,dual)."),
+    ] = None,
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")] = (
         "straight,turn,curved"
     ),
@@ -317,6 +331,7 @@ def compare(
         int | None,
         typer.Option("--seed", help="Seed of the grid; every run's seed derives from it (default: drawn)."),
     ] = None,
+    preset: PresetOpt = None,
     runs: RunsOpt = 1,
     noise_position: NoisePositionOpt = None,
     noise_heading: NoiseHeadingOpt = None,
@@ -330,6 +345,7 @@ def compare(
     seed = _check_seed(seed)
     out = _check_out(out)
     runs = _check_runs(runs)
+    strategies = _preset_strategies(preset, strategies, "single,dual")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     noise = _noise(noise_position, noise_heading, noise_actuation)
@@ -346,12 +362,13 @@ def compare(
             strategy_list, path_list, config_file=config, overrides=overrides,
             backend=backend,
             duration_s=duration, progress=lambda m: say(_short(m)), seed=seed, world=world,
+            preset=preset,
         )
     table = write_comparison(results, out)
     typer.echo(table)
     typer.echo(f"wrote {out / 'summary.csv'} and {out / 'comparison.md'}", err=True)
     if runs > 1:
-        _intervals(out, strategy_list, path_list, runs, seed, config, overrides, backend, duration)
+        _intervals(out, strategy_list, path_list, runs, seed, config, overrides, backend, duration, preset)
 
 
 @app.command()
@@ -392,6 +409,14 @@ def reproduce(
         int | None,
         typer.Option("--seed", help="Seed of the grid; every run's seed derives from it (default: drawn)."),
     ] = None,
+    preset: PresetOpt = None,
+    columns: Annotated[
+        bool,
+        typer.Option(
+            "--columns/--no-columns",
+            help="Also run paper-scripts (or, with --preset, the default) for the side-by-side table.",
+        ),
+    ] = True,
     runs: RunsOpt = 1,
     noise_position: NoisePositionOpt = None,
     noise_heading: NoiseHeadingOpt = None,
@@ -407,11 +432,14 @@ def reproduce(
     from formation_mpc.experiments.reproduce import PAPER_PATH_ORDER, PAPER_STRATEGIES
     from formation_mpc.experiments.reproduce import reproduce as run_reproduction
 
+    strategies = _preset_strategies(preset, None, ",".join(PAPER_STRATEGIES))
+    beside = (["default"] if preset is not None else ["paper-scripts"]) if columns else []
     cells = len(PAPER_STRATEGIES) * len(PAPER_PATH_ORDER)
     with _lines_progress("reproduce", cells * (2 if animate else 1)) as say:
         _, _, findings = run_reproduction(
             out, config_file=config, overrides=overrides, backend=backend, duration_s=duration,
             plot=plot, animate=animate, echo=say, seed=seed,
+            strategies=(strategies or "").split(","), preset=preset, beside=beside,
         )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
@@ -419,8 +447,8 @@ def reproduce(
                f"report: {out / 'report.md'}")
     if runs > 1:
         _intervals(
-            out, list(PAPER_STRATEGIES), list(PAPER_PATH_ORDER), runs, seed, config, overrides, backend,
-            duration,
+            out, (strategies or "").split(","), list(PAPER_PATH_ORDER), runs, seed, config, overrides,
+            backend, duration, preset,
         )
 
 
@@ -459,7 +487,6 @@ class _Progress:
 
 @app.command()
 def sweep(
-    strategies: Annotated[str, typer.Option("--strategies", help="Comma-separated strategies.")],
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
@@ -468,6 +495,10 @@ def sweep(
             "--out", help="Folder for sweep.csv, summary.csv, the journal and sweep.parquet (with pyarrow)."
         ),
     ],
+    strategies: Annotated[
+        str | None, typer.Option("--strategies", help="Comma-separated strategies (default: the preset's).")
+    ] = None,
+    preset: PresetOpt = None,
     seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
@@ -509,6 +540,9 @@ def sweep(
     most = 4 * (os.cpu_count() or 1)  # each worker holds a simulator in memory (about 200 MB)
     if workers is not None and not 1 <= workers <= most:
         raise InputError(f"--workers: expected 1 to {most} worker processes (4 per CPU), got {workers}")
+    strategies = _preset_strategies(preset, strategies, None)
+    if strategies is None:
+        raise InputError("--strategies: expected a comma-separated list of strategies (or a --preset)")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.world.scenarios import path_labels
@@ -519,7 +553,7 @@ def sweep(
 
     tasks = plan_sweep(
         strategy_list, path_list, runs, seed=seed, config_file=config, overrides=_overrides(set_),
-        backend=backend, duration_s=duration,
+        backend=backend, duration_s=duration, preset=preset,
     )
     partial = out / "sweep.partial.csv"
     try:
@@ -670,6 +704,13 @@ def _root(
     set_enabled(not no_progress)
 
 
+@app.command()
+def presets() -> None:
+    """List the named configurations for --preset, one a line: name, strategies, what it is."""
+    from formation_mpc.settings.presets import presets_listing
+
+    typer.echo(presets_listing())
+
 
 def _noise(position: float | None, heading: float | None, actuation: float | None) -> list[str]:
     """``--set`` overrides of the measurement and actuation noise options that were given."""
@@ -695,7 +736,7 @@ def _check_runs(runs: int) -> int:
 
 def _intervals(
     out: Path, strategies: list[str], paths: list[str], runs: int, seed: int | None, config: Path | None,
-    overrides: list[str], backend: str, duration: float | None,
+    overrides: list[str], backend: str, duration: float | None, preset: str | None = None,
 ) -> None:
     """The grid ``runs`` times: OUT/intervals.md and OUT/runs.csv; the judged findings printed.
 
@@ -705,7 +746,8 @@ def _intervals(
 
     seed = 0 if seed is None else seed
     _, judgements = write_interval_report(
-        out, strategies, paths, runs, seed, config, overrides, backend, duration, progress=_Progress()
+        out, strategies, paths, runs, seed, config, overrides, backend, duration, progress=_Progress(),
+        preset=preset,
     )
     for j in judgements:
         typer.echo(f"({j.key}) {j.path}: {j.claim}: {j.verdict}; {j.evidence}")
@@ -715,6 +757,7 @@ def _intervals(
 @app.command()
 def tune(
     strategy: StrategyOpt = None,
+    preset: PresetOpt = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     paths: Annotated[
@@ -767,7 +810,7 @@ def tune(
     overrides = _overrides([*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])])
     ev = plan_evaluation(
         strategy, config, overrides, _split(paths, "--paths", None), _split(formations, "--formations", None),
-        runs, seed, _split(params, "--params", None) if params is not None else None,
+        runs, seed, _split(params, "--params", None) if params is not None else None, preset,
     )
     out.mkdir(parents=True, exist_ok=True)
     storage.parent.mkdir(parents=True, exist_ok=True)
@@ -782,7 +825,7 @@ def tune(
             typer.echo(f"tune: {len(done)}/{target} trial {last.number}: {describe(last)}{note}", err=True)
 
     try:
-        start = [resolve_settings(strategy, f, overrides) for f in enqueue or []]
+        start = [resolve_settings(strategy, f, overrides, preset=preset) for f in enqueue or []]
         study = run_study(storage, study_name, seed, ev, trials, jobs, progress, start)
     except KeyboardInterrupt:
         typer.echo(f"tune: interrupted; the finished trials are in {storage}: run the same command to resume",
@@ -793,6 +836,7 @@ def tune(
     if files and out / "pareto.png" not in files:
         typer.echo('warning: no pareto.png: the plot needs matplotlib: pip install "formation-mpc[tune]"',
                    err=True)
+
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001

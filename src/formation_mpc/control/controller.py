@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_mpc.control.input_costs import InputCostBackend, uses_input_costs
 from formation_mpc.qp import Backend, Bounds, MpcProblem, StateInequalities, StateTerms
 from formation_mpc.settings.schema import Settings
 from formation_mpc.world.model import linearize, rollout
@@ -69,6 +70,28 @@ def braking_plan(
     return u
 
 
+def scripts_linearize(
+    x_bar: np.ndarray, u_bar: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The authors' scripts' linearization (``mpc.linearization = "scripts"``).
+
+    ``predict_motion`` copies the measured state into ``xbar[:, 0]`` and
+    fills only x, y and yaw of the later steps, so the speed of the
+    linearization point is 0 after the first step; ``get_linear_model_matrix``
+    returns ``C = np.zeros(NX)``. ``A`` and ``B`` are eq. 14 at that point.
+    """
+    point = np.array(x_bar, dtype=float, copy=True)
+    point[1:, 3] = 0.0
+    A, B, _ = linearize(point, u_bar, dt)
+    return A, B, np.zeros((point.shape[0], 4))
+
+
+def uses_scripts_loop(settings: Settings) -> bool:
+    """True when a scripts' mechanism changes the loop (linearization, prediction, input costs)."""
+    mpc = settings.mpc
+    return mpc.linearization != "trajectory" or mpc.prediction != "rollout" or uses_input_costs(settings)
+
+
 class RobotController:
     """Iterative linear MPC of one robot.
 
@@ -108,7 +131,10 @@ class RobotController:
         )
         self.r = np.asarray(settings.weights.r, dtype=float)
         self.rd = np.asarray(settings.weights.rd, dtype=float)
-        self.compiled = bool(getattr(backend, "compiled", False))
+        # the scripts' mechanisms run the readable loop only (the compiled one is the equations')
+        self.compiled = bool(getattr(backend, "compiled", False)) and not uses_scripts_loop(settings)
+        if uses_input_costs(settings):  # the scripts' jerk and rate terms
+            self.backend = InputCostBackend(settings.weights.jerk, settings.weights.rate_from_applied)
         self._core: CompiledLoop | None = CompiledLoop(self) if self.compiled else None
         self.plan: np.ndarray | None = None
         self.consecutive_fallbacks = 0
@@ -160,12 +186,13 @@ class RobotController:
         mpc = self.settings.mpc
         dt = mpc.dt
         x_bar = rollout(x0, u_bar, dt)
+        linearize_ = scripts_linearize if mpc.linearization == "scripts" else linearize
         qp_times: list[float] = []
         failures = 0
         solved = False
         iterations = 0
         for _ in range(mpc.max_iterations):
-            A, B, C = linearize(x_bar[:-1], u_bar, dt)
+            A, B, C = linearize_(x_bar[:-1], u_bar, dt)
             problem = MpcProblem(
                 x0=x0, A=A, B=B, C=C, state_terms=terms, r=self.r, rd=self.rd,
                 u_prev=u_prev, bounds=self.bounds, u_guess=u_bar, inequalities=inequalities,
@@ -184,6 +211,8 @@ class RobotController:
             solved = True
             if du < mpc.du_tolerance:
                 break
+        if mpc.prediction == "linear" and solved:  # the scripts share the last QP's own prediction
+            x_bar = problem.predict(u_bar)
         return u_bar, x_bar, iterations, qp_times, failures, solved
 
     def _finish(

@@ -25,6 +25,7 @@ def run_replicates(
     duration_s: float | None = None,
     workers: int | None = 1,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    preset: str | None = None,
 ) -> list[dict[str, Any]]:
     """``runs`` seeded runs of every strategy on every path; their rows sorted by run.
 
@@ -42,8 +43,12 @@ def run_replicates(
         Worker processes (1: this process).
     progress : callable, optional
         ``progress(done, total, row)`` after each run.
+    preset : str, optional
+        Named configuration the settings start from.
     """
-    tasks = plan_sweep(strategies, paths, runs, seed, config_file, overrides, backend, duration_s)
+    tasks = plan_sweep(
+        strategies, paths, runs, seed, config_file, overrides, backend, duration_s, preset=preset
+    )
     rows = []
     with engine("local", workers) as run_all:
         for row in run_all(tasks):

@@ -437,17 +437,19 @@ def plan_evaluation(
     runs: int,
     seed: int,
     searched: list[str] | None = None,
+    preset: str | None = None,
 ) -> Evaluation:
     """Resolve and check everything a study needs before its first run (bad input raises InputError).
 
-    ``searched``: keys of :data:`SPACE` to search (default: all).
+    ``searched``: keys of :data:`SPACE` to search (default: all); ``preset``: a named
+    configuration the base starts from.
     """
     from formation_mpc.settings.schema import resolve_settings
     from formation_mpc.world.scenarios import checked_waypoints
 
     if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= 100_000:
         raise InputError(f"--runs: expected 1 to 100000 runs per path and formation, got {runs!r}")
-    base = resolve_settings(strategy, config_file, overrides)
+    base = resolve_settings(strategy, config_file, overrides, preset=preset)
     for shape in formations:
         apply_overrides(base, {"formation": {"shape": shape}}, where="--formations: ")
     checked = tuple(checked_waypoints(base, p) for p in paths)

@@ -74,6 +74,7 @@ def write_interval_report(
     backend: str = "dense",
     duration_s: float | None = None,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    preset: str | None = None,
 ) -> tuple[str, list[Judgement]]:
     """Run the grid ``runs`` times (:func:`~formation_mpc.experiments.replicated.run_replicates`),
     write ``runs.csv`` and ``intervals.md`` into ``out``; return the Markdown and the judgements."""
@@ -81,7 +82,8 @@ def write_interval_report(
     from formation_mpc.outputs.io import write_atomic
 
     rows = run_replicates(
-        strategies, paths, runs, seed, config_file, overrides, backend, duration_s, progress=progress
+        strategies, paths, runs, seed, config_file, overrides, backend, duration_s, progress=progress,
+        preset=preset,
     )
     judgements = judge(rows)
     notes = [f"Grid seed {seed}; every run's seed derives from it, its strategy, path and number."]
@@ -89,6 +91,8 @@ def write_interval_report(
         notes.append("Settings changed from the paper's: " + ", ".join(f"`{o}`" for o in overrides) + ".")
     if config_file is not None:
         notes.append(f"Settings read from `{config_file}`.")
+    if preset is not None:
+        notes.append(f"Preset `{preset}`.")
     markdown = intervals_markdown(rows, judgements, notes)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "runs.csv", rows_csv(rows, list(rows[0])))

@@ -111,10 +111,15 @@ class TeamMonitor:
             "collision", contact_text(self.pairs[p], t, float(-clear), state) + "; all robots braked"
         )
 
-    def check(self, state: np.ndarray, t: float) -> Event | None:
-        """The first event of the module docstring's list in ``state`` (n, 4) at ``t`` (s), or None."""
+    def check(self, state: np.ndarray, t: float, contacts: bool = True) -> Event | None:
+        """The first event of the module docstring's list in ``state`` (n, 4) at ``t`` (s), or None.
+
+        ``contacts=False`` skips contacts and squeezes (a run that goes on through them).
+        """
         fa = self.faults
         p, clear, q, stretch = self._extremes(state)
+        if not contacts:
+            clear = np.inf
         if clear < 0.0:
             return Event(
                 "collision", contact_text(self.pairs[p], t, float(-clear), state) + "; all robots braked"

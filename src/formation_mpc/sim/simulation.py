@@ -51,7 +51,7 @@ class TeamState:
     done : bool
         True when the run has ended.
     outcome : str or None
-        ``"goal"``, ``"timeout"`` or ``"aborted"`` once done, else None.
+        ``"goal"``, ``"timeout"``, ``"aborted"`` or ``"collision"`` once done, else None.
     """
 
     t: float
@@ -138,6 +138,8 @@ class Simulation:
         self.outcome: str | None = None
         self.abort_reason: str | None = None
         self.time_to_goal_s: float | None = None
+        self.goal_reached_s: float | None = None
+        self._touched: str | None = None  # the first contact of a run that goes on through it
         self.braking = False
         self._end = "aborted"
         self.wall_time_s = 0.0
@@ -187,7 +189,7 @@ class Simulation:
         self._decide_end()
         cap = self.max_steps + (self._rest if self.braking else 0)
         if self.outcome is None and self.recorder.steps >= cap:
-            self.outcome = "timeout"
+            self.outcome = "timeout" if self._touched is None else "collision"
         self.wall_time_s += time.perf_counter() - start
         return self.team_state(inputs)
 
@@ -204,6 +206,7 @@ class Simulation:
             self.settings.mpc.dt, self.outcome or "timeout", self.abort_reason, self.time_to_goal_s,
             self.wall_time_s, 0 if hybrid is None else hybrid.switches,
         )
+        log.goal_reached_s = self.goal_reached_s
         return self.safety.annotate(log)
 
     def _decide_end(self) -> None:
@@ -215,7 +218,7 @@ class Simulation:
             if contact is not None:
                 self._end, self.abort_reason = contact.outcome, contact.reason
             if np.all(np.abs(state[:, 3]) < 1e-3):
-                self.outcome = self._end
+                self.outcome = self._end if self._touched is None else "collision"
             return
         stopped = np.abs(state[:, 3]) < s.goal.stop_speed
         if stopped.all():  # (cheap first: a moving team is not at its goal)
@@ -223,9 +226,19 @@ class Simulation:
             # ... having come along the path: a closed loop's robots start at their goals
             travelled = 2 * self.team.nearest >= self._last_index
             if np.all(at_goal & travelled):
-                self.outcome, self.time_to_goal_s = "goal", self.t
+                self.goal_reached_s = self.t
+                if self._touched is None:
+                    self.outcome, self.time_to_goal_s = "goal", self.t
+                else:  # bodies touched on the way: a collision, never a success
+                    self.outcome = "collision"
                 return
-        event = self.safety.monitor.check(state, self.t)
+        if not s.safety.stop_on_contact and self._touched is None:
+            contact = self.safety.monitor.contact(state, self.t)
+            if contact is not None:
+                self._touched = self.abort_reason = contact.reason.replace(
+                    "all robots braked", "the run went on (safety.stop_on_contact = false)"
+                )
+        event = self.safety.monitor.check(state, self.t, contacts=s.safety.stop_on_contact)
         if event is not None:
             self.braking, self._end, self.abort_reason = True, event.outcome, event.reason
 
