@@ -55,6 +55,19 @@ WorldOpt = Annotated[
 DurationOpt = Annotated[
     float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
+RunsOpt = Annotated[
+    int,
+    typer.Option("--runs", help="Seeded runs per cell; above 1 also OUT/intervals.md, findings judged."),
+]
+NoisePositionOpt = Annotated[
+    float | None, typer.Option("--noise-position", help="Measurement noise of x and y (m).")
+]
+NoiseHeadingOpt = Annotated[
+    float | None, typer.Option("--noise-heading", help="Heading measurement noise (rad).")
+]
+NoiseActuationOpt = Annotated[
+    float | None, typer.Option("--noise-actuation", help="Noise on each applied input (m/s^2, rad/s).")
+]
 PresetOpt = Annotated[
     str | None,
     typer.Option("--preset", help="Start from a named configuration (see formation-mpc presets)."),
@@ -319,6 +332,10 @@ def compare(
         typer.Option("--seed", help="Seed of the grid; every run's seed derives from it (default: drawn)."),
     ] = None,
     preset: PresetOpt = None,
+    runs: RunsOpt = 1,
+    noise_position: NoisePositionOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_actuation: NoiseActuationOpt = None,
 ) -> None:
     """Run every strategy on every path; print and write the comparison with the paper's tables."""
     from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
@@ -327,9 +344,14 @@ def compare(
     duration = _check_duration(duration)
     seed = _check_seed(seed)
     out = _check_out(out)
+    runs = _check_runs(runs)
     strategies = _preset_strategies(preset, strategies, "single,dual")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
+    noise = _noise(noise_position, noise_heading, noise_actuation)
+    overrides = _with_formation([*noise, *(set_ or [])], formation)
+    if runs > 1 and world is not None:
+        raise InputError("--world: not with --runs above 1 (the seeded runs are a sweep, which has no racks)")
     from formation_mpc.world.scenarios import path_labels
 
     path_labels(path_list, "--paths")  # refuses the same path listed twice
@@ -337,7 +359,7 @@ def compare(
 
     with _lines_progress("compare", len(strategy_list) * len(path_list)) as say:
         results = run_grid(
-            strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
+            strategy_list, path_list, config_file=config, overrides=overrides,
             backend=backend,
             duration_s=duration, progress=lambda m: say(_short(m)), seed=seed, world=world,
             preset=preset,
@@ -345,6 +367,8 @@ def compare(
     table = write_comparison(results, out)
     typer.echo(table)
     typer.echo(f"wrote {out / 'summary.csv'} and {out / 'comparison.md'}", err=True)
+    if runs > 1:
+        _intervals(out, strategy_list, path_list, runs, seed, config, overrides, backend, duration, preset)
 
 
 @app.command()
@@ -393,21 +417,27 @@ def reproduce(
             help="Also run paper-scripts (or, with --preset, the default) for the side-by-side table.",
         ),
     ] = True,
+    runs: RunsOpt = 1,
+    noise_position: NoisePositionOpt = None,
+    noise_heading: NoiseHeadingOpt = None,
+    noise_actuation: NoiseActuationOpt = None,
 ) -> None:
     """The paper's experiment grid: Tables II and III beside ours, its findings checked, figures."""
     backend = _check_backend(backend)
     duration = _check_duration(duration)
     seed = _check_seed(seed)
     out = _check_out(out)
+    runs = _check_runs(runs)
+    overrides = _overrides([*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])])
     from formation_mpc.experiments.reproduce import PAPER_PATH_ORDER, PAPER_STRATEGIES
     from formation_mpc.experiments.reproduce import reproduce as run_reproduction
 
     strategies = _preset_strategies(preset, None, ",".join(PAPER_STRATEGIES))
     beside = (["default"] if preset is not None else ["paper-scripts"]) if columns else []
-    runs = len(PAPER_STRATEGIES) * len(PAPER_PATH_ORDER)
-    with _lines_progress("reproduce", runs * (2 if animate else 1)) as say:
+    cells = len(PAPER_STRATEGIES) * len(PAPER_PATH_ORDER)
+    with _lines_progress("reproduce", cells * (2 if animate else 1)) as say:
         _, _, findings = run_reproduction(
-            out, config_file=config, overrides=_overrides(set_), backend=backend, duration_s=duration,
+            out, config_file=config, overrides=overrides, backend=backend, duration_s=duration,
             plot=plot, animate=animate, echo=say, seed=seed,
             strategies=(strategies or "").split(","), preset=preset, beside=beside,
         )
@@ -415,6 +445,11 @@ def reproduce(
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
                f"report: {out / 'report.md'}")
+    if runs > 1:
+        _intervals(
+            out, (strategies or "").split(","), list(PAPER_PATH_ORDER), runs, seed, config, overrides,
+            backend, duration, preset,
+        )
 
 
 @app.command("config")
@@ -669,13 +704,139 @@ def _root(
     set_enabled(not no_progress)
 
 
-
 @app.command()
 def presets() -> None:
     """List the named configurations for --preset, one a line: name, strategies, what it is."""
     from formation_mpc.settings.presets import presets_listing
 
     typer.echo(presets_listing())
+
+
+def _noise(position: float | None, heading: float | None, actuation: float | None) -> list[str]:
+    """``--set`` overrides of the measurement and actuation noise options that were given."""
+    items = []
+    for key, value, option in (
+        ("measurement_position_std", position, "--noise-position"),
+        ("measurement_heading_std", heading, "--noise-heading"),
+        ("actuation_std", actuation, "--noise-actuation"),
+    ):
+        if value is None:
+            continue
+        if not (math.isfinite(value) and 0 <= value <= 100):
+            raise InputError(f"{option}: expected a standard deviation in [0, 100], got {value}")
+        items.append(f"noise.{key}={value!r}")
+    return items
+
+
+def _check_runs(runs: int) -> int:
+    if not 1 <= runs <= 1_000_000:
+        raise InputError(f"--runs: expected 1 to 1000000 runs, got {runs}")
+    return runs
+
+
+def _intervals(
+    out: Path, strategies: list[str], paths: list[str], runs: int, seed: int | None, config: Path | None,
+    overrides: list[str], backend: str, duration: float | None, preset: str | None = None,
+) -> None:
+    """The grid ``runs`` times: OUT/intervals.md and OUT/runs.csv; the judged findings printed.
+
+    Without ``--seed`` the seeded runs use grid seed 0, so ``intervals.md`` repeats.
+    """
+    from formation_mpc.outputs.intervals_report import write_interval_report
+
+    seed = 0 if seed is None else seed
+    _, judgements = write_interval_report(
+        out, strategies, paths, runs, seed, config, overrides, backend, duration, progress=_Progress(),
+        preset=preset,
+    )
+    for j in judgements:
+        typer.echo(f"({j.key}) {j.path}: {j.claim}: {j.verdict}; {j.evidence}")
+    typer.echo(f"wrote {out / 'intervals.md'} and {out / 'runs.csv'}", err=True)
+
+
+@app.command()
+def tune(
+    strategy: StrategyOpt = None,
+    preset: PresetOpt = None,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    paths: Annotated[
+        str, typer.Option("--paths", help="Comma-separated paths scored.")
+    ] = "turn,curved,composite",
+    formations: Annotated[
+        str, typer.Option("--formations", help="Comma-separated formation shapes scored.")
+    ] = "square,grid:3x2:0.5",
+    runs: Annotated[int, typer.Option("--runs", help="Seeded runs per path and formation in a trial.")] = 4,
+    trials: Annotated[int, typer.Option("--trials", help="Trials the study holds when done.")] = 30,
+    jobs: Annotated[int, typer.Option("--jobs", help="Processes adding trials to the study.")] = 1,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the sampler and of the runs.")] = 0,
+    noise_position: Annotated[float, typer.Option("--noise-position", help="Measurement noise (m).")] = 0.02,
+    noise_heading: Annotated[float, typer.Option("--noise-heading", help="Heading noise (rad).")] = 0.02,
+    noise_actuation: Annotated[float, typer.Option("--noise-actuation", help="Input noise.")] = 0.04,
+    storage: Annotated[
+        Path | None, typer.Option("--storage", help="Optuna journal file (default OUT/study.journal).")
+    ] = None,
+    study_name: Annotated[str, typer.Option("--study", help="Study name in the journal.")] = "tune",
+    enqueue: Annotated[
+        list[Path] | None, typer.Option("--enqueue", help="A settings TOML to try early (repeatable).")
+    ] = None,
+    params: Annotated[
+        str | None, typer.Option("--params", help="Comma-separated settings to search (default: all).")
+    ] = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for trials.csv, pareto.csv, best.toml, pareto.png.")
+    ] = Path("results/tune"),
+) -> None:
+    """Search the settings the paper leaves open: success, deviation and time over seeded noisy runs."""
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise InputError('tune needs Optuna: pip install "formation-mpc[tune]"') from None
+    seed = _check_seed(seed)
+    out = _check_out(out)
+    if not 1 <= trials <= 100_000:
+        raise InputError(f"--trials: expected 1 to 100000 trials, got {trials}")
+    if not 1 <= jobs <= 256:
+        raise InputError(f"--jobs: expected 1 to 256 processes, got {jobs}")
+    if not study_name.strip():
+        raise InputError("--study: expected a name")
+    storage = storage if storage is not None else out / "study.journal"
+    if storage.exists() and storage.is_dir():
+        raise InputError(f"--storage: {storage} is a folder, expected a file name")
+    from formation_mpc.experiments.tune import describe, plan_evaluation, run_study
+    from formation_mpc.outputs.tune_results import write_results
+    from formation_mpc.settings.schema import resolve_settings
+
+    overrides = _overrides([*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])])
+    ev = plan_evaluation(
+        strategy, config, overrides, _split(paths, "--paths", None), _split(formations, "--formations", None),
+        runs, seed, _split(params, "--params", None) if params is not None else None, preset,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    storage.parent.mkdir(parents=True, exist_ok=True)
+
+    def progress(study, target: int) -> None:  # noqa: ANN001
+        trials = study.get_trials(deepcopy=False)
+        done = [t for t in trials if t.values is not None]
+        failed = sum(t.state.name == "FAIL" for t in trials)
+        if done:
+            last = max(done, key=lambda t: t.datetime_complete)
+            note = f" ({failed} failed)" if failed else ""
+            typer.echo(f"tune: {len(done)}/{target} trial {last.number}: {describe(last)}{note}", err=True)
+
+    try:
+        start = [resolve_settings(strategy, f, overrides, preset=preset) for f in enqueue or []]
+        study = run_study(storage, study_name, seed, ev, trials, jobs, progress, start)
+    except KeyboardInterrupt:
+        typer.echo(f"tune: interrupted; the finished trials are in {storage}: run the same command to resume",
+                   err=True)
+        raise
+    files = write_results(study, ev, out, "formation-mpc tune " + " ".join(sys.argv[2:]))
+    typer.echo(f"wrote {', '.join(str(f) for f in files)}", err=True)
+    if files and out / "pareto.png" not in files:
+        typer.echo('warning: no pareto.png: the plot needs matplotlib: pip install "formation-mpc[tune]"',
+                   err=True)
+
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001

@@ -598,6 +598,41 @@ class SafetySettings:
 
 
 @dataclass(frozen=True)
+class EstimatorSettings:
+    """Each robot's state estimator: an extended Kalman filter on the unicycle.
+
+    The filter predicts with the robot's commanded inputs and corrects with
+    its noisy measurement; the robot plans from the estimate and shares
+    predictions built from it (:mod:`formation_mpc.sim.ekf`). The
+    standard deviations are the filter's noise model, not the noise drawn
+    (that is ``[noise]``).
+
+    Attributes
+    ----------
+    enabled : bool
+        Filter the measurements (false: plan from the raw measurement, as
+        the paper does).
+    position_std_m : float
+        Assumed measurement noise of x and y (m) (0.02).
+    heading_std_rad : float
+        Assumed measurement noise of the heading (rad) (0.02).
+    speed_std : float
+        Assumed measurement noise of the speed (m/s) (0.02).
+    accel_std : float
+        Assumed noise on the applied acceleration (m/s^2) (0.04).
+    yaw_rate_std : float
+        Assumed noise on the applied yaw rate (rad/s) (0.04).
+    """
+
+    enabled: bool = spec(False)
+    position_std_m: float = spec(0.02, unit="m", lo=0, hi=100)
+    heading_std_rad: float = spec(0.02, unit="rad", lo=0, hi=100)
+    speed_std: float = spec(0.02, unit="m/s", lo=0, hi=100)
+    accel_std: float = spec(0.04, unit="m/s^2", lo=0, hi=100)
+    yaw_rate_std: float = spec(0.04, unit="rad/s", lo=0, hi=100)
+
+
+@dataclass(frozen=True)
 class Settings:
     """All sections of a run's configuration."""
 
@@ -613,6 +648,7 @@ class Settings:
     faults: FaultSettings = field(default_factory=FaultSettings)
     robot: RobotSettings = field(default_factory=RobotSettings)
     safety: SafetySettings = field(default_factory=SafetySettings)
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
 
 STRATEGIES: tuple[str, ...] = field_spec(StrategySettings, "name").choices or ()  # type: ignore[union-attr]

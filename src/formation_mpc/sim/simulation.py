@@ -26,6 +26,7 @@ import numpy as np
 from formation_mpc.control.protocol import Controller
 from formation_mpc.control.team import TeamPlanner
 from formation_mpc.qp import Backend, StateTerms, make_backend
+from formation_mpc.sim.ekf import make_estimator
 from formation_mpc.sim.plant import InputFilter, Plant
 from formation_mpc.sim.recorder import Recorder, RunLog
 from formation_mpc.sim.safety_layer import SafetyLayer
@@ -127,6 +128,7 @@ class Simulation:
             lambda t, measured, u: self.safety.filter(measured, u, self.plant.u_prev)
         )
         self.plant = Plant(s, sc.initial_states, self.rng, chosen, self.safety)
+        self.estimator = make_estimator(s)  # None unless [estimator] enabled
         backends = self._backends or [make_backend(self.backend_name) for _ in range(n)]
         self.team = TeamPlanner(sc, backends, self.plant.state.copy(), self._user)
         # a braking team runs on past the time cap until it is at rest
@@ -177,6 +179,8 @@ class Simulation:
         plan = self.team.plan(self.measured, self.plant.u_prev, t_now, solve=not self.braking)
         commanded = self.plant.braking_inputs() if self.braking else plan.inputs
         inputs = self.plant.advance(commanded, t_now, self.measured, self.braking)
+        if self.estimator is not None:  # odometry: the inputs the robots commanded
+            self.estimator.predict(inputs)
         self.safety.monitor.expect(self.measured, self.safety.commanded(inputs))
         wall = time.perf_counter() - start
         self.recorder.record(
@@ -241,8 +245,9 @@ class Simulation:
     # -- what the pieces hold, for tests and tools ------------------------------------------
 
     def measure(self) -> np.ndarray:
-        """The states the controllers see now (:meth:`Plant.measure`)."""
-        return self.plant.measure()
+        """The states the controllers see now (:meth:`Plant.measure`), filtered if ``[estimator]`` is on."""
+        z = self.plant.measure()
+        return z if self.estimator is None else self.estimator.correct(z)
 
     @property
     def controllers(self) -> list:
