@@ -190,7 +190,7 @@ def measure_targets(quick: bool = False, progress: Callable[[str], None] | None 
     robots = {}
     teams = {4: "square", 16: "grid:4x4:0.5", 100: "grid:10x10:0.5", 1000: "grid:25x40:0.5"}
     for n, shape in teams.items():
-        if quick and n > 100:
+        if quick and n > 16:
             continue
         robots[n] = realtime_factor(
             "dual",
@@ -198,7 +198,7 @@ def measure_targets(quick: bool = False, progress: Callable[[str], None] | None 
             [f'formation.shape="{shape}"'],
             1,
             through_api=False,
-            duration_s=1.0 if n >= 1000 else 3.0,
+            duration_s=0.5 if n >= 1000 else 3.0,
         )
     say("targets: one QP and the DAQP floor")
     qp = qp_floor(40 if quick else 200)
