@@ -92,6 +92,23 @@ def test_runs_that_miss_the_goal_or_are_missing():
     assert all("no dual run" in f.evidence for f in missing)
 
 
+def test_a_collision_that_went_on_is_judged_on_its_goal_time_and_shown_as_a_collision():
+    data = all_agree()
+    data[0].update(time_to_goal_s=None, goal_reached_s=10.0, outcome="collision", min_clearance_m=-0.02)
+    findings = paper_findings(data)
+    first = findings[0]
+    assert first.reproduced and "single 10.00 s (collision)" in first.evidence
+    data[0]["goal_reached_s"] = 25.0  # later than dual's 20 s: the finding fails on the number
+    assert not paper_findings(data)[0].reproduced
+    data[0]["goal_reached_s"] = None  # braked at the contact, never at the goal
+    assert not paper_findings(data)[0].reproduced
+    data[0]["goal_reached_s"] = 10.0
+    lines = tables_markdown(data).splitlines()
+    row = next(line for line in lines if line.startswith("| Single leader | straight"))
+    cells = [c.strip() for c in row.strip("|").split("|")][2:]
+    assert cells == ["10.00", "12.1", "-2.10", "collision", "-0.0200"]
+
+
 def test_paper_findings_does_not_change_its_input():
     data = all_agree()
     before = copy.deepcopy(data)
@@ -179,3 +196,14 @@ def test_cli_reproduce_bad_input_writes_nothing(monkeypatch, capsys, tmp_path):
     assert exc.value.code == 2 and err.startswith("error: ") and "mpc.horizon" in err
     assert "Traceback" not in err
     assert not (tmp_path / "r").exists()
+
+
+def test_columns_markdown_puts_the_paper_beside_each_set_of_runs() -> None:
+    from formation_mpc.outputs.report import columns_markdown, paper_metrics
+
+    worse = [dict(m, time_to_goal_s=(m["time_to_goal_s"] + (20 if m["strategy"] == "single" else 0)))
+             for m in paper_metrics()]
+    text = columns_markdown([("a", paper_metrics()), ("b", worse)])
+    assert "| finding | claim | paper | a | b |" in text
+    assert "| **held** | | 9 of 9 | 9 of 9 | 6 of 9 |" in text
+    assert "| Single leader | straight | time to goal (s) | 12.10 | 12.10 | 32.10 |" in text

@@ -55,6 +55,21 @@ WorldOpt = Annotated[
 DurationOpt = Annotated[
     float | None, typer.Option("--duration", help="Cap on simulated time (s).")
 ]
+PresetOpt = Annotated[
+    str | None,
+    typer.Option("--preset", help="Start from a named configuration (see formation-mpc presets)."),
+]
+
+
+def _preset_strategies(preset: str | None, strategies: str | None, default: str | None) -> str | None:
+    """``--strategies`` as given, else the preset's strategies, else ``default``."""
+    if preset is not None:
+        from formation_mpc.settings.presets import preset_strategies
+
+        found = preset_strategies(preset)  # an unknown name fails here, before any run
+        if strategies is None:
+            return ",".join(found)
+    return strategies if strategies is not None else default
 
 
 def _with_formation(overrides: list[str] | None, formation: str | None) -> list[str]:
@@ -229,6 +244,7 @@ def run(
     out: Annotated[
         Path | None, typer.Option("--out", help="Folder for trajectory.csv, metrics.json, config.toml.")
     ] = None,
+    preset: PresetOpt = None,
     plot: Annotated[
         bool, typer.Option("--plot", help="Also write OUT/figure.png: tracking, speeds, formation.")
     ] = False,
@@ -261,7 +277,7 @@ def run(
     with progress_bar("simulating", 1.0, unit="s") as advance:
         result = simulate(
             strategy=strategy, path=path, config_file=config, overrides=_with_formation(set_, formation),
-            backend=backend, duration_s=duration, seed=seed, world=world,
+            backend=backend, duration_s=duration, seed=seed, world=world, preset=preset,
             progress=(lambda t, cap: advance(to=t, total=cap)) if shown() else None,
         )
         ended = result.metrics["sim_time_s"]
@@ -283,8 +299,9 @@ def run(
 @app.command()
 def compare(
     strategies: Annotated[
-        str, typer.Option("--strategies", help="Comma-separated strategies.")
-    ] = "single,dual",
+        str | None,
+        typer.Option("--strategies", help="Comma-separated strategies (default: preset's, or single,dual)."),
+    ] = None,
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")] = (
         "straight,turn,curved"
     ),
@@ -301,6 +318,7 @@ def compare(
         int | None,
         typer.Option("--seed", help="Seed of the grid; every run's seed derives from it (default: drawn)."),
     ] = None,
+    preset: PresetOpt = None,
 ) -> None:
     """Run every strategy on every path; print and write the comparison with the paper's tables."""
     from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
@@ -309,6 +327,7 @@ def compare(
     duration = _check_duration(duration)
     seed = _check_seed(seed)
     out = _check_out(out)
+    strategies = _preset_strategies(preset, strategies, "single,dual")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.world.scenarios import path_labels
@@ -321,6 +340,7 @@ def compare(
             strategy_list, path_list, config_file=config, overrides=_with_formation(set_, formation),
             backend=backend,
             duration_s=duration, progress=lambda m: say(_short(m)), seed=seed, world=world,
+            preset=preset,
         )
     table = write_comparison(results, out)
     typer.echo(table)
@@ -365,6 +385,14 @@ def reproduce(
         int | None,
         typer.Option("--seed", help="Seed of the grid; every run's seed derives from it (default: drawn)."),
     ] = None,
+    preset: PresetOpt = None,
+    columns: Annotated[
+        bool,
+        typer.Option(
+            "--columns/--no-columns",
+            help="Also run paper-scripts (or, with --preset, the default) for the side-by-side table.",
+        ),
+    ] = True,
 ) -> None:
     """The paper's experiment grid: Tables II and III beside ours, its findings checked, figures."""
     backend = _check_backend(backend)
@@ -374,11 +402,14 @@ def reproduce(
     from formation_mpc.experiments.reproduce import PAPER_PATH_ORDER, PAPER_STRATEGIES
     from formation_mpc.experiments.reproduce import reproduce as run_reproduction
 
+    strategies = _preset_strategies(preset, None, ",".join(PAPER_STRATEGIES))
+    beside = (["default"] if preset is not None else ["paper-scripts"]) if columns else []
     runs = len(PAPER_STRATEGIES) * len(PAPER_PATH_ORDER)
     with _lines_progress("reproduce", runs * (2 if animate else 1)) as say:
         _, _, findings = run_reproduction(
             out, config_file=config, overrides=_overrides(set_), backend=backend, duration_s=duration,
             plot=plot, animate=animate, echo=say, seed=seed,
+            strategies=(strategies or "").split(","), preset=preset, beside=beside,
         )
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
@@ -421,7 +452,6 @@ class _Progress:
 
 @app.command()
 def sweep(
-    strategies: Annotated[str, typer.Option("--strategies", help="Comma-separated strategies.")],
     paths: Annotated[str, typer.Option("--paths", help="Comma-separated paths (names or CSV files).")],
     runs: Annotated[int, typer.Option("--runs", help="Runs of every strategy on every path.")],
     out: Annotated[
@@ -430,6 +460,10 @@ def sweep(
             "--out", help="Folder for sweep.csv, summary.csv, the journal and sweep.parquet (with pyarrow)."
         ),
     ],
+    strategies: Annotated[
+        str | None, typer.Option("--strategies", help="Comma-separated strategies (default: the preset's).")
+    ] = None,
+    preset: PresetOpt = None,
     seed: Annotated[int, typer.Option("--seed", help="Sweep seed; every run's seed derives from it.")] = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
@@ -471,6 +505,9 @@ def sweep(
     most = 4 * (os.cpu_count() or 1)  # each worker holds a simulator in memory (about 200 MB)
     if workers is not None and not 1 <= workers <= most:
         raise InputError(f"--workers: expected 1 to {most} worker processes (4 per CPU), got {workers}")
+    strategies = _preset_strategies(preset, strategies, None)
+    if strategies is None:
+        raise InputError("--strategies: expected a comma-separated list of strategies (or a --preset)")
     strategy_list = _split(strategies, "--strategies", (*STRATEGIES, *STRATEGY_VARIANTS))
     path_list = _split(paths, "--paths", None)
     from formation_mpc.world.scenarios import path_labels
@@ -481,7 +518,7 @@ def sweep(
 
     tasks = plan_sweep(
         strategy_list, path_list, runs, seed=seed, config_file=config, overrides=_overrides(set_),
-        backend=backend, duration_s=duration,
+        backend=backend, duration_s=duration, preset=preset,
     )
     partial = out / "sweep.partial.csv"
     try:
@@ -631,6 +668,14 @@ def _root(
 
     set_enabled(not no_progress)
 
+
+
+@app.command()
+def presets() -> None:
+    """List the named configurations for --preset, one a line: name, strategies, what it is."""
+    from formation_mpc.settings.presets import presets_listing
+
+    typer.echo(presets_listing())
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001

@@ -52,16 +52,21 @@ def lateral_terms(reference: np.ndarray, path_yaw: np.ndarray, weight: float) ->
     return StateTerms(rows=rows, targets=targets, weights=np.full((horizon, 1), float(weight)))
 
 
-def velocity_terms(reference_speed: np.ndarray, weight: float) -> StateTerms:
-    """``w (v_k - v_ref_k)^2`` (m/s)."""
-    horizon = reference_speed.shape[0]
+def _component_terms(reference: np.ndarray, component: int, weight: float) -> StateTerms:
+    """``w (x_k[component] - reference_k)^2``: one row per step on one state component."""
+    horizon = reference.shape[0]
     rows = np.zeros((horizon, 1, STATE_SIZE))
-    rows[:, 0, 3] = 1.0
+    rows[:, 0, component] = 1.0
     return StateTerms(
         rows=rows,
-        targets=np.array(reference_speed, dtype=float).reshape(horizon, 1),
+        targets=np.array(reference, dtype=float).reshape(horizon, 1),
         weights=np.full((horizon, 1), float(weight)),
     )
+
+
+def velocity_terms(reference_speed: np.ndarray, weight: float) -> StateTerms:
+    """``w (v_k - v_ref_k)^2`` (m/s)."""
+    return _component_terms(reference_speed, 3, weight)
 
 
 def formation_terms(
@@ -122,3 +127,54 @@ def formation_terms(
         deadband = np.zeros((horizon, 3))
         deadband[:, :2] = deadband_m
     return StateTerms(rows=rows, targets=targets, weights=weights, deadband=deadband)
+
+
+def heading_terms(reference_yaw: np.ndarray, weight: float) -> StateTerms:
+    """``w (theta_k - theta_ref_k)^2`` (rad): the authors' scripts' extra heading row.
+
+    Both scripts, ``linear_mpc_control``: ``cost += 1000.0 *
+    cvxpy.square(x[2, t] - xref[2, t])``, on top of ``Q``'s yaw weight.
+    """
+    return _component_terms(reference_yaw, 2, weight)
+
+
+def speed_matching_terms(
+    leader_xy: np.ndarray,
+    offset: np.ndarray,
+    reference_speed: np.ndarray,
+    gain: float,
+    bias: float,
+    weight: float,
+) -> StateTerms:
+    """Single-Leader.py's "dynamic speed matching" as one row per step.
+
+    The script's ``v_error = x[3, t] - target_speed`` with ``target_speed =
+    v_ref + gain * (-(p - p_leader) . d) + bias * |d|``, ``p`` the robot's
+    position (a decision variable), ``p_leader`` the leader's prediction and
+    ``d`` the formation offset to the leader *unrotated* (its
+    ``dx_target, dy_target``). Moved to one side, the row is
+    ``gain d_x x + gain d_y y + v`` with target
+    ``v_ref + gain (p_leader . d) + bias |d|``.
+
+    Parameters
+    ----------
+    leader_xy : ndarray, shape (T, 2)
+        The leader's predicted positions (m).
+    offset : ndarray, shape (2,)
+        ``d``, the robot's formation offset from its leader (m).
+    reference_speed : ndarray, shape (T,)
+        ``v_ref`` (m/s).
+    gain, bias : float
+        Gains (1/s) (the script: 1.5 and 0.5).
+    weight : float
+        Row weight (s^2/m^2) (the script: 10).
+    """
+    horizon = reference_speed.shape[0]
+    d = np.asarray(offset, dtype=float)
+    rows = np.zeros((horizon, 1, STATE_SIZE))
+    rows[:, 0, 0] = gain * d[0]
+    rows[:, 0, 1] = gain * d[1]
+    rows[:, 0, 3] = 1.0
+    target = reference_speed + gain * (leader_xy @ d) + bias * float(np.hypot(*d))
+    weights = np.full((horizon, 1), float(weight))
+    return StateTerms(rows=rows, targets=target.reshape(horizon, 1), weights=weights)

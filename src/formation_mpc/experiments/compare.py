@@ -19,7 +19,7 @@ from formation_mpc.world.scenarios import run_folder_name
 
 SUMMARY_COLUMNS = (
     "strategy", "path", "backend", "seed", "robots", "outcome", "abort_reason", "reached_goal",
-    "time_to_goal_s", "sim_time_s", "steps", "formation_deviation_mean_m",
+    "time_to_goal_s", "goal_reached_s", "sim_time_s", "steps", "formation_deviation_mean_m",
     "formation_deviation_max_m", "shape_error_mean_m", "shape_error_max_m", "payload_margin_m",
     "tracking_error_mean_m", "tracking_error_max_m",
     "min_pair_distance_m", "solver_failures", "qp_failures", "qp_solves", "solve_time_median_us",
@@ -37,11 +37,13 @@ def run_grid(
     duration_s: float | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
     seed: int | None = None,
+    preset: str | None = None,
     world: Path | None = None,
 ) -> list[Any]:
     """Simulate every strategy on every path; returns the :class:`RunResult` list.
 
     All settings are resolved (and so validated) before the first run starts;
+    with ``preset``, each strategy's settings start from that preset's.
     ``world`` is a world file (racks, arena) every run must clear. With
     ``seed``, each run's seed is :func:`formation_mpc.experiments.sweep.run_seed`
     of it (replicate 0, the same run as a sweep's first replicate); without,
@@ -54,7 +56,7 @@ def run_grid(
     from formation_mpc.world.formation import make_formation
     from formation_mpc.world.scenarios import check_run_budget, path_labels, resolve_waypoints
 
-    settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
+    settings = {s: resolve_settings(s, config_file, overrides, preset=preset) for s in strategies}
     for s in settings.values():
         check_run_budget(s, make_formation(s.formation.shape, s.formation.spacing).size, duration_s)
     labels = path_labels(paths, "paths")

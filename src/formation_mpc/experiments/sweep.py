@@ -114,6 +114,7 @@ def plan_sweep(
     overrides: list[str] | None = None,
     backend: str = "dense",
     duration_s: float | None = None,
+    preset: str | None = None,
 ) -> list[SweepTask]:
     """Every run of the sweep, strategy-major, then path, then replicate.
 
@@ -142,7 +143,7 @@ def plan_sweep(
             f"runs: {len(strategies)} strategies x {len(paths)} paths x {runs} runs is {total} runs, "
             f"more than {MAX_SWEEP_RUNS} in one sweep"
         )
-    settings = {s: resolve_settings(s, config_file, overrides) for s in strategies}
+    settings = {s: resolve_settings(s, config_file, overrides, preset=preset) for s in strategies}
     for name, chosen in settings.items():
         formation = make_formation(chosen.formation.shape, chosen.formation.spacing)
         check_run_budget(chosen, formation.size, duration_s)

@@ -60,12 +60,26 @@ class MpcSettings:
     du_tolerance : float
         Stop iterating when the summed absolute input change is below this
         (m/s^2 and rad/s added) (authors' scripts: 0.01).
+    linearization : str
+        Point and affine term of the linearized model (eq. 14): ``"trajectory"``
+        (default: the predicted trajectory, speed included, and the exact
+        ``C = f - A x_bar - B u_bar``) or ``"scripts"`` (the authors' scripts:
+        ``predict_motion`` fills x, y and yaw of ``xbar`` but leaves its speed at
+        0 after the measured first step, and ``get_linear_model_matrix`` returns
+        ``C = np.zeros(NX)``; Single-Leader.py and Dual-Leader.py alike).
+    prediction : str
+        The prediction a robot shares with the others: ``"rollout"`` (default:
+        the nonlinear model under the planned inputs) or ``"linear"`` (the
+        scripts: ``pred_trajectories[i] = (ox, oy)``, the last QP's own
+        linear-model states ``x.value``).
     """
 
     horizon: int = spec(5, lo=1, hi=200)
     dt: float = spec(0.05, unit="s", lo=1e-4, hi=1.0)
     max_iterations: int = spec(5, lo=1, hi=100)
     du_tolerance: float = spec(0.01, lo=0)
+    linearization: str = spec("trajectory", choices=("trajectory", "scripts"))
+    prediction: str = spec("rollout", choices=("rollout", "linear"))
 
 
 @dataclass(frozen=True)
@@ -91,6 +105,30 @@ class WeightSettings:
         Extra penalty on the cross-track error to the robot's own path.
     velocity : float
         Velocity tracking weight on ``v - v_ref``.
+    heading : float
+        Extra weight on ``(theta - theta_ref)^2``, every robot, beside ``q``'s
+        (1/rad^2) (0: off, the paper's eq. 8; the authors' scripts add 1000,
+        ``cost += 1000.0 * cvxpy.square(yaw_error)`` in ``linear_mpc_control``
+        of both scripts).
+    matching : float
+        Velocity weight of a robot that matches its leader's speed with
+        ``strategy.speed_adjust = "matching"`` (replaces ``velocity`` there)
+        (10: Single-Leader.py, ``cost += 10.0 * cvxpy.square(v_error)``).
+    terminal_stage : bool
+        Whether the lateral, velocity, heading and formation rows weigh the
+        last predicted state ``x_T`` too (true). The authors' scripts add them
+        in ``for t in range(T)`` on ``x[:, t]``, i.e. on ``x_1 .. x_{T-1}`` only
+        (``x_0`` is fixed), and ``x_T`` gets only ``Qf`` (false).
+    jerk : float
+        Weight on the second difference of the planned accelerations,
+        ``sum_t (a_{t+2} - 2 a_{t+1} + a_t)^2`` (s^4/m^2) (0: off, eq. 8 has
+        none; Single-Leader.py ``cost += 500.0 * cvxpy.square(jerk)``,
+        Dual-Leader.py 100).
+    rate_from_applied : bool
+        Whether the input-rate cost ``rd`` and the yaw-rate-change bound also
+        act between the input applied last and ``u_0`` (true, eq. 13 read
+        across control steps). The scripts apply both only inside the
+        horizon (``if t < (T - 1)``: ``u[:, t + 1] - u[:, t]``) (false).
     """
 
     q: tuple[float, ...] = spec((500.0, 500.0, 20.0, 1.0), lo=0, hi=1e9, length=4)
@@ -102,6 +140,11 @@ class WeightSettings:
     formation_theta: float = spec(500.0, lo=0, hi=1e9)
     lateral: float = spec(300.0, lo=0, hi=1e9)
     velocity: float = spec(5.0, lo=0, hi=1e9)
+    heading: float = spec(0.0, unit="1/rad^2", lo=0, hi=1e9)
+    matching: float = spec(10.0, lo=0, hi=1e9)
+    terminal_stage: bool = spec(True)
+    jerk: float = spec(0.0, unit="s^4/m^2", lo=0, hi=1e9)
+    rate_from_applied: bool = spec(True)
 
 
 @dataclass(frozen=True)
@@ -146,11 +189,19 @@ class PathSettings:
         authors' choice) or ``"not-a-knot"`` (scipy's default).
     search_window : int
         Samples searched ahead of the last nearest index, never back (10).
+    sampling : str
+        Where the spline is sampled: ``"arc-length"`` (default: every ``ds``
+        metres along the curve) or ``"parameter"`` (the scripts' planner,
+        ``cubic_spline_planner.calc_spline_course``: every ``ds`` of the
+        chord-length parameter, ``np.arange(0, s[-1], ds)``, so samples are
+        further apart than ``ds`` in a sharp turn and every index-based rule,
+        look-ahead clamp and unlock gap, reaches further there).
     """
 
     ds: float = spec(0.1, unit="m", lo=1e-3, hi=1.0)
     spline_bc: str = spec("natural", choices=("natural", "not-a-knot"))
     search_window: int = spec(10, unit="samples", lo=1, hi=10_000)
+    sampling: str = spec("arc-length", choices=("arc-length", "parameter"))
 
 
 @dataclass(frozen=True)
@@ -174,6 +225,26 @@ class SpeedSettings:
         harder braking than this, before corners and the path end (2.0; the
         paper gives none; 0 switches it off). The speed boost is capped by
         the same limit towards the goal.
+    profile : str
+        Which curvature feeds eq. 19: ``"own-path"`` (default: each robot's own
+        offset path, with a cosine taper to 0 at its end) or ``"scripts"``
+        (the authors' ``run_formation_simulation``: the centerline's signed
+        ``k / (1 - k |offset|)`` with ``|offset|`` the robot's distance from the
+        formation centre, 0.354 m for every robot of the square, so all four
+        share one profile; and ``calc_speed_profile``'s taper, whose factor
+        ``0.5 (1 + cos(pi i / N))`` on sample ``-i`` is 0 ``N`` samples before
+        the end and rises back to 0.98 at the last).
+    reference_floor : float
+        Reference speed at least this (m/s), except over the last
+        ``end_zero_samples`` (0: off; Dual-Leader.py ``calc_ref_trajectory``:
+        ``max(sp[index], 1.0) if index < ncourse - 5``).
+    leader_floor : float
+        The leading robots' (front row's) reference speed at least this, to
+        the very end (m/s) (0: off; Dual-Leader.py:
+        ``xref[3, :] = np.maximum(xref[3, :], 2.5)`` for robots 0 and 1).
+    end_zero_samples : int
+        Reference speed 0 at the last this many samples of a robot's path
+        (0: off; both scripts' ``calc_ref_trajectory``: 5).
     """
 
     cruise: float = spec(3.0, unit="m/s", lo=0, lo_open=True)
@@ -182,6 +253,10 @@ class SpeedSettings:
     min_speed: float = spec(0.5, unit="m/s", lo=0)
     taper_samples: int = spec(10, unit="samples", lo=0, hi=100_000)
     max_decel: float = spec(2.0, unit="m/s^2", lo=0)
+    profile: str = spec("own-path", choices=("own-path", "scripts"))
+    reference_floor: float = spec(0.0, unit="m/s", lo=0)
+    leader_floor: float = spec(0.0, unit="m/s", lo=0)
+    end_zero_samples: int = spec(0, unit="samples", lo=0, hi=100_000)
 
 
 @dataclass(frozen=True)
@@ -207,6 +282,29 @@ class FormationSettings:
         Half-width of the allowed window on each formation x/y row (m): a
         deviation within it costs nothing, beyond it only the excess is
         penalized (0: off, the paper's plain squares; at most 10).
+    offset_paths : str
+        Each robot's own path: ``"lateral"`` (default: the centerline moved
+        sideways by the robot's lateral offset, ending level with the
+        robot's slot), ``"lateral-full"`` (Single-Leader.py's ``get_offset_path``:
+        the same sideways move, every robot's path to the centerline's end) or
+        ``"rigid"`` (Dual-Leader.py's ``run_formation_simulation``: the
+        centerline moved by the whole rotated offset, so a rear robot's path
+        lies ``along`` metres behind along the path).
+    offset_yaw : str
+        Heading that turns a pair's offset into x, y: ``"midpoint"`` (default:
+        the centerline midway between the two robots' references) or
+        ``"reference"`` (the scripts: ``yaw = xref[2, t]``, the robot's own
+        reference heading at step ``t``).
+    relax_curvature : str
+        Curvature of eqs. 20-21: ``"path"`` (default: the centerline's at the
+        same midway sample) or ``"reference-yaw"`` (the scripts:
+        ``(xref[2, t + 1] - xref[2, t]) / (xref[3, t] * DT + 1e-3)``, the change
+        of the robot's own consecutive reference headings).
+    heading_target : str
+        Target of the formation heading row ``w_theta``: ``"leader"`` (default:
+        eq. 16's ``theta_0``, the leader's predicted heading) or ``"reference"``
+        (the scripts: ``heading_error = x[2, t] - yaw`` with ``yaw = xref[2, t]``,
+        the robot's own reference heading).
     """
 
     shape: str = spec("square")
@@ -215,6 +313,10 @@ class FormationSettings:
     relax_sy: float = spec(0.5, unit="m", lo=-100, hi=100)
     payload_tolerance_m: float = spec(0.1, unit="m", lo=0, lo_open=True, hi=100)
     deadband_m: float = spec(0.0, unit="m", lo=0, hi=10)
+    offset_paths: str = spec("lateral", choices=("lateral", "lateral-full", "rigid"))
+    offset_yaw: str = spec("midpoint", choices=("midpoint", "reference"))
+    relax_curvature: str = spec("path", choices=("path", "reference-yaw"))
+    heading_target: str = spec("leader", choices=("leader", "reference"))
 
 
 @dataclass(frozen=True)
@@ -228,8 +330,11 @@ class StrategySettings:
         lead, 2 follows 0 and 3 follows 1) or ``"hybrid"`` (dual on straight
         stretches, single through sharp turns; the dual column of Table I).
     peer_coupling : str
-        Dual-leader front coupling: ``"paper"`` (eq. 18, the y-component only)
-        or ``"full"`` (both components of the path-frame offset).
+        Dual-leader front coupling: ``"paper"`` (eq. 18, the y-component only),
+        ``"full"`` (both components of the path-frame offset, weight ``w_y``
+        on each) or ``"scripts"`` (Dual-Leader.py: both components with
+        ``w_x`` and ``w_y`` and the heading row ``w_theta``, as for a rear
+        robot: robots 0 and 1 get ``formation_constraint`` entries like 2 and 3).
     formation_frame : str
         Frame of the formation weights ``w_x``, ``w_y``: ``"global"`` (the
         paper's eqs. 16-17: global x and y, so after a 90-degree turn the
@@ -273,10 +378,49 @@ class StrategySettings:
         in the 0.25 s horizon, so it binds only above cruise speed; the
         authors' scripts clamp to 2 (single) or 5 (dual) samples, which caps
         the formation's speed well below the profile).
+    single_graph : str
+        Single leader's graph: ``"star"`` (default, eq. 16: robots 1-3 follow
+        robot 0, robots behind it unlocked by it) or ``"scripts"``
+        (Single-Leader.py: ``leader_idx = 0 if i in [1, 2] else 1``, robot 3
+        follows robot 1; and ``if i != 0: unlock_limit = ...``, robot 1, level
+        with robot 0, is unlocked by robot 0 too).
+    peer_prediction : str
+        Prediction a front robot reads of a peer not yet solved in this step:
+        ``"shifted"`` (default: last step's, shifted by one step) or
+        ``"previous"`` (Dual-Leader.py: robot 0 reads ``pred_trajectories[1]``
+        as robot 1 left it last step, index ``t`` against its own ``t``).
+    unlock_rule : str
+        Path unlocking (IV-F): ``"gap"`` (default: per horizon step, the
+        leader's reference sample minus ``unlock_gap_m``, moved forward by
+        ``unlock_curvature_gain |kappa|``) or ``"scripts"`` (both scripts: one
+        limit for the whole horizon, the leader's nearest sample minus
+        ``unlock_samples``, plus ``round(|offset| kappa unlock_shift_gain)``
+        samples with the signed centerline curvature ``kappa`` at the leader's
+        nearest sample and ``|offset|`` the rear robot's distance from the
+        formation centre).
+    unlock_samples : int
+        Scripts' unlock: samples behind the leader's nearest (4:
+        ``max(0, target_inds[0] - 4)``).
+    unlock_shift_gain : float
+        Scripts' unlock: curvature shift gain (m) (4:
+        ``int(round(offset_mag * kappa * 4))``).
+    speed_adjust : str
+        How a follower adjusts its speed to its leader: ``"boost"`` (default,
+        IV-E: the reference speed is raised by ``boost_gain`` times the
+        along-track lag, capped by ``boost_cap``), ``"matching"``
+        (Single-Leader.py's "dynamic speed matching": the velocity row's target
+        becomes ``v_ref - boost_gain (p - p_leader) . d + matching_bias |d|``
+        with ``d`` the unrotated formation offset to the leader, weighted
+        ``weights.matching``: a robot further behind than ``d`` is asked to go
+        slower, the opposite of IV-E) or ``"none"`` (Dual-Leader.py: its
+        ``apply_speed_matching = False``).
+    matching_bias : float
+        ``"matching"``: extra target speed per metre of offset to the leader
+        (1/s) (0.5: ``target_speed += 0.5 * offset_mag``).
     """
 
     name: str = spec("single", choices=("single", "dual", "hybrid"))
-    peer_coupling: str = spec("paper", choices=("paper", "full"))
+    peer_coupling: str = spec("paper", choices=("paper", "full", "scripts"))
     formation_frame: str = spec("global", choices=("global", "path"))
     boost_gain: float = spec(1.5, unit="1/s", lo=0, hi=1e3)
     boost_cap: float = spec(1.0, unit="m/s", lo=0, hi=100)
@@ -289,6 +433,13 @@ class StrategySettings:
     hybrid_lookahead_m: float = spec(2.0, unit="m", lo=0, lo_open=True, hi=1e3)
     hybrid_min_dwell_s: float = spec(1.0, unit="s", lo=0, hi=1e3)
     hybrid_blend_s: float = spec(0.5, unit="s", lo=0, hi=1e3)
+    single_graph: str = spec("star", choices=("star", "scripts"))
+    peer_prediction: str = spec("shifted", choices=("shifted", "previous"))
+    unlock_rule: str = spec("gap", choices=("gap", "scripts"))
+    unlock_samples: int = spec(4, unit="samples", lo=0, hi=10_000)
+    unlock_shift_gain: float = spec(4.0, unit="m", lo=-1e3, hi=1e3)
+    speed_adjust: str = spec("boost", choices=("boost", "matching", "none"))
+    matching_bias: float = spec(0.5, unit="1/s", lo=0, hi=1e3)
 
 
 @dataclass(frozen=True)
@@ -430,12 +581,20 @@ class SafetySettings:
         one robot's), so that the clearance it keeps between estimated states
         also holds, with that confidence, between the true ones (3.0; no
         widening without measurement noise; 0 for none).
+    stop_on_contact : bool
+        Whether a contact or a squeeze (``faults.squeeze_clearance_m``) brakes
+        the team and ends the run (true). False runs on as the authors'
+        scripts, whose robots were points, did: the first contact is kept and
+        the run's outcome is still ``collision`` (never ``goal``), with
+        ``time_to_goal_s`` empty and ``goal_reached_s`` the time the team
+        reached its goal all the same (the ``paper-scripts`` presets).
     """
 
     margin_m: float = spec(0.05, unit="m", lo=0, hi=1.0)
     avoidance: bool = spec(True)
     filter: bool = spec(True)
     noise_sigmas: float = spec(3.0, lo=0, hi=10.0)
+    stop_on_contact: bool = spec(True)
 
 
 @dataclass(frozen=True)
@@ -653,6 +812,8 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
     need(sp.cruise <= lim.v_max, "speed.cruise", f"at most limits.v_max = {lim.v_max}")
     need(sp.min_speed <= sp.cruise, "speed.min_speed", f"between 0 and speed.cruise = {sp.cruise}")
     need(sp.max_decel <= lim.a_max, "speed.max_decel", f"between 0 and limits.a_max = {lim.a_max}")
+    for name in ("reference_floor", "leader_floor"):
+        need(getattr(sp, name) <= lim.v_max, f"speed.{name}", f"a speed in [0, limits.v_max = {lim.v_max}]")
     need(bool(s.formation.shape.strip()), "formation.shape", "square, grid:RxC:SPACING or a TOML file")
     st = s.strategy
     need(
@@ -795,13 +956,17 @@ def resolve_settings(
     strategy: str | None = None,
     config_file: Path | None = None,
     overrides: list[str] | None = None,
+    preset: str | None = None,
 ) -> Settings:
-    """Settings from the paper defaults, a config file and ``--set`` overrides.
+    """Settings from the paper defaults, a preset, a config file and ``--set`` overrides.
 
     The paper's Table I column of the chosen strategy is the base (a variant
     such as ``"dual-full"`` adds its settings to it); a config file, then the
     overrides, replace fields of it. ``strategy`` (the CLI's ``--strategy``)
-    wins over a strategy named in the file. The merged settings are
+    wins over a strategy named in the file. With ``preset`` (a name of
+    :mod:`formation_mpc.settings.presets`), the preset's sections for the
+    strategy (without a strategy, the preset's own) come first over its Table I
+    column, then the variant, the file and the overrides. The merged settings are
     validated once, so a file value that an override makes consistent is
     accepted; a message names the source of the field it is about.
     """
@@ -825,8 +990,14 @@ def resolve_settings(
             f"strategy.name: expected one of {', '.join(names)}, got {chosen!r}"
             + _suggest(str(chosen), names)
         )
-    settings = paper_config(chosen or "single")
     origins: dict[str, str] = {}
+    if preset is not None:
+        from formation_mpc.settings.preset_files import preset_for
+
+        named = preset_for(preset, chosen)
+        settings = _merge(paper_config(named.strategy or "single"), named.data, f"{named.file}: ", origins)
+    else:
+        settings = paper_config(chosen or "single")
     settings = _merge(settings, variant, "", origins)
     settings = _merge(settings, file_data, f"{config_file}: ", origins)
     settings = _merge(settings, set_data, f"{source} " if source == "--set" else "", origins)

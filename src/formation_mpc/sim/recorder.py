@@ -38,11 +38,14 @@ class RunLog:
     qp_failures : int
         QP solves that failed.
     outcome : str
-        ``"goal"``, ``"timeout"`` or ``"aborted"``.
+        ``"goal"``, ``"timeout"``, ``"aborted"`` or ``"collision"``.
     abort_reason : str or None
         Why the run was aborted.
     time_to_goal_s : float or None
-        Simulated time when every robot had reached its goal (s).
+        Simulated time when every robot had reached its goal (s), outcome ``goal`` only.
+    goal_reached_s : float or None
+        The same time whatever the outcome (a run that went on after a contact,
+        ``safety.stop_on_contact = false``, ends ``collision`` but may reach it).
     wall_time_s : float
         Wall time of the whole simulation (s).
     modes : ndarray, shape (S,)
@@ -74,6 +77,7 @@ class RunLog:
     blend: np.ndarray | None = None
     mode_switches: int = 0
     sim_step_times_s: np.ndarray | None = None
+    goal_reached_s: float | None = None
 
     @property
     def steps(self) -> int:
