@@ -257,7 +257,7 @@ def test_a_run_into_an_old_run_folder_leaves_none_of_its_files(cli, tmp_path: Pa
     code, _, err = cli("run", "--duration", "0.1", "--out", str(out))
     assert code == 0, err
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["config.toml", "metrics.json", "notes.txt", "trajectory.csv"]
+    assert names == ["config.toml", "log.npz", "metrics.json", "notes.txt", "trajectory.csv"]
 
 
 # -- 6. sweep promises --------------------------------------------------------------------------------
