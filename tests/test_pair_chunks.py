@@ -165,3 +165,18 @@ def test_the_budget_counts_the_log_and_one_chunk() -> None:
     log = 8 * 1200 * 1000 * (4 * 6 + 16)
     assert need - log == pytest.approx(3 * 1000 * 1201 * PAIR_STEP_BYTES + chunk_bytes(1201, 499_500))
     assert chunk_bytes(1201, 499_500) <= CHUNK_BYTES + PAIR_TABLE_BYTES * 499_500
+
+
+def test_distances_are_numpys_norm_bit_for_bit_even_at_extremes() -> None:
+    from formation_mpc.sim.pair_chunks import all_pair_index, distances
+
+    rng = np.random.default_rng(8)
+    positions = rng.normal(0.0, 1.0, (4, 7, 2)) * 10.0 ** rng.uniform(-160, 160, (4, 7, 2))
+    positions[0, 0] = [np.inf, 0.0]
+    positions[1, 2] = [np.nan, 1.0]
+    first, second = all_pair_index(7)
+    with np.errstate(all="ignore"):  # squares overflow to inf on both sides
+        want = np.linalg.norm(positions[:, first, :] - positions[:, second, :], axis=-1)
+        got = distances(positions, first, second)
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal(np.signbit(got), np.signbit(want))

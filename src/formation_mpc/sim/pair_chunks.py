@@ -24,9 +24,9 @@ CHUNK_BYTES = 256 * 2**20
 """Memory budget of one chunk of an all-pairs metric (bytes, 256 MiB)."""
 
 PAIR_STEP_BYTES = 64
-"""Peak bytes one pair at one recorded state takes within a chunk: the gathered positions, their
-difference and its squares (48 bytes, measured with ``tracemalloc``) and the summation buffer of
-:func:`chunked_sum` (16 bytes)."""
+"""Peak bytes one pair at one recorded state takes within a chunk, an upper bound: the gathered
+coordinates, their differences and the distance (24 to 32 bytes, measured with ``tracemalloc``), the
+metric's own array (8) and the summation buffers of :func:`chunked_sum` (up to 24)."""
 
 PAIR_TABLE_BYTES = 128
 """Bytes per pair of the tables kept for the whole run, an upper bound: the pair indices, nominal
@@ -43,8 +43,20 @@ def all_pair_index(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def distances(positions: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
-    """Distance of each pair ``(first[p], second[p])`` at each time: positions (S, n, 2) -> (S, pairs), m."""
-    return np.linalg.norm(positions[:, first, :] - positions[:, second, :], axis=-1)
+    """Distance of each pair ``(first[p], second[p])`` at each time: positions (S, n, 2) -> (S, pairs), m.
+
+    ``sqrt(dx * dx + dy * dy)``, the same operations, hence the same bits, as
+    ``np.linalg.norm`` of the difference along its last axis, on one
+    coordinate at a time (a third of the memory, several times faster).
+    """
+    x = np.ascontiguousarray(positions[..., 0])
+    y = np.ascontiguousarray(positions[..., 1])
+    dx = x[:, first] - x[:, second]
+    dy = y[:, first] - y[:, second]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
 
 
 def chunk_steps(pairs: int, budget_bytes: int = CHUNK_BYTES) -> int:
