@@ -22,7 +22,8 @@ SUMMARY_COLUMNS = (
     "time_to_goal_s", "goal_reached_s", "sim_time_s", "steps", "formation_deviation_mean_m",
     "formation_deviation_max_m", "shape_error_mean_m", "shape_error_max_m", "payload_margin_m",
     "tracking_error_mean_m", "tracking_error_max_m",
-    "min_pair_distance_m", "solver_failures", "qp_failures", "qp_solves", "solve_time_median_us",
+    "min_pair_distance_m", "min_clearance_m", "contact_steps", "valid",
+    "solver_failures", "qp_failures", "qp_solves", "solve_time_median_us",
     "robot_step_time_median_us", "iterations_mean", "time_in_single_s", "time_in_dual_s", "mode_switches",
     "wall_time_s", "realtime_factor",
 )
