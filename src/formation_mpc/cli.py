@@ -742,7 +742,7 @@ def _intervals(
 
     Without ``--seed`` the seeded runs use grid seed 0, so ``intervals.md`` repeats.
     """
-    from formation_mpc.outputs.intervals_report import write_interval_report
+    from formation_mpc.experiments.intervals_report import write_interval_report
 
     seed = 0 if seed is None else seed
     _, judgements = write_interval_report(
@@ -804,7 +804,7 @@ def tune(
     if storage.exists() and storage.is_dir():
         raise InputError(f"--storage: {storage} is a folder, expected a file name")
     from formation_mpc.experiments.tune import describe, plan_evaluation, run_study
-    from formation_mpc.outputs.tune_results import write_results
+    from formation_mpc.experiments.tune_results import write_results
     from formation_mpc.settings.schema import resolve_settings
 
     overrides = _overrides([*_noise(noise_position, noise_heading, noise_actuation), *(set_ or [])])
