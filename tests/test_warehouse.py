@@ -1,14 +1,11 @@
-"""The warehouse controller (configs/warehouse.toml) holds the payload under 2 cm of noise."""
+"""The warehouse preset holds the payload under 2 cm of noise."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import pytest
 
 from formation_mpc.api import simulate
 
-WAREHOUSE = Path(__file__).resolve().parents[1] / "configs" / "warehouse.toml"
 NOISE = [
     "noise.measurement_position_std=0.02", "noise.measurement_heading_std=0.02", "noise.actuation_std=0.04",
 ]
@@ -17,7 +14,7 @@ NOISE = [
 @pytest.mark.parametrize("shape", ["square", "grid:3x2:0.5"])
 def test_the_noisy_turn_reaches_the_goal_without_contact_within_the_payload_tolerance(shape):
     overrides = [*NOISE, f'formation.shape="{shape}"']
-    m = simulate(config_file=WAREHOUSE, path="turn", overrides=overrides, seed=11).metrics
+    m = simulate(preset="warehouse", path="turn", overrides=overrides, seed=11).metrics
     assert m["outcome"] == "goal"
     assert m["min_pair_distance_m"] >= 0.30  # bodies of 0.15 m never touch
     assert m["formation_deviation_max_m"] <= 0.15
@@ -29,6 +26,6 @@ def test_the_papers_settings_fail_the_same_run():
     assert m["outcome"] != "goal" or m["formation_deviation_max_m"] > 0.15
 
 
-def test_run_accepts_the_warehouse_config(cli):
-    code, out, err = cli("run", "--config", str(WAREHOUSE), "--path", "curved", "--duration", "2")
+def test_run_takes_the_warehouse_preset(cli):
+    code, out, err = cli("run", "--preset", "warehouse", "--path", "curved", "--duration", "2")
     assert code == 0, err
