@@ -15,11 +15,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_mpc.control.controller import ReferenceNumerics, RobotController, braking_plan
+from formation_mpc.control.controller import CompiledLoop, RobotController, braking_plan
 from formation_mpc.control.costs import tracking_terms
 from formation_mpc.qp import Bounds
 from formation_mpc.qp.dense import DenseBackend
 from formation_mpc.qp.problem import MpcProblem, QpSolution
+from formation_mpc.qp.reference import ReferenceBackend
 from formation_mpc.settings.schema import paper_config
 from formation_mpc.world.model import linearize, rollout
 
@@ -28,9 +29,10 @@ BOUNDS = Bounds(a_max=5.0, omega_max=2.0, v_min=0.0, v_max=5.0, domega_step_max=
 
 
 class Scripted:
-    """A backend returning the plans it is given, in order (None = a failed solve)."""
+    """A backend returning the plans it is given, in order (None = a failed solve); not compiled, so
+    the controller runs its readable loop through :meth:`solve`."""
 
-    fast = False
+    compiled = False
 
     def __init__(self, plans: list[np.ndarray | None]) -> None:
         self.plans = list(plans)
@@ -66,14 +68,14 @@ def test_braking_plan_hand_computed() -> None:
 
 
 def test_warm_start_shifts_the_plan_and_repeats_its_last_input() -> None:
-    c = RobotController(SETTINGS, Scripted([]), fast=False)
+    c = RobotController(SETTINGS, Scripted([]))
     np.testing.assert_array_equal(c.warm_start(), np.zeros((5, 2)))
     c.plan = np.arange(10.0).reshape(5, 2)
     np.testing.assert_array_equal(c.warm_start(), [[2, 3], [4, 5], [6, 7], [8, 9], [8, 9]])
 
 
 def test_clip_holds_the_inputs_and_the_yaw_rate_change_bound() -> None:
-    c = RobotController(SETTINGS, Scripted([]), fast=False)
+    c = RobotController(SETTINGS, Scripted([]))
     step = SETTINGS.limits.domega_max * SETTINGS.mpc.dt  # 0.25 rad/s per step
     w_max = SETTINGS.limits.omega_max
     u = np.array([[9.0, 2.0], [-9.0, 2.0], [1.0, 3.0], [0.0, -3.0], [0.0, 0.0]])
@@ -85,22 +87,30 @@ def test_clip_holds_the_inputs_and_the_yaw_rate_change_bound() -> None:
     np.testing.assert_allclose(out[:, 1], [-1.75, -2.0, -w_max, -w_max + step, -w_max + 2 * step])
 
 
-def test_contiguous_copies_only_what_is_not_c_contiguous() -> None:
-    from formation_mpc.control.controller import _contiguous
-
+def test_compiled_loop_copies_only_what_is_not_c_contiguous() -> None:
+    """The compiled loop passes C-contiguous float64 terms as they are and copies the others."""
+    loop = CompiledLoop(RobotController(SETTINGS, DenseBackend()))
     t = terms()
-    assert _contiguous(t) is t
+    packed = loop.terms(t, None)
+    assert packed[0] is t.rows and packed[1] is t.targets and packed[2] is t.weights
     strided = replace(t, rows=np.asfortranarray(t.rows), targets=t.targets.astype(np.float32))
-    out = _contiguous(strided)
-    assert out is not strided
-    for a in (out.rows, out.targets, out.weights):
+    out = loop.terms(strided, None)
+    assert out[0] is not strided.rows and out[1] is not strided.targets
+    for a in out[:3]:
         assert a.flags.c_contiguous and a.dtype == np.float64
-    np.testing.assert_array_equal(out.rows, t.rows)
-    np.testing.assert_allclose(out.targets, t.targets, rtol=1e-6)
+    np.testing.assert_array_equal(out[0], t.rows)
+    np.testing.assert_allclose(out[1], t.targets, rtol=1e-6)
 
 
-def test_reference_numerics_change_is_the_summed_absolute_difference() -> None:
-    assert ReferenceNumerics().change(np.array([[1.0, -2.0], [0.5, 0.0]]), np.zeros((2, 2))) == 3.5
+def test_plan_change_is_the_summed_absolute_difference() -> None:
+    """Plans [[1, -2], [0.5, 0]] after the zero warm start: sum |du| = 3.5 (the signed sum is -0.5,
+    the largest entry 2). With du_tolerance 3.5 the loop iterates again (strict), just above it stops."""
+    short = replace(SETTINGS, mpc=replace(SETTINGS.mpc, horizon=2))
+    p = np.array([[1.0, -2.0], [0.5, 0.0]])
+    for tolerance, iterations in ((3.5, 2), (3.5 + 1e-9, 1)):
+        s = replace(short, mpc=replace(short.mpc, du_tolerance=tolerance))
+        c = RobotController(s, Scripted([p, p]))
+        assert c.solve(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(2), terms(2)).iterations == iterations
 
 
 def test_iterations_stop_when_the_plan_stops_changing() -> None:
@@ -108,7 +118,7 @@ def test_iterations_stop_when_the_plan_stops_changing() -> None:
     a = np.tile([1.0, 0.2], (5, 1))
     b = a + 0.0009  # summed change 10 * 0.0009 = 0.009 < 0.01
     backend = Scripted([a, b, a, a, a])
-    c = RobotController(SETTINGS, backend, fast=False)
+    c = RobotController(SETTINGS, backend)
     x0 = np.array([0.0, 0.0, 0.0, 1.0])
     result = c.solve(x0, np.zeros(2), terms())
     assert result.iterations == 2 and len(backend.problems) == 2
@@ -132,7 +142,7 @@ def test_a_change_equal_to_the_tolerance_is_not_converged() -> None:
     b = np.zeros((5, 2))
     b[0, 0] = 0.01
     backend = Scripted([b, b])
-    controller = RobotController(SETTINGS, backend, fast=False)
+    controller = RobotController(SETTINGS, backend)
     result = controller.solve(np.array([0, 0, 0, 1.0]), np.zeros(2), terms())
     assert result.iterations == 2
     assert 0.0 <= result.step_time_s < 60.0 and result.step_time_s >= sum(result.qp_times_s) - 1e-3
@@ -140,7 +150,7 @@ def test_a_change_equal_to_the_tolerance_is_not_converged() -> None:
 
 def test_iterations_are_capped_at_max_iterations() -> None:
     plans = [np.full((5, 2), k + 1.0) for k in range(10)]
-    c = RobotController(SETTINGS, Scripted(plans), fast=False)
+    c = RobotController(SETTINGS, Scripted(plans))
     result = c.solve(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(2), terms())
     assert result.iterations == SETTINGS.mpc.max_iterations == 5
     np.testing.assert_array_equal(result.u, plans[4])
@@ -148,7 +158,7 @@ def test_iterations_are_capped_at_max_iterations() -> None:
 
 def test_failed_solve_keeps_the_last_good_iterate() -> None:
     a = np.tile([0.5, 0.1], (5, 1))
-    c = RobotController(SETTINGS, Scripted([a, None]), fast=False)
+    c = RobotController(SETTINGS, Scripted([a, None]))
     result = c.solve(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(2), terms())
     assert result.iterations == 2 and result.qp_failures == 1
     assert result.fallback is None
@@ -158,7 +168,7 @@ def test_failed_solve_keeps_the_last_good_iterate() -> None:
 def test_fallbacks_shift_then_brake() -> None:
     """No plan: brake. A plan: shifted (and clipped) for T - 1 failed steps, then brake; a success resets."""
     x0 = np.array([0.0, 0.0, 0.0, 1.0])
-    c = RobotController(SETTINGS, Scripted([None] * 20 + [np.zeros((5, 2))]), fast=False)
+    c = RobotController(SETTINGS, Scripted([None] * 20 + [np.zeros((5, 2))]))
     first = c.solve(x0, np.array([0.0, 1.0]), terms())
     assert first.fallback == "brake"
     np.testing.assert_allclose(first.u, braking_plan(x0, np.array([0.0, 1.0]), c.bounds, 5, 0.05))
@@ -181,7 +191,7 @@ def test_solution_is_the_qp_optimum_of_the_last_linearization() -> None:
     """With the real dense backend: the final plan solves the problem built around it (a fixed point
     of the re-linearization, to the tolerance), and beats nearby feasible plans on that problem."""
     settings = replace(SETTINGS, mpc=replace(SETTINGS.mpc, max_iterations=20, du_tolerance=1e-9))
-    c = RobotController(settings, DenseBackend(fast=False), fast=False, keep_problems=True)
+    c = RobotController(settings, ReferenceBackend(), keep_problems=True)
     x0 = np.array([0.0, 0.05, 0.1, 1.0])
     result = c.solve(x0, np.zeros(2), terms())
     assert result.fallback is None and result.iterations < 20
@@ -209,7 +219,7 @@ def test_compiled_iteration_equals_the_readable_loop_on_random_settings(
     horizon: int, iterations: int, tolerance: float, weights: list[float], a_max: float, omega_max: float,
     seed: int,
 ) -> None:
-    """The fused loop of the fast backend (core/iterate_kernels.py) against the readable
+    """The compiled loop (core/robot_step.py) with the dense backend against the readable
     controller loop with the readable backend, for other horizons, iteration caps, tolerances,
     input weights and limits."""
     base = paper_config("dual")
@@ -230,9 +240,9 @@ def test_compiled_iteration_equals_the_readable_loop_on_random_settings(
     q = np.array([500.0, 400.0, 20.0, 1.0])
     t = tracking_terms(ref, q, q * rng.uniform(0.1, 10.0, 4))
     u_prev = np.array([0.0, rng.uniform(-0.5, 0.5) * omega_max])
-    fused = RobotController(s, DenseBackend(fast=True))
-    readable = RobotController(s, DenseBackend(fast=False))
-    assert fused.fast and fused._iterate is not None and not readable.fast
+    fused = RobotController(s, DenseBackend())
+    readable = RobotController(s, ReferenceBackend())
+    assert fused.compiled and fused._core is not None and not readable.compiled and readable._core is None
     a, b = fused.solve(x0, u_prev, t), readable.solve(x0, u_prev, t)
     assert (a.iterations, a.qp_failures, a.fallback) == (b.iterations, b.qp_failures, b.fallback)
     np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-7)
@@ -240,19 +250,23 @@ def test_compiled_iteration_equals_the_readable_loop_on_random_settings(
 
 
 def test_problems_are_kept_only_on_request() -> None:
-    c = RobotController(SETTINGS, Scripted([np.zeros((5, 2))] * 5), fast=False)
+    c = RobotController(SETTINGS, Scripted([np.zeros((5, 2))] * 5))
     assert c.keep_problems is False
     c.solve(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(2), terms())
     assert c.problems == []
 
 
-def test_compiled_numerics_input_jacobian_follows_horizon_and_step() -> None:
-    from formation_mpc.control.controller import CompiledNumerics
+def test_compiled_loop_linearization_follows_horizon_and_step() -> None:
+    """The compiled loop's input Jacobian, packed once per controller, and the compiled A and C
+    (core/model_kernels.py) equal the readable linearization for every horizon and step (a B cached
+    for another horizon or step would not)."""
+    from formation_mpc.core.model_kernels import linearize_into
 
-    numerics, readable = CompiledNumerics(), ReferenceNumerics()
     rng = np.random.default_rng(5)
     for horizon, dt in ((5, 0.05), (5, 0.1), (3, 0.1), (3, 0.1), (7, 0.02)):
+        s = replace(SETTINGS, mpc=replace(SETTINGS.mpc, horizon=horizon, dt=dt))
+        A, B, C = CompiledLoop(RobotController(s, DenseBackend())).model
         x_bar, u_bar = rng.normal(size=(horizon, 4)), rng.normal(size=(horizon, 2))
-        for got, want in zip(numerics.linearize(x_bar, u_bar, dt), readable.linearize(x_bar, u_bar, dt),
-                             strict=True):
+        linearize_into(x_bar, dt, A, C)
+        for got, want in zip((A, B, C), linearize(x_bar, u_bar, dt), strict=True):
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)

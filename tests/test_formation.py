@@ -194,11 +194,12 @@ def test_formation_file_name_and_messages(tmp_path) -> None:
     assert make_formation(str(file)).name == str(file)
     empty = tmp_path / "empty.toml"
     empty.write_text("")
-    with pytest.raises(InputError, match=r"empty.toml: no 'offsets' list; expected only offsets"):
+    expected = r"expected offsets = \[\[along, lateral\], \.\.\.\] and optionally radii = \[\.\.\.\]"
+    with pytest.raises(InputError, match=r"empty.toml: no 'offsets' list; " + expected):
         make_formation(str(empty))
     extra = tmp_path / "extra.toml"
     extra.write_text("offsets = [[0.5, 0.0], [-0.5, 0.0]]\nspacing = 0.5\n")
-    with pytest.raises(InputError, match=r": unknown key 'spacing'; expected only offsets"):
+    with pytest.raises(InputError, match=r": unknown key 'spacing'; " + expected):
         make_formation(str(extra))
 
 

@@ -164,6 +164,12 @@ RUN_KEYS = {
     "tracking_error_max_m", "min_pair_distance_m", "control_effort", "solver_failures", "qp_failures",
     "qp_solves", "solve_time_median_us", "robot_step_time_median_us", "iterations_mean", "time_in_single_s",
     "time_in_dual_s", "mode_switches", "wall_time_s", "realtime_factor",
+    # the bodies, the safety filter and the validity checks
+    "min_clearance_m", "contact_steps", "first_contact", "goal_reached_s", "solver_fallbacks", "valid",
+    "acceleration_violations", "speed_violations", "yaw_rate_violations", "yaw_rate_change_violations",
+    "filter_interventions", "filter_intervention_steps", "filter_infeasible_steps", "filter_share",
+    "filter_da_max_mps2", "filter_da_mean_mps2", "filter_domega_max_radps", "filter_domega_mean_radps",
+    "filter_time_median_us",
 }
 
 
@@ -193,6 +199,12 @@ def test_run_metrics_keys_and_the_values_a_hand_built_run_gives() -> None:
     assert m["shape_error_mean_m"] > 0
     assert m["solve_time_median_us"] == pytest.approx(300.0, rel=1e-12)
     assert m["robot_step_time_median_us"] == pytest.approx(1000.0, rel=1e-12)
+    # bodies of radius r: clearance is the closest centres' distance less 2 r, and none touch
+    two_radii = 2 * settings.robot.radius_m
+    assert m["min_clearance_m"] == pytest.approx(m["min_pair_distance_m"] - two_radii, abs=1e-12)
+    assert m["contact_steps"] == 0 and m["first_contact"] is None
+    # no filter in this log: the inputs are the controllers' own
+    assert m["filter_interventions"] == 0 and m["filter_share"] == 0.0 and m["filter_da_max_mps2"] == 0.0
 
 
 def test_run_metrics_of_an_empty_run_and_zero_wall_time(straight_scenario) -> None:

@@ -1,4 +1,4 @@
-"""One robot's assembled cost (Simulation.robot_terms_reference) against geometry worked out by hand.
+"""One robot's assembled cost (control/team.py, TeamPlanner.robot_terms_reference) against hand geometry.
 
 The readable builder is the oracle of the compiled one, so it is checked here
 on its own: the coupling targets of eqs. 16-18 (the other robot's prediction
@@ -19,6 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from formation_mpc.control.team import TeamPlanner
 from formation_mpc.settings.schema import resolve_settings
 from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import build_scenario
@@ -32,18 +33,19 @@ def arc_waypoints(sign: float) -> np.ndarray:
     return np.column_stack([RADIUS * np.sin(phi), sign * RADIUS * (1.0 - np.cos(phi))])
 
 
-def make_sim(strategy: str, path, overrides: list[str] | None = None) -> Simulation:
-    return Simulation(build_scenario(resolve_settings(strategy, None, overrides or []), path))
+def make_sim(strategy: str, path, overrides: list[str] | None = None) -> TeamPlanner:
+    """The team planner (control/team.py) of a fresh run: it holds the readable term builder."""
+    return Simulation(build_scenario(resolve_settings(strategy, None, overrides or []), path)).team
 
 
-def place(sim: Simulation, robot: int, sample: int, heading_turns: int = 0) -> None:
+def place(sim: TeamPlanner, robot: int, sample: int, heading_turns: int = 0) -> None:
     """Put ``robot`` on sample ``sample`` of its own path, heading along it, at 1 m/s."""
     path = sim.scenario.tracks[robot].path
     sim.measured[robot] = (path.x[sample], path.y[sample], path.yaw[sample] + 2 * np.pi * heading_turns, 1.0)
     sim.nearest[robot] = sample
 
 
-def coupling_rows(sim: Simulation, robot: int, other: int) -> slice:
+def coupling_rows(sim: TeamPlanner, robot: int, other: int) -> slice:
     order = [c.other for c in sim.couplings_of(robot)]
     start = 6 + 3 * order.index(other)
     return slice(start, start + 3)
@@ -202,19 +204,22 @@ def test_unlocking_holds_a_rear_robot_behind_its_leader_ivf() -> None:
 # ----------------------------------------------------------------- compiled twin, random settings
 def run_both_builders(sim: Simulation) -> int:
     """Run ``sim``, building every robot's terms with the compiled and the readable builder and
-    asserting they agree; returns the number of builds compared."""
-    assert sim.fast_terms, "the compiled term builder is in use with numba and the dense backend"
-    compiled = sim.robot_terms
+    asserting they agree; returns the number of builds compared. The team plans robot by robot
+    (``use_core = False``) so that every build goes through :meth:`TeamPlanner.robot_terms`."""
+    team = sim.team
+    assert team.fast_terms, "the compiled term builder is in use with numba and the dense backend"
+    team.use_core = False
+    compiled = team.robot_terms
     calls = 0
 
     def both(i: int):
         nonlocal calls
-        start = int(sim.nearest[i])
+        start = int(team.nearest[i])
         fast_terms, fast_ref, fast_idx = compiled(i)
-        fast_nearest = int(sim.nearest[i])
-        sim.nearest[i] = start
-        terms, ref, idx = sim.robot_terms_reference(i)
-        assert fast_nearest == int(sim.nearest[i])
+        fast_nearest = int(team.nearest[i])
+        team.nearest[i] = start
+        terms, ref, idx = team.robot_terms_reference(i)
+        assert fast_nearest == int(team.nearest[i])
         np.testing.assert_array_equal(fast_idx, idx)
         np.testing.assert_allclose(fast_ref, ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(fast_terms.rows, terms.rows, rtol=0, atol=1e-12)
@@ -223,7 +228,7 @@ def run_both_builders(sim: Simulation) -> int:
         calls += 1
         return fast_terms, fast_ref, fast_idx
 
-    sim.robot_terms = both
+    team.robot_terms = both
     sim.run()
     return calls
 

@@ -5,7 +5,8 @@ team through the turn in the path frame, and a noisy run. Each is simulated once
 the checks read only :func:`formation_mpc.api.simulate` and ``RunResult.log``:
 
 * every plan (recovered from the logged prediction, which is the rollout of
-  the plan from the measured state) starts with the applied input, and keeps
+  the plan from the measured state) starts with the controller's input (the
+  applied one before the safety filter, ``log.nominal_inputs``), and keeps
   the input bounds, the yaw-rate change bound and the speed bounds (eqs. 10-13);
 * the reference sample is never behind the robot's progress, at most the
   look-ahead clamp ahead of it and at most the goal;
@@ -50,6 +51,12 @@ def runs() -> dict[str, RunResult]:
     return {key: simulate(**kwargs) for key, kwargs in RUNS.items()}
 
 
+def controller_inputs(log) -> np.ndarray:  # noqa: ANN001 - a RunLog
+    """The controllers' inputs (S, n, 2) before the safety filter (the applied ones with no filter)."""
+    nominal = getattr(log, "nominal_inputs", None)
+    return log.inputs if nominal is None else nominal
+
+
 def reference_samples(result: RunResult) -> np.ndarray:
     """Sample index (S, n) of each logged first reference on the robot's own path (an exact match)."""
     log = result.log
@@ -79,8 +86,9 @@ def test_every_applied_input_is_the_first_of_a_plan_within_bounds(runs: dict, ke
     # the plan is the rollout's input sequence: a = dv / dt, omega = dtheta / dt (eqs. 6-7)
     a = np.diff(pred[..., 3], axis=2) / dt
     omega = np.diff(pred[..., 2], axis=2) / dt
-    np.testing.assert_allclose(a[:, :, 0], log.inputs[..., 0], rtol=0, atol=1e-8)
-    np.testing.assert_allclose(omega[:, :, 0], log.inputs[..., 1], rtol=0, atol=1e-8)
+    nominal = controller_inputs(log)
+    np.testing.assert_allclose(a[:, :, 0], nominal[..., 0], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(omega[:, :, 0], nominal[..., 1], rtol=0, atol=1e-8)
     # the prediction is the model's rollout of that plan from the measured state (eqs. 4-7)
     for k in (0, log.steps // 2, log.steps - 1):
         for i in range(pred.shape[1]):
@@ -92,7 +100,7 @@ def test_every_applied_input_is_the_first_of_a_plan_within_bounds(runs: dict, ke
     tol = 1e-6
     assert np.all(np.abs(a) <= lim.a_max + tol)
     assert np.all(np.abs(omega) <= lim.omega_max + tol)
-    previous = np.concatenate([np.zeros((1, log.inputs.shape[1])), log.inputs[:-1, :, 1]])
+    previous = np.concatenate([np.zeros((1, log.inputs.shape[1])), log.inputs[:-1, :, 1]])  # as applied
     rate = np.diff(np.concatenate([previous[:, :, None], omega], axis=2), axis=2)
     assert np.all(np.abs(rate) <= lim.domega_max * dt + tol)
     v = pred[:, :, 1:, 3]
@@ -101,9 +109,17 @@ def test_every_applied_input_is_the_first_of_a_plan_within_bounds(runs: dict, ke
 
 @pytest.mark.parametrize("key", NOISE_FREE)
 def test_noise_free_the_prediction_starts_at_the_true_state(runs: dict[str, RunResult], key: str) -> None:
-    log = runs[key].log
+    """Where the safety filter left the controller's input alone the next true state is the
+    prediction's; where it changed it, the model's step of the applied input."""
+    r = runs[key]
+    log, dt = r.log, r.scenario.settings.mpc.dt
     np.testing.assert_array_equal(log.predictions[:, :, 0], log.states[:-1])
-    np.testing.assert_allclose(log.predictions[:, :, 1], log.states[1:], rtol=0, atol=1e-12)
+    kept = np.all(log.inputs == controller_inputs(log), axis=2)
+    assert kept.mean() > 0.5, "the filter leaves most inputs alone on these runs"
+    np.testing.assert_allclose(log.predictions[:, :, 1][kept], log.states[1:][kept], rtol=0, atol=1e-12)
+    for k, i in zip(*np.nonzero(~kept), strict=True):
+        np.testing.assert_allclose(log.states[k + 1, i], step(log.states[k, i], log.inputs[k, i], dt),
+                                   rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("key", list(RUNS))
