@@ -118,7 +118,7 @@ def random_problem(rng: np.random.Generator, horizon: int = 5) -> MpcProblem:
 
 
 def dense_backend(fast: bool | None = None):  # noqa: ANN201 - DenseBackend or ReferenceBackend
-    """The compiled dense backend, or its readable twin (``fast=False``)."""
+    """The compiled dense backend, or (``fast=False``) its readable twin, qp/reference.py's backend."""
     if fast is False:
         from formation_mpc.qp.reference import ReferenceBackend
 
