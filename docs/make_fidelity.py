@@ -61,12 +61,12 @@ def main() -> None:
     args.out.write_text(HEADER + listing + "\n\n" + ablation_markdown(rows, results), encoding="utf-8")
     with args.out.with_suffix(".csv").open("w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(["row", "strategy", "path", "time_to_goal_s", "formation_deviation_mean_m",
-                         "formation_deviation_max_m", "min_pair_distance_m"])
+        writer.writerow(["row", "strategy", "path", "time_to_goal_s", "goal_reached_s",
+                         "formation_deviation_mean_m", "formation_deviation_max_m", "min_pair_distance_m"])
         for v in rows:
             for m in results[v.row]:
                 writer.writerow([v.row, m["strategy"], m["path"], m["time_to_goal_s"],
-                                 m["formation_deviation_mean_m"], m["formation_deviation_max_m"],
+                                 m.get("goal_reached_s"), m["formation_deviation_mean_m"], m["formation_deviation_max_m"],
                                  m["min_pair_distance_m"]])
     print(f"wrote {args.out} and {args.out.with_suffix('.csv')}", file=sys.stderr)
 

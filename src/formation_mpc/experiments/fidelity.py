@@ -162,7 +162,8 @@ def _run(task: tuple[Settings, str]) -> dict[str, Any]:
     settings, path = task
     m = simulate(settings=settings, path=path).metrics
     keys = (
-        "time_to_goal_s", "formation_deviation_mean_m", "formation_deviation_max_m", "min_pair_distance_m"
+        "time_to_goal_s", "goal_reached_s", "formation_deviation_mean_m", "formation_deviation_max_m",
+        "min_pair_distance_m",
     )
     return {"strategy": settings.strategy.name, "path": path, **{k: m[k] for k in keys}}
 
