@@ -66,8 +66,8 @@ def main() -> None:
         for v in rows:
             for m in results[v.row]:
                 writer.writerow([v.row, m["strategy"], m["path"], m["time_to_goal_s"],
-                                 m.get("goal_reached_s"), m["formation_deviation_mean_m"], m["formation_deviation_max_m"],
-                                 m["min_pair_distance_m"]])
+                                 m.get("goal_reached_s"), m["formation_deviation_mean_m"],
+                                 m["formation_deviation_max_m"], m["min_pair_distance_m"]])
     print(f"wrote {args.out} and {args.out.with_suffix('.csv')}", file=sys.stderr)
 
 
