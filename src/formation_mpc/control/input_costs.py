@@ -26,6 +26,7 @@ import numpy as np
 
 from formation_mpc.qp.condense import DenseQp, condense
 from formation_mpc.qp.problem import INPUT_SIZE, MpcProblem, QpSolution
+from formation_mpc.qp.reference import solve_condensed
 from formation_mpc.settings.schema import Settings
 
 _FREE = 1e9  # a bound DAQP never reaches: the row is free
@@ -111,19 +112,4 @@ class InputCostBackend:
         """Solve ``problem`` with the scripts' input costs; never raises on a solver failure."""
         start = time.perf_counter()
         qp = adjust_condensed(condense(problem), problem, self.jerk, self.rate_from_applied)
-        upper = np.ascontiguousarray(np.concatenate([qp.upper, qp.upper_g]))
-        lower = np.ascontiguousarray(np.concatenate([qp.lower, qp.lower_g]))
-        sense = np.zeros(upper.size, dtype=np.int32)
-        try:
-            u, _fval, exitflag, info = self._daqp.solve(
-                np.ascontiguousarray(qp.H), np.ascontiguousarray(qp.f), np.ascontiguousarray(qp.A_g),
-                upper, lower, sense,
-            )
-        except Exception as exc:  # a solver error is a result, not a crash
-            return QpSolution(None, f"error: {exc}", time.perf_counter() - start)
-        elapsed = time.perf_counter() - start
-        iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
-        u = np.asarray(u, dtype=float)[: problem.horizon * INPUT_SIZE]
-        if int(exitflag) not in (1, 2) or not np.all(np.isfinite(u)):
-            return QpSolution(None, f"daqp_exitflag_{int(exitflag)}", elapsed, iterations)
-        return QpSolution(u.reshape(problem.horizon, INPUT_SIZE).copy(), "optimal", elapsed, iterations)
+        return solve_condensed(self._daqp, qp, problem.horizon, start)
