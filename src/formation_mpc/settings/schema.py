@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from formation_mpc.errors import ConfigError, did_you_mean
-from formation_mpc.settings.spec import PLAIN_DECIMAL, field_spec, spec
+from formation_mpc.settings.spec import PLAIN_DECIMAL, FieldSpec, field_spec, section_specs, spec
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -733,6 +733,40 @@ def _type_hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
+@functools.cache
+def _field_checks(cls: type) -> tuple[tuple[str, type | None, float, FieldSpec | None], ...]:
+    """Per field of section ``cls``: name, plain type, magnitude limit and spec, for :func:`_validate`.
+
+    A value of the plain type within the limit is one :func:`_coerce` passes
+    unchanged: the type is ``float`` (limit 1e12), ``int`` (limit 1e9, not
+    ``noise.seed``), ``bool`` or ``str`` for a field without choices (limit 0:
+    none); None for a vector or any other field. The spec is None when it constrains
+    nothing (no range, no choices): then :meth:`FieldSpec.problem` of a finite
+    plain value is None. Read once per class (a cache of a pure function of the
+    class's declaration).
+    """
+    hints = _type_hints(cls)
+    out = []
+    for key, meta in section_specs(cls).items():
+        kind = hints[key]
+        plain = kind if kind in (float, bool) else None
+        if kind is int and (cls, key) != (NoiseSettings, "seed"):
+            plain = int
+        choices = (meta is not None and meta.choices) or _CHOICES.get((_section_name(cls), key))
+        if kind is str and not choices:
+            plain = str
+        limit = {float: 1e12, int: 10**9}.get(plain, 0)
+        bounded = meta is not None and (meta.lo is not None or meta.hi is not None)
+        constrains = bounded or (meta is not None and meta.choices is not None)
+        out.append((key, plain, limit, meta if constrains else None))
+    return tuple(out)
+
+
+def _section_name(cls: type) -> str:
+    """The field of :class:`Settings` that holds section ``cls``."""
+    return next(name for name, kind in _type_hints(Settings).items() if kind is cls)
+
+
 def _section_class(name: str) -> type:
     return _type_hints(Settings)[name]
 
@@ -813,14 +847,20 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
         if not isinstance(values, cls):
             kind = type(values).__name__
             raise ConfigError(f"settings.{section.name}: expected {cls.__name__}, got {kind}")
-        hints = _type_hints(cls)
-        for f in fields(cls):
-            name = f"{section.name}.{f.name}"
-            value = getattr(values, f.name)
-            coerced = _coerce(section.name, f.name, hints[f.name], value, origin(name))
-            meta = f.metadata.get("spec")
+        for key, plain, limit, meta in _field_checks(cls):
+            value = getattr(values, key)
+            if type(value) is plain and (plain is bool or plain is str or -limit <= value <= limit):
+                # what _coerce returns for a plain value of its own type; a number of a range-only
+                # spec is then right exactly when the range admits it (FieldSpec.problem)
+                if meta is None or (limit and meta.choices is None and meta.admits(float(value))):
+                    continue
+                coerced = value
+            else:
+                name = f"{section.name}.{key}"
+                coerced = _coerce(section.name, key, _type_hints(cls)[key], value, origin(name))
             problem = meta.problem(coerced) if meta is not None else None
             if problem is not None:
+                name = f"{section.name}.{key}"
                 raise ConfigError(f"{origin(name)}{name}: expected {problem}, got {value!r}")
 
     def need(ok: bool, name: str, what: str) -> None:

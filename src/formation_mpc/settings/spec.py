@@ -13,9 +13,11 @@ its doc is its entry in the section's numpydoc ``Attributes`` block.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 PLAIN_DECIMAL = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?", re.ASCII)
@@ -107,7 +109,13 @@ def spec(
 
 def field_spec(cls: type, name: str) -> FieldSpec | None:
     """The :class:`FieldSpec` of field ``name`` of settings section ``cls``, None if declared plainly."""
-    for f in dataclasses.fields(cls):
-        if f.name == name:
-            return f.metadata.get("spec")
-    return None
+    return section_specs(cls).get(name)
+
+
+@functools.cache
+def section_specs(cls: type) -> MappingProxyType[str, FieldSpec | None]:
+    """Each field of settings section ``cls`` and its :class:`FieldSpec` (None if declared plainly), in order.
+
+    Read once per class (a cache of a pure function of the class's declaration).
+    """
+    return MappingProxyType({f.name: f.metadata.get("spec") for f in dataclasses.fields(cls)})

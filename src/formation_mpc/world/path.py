@@ -15,6 +15,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from formation_mpc.errors import InputError
+from formation_mpc.world.memo import pure_cache
 
 
 @dataclass(frozen=True)
@@ -168,6 +169,26 @@ def spline_path(
         )
     if pts.shape[0] == 2 and bc_type == "not-a-knot":
         bc_type = "natural"
+    x, y, yaw, curvature, s = _spline_tables(pts, float(ds), bc_type, sampling)
+    return Path(x=x, y=y, yaw=yaw, curvature=curvature, s=s)
+
+
+@pure_cache(maxsize=32)
+def _spline_tables(
+    pts: np.ndarray, ds: float, bc_type: str, sampling: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The samples ``x, y, yaw, curvature, s`` of :func:`spline_path` through checked waypoints ``pts``.
+
+    A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`):
+    a sweep builds the same path for every run.
+
+    Raises
+    ------
+    InputError
+        For a spline with a cusp or loop (see :func:`spline_path`).
+    """
+    chord = np.hypot(*np.diff(pts, axis=0).T)
+    t = np.concatenate([[0.0], np.cumsum(chord)])
     sx = CubicSpline(t, pts[:, 0], bc_type=bc_type)
     sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
     # arc length s(t) by trapezoidal quadrature on a fine grid
@@ -207,7 +228,7 @@ def spline_path(
     ddx, ddy = sx(tt, 2), sy(tt, 2)
     yaw = np.unwrap(np.arctan2(dy, dx))
     curvature = (dx * ddy - dy * ddx) / np.power(dx * dx + dy * dy, 1.5)
-    return Path(x=sx(tt), y=sy(tt), yaw=yaw, curvature=curvature, s=s)
+    return sx(tt), sy(tt), yaw, curvature, s
 
 
 def nearest_index(path: Path, point: np.ndarray, start: int, window: int) -> int:
@@ -263,10 +284,16 @@ def polyline_stray(
     leg : ndarray, shape (N,)
         Index of the nearest leg (leg ``i`` joins waypoints ``i`` and ``i + 1``).
     """
-    from scipy.spatial import cKDTree
-
     pts = np.asarray(waypoints, dtype=float)
     q = np.atleast_2d(np.asarray(points, dtype=float))
+    return _stray_tables(pts, q, float(spacing))
+
+
+@pure_cache(maxsize=32)
+def _stray_tables(pts: np.ndarray, q: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`polyline_stray` of float arrays; a cache of a pure function (the path checks of every run)."""
+    from scipy.spatial import cKDTree
+
     legs = np.diff(pts, axis=0)
     chord = np.hypot(*legs.T)
     counts = np.maximum(1, np.ceil(chord / spacing)).astype(int)

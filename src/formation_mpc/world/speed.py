@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.settings.schema import SpeedSettings
+from formation_mpc.world.memo import pure_cache
 
 
 def speed_profile(
@@ -50,8 +51,14 @@ def braking_limited(v: np.ndarray, arc_length: np.ndarray, decel: float) -> np.n
 
     A backward pass: ``v_i <= sqrt(v_{i+1}^2 + 2 decel (s_{i+1} - s_i))``.
     """
-    out = np.asarray(v, dtype=float).copy()
-    ds = np.diff(np.asarray(arc_length, dtype=float))
+    return _braking_limited(np.asarray(v, dtype=float), np.asarray(arc_length, dtype=float), float(decel))
+
+
+@pure_cache(maxsize=128)
+def _braking_limited(v: np.ndarray, arc_length: np.ndarray, decel: float) -> np.ndarray:
+    """:func:`braking_limited` of float arrays; a cache of a pure function (every robot of every run)."""
+    out = v.copy()
+    ds = np.diff(arc_length)
     for i in range(out.size - 2, -1, -1):
         out[i] = min(out[i], np.sqrt(out[i + 1] ** 2 + 2.0 * decel * ds[i]))
     return out

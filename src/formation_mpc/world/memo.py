@@ -1,0 +1,94 @@
+"""Memoized pure functions of arrays: the path and speed tables of a scenario, computed once per input.
+
+A sweep builds the same few scenarios over and over (the paper grid: three
+paths, two strategies, many seeds), and the spline, the path checks and the
+speed profiles of a path are pure functions of its waypoints and a handful of
+numbers. :func:`pure_cache` remembers their results for the most recent
+distinct inputs. It is a cache of a pure function and holds no other state:
+
+* the key is every argument, arrays by dtype, shape and bytes, numbers by
+  type and exact value (``-0.0`` and ``0.0`` differ, so do ``True`` and
+  ``1``), so a result is never returned for a different input;
+* the stored arrays are read-only and every call returns fresh copies, so a
+  caller that writes into a result cannot change what the next call gets;
+* a call that raises stores nothing (the next one raises again).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numpy as np
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+class _Arg:
+    """An argument of a memoized call with its exact key; ``value`` is what the function receives."""
+
+    __slots__ = ("key", "value")
+
+    def __init__(self, value: Any) -> None:
+        if isinstance(value, np.ndarray):
+            frozen = np.array(value, copy=True)
+            frozen.setflags(write=False)
+            self.value: Any = frozen
+            self.key: Any = ("array", frozen.dtype.str, frozen.shape, frozen.tobytes())
+        elif isinstance(value, (float, np.floating)):
+            self.value, self.key = value, (type(value), float(value).hex())
+        elif value is None or isinstance(value, (bool, int, str, np.integer)):
+            self.value, self.key = value, (type(value), value)
+        else:
+            raise TypeError(f"pure_cache: cannot key an argument of type {type(value).__name__}")
+
+    def __hash__(self) -> int:
+        return hash(self.key)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Arg) and self.key == other.key
+
+
+def _frozen(result: Any) -> Any:
+    """``result`` with every array read-only (arrays, and tuples of arrays or plain values)."""
+    if isinstance(result, np.ndarray):
+        result.setflags(write=False)
+    elif isinstance(result, tuple):
+        for item in result:
+            _frozen(item)
+    return result
+
+
+def _copied(result: Any) -> Any:
+    """A fresh, writable copy of every array in ``result``."""
+    if isinstance(result, np.ndarray):
+        return result.copy()
+    if isinstance(result, tuple):
+        return tuple(_copied(item) for item in result)
+    return result
+
+
+def pure_cache(maxsize: int) -> Callable[[F], F]:
+    """Memoize a pure function of arrays, numbers and strings (positional arguments) for ``maxsize`` inputs.
+
+    The function must read nothing but its arguments and return an array, a
+    plain value or a tuple of them. See the module docstring for the key and
+    the copies. ``wrapped.cache_clear()`` and ``wrapped.cache_info()`` are
+    those of :func:`functools.lru_cache`.
+    """
+
+    def decorate(function: F) -> F:
+        @functools.lru_cache(maxsize=maxsize)
+        def stored(*args: _Arg) -> Any:
+            return _frozen(function(*(a.value for a in args)))
+
+        @functools.wraps(function)
+        def wrapper(*args: Any) -> Any:
+            return _copied(stored(*(_Arg(a) for a in args)))
+
+        wrapper.cache_clear = stored.cache_clear  # type: ignore[attr-defined]
+        wrapper.cache_info = stored.cache_info  # type: ignore[attr-defined]
+        return wrapper  # type: ignore[return-value]
+
+    return decorate

@@ -1,0 +1,139 @@
+"""The memoized path and speed tables: equal to computing them afresh, never shared, never stale."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from formation_mpc.errors import InputError
+from formation_mpc.settings.schema import paper_config
+from formation_mpc.world import path as path_module
+from formation_mpc.world import speed as speed_module
+from formation_mpc.world.memo import pure_cache
+from formation_mpc.world.path import polyline_stray, spline_path
+from formation_mpc.world.scenarios import PathWarning, build_scenario, builtin_waypoints, checked_waypoints
+from formation_mpc.world.speed import braking_limited
+
+WIGGLE = np.array([(0, 0), (5, 0), (5.05, 0), (5.1, 0.02), (10, 0)], dtype=float)
+
+
+def test_a_cached_spline_equals_the_one_computed_afresh_bit_for_bit() -> None:
+    for name in ("straight", "turn", "curved", "composite"):
+        for sampling in ("arc-length", "parameter"):
+            waypoints = builtin_waypoints(name)
+            fresh = path_module._spline_tables.__wrapped__(waypoints, 0.1, "natural", sampling)
+            for _ in range(2):  # a miss, then a hit
+                got = spline_path(waypoints, 0.1, "natural", sampling=sampling)
+                for a, b in zip((got.x, got.y, got.yaw, got.curvature, got.s), fresh, strict=True):
+                    assert a.tobytes() == b.tobytes()
+
+
+def test_a_caller_that_writes_into_a_result_does_not_change_the_next_one() -> None:
+    waypoints = builtin_waypoints("curved")
+    first = spline_path(waypoints, 0.1)
+    keep = first.x.copy()
+    first.x[:] = -1.0
+    assert first.x.flags.writeable
+    again = spline_path(waypoints, 0.1)
+    assert np.array_equal(again.x, keep)
+    assert again.x is not first.x
+
+
+def test_a_caller_that_changes_its_waypoints_afterwards_gets_the_new_path() -> None:
+    waypoints = builtin_waypoints("curved")
+    before = spline_path(waypoints, 0.1)
+    waypoints[2, 1] = 1.0
+    after = spline_path(waypoints, 0.1)
+    assert not np.array_equal(before.y, after.y)
+    fresh = path_module._spline_tables.__wrapped__(waypoints, 0.1, "natural", "arc-length")
+    assert after.y.tobytes() == fresh[1].tobytes()
+
+
+def test_every_argument_is_part_of_the_key() -> None:
+    waypoints = builtin_waypoints("turn")
+    base = spline_path(waypoints, 0.1)
+    assert len(spline_path(waypoints, 0.05)) != len(base)
+    assert not np.array_equal(spline_path(waypoints, 0.1, "not-a-knot").yaw, base.yaw)
+    assert len(spline_path(waypoints, 0.1, sampling="parameter")) != len(base) or not np.array_equal(
+        spline_path(waypoints, 0.1, sampling="parameter").s, base.s
+    )
+
+
+def test_numbers_are_keyed_by_type_and_exact_value() -> None:
+    calls = []
+
+    @pure_cache(maxsize=8)
+    def kind(value):
+        calls.append(value)
+        return np.array([float(value)]), type(value).__name__
+
+    assert kind(1)[1] == "int" and kind(True)[1] == "bool" and kind(1.0)[1] == "float"
+    assert np.signbit(kind(-0.0)[0][0]) and not np.signbit(kind(0.0)[0][0])
+    assert len(calls) == 5
+    kind(1.0)
+    assert len(calls) == 5
+    with pytest.raises(TypeError):
+        kind([1.0])
+
+
+def test_a_call_that_raises_stores_nothing() -> None:
+    calls = []
+
+    @pure_cache(maxsize=8)
+    def check(value):
+        calls.append(value)
+        raise InputError("bad")
+
+    for _ in range(2):
+        with pytest.raises(InputError):
+            check(np.zeros(2))
+    assert len(calls) == 2
+
+
+def test_the_stored_arrays_are_read_only_and_inputs_are_not_kept_by_reference() -> None:
+    @pure_cache(maxsize=8)
+    def double(a):
+        assert not a.flags.writeable
+        return a * 2.0
+
+    a = np.arange(3.0)
+    out = double(a)
+    assert out.flags.writeable
+    a[0] = 10.0
+    assert double(a)[0] == 20.0
+    assert double.cache_info().misses == 2
+
+
+def test_polyline_stray_and_braking_limit_equal_their_fresh_values() -> None:
+    centerline = spline_path(WIGGLE, 0.1)
+    for _ in range(2):
+        distance, leg = polyline_stray(WIGGLE, centerline.points, 0.02)
+        fresh = path_module._stray_tables.__wrapped__(WIGGLE, centerline.points, 0.02)
+        assert distance.tobytes() == fresh[0].tobytes() and np.array_equal(leg, fresh[1])
+    v = np.linspace(3.0, 0.0, 50)
+    s = np.linspace(0.0, 5.0, 50)
+    for _ in range(2):
+        got = braking_limited(v, s, 2.0)
+        assert got.tobytes() == speed_module._braking_limited.__wrapped__(v, s, 2.0).tobytes()
+    assert not np.array_equal(braking_limited(v, s, 1.0), braking_limited(v, s, 2.0))
+
+
+def test_path_warnings_are_raised_on_every_call_not_only_the_first() -> None:
+    for _ in range(3):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            checked_waypoints(paper_config("single"), WIGGLE)
+        assert sum(issubclass(w.category, PathWarning) and "strays" in str(w.message) for w in caught) == 1
+
+
+def test_scenarios_built_twice_are_equal_and_independent() -> None:
+    settings = paper_config("dual")
+    first = build_scenario(settings, "curved")
+    second = build_scenario(settings, "curved")
+    for a, b in zip(first.tracks, second.tracks, strict=True):
+        assert a.speed is not b.speed and a.path.x is not b.path.x
+        assert np.array_equal(a.speed, b.speed) and np.array_equal(a.path.x, b.path.x)
+    first.tracks[0].speed[:] = 0.0
+    assert build_scenario(settings, "curved").tracks[0].speed.tobytes() == second.tracks[0].speed.tobytes()
