@@ -167,7 +167,6 @@ def simulate(
         Seed of the run's random generator (the ``[noise]`` draws); default
         ``settings.noise.seed``, or a fresh one drawn when that is -1. The
         seed used is in ``metrics["seed"]`` and the saved ``config.toml``.
-        Seed of the run's random generator (the ``[noise]`` draws).
     preset : str, optional
         A preset name (:mod:`formation_mpc.settings.presets`) as the base
         settings instead of Table I (ignored when ``settings`` is given).
@@ -177,6 +176,38 @@ def simulate(
     progress : callable, optional
         Called as ``progress(t_s, max_time_s)`` after every control step:
         simulated time so far and the most the run may take (s).
+    """
+    sim = prepare_simulation(
+        strategy, path, settings, config_file, overrides, backend, duration_s, seed, preset, world
+    )
+    if progress is None:
+        log = sim.run()
+    else:
+        while not sim.done:
+            sim.step()
+            progress(sim.t, sim.max_time_s)
+        log = sim.log()
+    return run_result(sim, log, strategy)
+
+
+def prepare_simulation(
+    strategy: str | None = None,
+    path: str | np.ndarray = "straight",
+    settings: Settings | None = None,
+    config_file: str | Path | None = None,
+    overrides: list[str] | None = None,
+    backend: str = "dense",
+    duration_s: float | None = None,
+    seed: int | None = None,
+    preset: str | None = None,
+    world: str | Path | World | None = None,
+) -> Simulation:
+    """The first part of :func:`simulate` (same parameters): checked inputs, settings, scenario, a ready
+    :class:`Simulation`, whose scenario's ``settings.noise.seed`` is the seed of the run.
+
+    With :func:`run_result` after ``Simulation.run``, this is :func:`simulate`
+    without a progress callback; apart, the two time the fixed cost of a run
+    (``formation-mpc bench``).
     """
     if backend not in BACKEND_NAMES:
         raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
@@ -201,19 +232,20 @@ def simulate(
         world = load_world(world)
     scenario = build_scenario(settings, path, world=world)
     check_run_budget(settings, scenario.formation.size, duration_s)
-    sim = Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed)
-    if progress is None:
-        log = sim.run()
-    else:
-        while not sim.done:
-            sim.step()
-            progress(sim.t, sim.max_time_s)
-        log = sim.log()
-    metrics = run_metrics(log, scenario, backend)
+    return Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed)
+
+
+def run_result(sim: Simulation, log: RunLog, strategy: str | None = None) -> RunResult:
+    """The last part of :func:`simulate`: the metrics of the finished ``sim`` and its ``log``, as a result.
+
+    ``strategy`` is the one asked of :func:`prepare_simulation` (a variant
+    such as ``"dual-full"`` names the run's strategy in the metrics).
+    """
+    metrics = run_metrics(log, sim.scenario, sim.backend_name)
     if strategy in STRATEGY_VARIANTS:
         metrics["strategy"] = strategy
-    metrics["seed"] = seed
-    return RunResult(scenario, log, metrics, backend)
+    metrics["seed"] = sim.scenario.settings.noise.seed
+    return RunResult(sim.scenario, log, metrics, sim.backend_name)
 
 
 def draw_seed() -> int:

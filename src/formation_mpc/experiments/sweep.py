@@ -21,6 +21,7 @@ however that ends.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import json
@@ -209,6 +210,12 @@ def _plain(value: Any) -> Any:
     return value
 
 
+@functools.cache
+def _takes_seed(function: Callable[..., Any]) -> bool:
+    """Whether ``function`` has a ``seed`` parameter (read once per function: ``inspect`` is slow)."""
+    return "seed" in inspect.signature(function).parameters
+
+
 def run_task(task: SweepTask) -> dict[str, Any]:
     """Simulate one run and return its row: ``run, strategy, path, seed`` and the metrics.
 
@@ -218,7 +225,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     from formation_mpc.api import simulate
 
     extra: dict[str, Any] = {}
-    if "seed" in inspect.signature(simulate).parameters:
+    if _takes_seed(simulate):
         extra["seed"] = task.seed
     result = simulate(
         settings=task.settings, path=task.waypoints, backend=task.backend, duration_s=task.duration_s, **extra
@@ -531,6 +538,7 @@ def _run_sweep(
         done += 1
         if progress is not None:
             progress(done, len(tasks), row)
+    journal.sync()
     rows = [journal.rows[r] for r in sorted(journal.rows)]
     columns = journal.columns or list(RUN_COLUMNS)
     files = [out_dir / "sweep.csv"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,8 +74,18 @@ def rows_csv(rows: Iterable[dict[str, Any]], columns: list[str]) -> str:
     return out.getvalue()
 
 
+SYNC_INTERVAL_S = 1.0
+"""Longest time (s) between two syncs of the journal to disk: a line reaches the operating system at
+once (it survives the sweep being killed), the disk within this long (a machine crash loses at most
+this much), without a ~5 ms ``fsync`` per run of a fast sweep."""
+
+
 class Journal:
-    """``sweep.partial.csv``: one line appended per finished run, flushed to disk at once.
+    """``sweep.partial.csv``: one line appended per finished run, flushed at once, synced to disk often.
+
+    Each line is written and flushed to the operating system as its run
+    finishes, so a killed or interrupted sweep keeps it; the file is synced to
+    disk at most :data:`SYNC_INTERVAL_S` after a line, and by :meth:`sync`.
 
     Parameters
     ----------
@@ -89,6 +100,8 @@ class Journal:
         self.path = Path(path)
         self.columns: list[str] | None = None
         self.rows: dict[int, dict[str, Any]] = {}
+        self._synced = time.monotonic()
+        self._unsynced = False
         if resume and self.path.exists():
             self._load()
         else:
@@ -117,7 +130,7 @@ class Journal:
             self.rows[row["run"]] = row
 
     def append(self, row: dict[str, Any]) -> None:
-        """Write ``row`` as one line and flush it to disk."""
+        """Write ``row`` as one line and flush it; sync the file when the last sync is old."""
         columns = list(row)
         new_file = self.columns is None
         if new_file:
@@ -133,8 +146,21 @@ class Journal:
                 writer.writerow(columns)
             writer.writerow([format_cell(row[c]) for c in columns])
             handle.flush()
-            os.fsync(handle.fileno())
+            self._unsynced = True
+            if time.monotonic() - self._synced >= SYNC_INTERVAL_S:
+                self._sync(handle.fileno())
         self.rows[row["run"]] = row
+
+    def sync(self) -> None:
+        """Sync the lines written since the last sync to disk (nothing to do when there are none)."""
+        if self._unsynced:
+            with open(self.path, "a", encoding="utf-8") as handle:
+                self._sync(handle.fileno())
+
+    def _sync(self, fd: int) -> None:
+        os.fsync(fd)
+        self._synced = time.monotonic()
+        self._unsynced = False
 
 
 # -- summary -------------------------------------------------------------------------------------

@@ -13,7 +13,10 @@ time; the wall-clock figure is recorded beside it.
   DAQP, called from Python); the floor: DAQP's C solve alone on the same
   condensed QPs, called in a compiled loop;
 * distance to the floor: per-robot step over (mean QPs per robot step x floor);
-* sweep throughput: the six paper runs through ``simulate()``, runs per CPU second.
+* sweep throughput: the six paper runs through ``simulate()``, runs per CPU second;
+* fixed cost of a run: the CPU time of ``simulate()`` apart from
+  ``Simulation.run`` (settings, scenario, the simulation's construction,
+  metrics), per paper scenario.
 """
 
 from __future__ import annotations
@@ -146,6 +149,31 @@ def qp_floor(samples: int = 200) -> dict[str, float]:
     }
 
 
+def fixed_cost(repeats: int) -> dict[str, float]:
+    """CPU time (ms) of ``simulate()`` apart from ``Simulation.run`` on each of the six paper scenarios.
+
+    Settings, scenario, the simulation's construction, metrics and result
+    (:func:`~formation_mpc.api.prepare_simulation` and
+    :func:`~formation_mpc.api.run_result`), median over ``repeats`` warm calls.
+    """
+    from formation_mpc.api import prepare_simulation, run_result
+
+    out = {}
+    for strategy in ("single", "dual"):
+        for path in PAPER_PATHS:
+            costs = []
+            for _ in range(repeats + 1):  # the first one warms
+                t0 = time.process_time()
+                sim = prepare_simulation(strategy=strategy, path=path)
+                t1 = time.process_time()
+                log = sim.run()
+                t2 = time.process_time()
+                run_result(sim, log, strategy)
+                costs.append(t1 - t0 + time.process_time() - t2)
+            out[f"{strategy} {path}"] = float(np.median(costs[1:])) * 1e3
+    return out
+
+
 def sweep_throughput(repeats: int) -> float:
     """Runs per CPU second of the paper grid (2 strategies x 3 paths) through ``simulate()``."""
     from formation_mpc.api import simulate
@@ -202,8 +230,9 @@ def measure_targets(quick: bool = False, progress: Callable[[str], None] | None 
         )
     say("targets: one QP and the DAQP floor")
     qp = qp_floor(40 if quick else 200)
-    say("targets: sweep of the paper grid")
+    say("targets: sweep of the paper grid, and the fixed cost of a run")
     sweep = sweep_throughput(1 if quick else 3)
+    fixed = fixed_cost(1 if quick else 5)
     paper_step = float(np.median(steps))
     targets = [
         Target("dual curved through simulate()", api["rtf_cpu"], 1000.0, "x real time"),
@@ -225,6 +254,7 @@ def measure_targets(quick: bool = False, progress: Callable[[str], None] | None 
         "robots": {str(k): v for k, v in robots.items()},
         "qp": {**qp, "distance_to_floor": paper_step / (qp["qps_per_robot_step"] * qp["daqp_c_floor_us"])},
         "sweep_runs_per_s": sweep,
+        "fixed_cost_ms": fixed,
     }
 
 
@@ -263,4 +293,11 @@ def format_targets(data: dict[str, Any]) -> str:
         f"{q['qps_per_robot_step']:.2f} QPs per robot step; "
         f"per-robot step {q['distance_to_floor']:.1f}x the floor"
     )
+    fixed = data.get("fixed_cost_ms")
+    if fixed:
+        each = ", ".join(f"{k} {v:.2f}" for k, v in fixed.items())
+        lines.append(
+            f"fixed cost of simulate() (all but Simulation.run, CPU): median "
+            f"{np.median(list(fixed.values())):.2f} ms over the paper scenarios ({each})"
+        )
     return "\n".join(lines)

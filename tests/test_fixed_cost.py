@@ -1,0 +1,38 @@
+"""simulate() in two parts, and the bench's figure of the fixed cost of a run."""
+
+from __future__ import annotations
+
+from formation_mpc.api import prepare_simulation, run_result, simulate
+from formation_mpc.experiments.targets import fixed_cost, format_targets
+
+TIMING = ("wall_time_s", "realtime_factor", "solve_time_median_us", "robot_step_time_median_us",
+          "filter_time_median_us")
+
+
+def untimed(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if k not in TIMING}
+
+
+def test_the_two_parts_around_the_run_are_simulate() -> None:
+    for strategy, path in (("dual", "curved"), ("dual-full", "turn")):
+        whole = simulate(strategy=strategy, path=path, seed=4, duration_s=2.0)
+        sim = prepare_simulation(strategy=strategy, path=path, seed=4, duration_s=2.0)
+        parts = run_result(sim, sim.run(), strategy)
+        assert untimed(parts.metrics) == untimed(whole.metrics)
+        assert parts.metrics["strategy"] == ("dual-full" if strategy == "dual-full" else "dual")
+        assert (parts.log.states == whole.log.states).all()
+
+
+def test_the_fixed_cost_is_measured_on_each_paper_scenario_and_reported() -> None:
+    fixed = fixed_cost(1)
+    paper = [f"{s} {p}" for s in ("single", "dual") for p in ("straight", "turn", "curved")]
+    assert sorted(fixed) == sorted(paper)
+    assert all(0 < v < 1000 for v in fixed.values())
+    data = {
+        "targets": [],
+        "dual_curved": {k: {"rtf_cpu": 1, "rtf_wall": 1} for k in ("simulate", "simulation_run")},
+        "horizons": {}, "robots": {},
+        "qp": {"qp_us": 1, "daqp_c_floor_us": 1, "qps_per_robot_step": 1, "distance_to_floor": 1},
+        "fixed_cost_ms": fixed,
+    }
+    assert "fixed cost of simulate()" in format_targets(data)
