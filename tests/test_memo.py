@@ -137,3 +137,41 @@ def test_scenarios_built_twice_are_equal_and_independent() -> None:
         assert np.array_equal(a.speed, b.speed) and np.array_equal(a.path.x, b.path.x)
     first.tracks[0].speed[:] = 0.0
     assert build_scenario(settings, "curved").tracks[0].speed.tobytes() == second.tracks[0].speed.tobytes()
+
+
+@pytest.mark.parametrize("offset_paths", ["lateral", "rigid", "lateral-full"])
+@pytest.mark.parametrize("profile", ["own-path", "scripts"])
+def test_built_tracks_equal_those_computed_afresh(offset_paths: str, profile: str) -> None:
+    from dataclasses import replace
+
+    from formation_mpc.world import scenarios
+
+    base = paper_config("dual")
+    settings = replace(
+        base,
+        formation=replace(base.formation, offset_paths=offset_paths),
+        speed=replace(base.speed, profile=profile),
+    )
+    for _ in range(2):
+        built = build_scenario(settings, "turn")
+        fresh = scenarios._track_tables.__wrapped__(
+            builtin_waypoints("turn"), 0.1, "natural", settings.path.sampling, built.formation.offsets,
+            offset_paths, settings.speed, settings.limits.v_max,
+        )
+        for track, (own, speed, yaw, kappa, cap) in zip(built.tracks, fresh, strict=True):
+            path = track.path
+            for a, b in zip((path.x, path.y, path.yaw, path.curvature, path.s), own, strict=True):
+                assert a.tobytes() == b.tobytes()
+            for a, b in ((track.speed, speed), (track.center_yaw, yaw), (track.center_curvature, kappa),
+                         (track.speed_cap, cap)):
+                assert a.tobytes() == b.tobytes()
+
+
+def test_a_settings_section_is_keyed_by_its_fields() -> None:
+    from dataclasses import replace
+
+    base = paper_config("single")
+    slow = replace(base, speed=replace(base.speed, cruise=1.0))
+    fast_tracks = build_scenario(base, "straight").tracks
+    slow_tracks = build_scenario(slow, "straight").tracks
+    assert slow_tracks[0].speed.max() == 1.0 and fast_tracks[0].speed.max() > 1.0

@@ -14,7 +14,7 @@ from formation_mpc.settings.spec import section_specs
 
 def full_checks(cls: type) -> tuple:
     """Every field through ``_coerce`` and its spec's ``problem``: the check without the shortcut."""
-    return tuple((key, None, 0, meta) for key, meta in section_specs(cls).items())
+    return tuple((key, None, meta) for key, meta in section_specs(cls).items())
 
 
 def outcome(settings: Settings) -> str:
@@ -32,7 +32,9 @@ def variants(value: object) -> list[object]:
         1e12, 1.0000001e12, math.inf, -math.inf, math.nan, 3, 2.0, 1e-300, 2**63,
     ]
     if isinstance(value, tuple):
-        out += [value[:-1], tuple(math.nan for _ in value), tuple(True for _ in value), list(value)]
+        out += [value[:-1], tuple(math.nan for _ in value), tuple(True for _ in value), list(value),
+                tuple(-1.0 for _ in value), tuple(1 for _ in value), (*value, 1.0),
+                tuple(2e12 for _ in value)]
     if isinstance(value, str):
         out += [value + "x", value.upper(), ""]
     return out

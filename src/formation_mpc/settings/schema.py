@@ -733,33 +733,52 @@ def _type_hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
-@functools.cache
-def _field_checks(cls: type) -> tuple[tuple[str, type | None, float, FieldSpec | None], ...]:
-    """Per field of section ``cls``: name, plain type, magnitude limit and spec, for :func:`_validate`.
+QuickTest = typing.Callable[[Any], bool]
 
-    A value of the plain type within the limit is one :func:`_coerce` passes
-    unchanged: the type is ``float`` (limit 1e12), ``int`` (limit 1e9, not
-    ``noise.seed``), ``bool`` or ``str`` for a field without choices (limit 0:
-    none); None for a vector or any other field. The spec is None when it constrains
-    nothing (no range, no choices): then :meth:`FieldSpec.problem` of a finite
-    plain value is None. Read once per class (a cache of a pure function of the
-    class's declaration).
+
+@functools.cache
+def _field_checks(cls: type) -> tuple[tuple[str, QuickTest | None, FieldSpec | None], ...]:
+    """Per field of section ``cls``: its name, a quick test of a value, its spec; for :func:`_validate`.
+
+    The test is true only for a value that :func:`_coerce` would pass as it is
+    (a ``float`` of magnitude at most 1e12, an ``int`` of at most 1e9 but
+    ``noise.seed``, a ``bool``, a ``str`` among the choices, a tuple of such
+    floats of the right length) and whose spec finds no problem with it; for
+    any other value (or field) :func:`_validate` runs the full check, which
+    then gives the message. Read once per class (a cache of a pure function
+    of the class's declaration).
     """
     hints = _type_hints(cls)
     out = []
     for key, meta in section_specs(cls).items():
-        kind = hints[key]
-        plain = kind if kind in (float, bool) else None
-        if kind is int and (cls, key) != (NoiseSettings, "seed"):
-            plain = int
-        choices = (meta is not None and meta.choices) or _CHOICES.get((_section_name(cls), key))
-        if kind is str and not choices:
-            plain = str
-        limit = {float: 1e12, int: 10**9}.get(plain, 0)
-        bounded = meta is not None and (meta.lo is not None or meta.hi is not None)
-        constrains = bounded or (meta is not None and meta.choices is not None)
-        out.append((key, plain, limit, meta if constrains else None))
+        out.append((key, _quick_test(cls, key, hints[key], meta), meta))
     return tuple(out)
+
+
+def _quick_test(cls: type, key: str, kind: Any, meta: FieldSpec | None) -> QuickTest | None:
+    """The quick test of :func:`_field_checks` for field ``key`` of type ``kind``, None for none."""
+    choices = (meta is not None and meta.choices) or _CHOICES.get((_section_name(cls), key))
+    if meta is not None and meta.choices is not None and kind is not str:
+        return None
+    admits = meta.admits if meta is not None else (lambda _v: True)
+
+    def number(v: Any) -> bool:
+        return type(v) is float and -1e12 <= v <= 1e12 and admits(v)
+
+    if kind is float:
+        return number
+    if kind is int and (cls, key) != (NoiseSettings, "seed"):
+        return lambda v: type(v) is int and -(10**9) <= v <= 10**9 and admits(float(v))
+    if kind is bool:
+        return lambda v: type(v) is bool
+    if kind is str:
+        if meta is not None and meta.choices is not None and meta.choices != choices:
+            return None
+        return lambda v: type(v) is str and (not choices or v in choices)
+    if typing.get_origin(kind) is tuple:
+        length = (meta is not None and meta.length) or _VECTOR_LENGTHS.get((_section_name(cls), key))
+        return lambda v: type(v) is tuple and (length is None or len(v) == length) and all(map(number, v))
+    return None
 
 
 def _section_name(cls: type) -> str:
@@ -847,20 +866,14 @@ def _validate(settings: Settings, origin: typing.Callable[[str], str]) -> None:
         if not isinstance(values, cls):
             kind = type(values).__name__
             raise ConfigError(f"settings.{section.name}: expected {cls.__name__}, got {kind}")
-        for key, plain, limit, meta in _field_checks(cls):
+        for key, passes, meta in _field_checks(cls):
             value = getattr(values, key)
-            if type(value) is plain and (plain is bool or plain is str or -limit <= value <= limit):
-                # what _coerce returns for a plain value of its own type; a number of a range-only
-                # spec is then right exactly when the range admits it (FieldSpec.problem)
-                if meta is None or (limit and meta.choices is None and meta.admits(float(value))):
-                    continue
-                coerced = value
-            else:
-                name = f"{section.name}.{key}"
-                coerced = _coerce(section.name, key, _type_hints(cls)[key], value, origin(name))
+            if passes is not None and passes(value):
+                continue
+            name = f"{section.name}.{key}"
+            coerced = _coerce(section.name, key, _type_hints(cls)[key], value, origin(name))
             problem = meta.problem(coerced) if meta is not None else None
             if problem is not None:
-                name = f"{section.name}.{key}"
                 raise ConfigError(f"{origin(name)}{name}: expected {problem}, got {value!r}")
 
     def need(ok: bool, name: str, what: str) -> None:

@@ -8,7 +8,8 @@ distinct inputs. It is a cache of a pure function and holds no other state:
 
 * the key is every argument, arrays by dtype, shape and bytes, numbers by
   type and exact value (``-0.0`` and ``0.0`` differ, so do ``True`` and
-  ``1``), so a result is never returned for a different input;
+  ``1``), tuples and frozen dataclasses (a settings section) by the keys of
+  their items, so a result is never returned for a different input;
 * the stored arrays are read-only and every call returns fresh copies, so a
   caller that writes into a result cannot change what the next call gets;
 * a call that raises stores nothing (the next one raises again).
@@ -16,6 +17,7 @@ distinct inputs. It is a cache of a pure function and holds no other state:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -40,6 +42,11 @@ class _Arg:
             self.value, self.key = value, (type(value), float(value).hex())
         elif value is None or isinstance(value, (bool, int, str, np.integer)):
             self.value, self.key = value, (type(value), value)
+        elif isinstance(value, tuple):
+            self.value, self.key = value, (tuple, *(_Arg(v).key for v in value))
+        elif dataclasses.is_dataclass(value) and type(value).__dataclass_params__.frozen:  # type: ignore[attr-defined]
+            fields = tuple(_Arg(getattr(value, f.name)).key for f in dataclasses.fields(value))
+            self.value, self.key = value, (type(value), fields)
         else:
             raise TypeError(f"pure_cache: cannot key an argument of type {type(value).__name__}")
 
@@ -70,7 +77,10 @@ def _copied(result: Any) -> Any:
 
 
 def pure_cache(maxsize: int) -> Callable[[F], F]:
-    """Memoize a pure function of arrays, numbers and strings (positional arguments) for ``maxsize`` inputs.
+    """Memoize a pure function of arrays, numbers, strings, tuples and frozen dataclasses of them.
+
+    Positional arguments only; the results of the last ``maxsize`` distinct
+    inputs are kept.
 
     The function must read nothing but its arguments and return an array, a
     plain value or a tuple of them. See the module docstring for the key and

@@ -15,11 +15,12 @@ import numpy as np
 from formation_mpc.control.reference import RobotTrack
 from formation_mpc.control.strategies import LeaderGraph, make_strategy
 from formation_mpc.errors import InputError, did_you_mean
-from formation_mpc.settings.schema import Settings, read_text_file, validate, warn_about
+from formation_mpc.settings.schema import Settings, SpeedSettings, read_text_file, validate, warn_about
 from formation_mpc.settings.spec import PLAIN_DECIMAL
 from formation_mpc.sim.pair_chunks import PAIR_STEP_BYTES, chunk_bytes
 from formation_mpc.world.bodies import body_radii, check_formation_fits
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
+from formation_mpc.world.memo import pure_cache
 from formation_mpc.world.obstacles import World, check_paths_clear
 from formation_mpc.world.path import Path, polyline_stray, sharp_turns, spline_path
 from formation_mpc.world.speed import scripts_speed_profile, speed_profile, stop_cap
@@ -585,50 +586,18 @@ def build_scenario(
         label, waypoints = resolve_waypoints(path)
     else:
         label, waypoints = "waypoints", np.asarray(path, dtype=float)
-    centerline = spline_path(
-        waypoints, settings.path.ds, settings.path.spline_bc, sampling=settings.path.sampling
-    )
+    p = settings.path
+    centerline = spline_path(waypoints, p.ds, p.spline_bc, sampling=p.sampling)
     formation = make_formation(settings.formation.shape, settings.formation.spacing)
     strategy = make_strategy(settings, formation)
-    ds = settings.path.ds
-    front = float(np.max(formation.offsets[:, 0]))
-    centre = formation.offsets.mean(axis=0)
-    tracks = []
-    for along, lateral in formation.offsets:
-        # the formation stops with its front row at the path end
-        goal_index = len(centerline) - 1 - int(round((front - along) / ds))
-        if goal_index < 1:
-            raise InputError(
-                f"path: {centerline.length:.2f} m is too short for a formation "
-                f"{front - float(np.min(formation.offsets[:, 0])):.2f} m deep"
-            )
-        if settings.formation.offset_paths == "rigid":
-            goal_index = len(centerline) - 1
-            own = rigid_offset_path(centerline, along, lateral)
-        elif settings.formation.offset_paths == "lateral-full":
-            goal_index = len(centerline) - 1
-            own = centerline.offset(lateral)
-        else:
-            own = centerline.offset(lateral).truncated(goal_index)
-        if not np.all(np.isfinite(own.curvature)):
-            raise InputError(
-                f"path: a turn is too sharp for the formation (radius below {abs(lateral):.2f} m)"
-            )
-        if settings.speed.profile == "scripts":
-            centre_distance = float(np.hypot(along - centre[0], lateral - centre[1]))
-            curvature = centerline.curvature[: goal_index + 1]
-            speed = scripts_speed_profile(curvature, centre_distance, settings.speed)
-        else:
-            speed = speed_profile(own.curvature, settings.speed, own.s)
-        tracks.append(
-            RobotTrack(
-                path=own,
-                speed=speed,
-                center_yaw=centerline.yaw[: goal_index + 1],
-                center_curvature=centerline.curvature[: goal_index + 1],
-                speed_cap=stop_cap(own.s, settings.speed.max_decel, settings.limits.v_max),
-            )
-        )
+    tables = _track_tables(
+        waypoints, p.ds, p.spline_bc, p.sampling, formation.offsets, settings.formation.offset_paths,
+        settings.speed, settings.limits.v_max,
+    )
+    tracks = [
+        RobotTrack(path=Path(*own), speed=speed, center_yaw=yaw, center_curvature=kappa, speed_cap=cap)
+        for own, speed, yaw, kappa, cap in tables
+    ]
     yaw0 = float(centerline.yaw[0])
     start = np.array([centerline.x[0], centerline.y[0]])
     placed = start + path_to_global(formation.offsets, np.full(formation.size, yaw0))
@@ -644,6 +613,74 @@ def build_scenario(
         initial_states=initial,
         world=world,
     )
+
+
+TrackTables = tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""A robot's track as arrays: its path's ``(x, y, yaw, curvature, s)``, speed, centre yaw and curvature,
+speed cap (see :class:`~formation_mpc.control.reference.RobotTrack`)."""
+
+
+@pure_cache(maxsize=32)
+def _track_tables(
+    waypoints: np.ndarray,
+    ds: float,
+    spline_bc: str,
+    sampling: str,
+    offsets: np.ndarray,
+    offset_paths: str,
+    speed_settings: SpeedSettings,
+    v_max: float,
+) -> tuple[TrackTables, ...]:
+    """Each robot's :data:`TrackTables` along the centerline of :func:`spline_path` (for build_scenario).
+
+    A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`)
+    of checked waypoints (m), the ``[path]`` sampling, the formation
+    offsets (n, 2) (m), ``formation.offset_paths``, the ``[speed]`` section
+    and ``limits.v_max`` (m/s): a sweep builds the same tracks for every run.
+
+    Raises
+    ------
+    InputError
+        For a path too short for the formation, or a turn too sharp for it.
+    """
+    centerline = spline_path(waypoints, ds, spline_bc, sampling=sampling)
+    front = float(np.max(offsets[:, 0]))
+    centre = offsets.mean(axis=0)
+    tracks = []
+    for along, lateral in offsets:
+        # the formation stops with its front row at the path end
+        goal_index = len(centerline) - 1 - int(round((front - along) / ds))
+        if goal_index < 1:
+            raise InputError(
+                f"path: {centerline.length:.2f} m is too short for a formation "
+                f"{front - float(np.min(offsets[:, 0])):.2f} m deep"
+            )
+        if offset_paths == "rigid":
+            goal_index = len(centerline) - 1
+            own = rigid_offset_path(centerline, along, lateral)
+        elif offset_paths == "lateral-full":
+            goal_index = len(centerline) - 1
+            own = centerline.offset(lateral)
+        else:
+            own = centerline.offset(lateral).truncated(goal_index)
+        if not np.all(np.isfinite(own.curvature)):
+            raise InputError(
+                f"path: a turn is too sharp for the formation (radius below {abs(lateral):.2f} m)"
+            )
+        if speed_settings.profile == "scripts":
+            centre_distance = float(np.hypot(along - centre[0], lateral - centre[1]))
+            curvature = centerline.curvature[: goal_index + 1]
+            speed = scripts_speed_profile(curvature, centre_distance, speed_settings)
+        else:
+            speed = speed_profile(own.curvature, speed_settings, own.s)
+        tracks.append((
+            (own.x, own.y, own.yaw, own.curvature, own.s),
+            speed,
+            centerline.yaw[: goal_index + 1],
+            centerline.curvature[: goal_index + 1],
+            stop_cap(own.s, speed_settings.max_decel, v_max),
+        ))
+    return tuple(tracks)
 
 
 def check_bodies(
