@@ -664,7 +664,18 @@ MAX_FILE_BYTES = 1_000_000
 
 
 def paper_config(strategy: str = "single") -> Settings:
-    """The paper's Table I settings for ``strategy`` (``"single"`` or ``"dual"``)."""
+    """The paper's Table I settings for ``strategy`` (``"single"`` or ``"dual"``).
+
+    Settings are frozen, so the one object per strategy is built once and shared.
+    """
+    if not isinstance(strategy, str) or strategy not in STRATEGIES:
+        raise ConfigError(f"strategy.name: expected one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    return _paper_config(strategy)
+
+
+@functools.cache
+def _paper_config(strategy: str) -> Settings:
+    """:func:`paper_config` of a known strategy name (a cache of a pure function)."""
     if strategy not in STRATEGIES:
         raise ConfigError(f"strategy.name: expected one of {', '.join(STRATEGIES)}, got {strategy!r}")
     base = Settings()
@@ -800,6 +811,8 @@ def _merge(
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where}expected a table of sections, got {data!r}")
+    if not data:
+        return settings
     section_names = [f.name for f in fields(Settings)]
     changes: dict[str, Any] = {}
     for section, values in data.items():

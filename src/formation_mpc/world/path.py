@@ -9,7 +9,9 @@ same normal of the centerline.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -244,13 +246,11 @@ def nearest_index(path: Path, point: np.ndarray, start: int, window: int) -> int
 
 def distance_to_polyline(path: Path, points: np.ndarray) -> np.ndarray:
     """Distance (m) from each of ``points`` (n, 2) to the path's sample polyline."""
-    from scipy.spatial import cKDTree
-
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     samples = path.points
     if len(samples) == 1:
         return np.hypot(*(pts - samples[0]).T)
-    _, idx = cKDTree(samples).query(pts)
+    _, idx = _sample_tree(samples.shape, samples.tobytes()).query(pts)
     best = np.full(len(pts), np.inf)
     for offset in (-1, 0):
         seg = np.clip(idx + offset, 0, len(samples) - 2)
@@ -260,6 +260,19 @@ def distance_to_polyline(path: Path, points: np.ndarray) -> np.ndarray:
         proj = a + t[:, None] * ab
         best = np.minimum(best, np.hypot(*(pts - proj).T))
     return best
+
+
+@functools.lru_cache(maxsize=32)
+def _sample_tree(shape: tuple[int, ...], data: bytes) -> Any:
+    """A k-d tree (``scipy.spatial.cKDTree``) of the float64 points of ``shape`` stored in ``data``.
+
+    A cache of a pure function of the points (every run's tracking error
+    searches its centerline's samples); the tree is only queried, never
+    handed out.
+    """
+    from scipy.spatial import cKDTree
+
+    return cKDTree(np.frombuffer(data, dtype=float).reshape(shape))
 
 
 def polyline_stray(
