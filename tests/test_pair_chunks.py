@@ -180,3 +180,16 @@ def test_distances_are_numpys_norm_bit_for_bit_even_at_extremes() -> None:
         got = distances(positions, first, second)
     assert np.array_equal(got, want, equal_nan=True)
     assert np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_the_pair_index_is_read_only_and_that_of_triu_indices() -> None:
+    from formation_mpc.sim.pair_chunks import all_pair_index
+
+    for n in (1, 2, 4, 7, 30):
+        first, second = all_pair_index(n)
+        expected = np.triu_indices(n, 1)
+        assert np.array_equal(first, expected[0]) and np.array_equal(second, expected[1])
+        assert not first.flags.writeable and not second.flags.writeable
+        with pytest.raises(ValueError):
+            first[...] = 0
+    assert all_pair_index(4)[0] is all_pair_index(4)[0]

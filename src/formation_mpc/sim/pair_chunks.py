@@ -16,6 +16,7 @@ C-ordered float64 array of any shape).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Iterator
 
 import numpy as np
@@ -37,9 +38,17 @@ PAIRWISE_BLOCK = 128
 """Largest run of numbers numpy's pairwise summation adds without splitting (``PW_BLOCKSIZE``)."""
 
 
+@functools.lru_cache(maxsize=4)
 def all_pair_index(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """First and second robot of every pair of ``n`` robots, in ``itertools.combinations`` order."""
-    return np.triu_indices(n, 1)
+    """First and second robot of every pair of ``n`` robots, in ``itertools.combinations`` order.
+
+    Read-only arrays, built once per team size (a cache of a pure function:
+    every metric over all pairs of a run asks for them).
+    """
+    first, second = np.triu_indices(n, 1)
+    first.setflags(write=False)
+    second.setflags(write=False)
+    return first, second
 
 
 def distances(positions: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
