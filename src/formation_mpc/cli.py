@@ -517,6 +517,7 @@ def sweep(
     resume: Annotated[
         bool, typer.Option("--resume", help="Skip the runs already in OUT/sweep.partial.csv.")
     ] = False,
+    world: WorldOpt = None,
 ) -> None:
     """Every strategy on every path, --runs times with per-run seeds; means and 95% intervals."""
     from formation_mpc.settings.schema import STRATEGIES, STRATEGY_VARIANTS
@@ -553,7 +554,7 @@ def sweep(
 
     tasks = plan_sweep(
         strategy_list, path_list, runs, seed=seed, config_file=config, overrides=_overrides(set_),
-        backend=backend, duration_s=duration, preset=preset,
+        backend=backend, duration_s=duration, preset=preset, world=world,
     )
     partial = out / "sweep.partial.csv"
     try:

@@ -52,6 +52,7 @@ from formation_mpc.experiments.sweep_results import (
 )
 from formation_mpc.outputs.io import folder_lock, write_atomic
 from formation_mpc.settings.schema import Settings, resolve_settings, to_toml
+from formation_mpc.world.obstacles import World
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,8 @@ class SweepTask:
         Solver backend.
     duration_s : float or None
         Cap on simulated time (s).
+    world : World or None
+        Racks and arena the bodies must not touch (``--world``), or None.
     """
 
     run: int
@@ -87,6 +90,7 @@ class SweepTask:
     waypoints: np.ndarray
     backend: str
     duration_s: float | None
+    world: World | None = None
 
 
 def run_seed(sweep_seed: int, strategy: str, path: str, replicate: int) -> int:
@@ -116,17 +120,22 @@ def plan_sweep(
     backend: str = "dense",
     duration_s: float | None = None,
     preset: str | None = None,
+    world: Path | None = None,
 ) -> list[SweepTask]:
     """Every run of the sweep, strategy-major, then path, then replicate.
+
+    ``world`` is a world file (racks, arena) every run must clear; it is read
+    here, once, and each task carries it.
 
     Raises
     ------
     InputError
-        For bad settings or paths (before any run starts), a strategy or a
-        path label listed twice, or a non-positive number of runs.
+        For bad settings, paths or world file (before any run starts), a
+        strategy or a path label listed twice, or a non-positive number of runs.
     """
     from formation_mpc.world.formation import make_formation
-    from formation_mpc.world.scenarios import check_run_budget, checked_waypoints, path_labels
+    from formation_mpc.world.obstacles import load_world
+    from formation_mpc.world.scenarios import build_scenario, check_run_budget, checked_waypoints, path_labels
 
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise InputError(f"runs: expected a positive whole number of runs, got {runs!r}")
@@ -156,11 +165,14 @@ def plan_sweep(
                 SweepWarning,
                 stacklevel=2,
             )
+    loaded = load_world(world) if world is not None else None
     labels = dict(zip(path_labels(paths, "paths"), paths, strict=True))
     checked: dict[tuple[str, str], np.ndarray] = {}
     for label, p in labels.items():
         for s in strategies:
             _, checked[s, p] = checked_waypoints(settings[s], p, name=label)
+            if loaded is not None:  # a path along which a body would touch a rack is refused now
+                build_scenario(settings[s], checked[s, p], name=label, world=loaded)
     tasks = []
     for s in strategies:
         for label, p in labels.items():
@@ -169,7 +181,7 @@ def plan_sweep(
                     SweepTask(
                         run=len(tasks), strategy=s, path=label, replicate=replicate,
                         seed=run_seed(seed, s, label, replicate), settings=settings[s],
-                        waypoints=checked[s, p], backend=backend, duration_s=duration_s,
+                        waypoints=checked[s, p], backend=backend, duration_s=duration_s, world=loaded,
                     )
                 )
     return tasks
@@ -189,13 +201,23 @@ def plan_fingerprint(tasks: list[SweepTask]) -> dict[str, Any]:
     def digest(text: str) -> str:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    return {
+    fingerprint = {
         "runs": [[t.run, t.strategy, t.path, t.seed] for t in tasks],
         "settings": {t.strategy: digest(to_toml(t.settings)) for t in tasks},
         "waypoints": {f"{t.strategy}/{t.path}": digest(repr(t.waypoints.tolist())) for t in tasks},
         "backend": sorted({t.backend for t in tasks}),
         "duration_s": sorted({-1.0 if t.duration_s is None else t.duration_s for t in tasks}),
     }
+    worlds = sorted({_world_digest(t.world, digest) for t in tasks if t.world is not None})
+    if worlds:  # a sweep without racks keeps the fingerprint it had before worlds were possible
+        fingerprint["world"] = worlds
+    return fingerprint
+
+
+def _world_digest(world: World, digest: Callable[[str], str]) -> str:
+    """A digest of a world's racks, names and arena (not of where it was read from)."""
+    arena = None if world.arena is None else world.arena.tolist()
+    return digest(repr((world.racks.tolist(), list(world.names), arena)))
 
 
 # -- one run -------------------------------------------------------------------------------------
@@ -227,6 +249,8 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     extra: dict[str, Any] = {}
     if _takes_seed(simulate):
         extra["seed"] = task.seed
+    if task.world is not None:
+        extra["world"] = task.world
     result = simulate(
         settings=task.settings, path=task.waypoints, backend=task.backend, duration_s=task.duration_s, **extra
     )
