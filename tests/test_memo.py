@@ -23,7 +23,9 @@ def test_a_cached_spline_equals_the_one_computed_afresh_bit_for_bit() -> None:
     for name in ("straight", "turn", "curved", "composite"):
         for sampling in ("arc-length", "parameter"):
             waypoints = builtin_waypoints(name)
-            fresh = path_module._spline_tables.__wrapped__(waypoints, 0.1, "natural", sampling)
+            fresh = path_module._spline_samples.__wrapped__(
+                waypoints, 0.1, "natural", 170.0, 200_000, 1e-6, sampling
+            )
             for _ in range(2):  # a miss, then a hit
                 got = spline_path(waypoints, 0.1, "natural", sampling=sampling)
                 for a, b in zip((got.x, got.y, got.yaw, got.curvature, got.s), fresh, strict=True):
@@ -47,7 +49,9 @@ def test_a_caller_that_changes_its_waypoints_afterwards_gets_the_new_path() -> N
     waypoints[2, 1] = 1.0
     after = spline_path(waypoints, 0.1)
     assert not np.array_equal(before.y, after.y)
-    fresh = path_module._spline_tables.__wrapped__(waypoints, 0.1, "natural", "arc-length")
+    fresh = path_module._spline_samples.__wrapped__(
+        waypoints, 0.1, "natural", 170.0, 200_000, 1e-6, "arc-length"
+    )
     assert after.y.tobytes() == fresh[1].tobytes()
 
 
@@ -67,15 +71,15 @@ def test_numbers_are_keyed_by_type_and_exact_value() -> None:
     @pure_cache(maxsize=8)
     def kind(value):
         calls.append(value)
-        return np.array([float(value)]), type(value).__name__
+        return np.atleast_1d(np.array(value, dtype=float)), type(value).__name__
 
     assert kind(1)[1] == "int" and kind(True)[1] == "bool" and kind(1.0)[1] == "float"
     assert np.signbit(kind(-0.0)[0][0]) and not np.signbit(kind(0.0)[0][0])
     assert len(calls) == 5
     kind(1.0)
     assert len(calls) == 5
-    with pytest.raises(TypeError):
-        kind([1.0])
+    assert kind([1.0, 2.0])[1] == "list" and kind([1.0, 2.0])[1] == "list"  # no key: computed afresh
+    assert len(calls) == 7 and kind.cache_info().currsize == 5
 
 
 def test_a_call_that_raises_stores_nothing() -> None:
@@ -175,3 +179,17 @@ def test_a_settings_section_is_keyed_by_its_fields() -> None:
     fast_tracks = build_scenario(base, "straight").tracks
     slow_tracks = build_scenario(slow, "straight").tracks
     assert slow_tracks[0].speed.max() == 1.0 and fast_tracks[0].speed.max() > 1.0
+
+
+def test_bad_waypoints_raise_the_same_error_every_time_and_are_not_stored() -> None:
+    before = path_module._spline_samples.cache_info().currsize
+    for _ in range(2):
+        with pytest.raises(InputError, match="doubles back"):
+            spline_path(np.array([(0.0, 0.0), (5.0, 0.0), (0.0, 0.1)]), 0.1)
+        with pytest.raises(InputError, match="path.ds"):
+            spline_path(builtin_waypoints("turn"), -0.1)
+    assert path_module._spline_samples.cache_info().currsize == before
+    straight = builtin_waypoints("straight")
+    assert len(spline_path(straight, 0.1)) == 201
+    with pytest.raises(InputError, match="more than 100 samples"):  # the limit is part of the key
+        spline_path(straight, 0.1, max_samples=100)

@@ -12,7 +12,8 @@ distinct inputs. It is a cache of a pure function and holds no other state:
   their items, so a result is never returned for a different input;
 * the stored arrays are read-only and every call returns fresh copies, so a
   caller that writes into a result cannot change what the next call gets;
-* a call that raises stores nothing (the next one raises again).
+* a call that raises stores nothing (the next one raises again), and a call
+  with an argument of another kind (a list, say) is computed afresh, unstored.
 """
 
 from __future__ import annotations
@@ -95,7 +96,11 @@ def pure_cache(maxsize: int) -> Callable[[F], F]:
 
         @functools.wraps(function)
         def wrapper(*args: Any) -> Any:
-            return _copied(stored(*(_Arg(a) for a in args)))
+            try:
+                keys = [_Arg(a) for a in args]
+            except TypeError:  # an argument without an exact key (a list, say): computed afresh
+                return function(*args)
+            return _copied(stored(*keys))
 
         wrapper.cache_clear = stored.cache_clear  # type: ignore[attr-defined]
         wrapper.cache_info = stored.cache_info  # type: ignore[attr-defined]

@@ -127,6 +127,25 @@ def spline_path(
         turns by more than 90 degrees between two consecutive samples.
     """
     pts = np.asarray(waypoints, dtype=float)
+    return Path(*_spline_samples(pts, ds, bc_type, max_turn_deg, max_samples, min_leg_m, sampling))
+
+
+@pure_cache(maxsize=32)
+def _spline_samples(
+    pts: np.ndarray,
+    ds: float,
+    bc_type: str,
+    max_turn_deg: float,
+    max_samples: int,
+    min_leg_m: float,
+    sampling: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The samples ``x, y, yaw, curvature, s`` of :func:`spline_path` (same parameters, float waypoints).
+
+    A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`):
+    a sweep builds the same path for every run. Waypoints that fail a check
+    raise here every time (nothing is stored for them).
+    """
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
         raise InputError(f"waypoints: expected at least 2 points of (x, y), got shape {pts.shape}")
     bad = np.flatnonzero(~np.all(np.isfinite(pts), axis=1))
@@ -171,26 +190,6 @@ def spline_path(
         )
     if pts.shape[0] == 2 and bc_type == "not-a-knot":
         bc_type = "natural"
-    x, y, yaw, curvature, s = _spline_tables(pts, float(ds), bc_type, sampling)
-    return Path(x=x, y=y, yaw=yaw, curvature=curvature, s=s)
-
-
-@pure_cache(maxsize=32)
-def _spline_tables(
-    pts: np.ndarray, ds: float, bc_type: str, sampling: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The samples ``x, y, yaw, curvature, s`` of :func:`spline_path` through checked waypoints ``pts``.
-
-    A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`):
-    a sweep builds the same path for every run.
-
-    Raises
-    ------
-    InputError
-        For a spline with a cusp or loop (see :func:`spline_path`).
-    """
-    chord = np.hypot(*np.diff(pts, axis=0).T)
-    t = np.concatenate([[0.0], np.cumsum(chord)])
     sx = CubicSpline(t, pts[:, 0], bc_type=bc_type)
     sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
     # arc length s(t) by trapezoidal quadrature on a fine grid

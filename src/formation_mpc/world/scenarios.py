@@ -17,7 +17,7 @@ from formation_mpc.control.strategies import LeaderGraph, make_strategy
 from formation_mpc.errors import InputError, did_you_mean
 from formation_mpc.settings.schema import Settings, SpeedSettings, read_text_file, validate, warn_about
 from formation_mpc.settings.spec import PLAIN_DECIMAL
-from formation_mpc.sim.pair_chunks import PAIR_STEP_BYTES, chunk_bytes
+from formation_mpc.sim.pair_chunks import PAIR_STEP_BYTES, all_pair_index, chunk_bytes
 from formation_mpc.world.bodies import body_radii, check_formation_fits
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
 from formation_mpc.world.memo import pure_cache
@@ -267,7 +267,7 @@ def check_formation(formation: Formation, settings: Settings) -> None:
         Naming the two robots and their distance.
     """
     offsets = formation.offsets
-    first, second = np.triu_indices(formation.size, 1)
+    first, second = all_pair_index(formation.size)
     dist = np.hypot(*(offsets[first] - offsets[second]).T)
     worst = int(np.argmin(dist))
     i, j, d = int(first[worst]), int(second[worst]), float(dist[worst])
