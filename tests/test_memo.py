@@ -193,3 +193,39 @@ def test_bad_waypoints_raise_the_same_error_every_time_and_are_not_stored() -> N
     assert len(spline_path(straight, 0.1)) == 201
     with pytest.raises(InputError, match="more than 100 samples"):  # the limit is part of the key
         spline_path(straight, 0.1, max_samples=100)
+
+
+def loop_sharp_turns(path, radius_m: float) -> list:
+    """The stretches of sharp_turns found sample by sample (its former loop), the oracle."""
+    kappa = path.curvature
+    sign = np.where(kappa > 1.0 / radius_m, 1, np.where(kappa < -1.0 / radius_m, -1, 0))
+    out, start = [], None
+    for k in range(len(sign) + 1):
+        current = sign[k] if k < len(sign) else 0
+        if start is not None and current != sign[start]:
+            ds = np.diff(path.s[start : k + 1]) if k < len(sign) else np.diff(path.s[start:k])
+            out.append((start, k - 1, float(np.sum(kappa[start : start + ds.size] * ds))))
+            start = None
+        if start is None and current != 0:
+            start = k
+    return out
+
+
+def test_sharp_turns_are_the_stretches_found_sample_by_sample() -> None:
+    from formation_mpc.world.path import Path, sharp_turns
+
+    rng = np.random.default_rng(3)
+    paths = [spline_path(builtin_waypoints(n), 0.1) for n in ("straight", "turn", "curved", "composite")]
+    for _ in range(200):
+        n = int(rng.integers(1, 60))
+        kappa = rng.choice([-3.0, -0.5, 0.0, 0.5, 3.0], n) * rng.uniform(0.5, 2.0, n)
+        s = np.cumsum(rng.uniform(0.05, 0.2, n))
+        zeros = np.zeros(n)
+        paths.append(Path(x=zeros, y=zeros, yaw=zeros, curvature=kappa, s=s))
+    found = 0
+    for path in paths:
+        for radius in (0.4, 1.0, 2.5, 10.0):
+            got = sharp_turns(path, radius)
+            assert got == loop_sharp_turns(path, radius)
+            found += len(got)
+    assert found > 100

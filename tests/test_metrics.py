@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -262,3 +264,27 @@ def test_a_squeezed_side_deviates_as_much_as_a_stretched_one() -> None:
     shape = shape_error(squeezed[None], SQUARE)[0]
     diagonal = np.sqrt(0.5) - np.hypot(0.5, 0.4)  # the diagonals shrink too: still a positive error
     assert np.all(shape >= 0) and np.max(shape) == pytest.approx(max(0.1, diagonal), abs=1e-12)
+
+
+def test_summarize_takes_from_one_distance_table_the_numbers_the_separate_metrics_give() -> None:
+    from formation_mpc.sim.metrics import formation_deviation, min_pair_distance, shape_error_stats, summarize
+    from formation_mpc.world.formation import make_formation
+    from formation_mpc.world.path import spline_path
+    from formation_mpc.world.scenarios import builtin_waypoints
+
+    rng = np.random.default_rng(11)
+    centerline = spline_path(builtin_waypoints("curved"), 0.1)
+    square = make_formation("square")
+    flipped = dataclasses.replace(square, side_pairs=tuple((j, i) for i, j in square.side_pairs))
+    for formation in (square, flipped, make_formation("grid:3x2:0.5"), make_formation("grid:4x4:0.6")):
+        for steps in (1, 2, 57, 400):
+            positions = formation.offsets[None] + rng.normal(0.0, 0.05, (steps, formation.size, 2))
+            positions[:, :, 0] += np.linspace(0, 20, steps)[:, None]
+            got = summarize(positions, formation, centerline)
+            moving = positions[1:] if steps > 1 else positions
+            dev = formation_deviation(moving, formation)
+            shape_mean, shape_max = shape_error_stats(moving, formation, budget_bytes=4096)
+            assert got["formation_deviation_mean_m"] == float(np.mean(dev))
+            assert got["formation_deviation_max_m"] == float(np.max(dev))
+            assert (got["shape_error_mean_m"], got["shape_error_max_m"]) == (shape_mean, shape_max)
+            assert got["min_pair_distance_m"] == min_pair_distance(positions, budget_bytes=4096)

@@ -18,6 +18,8 @@ Definitions (all distances in m):
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from formation_mpc.sim.pair_chunks import (
@@ -42,8 +44,12 @@ def pair_distances(positions: np.ndarray, pairs: tuple[tuple[int, int], ...]) ->
 
 def formation_deviation(positions: np.ndarray, formation: Formation) -> np.ndarray:
     """``| d_ij - nominal_ij |`` of every side pair at each time (S, pairs), m."""
-    nominal = np.array([formation.nominal_distance(i, j) for i, j in formation.side_pairs])
-    return np.abs(pair_distances(positions, formation.side_pairs) - nominal)
+    return np.abs(pair_distances(positions, formation.side_pairs) - _side_nominal(formation))
+
+
+def _side_nominal(formation: Formation) -> np.ndarray:
+    """Nominal distance of each side pair (m)."""
+    return np.array([formation.nominal_distance(i, j) for i, j in formation.side_pairs])
 
 
 def shape_error(positions: np.ndarray, formation: Formation) -> np.ndarray:
@@ -67,14 +73,26 @@ def shape_error_stats(
     values are those of ``np.mean`` and ``np.max`` of the full array, bit for bit.
     """
     first, second = all_pair_index(formation.size)
+    blocks = (
+        distances(positions[rows], first, second)
+        for rows in step_chunks(positions.shape[0], first.size, budget_bytes)
+    )
+    return _shape_stats(blocks, formation, positions.shape[0], budget_bytes)
+
+
+def _shape_stats(
+    blocks: Iterator[np.ndarray], formation: Formation, steps: int, budget_bytes: int
+) -> tuple[float, float]:
+    """Mean and max shape error (m) of consecutive blocks of all-pair distances (times, pairs) (m)."""
+    first, second = all_pair_index(formation.size)
     pairs_ij = zip(first.tolist(), second.tolist(), strict=True)
     nominal = np.array([formation.nominal_distance(i, j) for i, j in pairs_ij])
-    steps, pairs = positions.shape[0], first.size
+    pairs = first.size
     highs: list[float] = []
 
     def errors():
-        for rows in step_chunks(steps, pairs, budget_bytes):
-            err = np.abs(distances(positions[rows], first, second) - nominal)
+        for block in blocks:
+            err = np.abs(block - nominal)
             highs.append(np.max(err))
             yield err
 
@@ -119,8 +137,21 @@ def summarize(
     error: negative when the formation distorted beyond what the payload tolerates.
     """
     moving = positions[1:] if positions.shape[0] > 1 else positions
-    dev = formation_deviation(moving, formation)
-    shape_mean, shape_max = shape_error_stats(moving, formation)
+    first, second = all_pair_index(formation.size)
+    if positions.shape[0] <= chunk_steps(first.size):
+        # the whole run is one chunk: every pair's distance once, the side pairs' and the
+        # minimum taken from it (the same numbers, bit for bit, as the functions above)
+        every = distances(positions, first, second)
+        rows = every[1:] if positions.shape[0] > 1 else every
+        column = {pair: k for k, pair in enumerate(zip(first.tolist(), second.tolist(), strict=True))}
+        sides = [column[min(i, j), max(i, j)] for i, j in formation.side_pairs]
+        dev = np.abs(rows[:, sides] - _side_nominal(formation))
+        shape_mean, shape_max = _shape_stats(iter([rows]), formation, rows.shape[0], CHUNK_BYTES)
+        closest = float(np.min(every))
+    else:
+        dev = formation_deviation(moving, formation)
+        shape_mean, shape_max = shape_error_stats(moving, formation)
+        closest = min_pair_distance(positions)
     track = tracking_error(moving, centerline)
     return {
         "formation_deviation_mean_m": float(np.mean(dev)),
@@ -131,7 +162,7 @@ def summarize(
         "payload_margin_m": float(payload_tolerance_m - shape_max),
         "tracking_error_mean_m": float(np.mean(track)),
         "tracking_error_max_m": float(np.max(track)),
-        "min_pair_distance_m": min_pair_distance(positions),
+        "min_pair_distance_m": closest,
     }
 
 

@@ -338,15 +338,12 @@ def sharp_turns(path: Path, radius_m: float) -> list[tuple[int, int, float]]:
         return []
     kappa = path.curvature
     sign = np.where(kappa > 1.0 / radius_m, 1, np.where(kappa < -1.0 / radius_m, -1, 0))
+    # maximal runs of one nonzero sign: [start, stop) between the places where the sign changes
+    edges = np.concatenate([[0], np.flatnonzero(np.diff(sign)) + 1, [len(sign)]])
     out = []
-    start = None
-    for k in range(len(sign) + 1):
-        current = sign[k] if k < len(sign) else 0
-        if start is not None and current != sign[start]:
-            ds = np.diff(path.s[start : k + 1]) if k < len(sign) else np.diff(path.s[start:k])
-            turn = float(np.sum(kappa[start : start + ds.size] * ds))
-            out.append((start, k - 1, turn))
-            start = None
-        if start is None and current != 0:
-            start = k
+    for start, stop in zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True):
+        if sign[start] == 0:
+            continue
+        ds = np.diff(path.s[start : stop + 1]) if stop < len(sign) else np.diff(path.s[start:stop])
+        out.append((start, stop - 1, float(np.sum(kappa[start : start + ds.size] * ds))))
     return out
