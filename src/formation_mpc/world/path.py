@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from formation_mpc.errors import InputError
 from formation_mpc.world.memo import pure_cache
@@ -190,6 +189,8 @@ def _spline_samples(
         )
     if pts.shape[0] == 2 and bc_type == "not-a-knot":
         bc_type = "natural"
+    from scipy.interpolate import CubicSpline  # here, not at import: scipy.interpolate takes ~0.3 s
+
     sx = CubicSpline(t, pts[:, 0], bc_type=bc_type)
     sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
     # arc length s(t) by trapezoidal quadrature on a fine grid
