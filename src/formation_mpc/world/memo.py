@@ -100,7 +100,10 @@ def pure_cache(maxsize: int) -> Callable[[F], F]:
                 keys = [_Arg(a) for a in args]
             except TypeError:  # an argument without an exact key (a list, say): computed afresh
                 return function(*args)
-            return _copied(stored(*keys))
+            result = _copied(stored(*keys))
+            for key in keys:  # a stored key keeps the bytes it compares, not a second copy
+                key.value = None
+            return result
 
         wrapper.cache_clear = stored.cache_clear  # type: ignore[attr-defined]
         wrapper.cache_info = stored.cache_info  # type: ignore[attr-defined]

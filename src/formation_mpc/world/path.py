@@ -129,7 +129,7 @@ def spline_path(
     return Path(*_spline_samples(pts, ds, bc_type, max_turn_deg, max_samples, min_leg_m, sampling))
 
 
-@pure_cache(maxsize=32)
+@pure_cache(maxsize=16)
 def _spline_samples(
     pts: np.ndarray,
     ds: float,
@@ -262,7 +262,7 @@ def distance_to_polyline(path: Path, points: np.ndarray) -> np.ndarray:
     return best
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=8)
 def _sample_tree(shape: tuple[int, ...], data: bytes) -> Any:
     """A k-d tree (``scipy.spatial.cKDTree``) of the float64 points of ``shape`` stored in ``data``.
 
@@ -302,7 +302,7 @@ def polyline_stray(
     return _stray_tables(pts, q, float(spacing))
 
 
-@pure_cache(maxsize=32)
+@pure_cache(maxsize=8)
 def _stray_tables(pts: np.ndarray, q: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`polyline_stray` of float arrays; a cache of a pure function (the path checks of every run)."""
     from scipy.spatial import cKDTree

@@ -620,7 +620,7 @@ TrackTables = tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray, 
 speed cap (see :class:`~formation_mpc.control.reference.RobotTrack`)."""
 
 
-@pure_cache(maxsize=32)
+@pure_cache(maxsize=8)
 def _track_tables(
     waypoints: np.ndarray,
     ds: float,
