@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -10,11 +12,9 @@ from formation_mpc.sim.safety_filter import (
     SafetyFilter,
     braking_inputs,
     braking_track,
-    next_barriers,
     rest_steps,
     segment_rect_distance,
 )
-from formation_mpc.world.bodies import contact_distances
 from formation_mpc.world.model import step
 from formation_mpc.world.obstacles import rect_distance
 
@@ -26,7 +26,8 @@ DW = 5.0 * DT
 def make_filter(n: int, racks: np.ndarray | None = None, arena: np.ndarray | None = None) -> SafetyFilter:
     radii = np.full(n, 0.15)
     return SafetyFilter(
-        keep=contact_distances(radii, 0.05),
+        radii=radii,
+        pair_margin=0.05,
         racks=np.zeros((0, 4)) if racks is None else racks,
         rack_keep=radii + 0.05,
         arena=np.zeros(0) if arena is None else arena,
@@ -72,9 +73,8 @@ def test_pair_rows_are_the_minimum_over_densely_sampled_motion() -> None:
             truth = np.min(np.linalg.norm(dense[:, i] - dense[:, j], axis=1)) - f.keep[i, j]
             assert rows[p] <= truth + 1e-9  # the braking-now combinations can only lower it
             assert rows[p] >= truth - 1e-3 or rows[p] < truth  # sampled minimum is an upper bound
-            brake_free, _floor = next_barriers(
-                x, u, u, f.keep, f.racks, f.rack_keep, f.arena, A_MAX, DW, DT, 0.0
-            )
+            no_slack = replace(f, fault_slack=0.0)
+            brake_free = no_slack.barriers_after(x, u, u)
             assert brake_free[p] <= truth + 1e-9
 
 

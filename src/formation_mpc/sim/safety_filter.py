@@ -39,6 +39,15 @@ the robots of the violated rows are blended toward braking,
 ``u_B + lambda (u - u_B)``, with the largest ``lambda`` in ``[0, 1]`` found by
 bisection (``lambda = 0``, the team braking, always meets the floors).
 
+Cost: only pairs near enough to bind are checked (:func:`filter_pairs`: a
+cutoff from each robot's braking reach, found through a cell grid,
+:mod:`formation_mpc.sim.neighbours`), so a step costs O(n) in time and memory
+for a team spread over the floor; the Jacobian has a row per near pair that
+is close to its floor, each touching its two robots, and the QP splits into
+one small dense QP per group of robots those rows link, solved by DAQP's C
+routine from compiled code (:func:`cluster_step`). The result is the one the
+all-pairs filter gives: the pairs left out can change none of its decisions.
+
 Pure numerics: arrays in, arrays out. The kernels compile with numba when it
 is installed (:func:`formation_mpc.core.jit.njit`).
 """
@@ -49,7 +58,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_mpc.core.daqp_c import quadprog, settings_buffer, struct_buffers
 from formation_mpc.core.jit import njit
+from formation_mpc.sim.neighbours import all_pairs, clusters, near_pairs
+
+ACTIVE_M = 0.02  # m: a row closer than this to its floor enters the QP
+CUTOFF_PAD_M = 1e-6  # m: beyond rounding, the room a pair past the cutoff keeps above ACTIVE_M
+JACOBIAN_STEP = 1e-4  # forward-difference step, as a share of the input's bound
+# the scalars of SafetyFilter.geo[4]
+_MARGIN, _VMIN, _VMAX, _AMAX, _WMAX, _DW, _DT, _SLACK = 0, 1, 2, 3, 4, 5, 6, 7
 
 
 @njit
@@ -218,36 +235,45 @@ def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndar
 
 
 @njit
-def track_barriers(ta, tb, keep, racks, rack_keep, arena, slack) -> tuple[np.ndarray, np.ndarray]:
+def _pair_row(ai, ia, aj, ja, tb, i, j, keep, slack) -> tuple[float, float]:
+    """One pair's row and floor: robot ``i`` on track ``ai[:, ia]`` or ``tb[:, i]``, ``j`` likewise (m)."""
+    bb = _pair_on_tracks(tb, i, tb, j) - keep
+    s = slack if bb >= 0.0 else 0.0
+    mixed = min(_pair_on_tracks(tb, i, aj, ja), _pair_on_tracks(ai, ia, tb, j)) - keep
+    return min(_pair_on_tracks(ai, ia, aj, ja) - keep, min(mixed, bb) + s), min(bb, 0.0)
+
+
+@njit
+def _robot_row(ai, ia, tb, i, racks, keep, arena, slack) -> tuple[float, float]:
+    """One robot's row and floor against racks and walls (m); ``inf`` and 0 without them."""
+    ob = _obstacles_on_track(tb, i, racks, arena) - keep
+    s = slack if ob >= 0.0 else 0.0
+    return min(_obstacles_on_track(ai, ia, racks, arena) - keep, ob + s), min(ob, 0.0)
+
+
+@njit
+def track_rows(ta, tb, pairs, geo, slack) -> tuple[np.ndarray, np.ndarray]:
     """``h`` rows and their floors from two braking tracks (S, n, 2) of the team (m).
 
-    Rows: pairs first (``(0, 1), (0, 2), ..., (n - 2, n - 1)``), then each
-    robot against racks and walls. A pair's row is its smallest clearance
-    beyond ``keep`` with both robots on ``ta``, or beyond ``keep - slack`` in
-    the three other ways its two robots can be on the tracks (either or both
-    on ``tb``); a robot's row likewise on ``ta`` and ``tb`` against
-    ``rack_keep`` (``inf`` without racks and walls). The floor of a row is
-    ``min(0, its clearance with both robots on tb)``; a row whose floor is
-    negative has spent its margin, and gets no slack.
+    Rows: the listed ``pairs`` (P, 2) first, then each robot against racks
+    and walls. A pair's row is its smallest clearance beyond its keep-out
+    ``r_i + r_j + margin`` with both robots on ``ta``, or beyond the keep-out
+    less ``slack`` in the three other ways its two robots can be on the
+    tracks (either or both on ``tb``); a robot's row likewise on ``ta`` and
+    ``tb`` against its rack keep-out (``inf`` without racks and walls). The
+    floor of a row is ``min(0, its clearance with both robots on tb)``; a row
+    whose floor is negative has spent its margin, and gets no slack.
+    ``geo`` is :attr:`SafetyFilter.geo`.
     """
-    n = ta.shape[1]
-    pairs = n * (n - 1) // 2
-    h = np.empty(pairs + n)
-    floor = np.empty(pairs + n)
-    p = 0
+    radii, racks, rack_keep, arena, par = geo
+    n_pairs, n = pairs.shape[0], ta.shape[1]
+    h = np.empty(n_pairs + n)
+    floor = np.empty(n_pairs + n)
+    for p in range(n_pairs):
+        i, j = pairs[p, 0], pairs[p, 1]
+        h[p], floor[p] = _pair_row(ta, i, ta, j, tb, i, j, radii[i] + radii[j] + par[_MARGIN], slack)
     for i in range(n):
-        for j in range(i + 1, n):
-            bb = _pair_on_tracks(tb, i, tb, j) - keep[i, j]
-            floor[p] = min(bb, 0.0)
-            s = slack if bb >= 0.0 else 0.0
-            mixed = min(_pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)) - keep[i, j]
-            h[p] = min(_pair_on_tracks(ta, i, ta, j) - keep[i, j], min(mixed, bb) + s)
-            p += 1
-    for i in range(n):
-        ob = _obstacles_on_track(tb, i, racks, arena) - rack_keep[i]
-        floor[pairs + i] = min(ob, 0.0)
-        s = slack if ob >= 0.0 else 0.0
-        h[pairs + i] = min(_obstacles_on_track(ta, i, racks, arena) - rack_keep[i], ob + s)
+        h[n_pairs + i], floor[n_pairs + i] = _robot_row(ta, i, tb, i, racks, rack_keep[i], arena, slack)
     return h, floor
 
 
@@ -263,68 +289,274 @@ def _next_states(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
 
 
 @njit
-def next_barriers(
-    x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack
-) -> tuple[np.ndarray, np.ndarray]:
+def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]:
+    """Braking tracks (S + 1, n, 2) after ``u`` (track ``A``) and after braking now (track ``B``).
+
+    ``S`` covers every robot coming to rest, with ``extra_speed`` (m/s) of
+    room on the fastest (a perturbed input); a robot at rest stays, so a
+    longer track changes no row.
+    """
+    a_max, dw, dt = par[_AMAX], par[_DW], par[_DT]
+    u_brake = braking_inputs(x, u_prev, a_max, dw, dt)
+    xa = _next_states(x, u, dt)
+    xb = _next_states(x, u_brake, dt)
+    worst = 0.0
+    for i in range(x.shape[0]):
+        worst = max(worst, abs(xa[i, 3]) + extra_speed, abs(xb[i, 3]))
+    steps = int(np.ceil(worst / (a_max * dt) - 1e-9)) + 1
+    ta = braking_track(xa, u[:, 1].copy(), a_max, dw, dt, steps)
+    tb = braking_track(xb, u_brake[:, 1].copy(), a_max, dw, dt, steps)
+    return ta, tb
+
+
+@njit
+def next_rows(x, u, u_prev, geo, pairs) -> tuple[np.ndarray, np.ndarray]:
     """``h`` rows after applying ``u`` (n, 2) in ``x`` (n, 4), any robot possibly braking instead, and floors.
 
     Robot by robot, the next state is either ``f(x_i, u_i)`` (track ``A``) or,
     should the robot brake this very step (a fault, the team's brake),
-    ``f(x_i, B_i)`` (track ``B``, which no input changes); every pair is
+    ``f(x_i, B_i)`` (track ``B``, which no input changes); every listed pair is
     checked on all four combinations, the three with a braking robot against
-    the keep-out less ``slack`` (the margin: such a fault may use it up, but
-    the bodies do not touch). See :func:`track_barriers`.
+    the keep-out less the fault slack (the margin: such a fault may use it
+    up, but the bodies do not touch). See :func:`track_rows`.
     """
-    u_brake = braking_inputs(x, u_prev, a_max, domega_step, dt)
-    xa = _next_states(x, u, dt)
-    xb = _next_states(x, u_brake, dt)
-    steps = max(rest_steps(xa, a_max, dt), rest_steps(xb, a_max, dt))
-    ta = braking_track(xa, u[:, 1].copy(), a_max, domega_step, dt, steps)
-    tb = braking_track(xb, u_brake[:, 1].copy(), a_max, domega_step, dt, steps)
-    return track_barriers(ta, tb, keep, racks, rack_keep, arena, slack)
+    par = geo[4]
+    ta, tb = team_tracks(x, u, u_prev, par, 0.0)
+    return track_rows(ta, tb, pairs, geo, par[_SLACK])
 
 
 @njit
-def safe_margin(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack) -> float:
-    """Smallest row above its floor after ``u`` (m); ``-inf`` when a row is doomed (see ``apply``).
+def braking_reach(speed: float, a_max: float, dt: float) -> float:
+    """Path length (m) of a braking rollout that starts at ``speed`` (m/s): ``dt sum_m |v_m|``.
 
-    The whole safe-step test in one compiled call: ``>= 0`` means ``u`` passes unchanged.
+    The speeds of :func:`braking_track`, ``|v_{m+1}| = max(|v_m| - a_max dt, 0)``;
+    at most ``|v| dt + v^2 / (2 a_max)``.
     """
-    rows, floor = next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
+    s, total = abs(speed), 0.0
+    while s > 0.0:
+        total += s * dt
+        s = s - a_max * dt if s > a_max * dt else 0.0
+    return total
+
+
+@njit
+def filter_pairs(x, u, u_prev, geo) -> np.ndarray:
+    """The pairs (P, 2) whose rows can matter in this step's filter call: all others cannot bind.
+
+    Cutoff: the pair ``(i, j)`` is listed when ``||q_i - q_j|| < L_i + L_j +
+    r_i + r_j + margin + ACTIVE_M + CUTOFF_PAD_M``, with ``q_i = p_i + v_i
+    (cos theta_i, sin theta_i) dt`` the robot's next position and ``L_i`` the
+    :func:`braking_reach` of the fastest next speed ``|v_i + a dt|`` over the
+    accelerations the call may try: the asked one, braking's, and the box of
+    :meth:`SafetyFilter.input_bounds` widened by the Jacobian's step.
+
+    Why it is safe: ``q_i`` does not depend on the input (Euler moves the
+    position with the current speed and heading), every point of either track
+    of robot ``i`` lies within the track's path length of ``q_i``, and that
+    length grows with the next speed, so under every input the call evaluates
+    (the asked one, the box, braking, blends of the asked and braking
+    inputs, the QP's iterates, clipped to the box) robot ``i`` stays in the disc
+    of radius ``L_i`` around ``q_i``. Every segment of a track lies in the
+    disc (it is convex), so on any combination of tracks the pair is at least
+    ``||q_i - q_j|| - L_i - L_j`` apart: a pair not listed has its row and
+    its braking row at least ``ACTIVE_M + CUTOFF_PAD_M`` above its keep-out,
+    so its floor is 0 and its row is never below its floor, never doomed,
+    never in the QP (rows enter it below ``ACTIVE_M``) and never the worst row
+    of the braking blend. Leaving it out changes no input the filter returns.
+    """
+    radii, _racks, _rack_keep, _arena, par = geo
+    dt, a_max = par[_DT], par[_AMAX]
+    u_brake = braking_inputs(x, u_prev, a_max, par[_DW], dt)
+    step_a = JACOBIAN_STEP * a_max
+    n = x.shape[0]
+    q = np.empty((n, 2))
+    reach = np.empty(n)
+    rest = 0.5 * (par[_MARGIN] + ACTIVE_M + CUTOFF_PAD_M)
+    for i in range(n):
+        v, th = x[i, 3], x[i, 2]
+        q[i, 0] = x[i, 0] + v * np.cos(th) * dt
+        q[i, 1] = x[i, 1] + v * np.sin(th) * dt
+        lo = max(-a_max, (par[_VMIN] - v) / dt)
+        hi = max(min(a_max, (par[_VMAX] - v) / dt), lo)
+        a_lo = min(min(u[i, 0], u_brake[i, 0]), lo) - step_a
+        a_hi = max(max(u[i, 0], u_brake[i, 0]), hi) + step_a
+        fastest = max(abs(v + a_lo * dt), abs(v + a_hi * dt))
+        reach[i] = braking_reach(fastest, a_max, dt) * (1.0 + 1e-12) + radii[i] + rest
+    return near_pairs(q, reach)
+
+
+@njit
+def _margin(h: np.ndarray, floor: np.ndarray, slack: float) -> float:
     doom = -max(slack, 1e-3)
     best = np.inf
-    for r in range(rows.shape[0]):
+    for r in range(h.shape[0]):
         if floor[r] < doom:
             return -np.inf
-        best = min(best, rows[r] - floor[r])
+        best = min(best, h[r] - floor[r])
     return best
 
 
 @njit
-def barrier_jacobian(
-    x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack, step_a, step_w
-):
-    """``h`` after ``u`` and its forward-difference Jacobian in ``u`` (rows of ``h``, ``2 n`` columns).
+def safe_margin(x, u, u_prev, geo) -> float:
+    """Smallest row above its floor after ``u`` (m); ``-inf`` when a row is doomed (see ``apply``).
 
-    Column ``2 i`` is robot ``i``'s acceleration (perturbed by ``step_a``
-    m/s^2), column ``2 i + 1`` its yaw rate (``step_w`` rad/s).
+    The whole safe-step test in one compiled call (the near pairs, both
+    tracks, the rows): ``>= 0`` means ``u`` passes unchanged. Exact when it is
+    below ``ACTIVE_M``; otherwise at least ``ACTIVE_M`` (pairs beyond the
+    cutoff of :func:`filter_pairs` are not evaluated).
     """
-    n = x.shape[0]
-    h0, _floor = next_barriers(x, u, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack)
-    jac = np.zeros((h0.shape[0], 2 * n))
-    for i in range(n):
+    h, floor = next_rows(x, u, u_prev, geo, filter_pairs(x, u, u_prev, geo))
+    return _margin(h, floor, geo[4][_SLACK])
+
+
+@njit
+def _perturbed_tracks(x, u, involved, par, steps) -> np.ndarray:
+    """Track ``A`` (2, S + 1, n, 2) of each involved robot, acceleration (0) or yaw rate (1) stepped."""
+    a_max, dw, dt = par[_AMAX], par[_DW], par[_DT]
+    steps_c = (JACOBIAN_STEP * a_max, JACOBIAN_STEP * par[_WMAX])
+    out = np.zeros((2, steps + 1, x.shape[0], 2))
+    for i in range(x.shape[0]):
+        if not involved[i]:
+            continue
         for c in range(2):
-            du = step_a if c == 0 else step_w
-            moved = u.copy()
-            moved[i, c] += du
-            h1, _f = next_barriers(
-                x, moved, u_prev, keep, racks, rack_keep, arena, a_max, domega_step, dt, slack
-            )
-            for r in range(h0.shape[0]):
-                d = h1[r] - h0[r]
+            moved = u[i : i + 1].copy()
+            moved[0, c] += steps_c[c]
+            xi = _next_states(x[i : i + 1], moved, dt)
+            out[c, :, i, :] = braking_track(xi, moved[:, 1].copy(), a_max, dw, dt, steps)[:, 0, :]
+    return out
+
+
+@njit
+def _row_members(pairs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The robots (R, 2) of each row: a pair's two, or one robot and -1 (rows past the pairs)."""
+    out = np.full((rows.shape[0], 2), -1, dtype=np.int64)
+    for k in range(rows.shape[0]):
+        r = rows[k]
+        if r < pairs.shape[0]:
+            out[k, 0], out[k, 1] = pairs[r, 0], pairs[r, 1]
+        else:
+            out[k, 0] = r - pairs.shape[0]
+    return out
+
+
+@njit
+def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
+    """Rows above their floors after ``u``, the rows below ``ACTIVE_M`` and their forward-difference Jacobian.
+
+    Returns ``(rel, active, members, jac)``: ``rel`` (rows,) each row less
+    its floor (m); ``active`` (R,) the rows with ``rel < ACTIVE_M``;
+    ``members`` (R, 2) their robots (:func:`_row_members`); ``jac`` (R, 4)
+    the derivatives (m per m/s^2, m per rad/s) of each active row in
+    ``a_i, omega_i, a_j, omega_j`` of its robots ``i, j``. Only a row's own
+    robots move it, so each column is one robot's track recomputed with its
+    acceleration (yaw rate) stepped by ``JACOBIAN_STEP`` times its bound.
+    """
+    radii, racks, rack_keep, arena, par = geo
+    slack = par[_SLACK]
+    du = (JACOBIAN_STEP * par[_AMAX], JACOBIAN_STEP * par[_WMAX])
+    ta, tb = team_tracks(x, u, u_prev, par, du[0] * par[_DT])
+    h, _floor = track_rows(ta, tb, pairs, geo, slack)
+    rel = h - floor
+    active = np.flatnonzero(rel < ACTIVE_M)
+    members = _row_members(pairs, active)
+    involved = np.zeros(x.shape[0], dtype=np.bool_)
+    for k in range(members.shape[0]):
+        for c in range(2):
+            if members[k, c] >= 0:
+                involved[members[k, c]] = True
+    moved = _perturbed_tracks(x, u, involved, par, ta.shape[0] - 1)
+    jac = np.zeros((active.shape[0], 4))
+    for k in range(active.shape[0]):
+        i, j, r = members[k, 0], members[k, 1], active[k]
+        for c in range(2):
+            tm = moved[c]
+            if j < 0:
+                h1 = _robot_row(tm, i, tb, i, racks, rack_keep[i], arena, slack)[0]
+                hj = h[r]
+            else:
+                keep = radii[i] + radii[j] + par[_MARGIN]
+                h1 = _pair_row(tm, i, ta, j, tb, i, j, keep, slack)[0]
+                hj = _pair_row(ta, i, tm, j, tb, i, j, keep, slack)[0]
+            for col, value in ((c, h1), (2 + c, hj)):
+                d = value - h[r]
                 if np.isfinite(d):
-                    jac[r, 2 * i + c] = d / du
-    return h0, jac
+                    jac[k, col] = d / du[c]
+    return rel, active, members, jac
+
+
+@njit
+def _cluster_qp(vars_, rows, members, jac, rel, box, buffers) -> int:
+    """One cluster's QP through DAQP's C routine; the change lands in ``buffers[0]`` at ``vars_``.
+
+    ``vars_`` (2 k,) the cluster's input indices (``2 i`` and ``2 i + 1`` of
+    each robot ``i``), ``rows`` its active rows (indices into ``members``,
+    ``jac``, ``rel``), ``box`` ``(u, target, lo, hi, weight)`` over all
+    inputs. Returns DAQP's exit flag.
+    """
+    d_all, raw = buffers
+    u, target, lo, hi, weight = box
+    nv, nr = vars_.shape[0], rows.shape[0]
+    local = np.full(u.shape[0], -1, dtype=np.int64)
+    for k in range(nv):
+        local[vars_[k]] = k
+    hess = np.zeros((nv, nv))
+    f = np.empty(nv)
+    a = np.zeros((nr, nv))
+    upper = np.empty(nv + nr)
+    lower = np.empty(nv + nr)
+    for k in range(nv):
+        g = vars_[k]
+        hess[k, k] = weight[g] * weight[g]
+        f[k] = hess[k, k] * (u[g] - target[g])
+        upper[k], lower[k] = hi[g] - u[g], lo[g] - u[g]
+    for q in range(nr):
+        r = rows[q]
+        for c in range(4):
+            robot = members[r, c // 2]
+            if robot >= 0:
+                a[q, local[2 * robot + c % 2]] = -jac[r, c]
+        upper[nv + q], lower[nv + q] = rel[r] - 1e-4, -1e30
+    d = np.zeros(nv)
+    sense = np.zeros(nv + nr, dtype=np.int32)
+    flag, _iterations = quadprog(
+        (hess.ravel(), f, a.ravel(), upper, lower, sense, d, np.zeros(nv + nr)), (nv, nv + nr, nv), raw
+    )
+    for k in range(nv):
+        d_all[vars_[k]] = d[k]
+    return flag
+
+
+@njit
+def cluster_step(members, jac, rel_active, box, raw) -> tuple[np.ndarray, bool]:
+    """The QP's step ``d`` (2 n,) from ``u``: one small dense QP per group of robots the active rows link.
+
+    The QP (least ``|W (u + d - target)|^2`` with ``lo <= u + d <= hi`` and each
+    active row's linearization ``rel + J d >= 1e-4``) has a diagonal Hessian
+    and rows that touch only their own robots, so it splits exactly into one
+    QP per connected group (:func:`formation_mpc.sim.neighbours.clusters`);
+    a robot in no active row takes its box-clipped target. ``box`` is
+    ``(u, target, lo, hi, weight)`` (2 n,) each; ``raw`` DAQP's buffers.
+    Returns the step and whether every group's QP was solved.
+    """
+    u, target, lo, hi, _weight = box
+    n = u.shape[0] // 2
+    label = clusters(members, n)
+    d = np.empty(2 * n)
+    for g in range(2 * n):
+        d[g] = min(max(target[g], lo[g]), hi[g]) - u[g]
+    groups = int(np.max(label)) + 1 if n > 0 else 0
+    row_group = np.empty(members.shape[0], dtype=np.int64)
+    for k in range(members.shape[0]):
+        row_group[k] = label[members[k, 0]]
+    for c in range(groups):
+        robots = np.flatnonzero(label == c)
+        vars_ = np.empty(2 * robots.shape[0], dtype=np.int64)
+        vars_[0::2] = 2 * robots
+        vars_[1::2] = 2 * robots + 1
+        flag = _cluster_qp(vars_, np.flatnonzero(row_group == c), members, jac, rel_active, box, (d, raw))
+        if flag < 1:
+            return d, False
+    return d, True
 
 
 @dataclass(frozen=True)
@@ -333,8 +565,11 @@ class SafetyFilter:
 
     Attributes
     ----------
-    keep : ndarray, shape (n, n)
-        Centre distance every pair keeps (m): ``r_i + r_j + margin``.
+    radii : ndarray, shape (n,)
+        Body radius of each robot (m).
+    pair_margin : float
+        What every pair keeps beyond touching (m): the pair ``(i, j)`` keeps
+        its centres ``r_i + r_j + pair_margin`` apart.
     racks : ndarray, shape (m, 4)
         Static rectangles ``x0, y0, x1, y1`` (m); empty for none.
     rack_keep : ndarray, shape (n,)
@@ -356,7 +591,8 @@ class SafetyFilter:
         Bisection steps on the braking blend factor (12).
     """
 
-    keep: np.ndarray
+    radii: np.ndarray
+    pair_margin: float
     racks: np.ndarray
     rack_keep: np.ndarray
     arena: np.ndarray
@@ -367,37 +603,45 @@ class SafetyFilter:
     sqp_iterations: int = 3
     bisections: int = 12
 
+    def __post_init__(self) -> None:
+        v_min, v_max, a_max, w_max = self.limits
+        par = np.array(
+            [self.pair_margin, v_min, v_max, a_max, w_max, self.domega_step, self.dt, self.fault_slack]
+        )
+        arrays = (self.radii, self.racks, self.rack_keep, self.arena)
+        object.__setattr__(
+            self, "geo", tuple(np.ascontiguousarray(a, dtype=float) for a in arrays) + (par,)
+        )
+        object.__setattr__(self, "_raw", struct_buffers() + (settings_buffer(1e-6, 10000),))
+
     @property
     def a_max(self) -> float:
         """Braking deceleration of the backup policy (m/s^2)."""
         return self.limits[2]
 
-    def _geometry(self) -> tuple:
-        return (
-            self.keep,
-            self.racks,
-            self.rack_keep,
-            self.arena,
-            self.a_max,
-            self.domega_step,
-            self.dt,
-            self.fault_slack,
-        )
+    @property
+    def keep(self) -> np.ndarray:
+        """Centre distance every pair keeps (n, n), m: ``r_i + r_j + pair_margin`` (0 on the diagonal)."""
+        keep = self.radii[:, None] + self.radii[None, :] + self.pair_margin
+        np.fill_diagonal(keep, 0.0)
+        return keep
+
+    def pairs(self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The pairs (P, 2) a filter call on ``x, u, u_prev`` checks (:func:`filter_pairs`)."""
+        return filter_pairs(*_arrays(x, u, u_prev), self.geo)
 
     def rows_and_floors(
-        self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray
+        self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray, pairs: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``h`` rows after ``u`` and their floors (:func:`next_barriers`), m."""
-        return next_barriers(
-            np.ascontiguousarray(x, dtype=float),
-            np.ascontiguousarray(u, dtype=float),
-            np.ascontiguousarray(u_prev, dtype=float),
-            *self._geometry(),
-        )
+        """``h`` rows after ``u`` and their floors (:func:`next_rows`), m; every pair unless ``pairs``."""
+        x, u, u_prev = _arrays(x, u, u_prev)
+        return next_rows(x, u, u_prev, self.geo, all_pairs(x.shape[0]) if pairs is None else pairs)
 
-    def barriers_after(self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+    def barriers_after(
+        self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray, pairs: np.ndarray | None = None
+    ) -> np.ndarray:
         """``h`` rows (pairs, then robots against racks and walls) after ``u`` (m)."""
-        return self.rows_and_floors(x, u, u_prev)[0]
+        return self.rows_and_floors(x, u, u_prev, pairs)[0]
 
     def barrier(self, x: np.ndarray, omega: np.ndarray) -> float:
         """``h(x)``: the smallest clearance beyond the keep-out along the braking rollout from ``x`` (m)."""
@@ -410,7 +654,7 @@ class SafetyFilter:
             self.dt,
             rest_steps(x, self.a_max, self.dt),
         )
-        rows, _floor = track_barriers(track, track, self.keep, self.racks, self.rack_keep, self.arena, 0.0)
+        rows, _floor = track_rows(track, track, all_pairs(x.shape[0]), self.geo, 0.0)
         return float(np.min(rows))
 
     def input_bounds(self, x: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -431,98 +675,78 @@ class SafetyFilter:
         u : ndarray, shape (n, 2)
             Inputs to apply; ``u_nom`` itself when it is safe.
         h : float
-            Smallest ``h`` row above its floor (:func:`track_barriers`) after ``u`` (m).
+            Smallest ``h`` row above its floor (:func:`track_rows`) after ``u``
+            (m), over the pairs near enough to matter (:func:`safe_margin`).
         infeasible : bool
             True when some pair (or a robot and a rack) would touch even with
             the whole team braking now: those robots brake.
         """
-        x = np.ascontiguousarray(x, dtype=float)
-        u_nom = np.ascontiguousarray(u_nom, dtype=float)
-        u_prev = np.ascontiguousarray(u_prev, dtype=float)
-        h = safe_margin(x, u_nom, u_prev, *self._geometry())
+        x, u_nom, u_prev = _arrays(x, u_nom, u_prev)
+        h = safe_margin(x, u_nom, u_prev, self.geo)
         if h >= 0.0:
             return u_nom, float(h), False
-        rows, floor = self.rows_and_floors(x, u_nom, u_prev)
+        pairs = filter_pairs(x, u_nom, u_prev, self.geo)
+        rows, floor = next_rows(x, u_nom, u_prev, self.geo, pairs)
         doomed = floor < -max(self.fault_slack, 1e-3)
         if np.any(doomed):
             # contact even with every robot braking now (a robot stopped faster than a_max, or the
             # state began too close): the robots of those rows brake now, the least impact speed
-            n = x.shape[0]
-            pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-            robots = sorted(
-                {
-                    r
-                    for row in np.flatnonzero(doomed)
-                    for r in (pairs[row] if row < len(pairs) else (row - len(pairs),))
-                }
-            )
+            robots = _row_members(pairs, np.flatnonzero(doomed)).ravel()
+            robots = np.unique(robots[robots >= 0])
             u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
             u_nom = u_nom.copy()
             u_nom[robots] = u_brake[robots]
             floor = np.where(doomed, -np.inf, floor)
-            h = float(np.min(self.barriers_after(x, u_nom, u_prev) - floor))
+            h = self._lowest(x, u_nom, u_prev, pairs, floor)
             if h >= 0.0:
                 return u_nom, h, True
-        u = self._sqp(x, u_nom, u_prev, floor)
+        u = self._sqp(x, u_nom, u_prev, pairs, floor)
         if u is not None:
-            return u, float(np.min(self.barriers_after(x, u, u_prev) - floor)), bool(np.any(doomed))
-        u, h, infeasible = self._braking_blend(x, u_nom, u_prev, floor)
+            return u, self._lowest(x, u, u_prev, pairs, floor), bool(np.any(doomed))
+        u, h, infeasible = self._braking_blend(x, u_nom, u_prev, pairs, floor)
         return u, h, infeasible or bool(np.any(doomed))
 
-    def _sqp(
-        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray, floor: np.ndarray
-    ) -> np.ndarray | None:
-        """The QP: least weighted change of ``u_nom``, each linearized row >= its floor (re-linearized)."""
-        import daqp
+    def _lowest(self, x, u, u_prev, pairs, floor) -> float:
+        """Smallest row above its floor after ``u`` (m)."""
+        return float(np.min(next_rows(x, u, u_prev, self.geo, pairs)[0] - floor))
 
+    def _sqp(self, x, u_nom, u_prev, pairs, floor) -> np.ndarray | None:
+        """The QP: least weighted change of ``u_nom``, each linearized row >= its floor (re-linearized)."""
         n = x.shape[0]
         lo, hi = self.input_bounds(x, u_prev)
         lo, hi = lo.ravel(), hi.ravel()
-        scale = np.tile([1.0 / self.limits[2], 1.0 / self.limits[3]], n)
-        hessian = np.diag(scale**2)
+        weight = np.tile([1.0 / self.limits[2], 1.0 / self.limits[3]], n)
         target = u_nom.ravel()
         u = np.clip(target, lo, hi)
         for _ in range(self.sqp_iterations):
-            h0, jac = barrier_jacobian(
-                x, u.reshape(n, 2), u_prev, *self._geometry(), 1e-4 * self.limits[2], 1e-4 * self.limits[3]
-            )
-            h0 = h0 - floor
-            if np.min(h0) >= 0.0:
+            rel, active, members, jac = active_jacobian(x, u.reshape(n, 2), u_prev, self.geo, pairs, floor)
+            if np.min(rel) >= 0.0:
                 return u.reshape(n, 2)
-            rows = np.flatnonzero(h0 < 0.02)
-            # variables: the change d from u; cost |W (u + d - target)|^2
-            f = hessian @ (u - target)
-            a = -jac[rows]
-            upper = np.concatenate([hi - u, h0[rows] - 1e-4])
-            lower = np.concatenate([lo - u, np.full(rows.size, -1e30)])
-            d, _fval, exitflag, _info = daqp.solve(hessian, f, a, upper, lower)
-            if exitflag < 1:
+            d, solved = cluster_step(members, jac, rel[active], (u, target, lo, hi, weight), self._raw)
+            if not solved:
                 return None
-            u = np.clip(u + np.asarray(d), lo, hi)
-            if np.min(self.barriers_after(x, u.reshape(n, 2), u_prev) - floor) >= 0.0:
+            u = np.clip(u + d, lo, hi)
+            if self._lowest(x, u.reshape(n, 2), u_prev, pairs, floor) >= 0.0:
                 return u.reshape(n, 2)
         return None
 
-    def _braking_blend(
-        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray, floor: np.ndarray
-    ) -> tuple[np.ndarray, float, bool]:
+    def _braking_blend(self, x, u_nom, u_prev, pairs, floor) -> tuple[np.ndarray, float, bool]:
         """The last resort: the robots of violated rows toward braking, by the largest safe blend factor."""
         n = x.shape[0]
-        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
         u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
         members = np.zeros(n, dtype=bool)
-        h = self.barriers_after(x, u_nom, u_prev) - floor
+        h = next_rows(x, u_nom, u_prev, self.geo, pairs)[0] - floor
         best_u, best_h = u_nom, float(np.min(h))
         while True:
-            worst = int(np.argmin(h))
-            grow = pairs[worst] if worst < len(pairs) else (worst - len(pairs),)
-            if all(members[r] for r in grow):
+            grow = _row_members(pairs, np.array([int(np.argmin(h))]))[0]
+            grow = grow[grow >= 0]
+            if members[grow].all():
                 if members.all():
                     break
                 members[:] = True
-            members[list(grow)] = True
+            members[grow] = True
             u = np.where(members[:, None], u_brake, u_nom)
-            h = self.barriers_after(x, u, u_prev) - floor
+            h = next_rows(x, u, u_prev, self.geo, pairs)[0] - floor
             if np.min(h) > best_h:
                 best_u, best_h = u, float(np.min(h))
             if best_h >= 0.0:
@@ -533,9 +757,13 @@ class SafetyFilter:
         for _ in range(self.bisections):
             mid = 0.5 * (lo + hi)
             u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-            h_mid = float(np.min(self.barriers_after(x, u, u_prev) - floor))
+            h_mid = self._lowest(x, u, u_prev, pairs, floor)
             if h_mid >= 0.0:
                 lo, best_h = mid, h_mid
             else:
                 hi = mid
         return np.where(members[:, None], u_brake + lo * (u_nom - u_brake), u_nom), best_h, False
+
+
+def _arrays(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    return tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)

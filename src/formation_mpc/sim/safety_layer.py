@@ -15,7 +15,7 @@ import numpy as np
 from formation_mpc.sim.estimator import SafetyEstimator
 from formation_mpc.sim.monitor import TeamMonitor
 from formation_mpc.sim.safety_filter import SafetyFilter, braking_inputs
-from formation_mpc.world.bodies import body_radii, contact_distances
+from formation_mpc.world.bodies import body_radii
 
 
 def noise_allowance(settings, estimator: SafetyEstimator) -> tuple[float, float]:
@@ -40,7 +40,8 @@ def make_filter(scenario, radii: np.ndarray, allowance: tuple[float, float] = (0
     racks = np.zeros((0, 4)) if world is None else np.ascontiguousarray(world.racks, dtype=float)
     arena = np.zeros(0) if world is None or world.arena is None else np.asarray(world.arena, dtype=float)
     return SafetyFilter(
-        keep=contact_distances(radii, margin + allowance[0]),
+        radii=np.asarray(radii, dtype=float),
+        pair_margin=margin + allowance[0],
         racks=racks,
         rack_keep=radii + margin + allowance[1],
         arena=arena,

@@ -1,0 +1,155 @@
+"""Which robots are near one another: pairs closer than the sum of their reaches, in O(n) memory.
+
+:func:`near_pairs` lists every pair ``(i, j)``, ``i < j``, whose points are
+closer than ``reach_i + reach_j``, in lexicographic order (the order of the
+all-pairs list ``(0, 1), (0, 2), ..., (n - 2, n - 1)`` with the far pairs left
+out). Small teams are scanned pair by pair; larger ones through a uniform grid
+of cells of side ``2 max(reach)``: two points closer than that lie in the same
+or adjacent cells, so only the 3 x 3 cells around each robot are searched.
+The cells are found by sorting the robots on their cell's key, never by
+allocating the grid, so memory is O(n + pairs) however far apart robots are.
+
+Used by the safety filter (sim/safety_filter.py) with each robot's braking
+reach; any per-step all-pairs check (the team monitor's contact test, say)
+could use it with the bodies' radii plus what it looks for.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation_mpc.core.jit import njit
+
+SCAN_ALL_BELOW = 48  # robots: below this, every pair is tested directly
+
+
+@njit
+def all_pairs(n: int) -> np.ndarray:
+    """Every pair ``(i, j)``, ``i < j``, of ``n`` robots (n (n - 1) / 2, 2), lexicographic."""
+    out = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
+    p = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            out[p, 0] = i
+            out[p, 1] = j
+            p += 1
+    return out
+
+
+@njit
+def _is_near(points: np.ndarray, reach: np.ndarray, i: int, j: int) -> bool:
+    return np.hypot(points[i, 0] - points[j, 0], points[i, 1] - points[j, 1]) < reach[i] + reach[j]
+
+
+@njit
+def _scan_all(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    pairs = all_pairs(points.shape[0])
+    keep = np.zeros(pairs.shape[0], dtype=np.bool_)
+    for p in range(pairs.shape[0]):
+        keep[p] = _is_near(points, reach, pairs[p, 0], pairs[p, 1])
+    return pairs[keep]
+
+
+@njit
+def _cell_keys(points: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Cell column and row of each point, and the key stride ``width`` (rows plus a border of one)."""
+    n = points.shape[0]
+    x0, y0 = np.min(points[:, 0]), np.min(points[:, 1])
+    cx = np.empty(n, dtype=np.int64)
+    cy = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cx[i] = int(np.floor((points[i, 0] - x0) / cell))
+        cy[i] = int(np.floor((points[i, 1] - y0) / cell))
+    return cx, cy, int(np.max(cy)) + 3
+
+
+@njit
+def _scan_cells(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    n = points.shape[0]
+    cell = 2.0 * np.max(reach)
+    cx, cy, width = _cell_keys(points, cell if cell > 0.0 else 1.0)
+    keys = cx * width + cy + 1  # row cy + dy + 1 stays in [0, width): neighbouring keys never alias
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    found = np.empty((8 * n, 2), dtype=np.int64)
+    count = 0
+    for i in range(n):
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                key = (cx[i] + dx) * width + cy[i] + dy + 1
+                start = np.searchsorted(sorted_keys, key)
+                for k in range(start, n):
+                    if sorted_keys[k] != key:
+                        break
+                    j = order[k]
+                    if j > i and _is_near(points, reach, i, j):
+                        if count == found.shape[0]:
+                            grown = np.empty((2 * count, 2), dtype=np.int64)
+                            grown[:count] = found
+                            found = grown
+                        found[count, 0] = i
+                        found[count, 1] = j
+                        count += 1
+    found = found[:count]
+    return found[np.argsort(found[:, 0] * n + found[:, 1])]
+
+
+@njit
+def near_pairs(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Pairs ``(i, j)``, ``i < j``, with ``||p_i - p_j|| < reach_i + reach_j`` (P, 2), lexicographic.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Positions (m).
+    reach : ndarray, shape (n,)
+        Each point's reach (m, >= 0).
+
+    A team with a non-finite position gets every pair (nothing can be ruled out).
+    """
+    n = points.shape[0]
+    if n < SCAN_ALL_BELOW:
+        return _scan_all(points, reach)
+    for i in range(n):
+        if not (np.isfinite(points[i, 0]) and np.isfinite(points[i, 1]) and np.isfinite(reach[i])):
+            return all_pairs(n)
+    return _scan_cells(points, reach)
+
+
+@njit
+def clusters(members: np.ndarray, n: int) -> np.ndarray:
+    """Connected groups of robots linked by rows: the group label of each robot (n,), -1 in none.
+
+    ``members`` (R, 2) lists each row's robots, ``-1`` for a row of one robot.
+    Labels count from 0 in the order of each group's smallest robot.
+    """
+    parent = np.full(n, -1, dtype=np.int64)
+    for r in range(members.shape[0]):
+        for c in range(2):
+            i = members[r, c]
+            if i >= 0 and parent[i] < 0:
+                parent[i] = i
+        a, b = members[r, 0], members[r, 1]
+        if a >= 0 and b >= 0:
+            ra, rb = _root(parent, a), _root(parent, b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    label = np.full(n, -1, dtype=np.int64)
+    groups = 0
+    for i in range(n):
+        if parent[i] >= 0:
+            root = _root(parent, i)
+            if root == i:
+                label[i] = groups
+                groups += 1
+            else:
+                label[i] = label[root]
+    return label
+
+
+@njit
+def _root(parent: np.ndarray, i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
