@@ -38,7 +38,8 @@ def all_pairs(n: int) -> np.ndarray:
 
 @njit
 def _is_near(points: np.ndarray, reach: np.ndarray, i: int, j: int) -> bool:
-    return np.hypot(points[i, 0] - points[j, 0], points[i, 1] - points[j, 1]) < reach[i] + reach[j]
+    dx, dy, r = points[i, 0] - points[j, 0], points[i, 1] - points[j, 1], reach[i] + reach[j]
+    return dx * dx + dy * dy < r * r
 
 
 @njit
@@ -64,34 +65,61 @@ def _cell_keys(points: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray,
 
 
 @njit
+def _cell_starts(keys: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Robots ordered by cell key (counting sort) and where each key's robots start (cells + 1,)."""
+    starts = np.zeros(cells + 1, dtype=np.int64)
+    for k in keys:
+        starts[k + 1] += 1
+    for c in range(cells):
+        starts[c + 1] += starts[c]
+    fill = starts[:-1].copy()
+    order = np.empty(keys.shape[0], dtype=np.int64)
+    for i in range(keys.shape[0]):
+        order[fill[keys[i]]] = i
+        fill[keys[i]] += 1
+    return order, starts
+
+
+@njit
 def _scan_cells(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
     n = points.shape[0]
     cell = 2.0 * np.max(reach)
     cx, cy, width = _cell_keys(points, cell if cell > 0.0 else 1.0)
     keys = cx * width + cy + 1  # row cy + dy + 1 stays in [0, width): neighbouring keys never alias
-    order = np.argsort(keys)
-    sorted_keys = keys[order]
+    cells = (int(np.max(cx)) + 1) * width
+    if cells > 4 * n:  # a sparse spread: sort the keys, find each cell's run by binary search
+        order = np.argsort(keys)
+        starts = np.empty(0, dtype=np.int64)
+        sorted_keys = keys[order]
+    else:
+        order, starts = _cell_starts(keys, cells)
+        sorted_keys = keys[order]
     found = np.empty((8 * n, 2), dtype=np.int64)
     count = 0
     for i in range(n):
         for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                key = (cx[i] + dx) * width + cy[i] + dy + 1
-                start = np.searchsorted(sorted_keys, key)
-                for k in range(start, n):
-                    if sorted_keys[k] != key:
-                        break
-                    j = order[k]
-                    if j > i and _is_near(points, reach, i, j):
-                        if count == found.shape[0]:
-                            grown = np.empty((2 * count, 2), dtype=np.int64)
-                            grown[:count] = found
-                            found = grown
-                        found[count, 0] = i
-                        found[count, 1] = j
-                        count += 1
+            # the keys of the cells (cx + dx, cy - 1 .. cy + 1) are consecutive
+            first = (cx[i] + dx) * width + cy[i]
+            if first < 0:
+                continue
+            if starts.shape[0] > 0:
+                begin = starts[first] if first < cells else n
+            else:
+                begin = _first_at_least(sorted_keys, first)
+            for k in range(begin, n):
+                if sorted_keys[k] > first + 2:
+                    break
+                j = order[k]
+                if j > i and _is_near(points, reach, i, j):
+                    if count == found.shape[0]:
+                        grown = np.empty((2 * count, 2), dtype=np.int64)
+                        grown[:count] = found
+                        found = grown
+                    found[count, 0] = i
+                    found[count, 1] = j
+                    count += 1
     found = found[:count]
-    return found[np.argsort(found[:, 0] * n + found[:, 1])]
+    return found[np.argsort(found[:, 0] * n + found[:, 1], kind="mergesort")]
 
 
 @njit
@@ -145,6 +173,19 @@ def clusters(members: np.ndarray, n: int) -> np.ndarray:
             else:
                 label[i] = label[root]
     return label
+
+
+@njit
+def _first_at_least(sorted_keys: np.ndarray, key: int) -> int:
+    """The first index whose key is >= ``key`` (binary search; ``len`` when none)."""
+    lo, hi = 0, sorted_keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if sorted_keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 @njit
