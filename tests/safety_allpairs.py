@@ -20,7 +20,7 @@ from formation_mpc.sim.safety_filter import JACOBIAN_STEP, SafetyFilter, braking
 
 def rows(f: SafetyFilter, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Every pair's row, then every robot's, and their floors (m)."""
-    return next_rows(x, np.ascontiguousarray(u, dtype=float), u_prev, f.geo, all_pairs(x.shape[0]))
+    return next_rows(x, np.ascontiguousarray(u, dtype=float), u_prev, f.geo, all_pairs(x.shape[0]), np.inf)
 
 
 def dense_jacobian(f: SafetyFilter, x, u, u_prev) -> tuple[np.ndarray, np.ndarray]:
@@ -38,6 +38,17 @@ def dense_jacobian(f: SafetyFilter, x, u, u_prev) -> tuple[np.ndarray, np.ndarra
             ok = np.isfinite(d)
             jac[ok, 2 * i + c] = d[ok] / du
     return h0, jac
+
+
+def input_bounds(f: SafetyFilter, x: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds (2 n,) on the inputs: box, speed after one step, yaw-rate change."""
+    v_min, v_max, a_max, w_max = f.limits
+    v = x[:, 3]
+    lo_a = np.maximum(-a_max, (v_min - v) / f.dt)
+    hi_a = np.maximum(np.minimum(a_max, (v_max - v) / f.dt), lo_a)
+    lo_w = np.maximum(-w_max, u_prev[:, 1] - f.domega_step)
+    hi_w = np.maximum(np.minimum(w_max, u_prev[:, 1] + f.domega_step), lo_w)
+    return np.column_stack([lo_a, lo_w]).ravel(), np.column_stack([hi_a, hi_w]).ravel()
 
 
 def robots_of(n: int, row: int) -> tuple[int, ...]:
@@ -69,7 +80,7 @@ def apply(f: SafetyFilter, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray)
 def sqp(f: SafetyFilter, x, u_nom, u_prev, floor) -> np.ndarray | None:
     """One dense QP over the whole team per linearization, up to ``f.sqp_iterations``."""
     n = x.shape[0]
-    lo, hi = (b.ravel() for b in f.input_bounds(x, u_prev))
+    lo, hi = input_bounds(f, x, u_prev)
     hessian = np.diag(np.tile([1.0 / f.limits[2], 1.0 / f.limits[3]], n) ** 2)
     target = u_nom.ravel()
     u = np.clip(target, lo, hi)

@@ -187,7 +187,7 @@ def test_neighbour_filter_gives_the_all_pairs_inputs_on_a_100_robot_grid(monkeyp
         duration_s=1.5,
     )
     f = calls[0][0]
-    intervening = [c for c in calls if sf.safe_margin(*c[1:], f.geo) < 0.0]
+    intervening = [c for c in calls if sf.safe_margin(*c[1:], f.geo, f.fixed_pairs) < 0.0]
     assert intervening
     for f, x, u, u_prev in intervening[:3] + calls[::10]:
         got = f.apply(x, u, u_prev)[0]

@@ -60,7 +60,7 @@ import numpy as np
 
 from formation_mpc.core.daqp_c import quadprog, settings_buffer, struct_buffers
 from formation_mpc.core.jit import njit
-from formation_mpc.sim.neighbours import all_pairs, clusters, near_pairs
+from formation_mpc.sim.neighbours import SCAN_ALL_BELOW, all_pairs, clusters, near_pairs
 
 ACTIVE_M = 0.02  # m: a row closer than this to its floor enters the QP
 CUTOFF_PAD_M = 1e-6  # m: beyond rounding, the room a pair past the cutoff keeps above ACTIVE_M
@@ -106,15 +106,16 @@ def _toward_zero(w: float, step: float) -> float:
 
 
 @njit
-def _segment_pair_distance(ax, ay, bx, by, cx, cy, dx, dy) -> float:
-    """Smallest distance between two points moving at constant velocity from (a, c) to (b, d)."""
+def _segment_pair_distance_sq(ax, ay, bx, by, cx, cy, dx, dy) -> float:
+    """Smallest squared distance (m^2) of two points moving at constant velocity from (a, c) to (b, d)."""
     r0x, r0y = ax - cx, ay - cy
     ex, ey = (bx - dx) - r0x, (by - dy) - r0y
     ee = ex * ex + ey * ey
     s = 0.0
     if ee > 0.0:
         s = min(max(-(r0x * ex + r0y * ey) / ee, 0.0), 1.0)
-    return np.hypot(r0x + s * ex, r0y + s * ey)
+    px, py = r0x + s * ex, r0y + s * ey
+    return px * px + py * py
 
 
 @njit
@@ -188,11 +189,14 @@ def braking_track(
         px, py, th, v, w = x[i, 0], x[i, 1], x[i, 2], x[i, 3], omega[i]
         track[0, i, 0] = px
         track[0, i, 1] = py
+        c, s = np.cos(th), np.sin(th)
         for m in range(steps):
-            px += v * np.cos(th) * dt
-            py += v * np.sin(th) * dt
+            px += v * c * dt
+            py += v * s * dt
             w = _toward_zero(w, domega_step)
-            th += w * dt
+            if w != 0.0:  # the heading turns: its cosine and sine anew (else they stand)
+                th += w * dt
+                c, s = np.cos(th), np.sin(th)
             v += min(max(-v / dt, -a_max), a_max) * dt
             track[m + 1, i, 0] = px
             track[m + 1, i, 1] = py
@@ -201,22 +205,17 @@ def braking_track(
 
 @njit
 def _pair_on_tracks(ta: np.ndarray, i: int, tb: np.ndarray, j: int) -> float:
+    """Smallest distance (m) of robot ``i`` on ``ta`` and robot ``j`` on ``tb``, step segment by segment."""
     best = np.inf
     for m in range(ta.shape[0] - 1):
         best = min(
             best,
-            _segment_pair_distance(
-                ta[m, i, 0],
-                ta[m, i, 1],
-                ta[m + 1, i, 0],
-                ta[m + 1, i, 1],
-                tb[m, j, 0],
-                tb[m, j, 1],
-                tb[m + 1, j, 0],
-                tb[m + 1, j, 1],
+            _segment_pair_distance_sq(
+                ta[m, i, 0], ta[m, i, 1], ta[m + 1, i, 0], ta[m + 1, i, 1],
+                tb[m, j, 0], tb[m, j, 1], tb[m + 1, j, 0], tb[m + 1, j, 1],
             ),
         )
-    return best
+    return np.sqrt(best)
 
 
 @njit
@@ -252,7 +251,32 @@ def _robot_row(ai, ia, tb, i, racks, keep, arena, slack) -> tuple[float, float]:
 
 
 @njit
-def track_rows(ta, tb, pairs, geo, slack) -> tuple[np.ndarray, np.ndarray]:
+def _track_boxes(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
+    """Each robot's bounding box (n, 4) ``x0, y0, x1, y1`` over the points of both its tracks (m)."""
+    n = ta.shape[1]
+    box = np.empty((n, 4))
+    for i in range(n):
+        box[i, 0], box[i, 1] = ta[0, i, 0], ta[0, i, 1]
+        box[i, 2], box[i, 3] = box[i, 0], box[i, 1]
+        for t in (ta, tb):
+            for m in range(t.shape[0]):
+                box[i, 0] = min(box[i, 0], t[m, i, 0])
+                box[i, 1] = min(box[i, 1], t[m, i, 1])
+                box[i, 2] = max(box[i, 2], t[m, i, 0])
+                box[i, 3] = max(box[i, 3], t[m, i, 1])
+    return box
+
+
+@njit
+def _box_gap(box: np.ndarray, i: int, j: int) -> float:
+    """Distance (m) between two robots' boxes: no point of either's tracks is closer to the other's."""
+    dx = max(max(box[j, 0] - box[i, 2], box[i, 0] - box[j, 2]), 0.0)
+    dy = max(max(box[j, 1] - box[i, 3], box[i, 1] - box[j, 3]), 0.0)
+    return np.hypot(dx, dy)
+
+
+@njit
+def track_rows(ta, tb, pairs, geo, slack, skip_above) -> tuple[np.ndarray, np.ndarray]:
     """``h`` rows and their floors from two braking tracks (S, n, 2) of the team (m).
 
     Rows: the listed ``pairs`` (P, 2) first, then each robot against racks
@@ -264,14 +288,24 @@ def track_rows(ta, tb, pairs, geo, slack) -> tuple[np.ndarray, np.ndarray]:
     floor of a row is ``min(0, its clearance with both robots on tb)``; a row
     whose floor is negative has spent its margin, and gets no slack.
     ``geo`` is :attr:`SafetyFilter.geo`.
+
+    A pair whose tracks' bounding boxes are ``skip_above`` (m) or more beyond
+    its keep-out is not traced: its row is that lower bound and its floor 0
+    (exact: its braking row is above 0 too). ``inf`` traces every pair.
     """
     radii, racks, rack_keep, arena, par = geo
     n_pairs, n = pairs.shape[0], ta.shape[1]
     h = np.empty(n_pairs + n)
     floor = np.empty(n_pairs + n)
+    box = _track_boxes(ta, tb) if skip_above < np.inf else np.empty((0, 4))
     for p in range(n_pairs):
         i, j = pairs[p, 0], pairs[p, 1]
-        h[p], floor[p] = _pair_row(ta, i, ta, j, tb, i, j, radii[i] + radii[j] + par[_MARGIN], slack)
+        keep = radii[i] + radii[j] + par[_MARGIN]
+        bound = _box_gap(box, i, j) - keep if skip_above < np.inf else -np.inf
+        if bound >= skip_above:
+            h[p], floor[p] = bound, 0.0
+        else:
+            h[p], floor[p] = _pair_row(ta, i, ta, j, tb, i, j, keep, slack)
     for i in range(n):
         h[n_pairs + i], floor[n_pairs + i] = _robot_row(ta, i, tb, i, racks, rack_keep[i], arena, slack)
     return h, floor
@@ -310,7 +344,7 @@ def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]
 
 
 @njit
-def next_rows(x, u, u_prev, geo, pairs) -> tuple[np.ndarray, np.ndarray]:
+def next_rows(x, u, u_prev, geo, pairs, skip_above) -> tuple[np.ndarray, np.ndarray]:
     """``h`` rows after applying ``u`` (n, 2) in ``x`` (n, 4), any robot possibly braking instead, and floors.
 
     Robot by robot, the next state is either ``f(x_i, u_i)`` (track ``A``) or,
@@ -318,11 +352,12 @@ def next_rows(x, u, u_prev, geo, pairs) -> tuple[np.ndarray, np.ndarray]:
     ``f(x_i, B_i)`` (track ``B``, which no input changes); every listed pair is
     checked on all four combinations, the three with a braking robot against
     the keep-out less the fault slack (the margin: such a fault may use it
-    up, but the bodies do not touch). See :func:`track_rows`.
+    up, but the bodies do not touch). See :func:`track_rows` and its
+    ``skip_above``.
     """
     par = geo[4]
     ta, tb = team_tracks(x, u, u_prev, par, 0.0)
-    return track_rows(ta, tb, pairs, geo, par[_SLACK])
+    return track_rows(ta, tb, pairs, geo, par[_SLACK], skip_above)
 
 
 @njit
@@ -397,15 +432,26 @@ def _margin(h: np.ndarray, floor: np.ndarray, slack: float) -> float:
 
 
 @njit
-def safe_margin(x, u, u_prev, geo) -> float:
+def step_pairs(x, u, u_prev, geo, fixed) -> np.ndarray:
+    """The pairs a filter call checks: ``fixed`` (P, 2) when it lists any, else :func:`filter_pairs`.
+
+    A small team passes all its pairs once (:attr:`SafetyFilter.fixed_pairs`):
+    the far ones among them cannot bind either, and no search is needed.
+    """
+    return fixed if fixed.shape[0] > 0 else filter_pairs(x, u, u_prev, geo)
+
+
+@njit
+def safe_margin(x, u, u_prev, geo, fixed) -> float:
     """Smallest row above its floor after ``u`` (m); ``-inf`` when a row is doomed (see ``apply``).
 
-    The whole safe-step test in one compiled call (the near pairs, both
-    tracks, the rows): ``>= 0`` means ``u`` passes unchanged. Exact when it is
-    below ``ACTIVE_M``; otherwise at least ``ACTIVE_M`` (pairs beyond the
-    cutoff of :func:`filter_pairs` are not evaluated).
+    The whole safe-step test in one compiled call (the pairs,
+    :func:`step_pairs`; both tracks; the rows): ``>= 0`` means ``u`` passes
+    unchanged. Exact when it is below ``ACTIVE_M``; otherwise at least
+    ``ACTIVE_M`` (pairs past the cutoff, or whose tracks' boxes are that far
+    apart, are not traced).
     """
-    h, floor = next_rows(x, u, u_prev, geo, filter_pairs(x, u, u_prev, geo))
+    h, floor = next_rows(x, u, u_prev, geo, step_pairs(x, u, u_prev, geo, fixed), ACTIVE_M)
     return _margin(h, floor, geo[4][_SLACK])
 
 
@@ -455,7 +501,7 @@ def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
     slack = par[_SLACK]
     du = (JACOBIAN_STEP * par[_AMAX], JACOBIAN_STEP * par[_WMAX])
     ta, tb = team_tracks(x, u, u_prev, par, du[0] * par[_DT])
-    h, _floor = track_rows(ta, tb, pairs, geo, slack)
+    h, _floor = track_rows(ta, tb, pairs, geo, slack, ACTIVE_M)
     rel = h - floor
     active = np.flatnonzero(rel < ACTIVE_M)
     members = _row_members(pairs, active)
@@ -559,6 +605,55 @@ def cluster_step(members, jac, rel_active, box, raw) -> tuple[np.ndarray, bool]:
     return d, True
 
 
+@njit
+def input_box(x, u_prev, par) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (2 n,) on ``[a_0, omega_0, a_1, ...]``: box, speed after one step, yaw-rate change."""
+    n = x.shape[0]
+    lo, hi = np.empty(2 * n), np.empty(2 * n)
+    v_min, v_max, a_max, w_max, dw, dt = par[_VMIN], par[_VMAX], par[_AMAX], par[_WMAX], par[_DW], par[_DT]
+    for i in range(n):
+        v = x[i, 3]
+        lo[2 * i] = max(-a_max, (v_min - v) / dt)
+        hi[2 * i] = max(min(a_max, (v_max - v) / dt), lo[2 * i])
+        lo[2 * i + 1] = max(-w_max, u_prev[i, 1] - dw)
+        hi[2 * i + 1] = max(min(w_max, u_prev[i, 1] + dw), lo[2 * i + 1])
+    return lo, hi
+
+
+@njit
+def sqp(x, u_nom, u_prev, geo, pairs, floor, raw, iterations) -> tuple[np.ndarray, float, bool]:
+    """The QP: least weighted change of ``u_nom`` keeping each linearized row >= its floor, re-linearized.
+
+    Weights ``1 / a_max`` and ``1 / omega_max``; bounds :func:`input_box`;
+    rows below ``ACTIVE_M`` linearized by :func:`active_jacobian` and solved
+    by :func:`cluster_step` up to ``iterations`` times, each step clipped to
+    the box. Returns the inputs (n, 2), their smallest row above its floor
+    (m) and whether every row ends at or above its floor (else the caller
+    falls back to the braking blend).
+    """
+    n = x.shape[0]
+    par = geo[4]
+    lo, hi = input_box(x, u_prev, par)
+    weight = np.empty(2 * n)
+    weight[0::2] = 1.0 / par[_AMAX]
+    weight[1::2] = 1.0 / par[_WMAX]
+    target = u_nom.ravel().copy()
+    u = np.minimum(np.maximum(target, lo), hi)
+    rel, active, members, jac = active_jacobian(x, u.reshape(n, 2), u_prev, geo, pairs, floor)
+    for k in range(iterations):
+        if np.min(rel) >= 0.0:
+            return u.reshape(n, 2), np.min(rel), True
+        d, solved = cluster_step(members, jac, rel[active], (u, target, lo, hi, weight), raw)
+        if not solved:
+            return u.reshape(n, 2), -np.inf, False
+        u = np.minimum(np.maximum(u + d, lo), hi)
+        if k + 1 < iterations:  # the rows after the step, and the next linearization
+            rel, active, members, jac = active_jacobian(x, u.reshape(n, 2), u_prev, geo, pairs, floor)
+        else:
+            rel = next_rows(x, u.reshape(n, 2), u_prev, geo, pairs, ACTIVE_M)[0] - floor
+    return u.reshape(n, 2), np.min(rel), np.min(rel) >= 0.0
+
+
 @dataclass(frozen=True)
 class SafetyFilter:
     """The team's safety filter with its geometry and bounds.
@@ -613,6 +708,9 @@ class SafetyFilter:
             self, "geo", tuple(np.ascontiguousarray(a, dtype=float) for a in arrays) + (par,)
         )
         object.__setattr__(self, "_raw", struct_buffers() + (settings_buffer(1e-6, 10000),))
+        n = self.radii.shape[0]
+        fixed = all_pairs(n) if n < SCAN_ALL_BELOW else np.zeros((0, 2), dtype=np.int64)
+        object.__setattr__(self, "fixed_pairs", fixed)
 
     @property
     def a_max(self) -> float:
@@ -627,15 +725,15 @@ class SafetyFilter:
         return keep
 
     def pairs(self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """The pairs (P, 2) a filter call on ``x, u, u_prev`` checks (:func:`filter_pairs`)."""
-        return filter_pairs(*_arrays(x, u, u_prev), self.geo)
+        """The pairs (P, 2) a filter call on ``x, u, u_prev`` checks (:func:`step_pairs`)."""
+        return step_pairs(*_arrays(x, u, u_prev), self.geo, self.fixed_pairs)
 
     def rows_and_floors(
         self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray, pairs: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """``h`` rows after ``u`` and their floors (:func:`next_rows`), m; every pair unless ``pairs``."""
         x, u, u_prev = _arrays(x, u, u_prev)
-        return next_rows(x, u, u_prev, self.geo, all_pairs(x.shape[0]) if pairs is None else pairs)
+        return next_rows(x, u, u_prev, self.geo, all_pairs(x.shape[0]) if pairs is None else pairs, np.inf)
 
     def barriers_after(
         self, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray, pairs: np.ndarray | None = None
@@ -654,18 +752,13 @@ class SafetyFilter:
             self.dt,
             rest_steps(x, self.a_max, self.dt),
         )
-        rows, _floor = track_rows(track, track, all_pairs(x.shape[0]), self.geo, 0.0)
+        rows, _floor = track_rows(track, track, all_pairs(x.shape[0]), self.geo, 0.0, np.inf)
         return float(np.min(rows))
 
     def input_bounds(self, x: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (n, 2) on ``[a, omega]``: box, speed after one step, yaw-rate change."""
-        v_min, v_max, a_max, w_max = self.limits
-        v = x[:, 3]
-        lo_a = np.maximum(-a_max, (v_min - v) / self.dt)
-        hi_a = np.maximum(np.minimum(a_max, (v_max - v) / self.dt), lo_a)
-        lo_w = np.maximum(-w_max, u_prev[:, 1] - self.domega_step)
-        hi_w = np.maximum(np.minimum(w_max, u_prev[:, 1] + self.domega_step), lo_w)
-        return np.column_stack([lo_a, lo_w]), np.column_stack([hi_a, hi_w])
+        lo, hi = input_box(*_arrays(x, u_prev), self.geo[4])
+        return lo.reshape(-1, 2), hi.reshape(-1, 2)
 
     def apply(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float, bool]:
         """Safe inputs for states ``x`` (n, 4), given the asked ``u_nom`` and last applied ``u_prev`` (n, 2).
@@ -682,11 +775,11 @@ class SafetyFilter:
             the whole team braking now: those robots brake.
         """
         x, u_nom, u_prev = _arrays(x, u_nom, u_prev)
-        h = safe_margin(x, u_nom, u_prev, self.geo)
+        h = safe_margin(x, u_nom, u_prev, self.geo, self.fixed_pairs)
         if h >= 0.0:
             return u_nom, float(h), False
-        pairs = filter_pairs(x, u_nom, u_prev, self.geo)
-        rows, floor = next_rows(x, u_nom, u_prev, self.geo, pairs)
+        pairs = step_pairs(x, u_nom, u_prev, self.geo, self.fixed_pairs)
+        rows, floor = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)
         doomed = floor < -max(self.fault_slack, 1e-3)
         if np.any(doomed):
             # contact even with every robot braking now (a robot stopped faster than a_max, or the
@@ -700,42 +793,22 @@ class SafetyFilter:
             h = self._lowest(x, u_nom, u_prev, pairs, floor)
             if h >= 0.0:
                 return u_nom, h, True
-        u = self._sqp(x, u_nom, u_prev, pairs, floor)
-        if u is not None:
-            return u, self._lowest(x, u, u_prev, pairs, floor), bool(np.any(doomed))
+        u, h, solved = sqp(x, u_nom, u_prev, self.geo, pairs, floor, self._raw, self.sqp_iterations)
+        if solved:
+            return u, float(h), bool(np.any(doomed))
         u, h, infeasible = self._braking_blend(x, u_nom, u_prev, pairs, floor)
         return u, h, infeasible or bool(np.any(doomed))
 
     def _lowest(self, x, u, u_prev, pairs, floor) -> float:
         """Smallest row above its floor after ``u`` (m)."""
-        return float(np.min(next_rows(x, u, u_prev, self.geo, pairs)[0] - floor))
-
-    def _sqp(self, x, u_nom, u_prev, pairs, floor) -> np.ndarray | None:
-        """The QP: least weighted change of ``u_nom``, each linearized row >= its floor (re-linearized)."""
-        n = x.shape[0]
-        lo, hi = self.input_bounds(x, u_prev)
-        lo, hi = lo.ravel(), hi.ravel()
-        weight = np.tile([1.0 / self.limits[2], 1.0 / self.limits[3]], n)
-        target = u_nom.ravel()
-        u = np.clip(target, lo, hi)
-        for _ in range(self.sqp_iterations):
-            rel, active, members, jac = active_jacobian(x, u.reshape(n, 2), u_prev, self.geo, pairs, floor)
-            if np.min(rel) >= 0.0:
-                return u.reshape(n, 2)
-            d, solved = cluster_step(members, jac, rel[active], (u, target, lo, hi, weight), self._raw)
-            if not solved:
-                return None
-            u = np.clip(u + d, lo, hi)
-            if self._lowest(x, u.reshape(n, 2), u_prev, pairs, floor) >= 0.0:
-                return u.reshape(n, 2)
-        return None
+        return float(np.min(next_rows(x, u, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor))
 
     def _braking_blend(self, x, u_nom, u_prev, pairs, floor) -> tuple[np.ndarray, float, bool]:
         """The last resort: the robots of violated rows toward braking, by the largest safe blend factor."""
         n = x.shape[0]
         u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
         members = np.zeros(n, dtype=bool)
-        h = next_rows(x, u_nom, u_prev, self.geo, pairs)[0] - floor
+        h = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor
         best_u, best_h = u_nom, float(np.min(h))
         while True:
             grow = _row_members(pairs, np.array([int(np.argmin(h))]))[0]
@@ -746,7 +819,7 @@ class SafetyFilter:
                 members[:] = True
             members[grow] = True
             u = np.where(members[:, None], u_brake, u_nom)
-            h = next_rows(x, u, u_prev, self.geo, pairs)[0] - floor
+            h = next_rows(x, u, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor
             if np.min(h) > best_h:
                 best_u, best_h = u, float(np.min(h))
             if best_h >= 0.0:
