@@ -96,7 +96,9 @@ def _scan_cells(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
         sorted_keys = keys[order]
     found = np.empty((8 * n, 2), dtype=np.int64)
     count = 0
+    mine = np.empty(n, dtype=np.int64)  # robot i's neighbours j > i, sorted before they are appended
     for i in range(n):
+        size = 0
         for dx in range(-1, 2):
             # the keys of the cells (cx + dx, cy - 1 .. cy + 1) are consecutive
             first = (cx[i] + dx) * width + cy[i]
@@ -111,15 +113,30 @@ def _scan_cells(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
                     break
                 j = order[k]
                 if j > i and _is_near(points, reach, i, j):
-                    if count == found.shape[0]:
-                        grown = np.empty((2 * count, 2), dtype=np.int64)
-                        grown[:count] = found
-                        found = grown
-                    found[count, 0] = i
-                    found[count, 1] = j
-                    count += 1
-    found = found[:count]
-    return found[np.argsort(found[:, 0] * n + found[:, 1], kind="mergesort")]
+                    mine[size] = j
+                    size += 1
+        _insertion_sort(mine, size)
+        if count + size > found.shape[0]:
+            grown = np.empty((2 * (count + size), 2), dtype=np.int64)
+            grown[:count] = found[:count]
+            found = grown
+        for k in range(size):
+            found[count, 0] = i
+            found[count, 1] = mine[k]
+            count += 1
+    return found[:count]
+
+
+@njit
+def _insertion_sort(a: np.ndarray, size: int) -> None:
+    """Sort ``a[:size]`` in place (a robot's few neighbours)."""
+    for k in range(1, size):
+        value = a[k]
+        m = k - 1
+        while m >= 0 and a[m] > value:
+            a[m + 1] = a[m]
+            m -= 1
+        a[m + 1] = value
 
 
 @njit

@@ -186,21 +186,31 @@ def braking_track(
     n = x.shape[0]
     track = np.empty((steps + 1, n, 2))
     for i in range(n):
-        px, py, th, v, w = x[i, 0], x[i, 1], x[i, 2], x[i, 3], omega[i]
-        track[0, i, 0] = px
-        track[0, i, 1] = py
-        c, s = np.cos(th), np.sin(th)
-        for m in range(steps):
-            px += v * c * dt
-            py += v * s * dt
-            w = _toward_zero(w, domega_step)
-            if w != 0.0:  # the heading turns: its cosine and sine anew (else they stand)
-                th += w * dt
-                c, s = np.cos(th), np.sin(th)
-            v += min(max(-v / dt, -a_max), a_max) * dt
-            track[m + 1, i, 0] = px
-            track[m + 1, i, 1] = py
+        _brake_into(track, i, x[i], omega[i], (a_max, domega_step, dt))
     return track
+
+
+@njit
+def _brake_into(track: np.ndarray, i: int, state: np.ndarray, w: float, bounds: tuple) -> None:
+    """Robot ``i``'s braking track from ``state`` ``[x, y, theta, v]``, yaw rate ``w``, into ``track[:, i]``.
+
+    ``bounds`` is ``(a_max, domega_step, dt)``.
+    """
+    a_max, domega_step, dt = bounds
+    px, py, th, v = state[0], state[1], state[2], state[3]
+    track[0, i, 0] = px
+    track[0, i, 1] = py
+    c, s = np.cos(th), np.sin(th)
+    for m in range(track.shape[0] - 1):
+        px += v * c * dt
+        py += v * s * dt
+        w = _toward_zero(w, domega_step)
+        if w != 0.0:  # the heading turns: its cosine and sine anew (else they stand)
+            th += w * dt
+            c, s = np.cos(th), np.sin(th)
+        v += min(max(-v / dt, -a_max), a_max) * dt
+        track[m + 1, i, 0] = px
+        track[m + 1, i, 1] = py
 
 
 @njit
@@ -442,33 +452,65 @@ def step_pairs(x, u, u_prev, geo, fixed) -> np.ndarray:
 
 
 @njit
+def track_pairs(ta, tb, geo) -> np.ndarray:
+    """The pairs (P, 2) whose rows on these tracks can be below ``ACTIVE_M``: all others are not.
+
+    Each robot's tracks lie in their bounding box, and the box in the disc
+    around its centre through its corners; a pair is listed when those discs
+    are closer than its keep-out plus ``ACTIVE_M`` (and ``CUTOFF_PAD_M``), so
+    a pair left out has every track point that far apart: its row is at least
+    ``ACTIVE_M`` and its floor 0. Valid for these tracks only (one input);
+    :func:`filter_pairs` holds for every input a filter call tries.
+    """
+    radii, _racks, _rack_keep, _arena, par = geo
+    box = _track_boxes(ta, tb)
+    centre = np.empty((box.shape[0], 2))
+    reach = np.empty(box.shape[0])
+    rest = 0.5 * (par[_MARGIN] + ACTIVE_M + CUTOFF_PAD_M)
+    for i in range(box.shape[0]):
+        centre[i, 0] = 0.5 * (box[i, 0] + box[i, 2])
+        centre[i, 1] = 0.5 * (box[i, 1] + box[i, 3])
+        half = 0.5 * np.hypot(box[i, 2] - box[i, 0], box[i, 3] - box[i, 1])
+        reach[i] = half * (1.0 + 1e-12) + radii[i] + rest
+    return near_pairs(centre, reach)
+
+
+@njit
 def safe_margin(x, u, u_prev, geo, fixed) -> float:
     """Smallest row above its floor after ``u`` (m); ``-inf`` when a row is doomed (see ``apply``).
 
-    The whole safe-step test in one compiled call (the pairs,
-    :func:`step_pairs`; both tracks; the rows): ``>= 0`` means ``u`` passes
-    unchanged. Exact when it is below ``ACTIVE_M``; otherwise at least
-    ``ACTIVE_M`` (pairs past the cutoff, or whose tracks' boxes are that far
-    apart, are not traced).
+    The whole safe-step test in one compiled call: both tracks, the pairs
+    (``fixed`` when it lists any, else :func:`track_pairs` on these tracks),
+    the rows. ``>= 0`` means ``u`` passes unchanged. Exact when it is below
+    ``ACTIVE_M``; otherwise at least ``ACTIVE_M`` (pairs whose tracks are that
+    far apart beyond their keep-out are not traced).
     """
-    h, floor = next_rows(x, u, u_prev, geo, step_pairs(x, u, u_prev, geo, fixed), ACTIVE_M)
-    return _margin(h, floor, geo[4][_SLACK])
+    par = geo[4]
+    ta, tb = team_tracks(x, u, u_prev, par, 0.0)
+    pairs = fixed if fixed.shape[0] > 0 else track_pairs(ta, tb, geo)
+    h, floor = track_rows(ta, tb, pairs, geo, par[_SLACK], ACTIVE_M)
+    return _margin(h, floor, par[_SLACK])
 
 
 @njit
 def _perturbed_tracks(x, u, involved, par, steps) -> np.ndarray:
     """Track ``A`` (2, S + 1, n, 2) of each involved robot, acceleration (0) or yaw rate (1) stepped."""
-    a_max, dw, dt = par[_AMAX], par[_DW], par[_DT]
-    steps_c = (JACOBIAN_STEP * a_max, JACOBIAN_STEP * par[_WMAX])
+    dt = par[_DT]
+    bounds = (par[_AMAX], par[_DW], dt)
+    step = (JACOBIAN_STEP * par[_AMAX], JACOBIAN_STEP * par[_WMAX])
     out = np.zeros((2, steps + 1, x.shape[0], 2))
+    state = np.empty(4)
     for i in range(x.shape[0]):
         if not involved[i]:
             continue
         for c in range(2):
-            moved = u[i : i + 1].copy()
-            moved[0, c] += steps_c[c]
-            xi = _next_states(x[i : i + 1], moved, dt)
-            out[c, :, i, :] = braking_track(xi, moved[:, 1].copy(), a_max, dw, dt, steps)[:, 0, :]
+            a = u[i, 0] + (step[0] if c == 0 else 0.0)
+            w = u[i, 1] + (step[1] if c == 1 else 0.0)
+            state[0] = x[i, 0] + x[i, 3] * np.cos(x[i, 2]) * dt  # as _next_states
+            state[1] = x[i, 1] + x[i, 3] * np.sin(x[i, 2]) * dt
+            state[2] = x[i, 2] + w * dt
+            state[3] = x[i, 3] + a * dt
+            _brake_into(out[c], i, state, w, bounds)
     return out
 
 
