@@ -5,8 +5,9 @@ column from the whole team's rows recomputed with one input stepped; the QP is
 one dense DAQP problem over all 2 n inputs, solved through DAQP's Python API.
 This is the filter as it stood before the cutoff, the sparse Jacobian and the
 clusters (sim/safety_filter.py), written to be read, not to be fast. It shares
-with the runtime only the per-row numerics (tracks, segment distances), which
-tests/test_safety_filter.py checks against dense sampling and the plant model.
+with the runtime the per-row numerics (tracks, segment distances), which
+tests/test_safety_filter.py checks against dense sampling and the plant model,
+and the braking blend, which differs only in the pairs it is given.
 """
 
 from __future__ import annotations
@@ -102,33 +103,5 @@ def sqp(f: SafetyFilter, x, u_nom, u_prev, floor) -> np.ndarray | None:
 
 
 def blend(f: SafetyFilter, x, u_nom, u_prev, floor) -> np.ndarray:
-    """The robots of violated rows toward braking, by the largest safe blend factor (bisection)."""
-    n = x.shape[0]
-    u_brake = braking_inputs(x, u_prev, f.a_max, f.domega_step, f.dt)
-    members = np.zeros(n, dtype=bool)
-    h = rows(f, x, u_nom, u_prev)[0] - floor
-    best_u, best_h = u_nom, float(np.min(h))
-    while True:
-        grow = list(robots_of(n, int(np.argmin(h))))
-        if members[grow].all():
-            if members.all():
-                break
-            members[:] = True
-        members[grow] = True
-        u = np.where(members[:, None], u_brake, u_nom)
-        h = rows(f, x, u, u_prev)[0] - floor
-        if np.min(h) > best_h:
-            best_u, best_h = u, float(np.min(h))
-        if best_h >= 0.0:
-            break
-    if best_h < 0.0:
-        return best_u
-    lo, hi = 0.0, 1.0
-    for _ in range(f.bisections):
-        mid = 0.5 * (lo + hi)
-        u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-        if np.min(rows(f, x, u, u_prev)[0] - floor) >= 0.0:
-            lo = mid
-        else:
-            hi = mid
-    return np.where(members[:, None], u_brake + lo * (u_nom - u_brake), u_nom)
+    """The braking blend (the runtime's own, which only the pair list feeds) over every pair."""
+    return f._braking_blend(x, u_nom, u_prev, all_pairs(x.shape[0]), floor)[0]
