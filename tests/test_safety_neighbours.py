@@ -192,3 +192,23 @@ def test_neighbour_filter_gives_the_all_pairs_inputs_on_a_100_robot_grid(monkeyp
     for f, x, u, u_prev in intervening[:3] + calls[::10]:
         got = f.apply(x, u, u_prev)[0]
         np.testing.assert_allclose(got, oracle.apply(f, x, u, u_prev), rtol=0, atol=1e-9)
+
+
+def test_untraced_pairs_are_those_at_least_active_m_above_their_floor() -> None:
+    """Box-skipped rows and the screen's pairs (``track_pairs``) leave out only rows >= ACTIVE_M, floor 0."""
+    rng = np.random.default_rng(11)
+    n = 30
+    f = make_filter(n)
+    every = all_pairs(n)
+    for _ in range(30):
+        x, u, u_prev = random_dense_team(rng, n, 0.8)
+        exact, floor = sf.next_rows(x, u, u_prev, f.geo, every, np.inf)
+        skipped, floor_skipped = sf.next_rows(x, u, u_prev, f.geo, every, ACTIVE_M)
+        low = exact - floor < ACTIVE_M
+        np.testing.assert_array_equal(skipped[low], exact[low])
+        np.testing.assert_array_equal(floor_skipped, floor)
+        assert np.all(skipped[~low] >= ACTIVE_M) and np.all(skipped <= exact + 1e-12)
+        ta, tb = sf.team_tracks(x, u, u_prev, f.geo[4], 0.0)
+        listed = {tuple(p) for p in sf.track_pairs(ta, tb, f.geo)}
+        binding = {tuple(every[p]) for p in np.flatnonzero(low[: every.shape[0]])}
+        assert binding <= listed and listed <= {tuple(p) for p in filter_pairs(x, u, u_prev, f.geo)}

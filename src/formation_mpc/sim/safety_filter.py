@@ -299,9 +299,10 @@ def track_rows(ta, tb, pairs, geo, slack, skip_above) -> tuple[np.ndarray, np.nd
     whose floor is negative has spent its margin, and gets no slack.
     ``geo`` is :attr:`SafetyFilter.geo`.
 
-    A pair whose tracks' bounding boxes are ``skip_above`` (m) or more beyond
-    its keep-out is not traced: its row is that lower bound and its floor 0
-    (exact: its braking row is above 0 too). ``inf`` traces every pair.
+    A pair whose tracks' bounding boxes are ``skip_above + CUTOFF_PAD_M`` (m)
+    or more beyond its keep-out is not traced: its row is that lower bound
+    (to rounding) and its floor 0 (exact: its braking row is above 0 too).
+    ``inf`` traces every pair.
     """
     radii, racks, rack_keep, arena, par = geo
     n_pairs, n = pairs.shape[0], ta.shape[1]
@@ -312,7 +313,7 @@ def track_rows(ta, tb, pairs, geo, slack, skip_above) -> tuple[np.ndarray, np.nd
         i, j = pairs[p, 0], pairs[p, 1]
         keep = radii[i] + radii[j] + par[_MARGIN]
         bound = _box_gap(box, i, j) - keep if skip_above < np.inf else -np.inf
-        if bound >= skip_above:
+        if bound >= skip_above + CUTOFF_PAD_M:  # the pad: past the bound's rounding
             h[p], floor[p] = bound, 0.0
         else:
             h[p], floor[p] = _pair_row(ta, i, ta, j, tb, i, j, keep, slack)
