@@ -822,7 +822,7 @@ class SafetyFilter:
         if h >= 0.0:
             return u_nom, float(h), False
         pairs = step_pairs(x, u_nom, u_prev, self.geo, self.fixed_pairs)
-        rows, floor = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)
+        _rows, floor = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)
         doomed = floor < -max(self.fault_slack, 1e-3)
         if np.any(doomed):
             # contact even with every robot braking now (a robot stopped faster than a_max, or the
