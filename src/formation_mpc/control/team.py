@@ -356,17 +356,26 @@ class TeamPlanner:
         ext = step(last[:, -1], self.shared.plans[:, -1], self.settings.mpc.dt)
         self.shared.predictions = np.concatenate([last[:, 1:], ext[:, None, :]], axis=1)
 
-    def plan(self, measured: np.ndarray, u_prev: np.ndarray, t: float, solve: bool = True) -> TeamPlan:
+    def plan(
+        self,
+        measured: np.ndarray,
+        u_prev: np.ndarray,
+        t: float,
+        solve: bool = True,
+        out: TeamPlan | None = None,
+    ) -> TeamPlan:
         """Plan every robot from the measured states (n, 4) and last applied inputs (n, 2) at ``t`` (s).
 
         With ``solve=False`` (a braking team) the mode and the shared
-        predictions move on, but nobody plans: the plan is all zeros.
+        predictions move on, but nobody plans: the plan is all zeros. ``out``:
+        a zeroed plan to write into (:meth:`TeamPlan.empty` by default), e.g.
+        the log's own rows.
         """
         self.measured = measured
         self.update_mode()
         s = self.settings
-        n = measured.shape[0]
-        out = TeamPlan.empty(n, s.mpc.horizon)
+        if out is None:
+            out = TeamPlan.empty(measured.shape[0], s.mpc.horizon)
         if solve and self._use_core():
             assert self.core is not None
             self.core.plan(measured, u_prev, out)  # shifts the shared predictions itself

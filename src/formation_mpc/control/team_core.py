@@ -69,6 +69,8 @@ class TeamCore:
         self.ws, self.daqp = backend.buffers_for(horizon, term_rows(most), MAX_NEIGHBOURS)
         self._couplings: tuple | None = None
         self._static: tuple | None = None
+        self._failures = np.zeros(n, dtype=np.int64)  # written for every robot at every step
+        self._fallback = np.zeros(n, dtype=np.int64)
 
     def _links(self) -> tuple:
         """Unlock and boost leaders of the graph in force, as arrays (-1: none)."""
@@ -120,8 +122,7 @@ class TeamCore:
                             (self.B, self.ws.buffers(), self.daqp.as_tuple()))
         _, static, couplings, qp = self._static
         n = measured.shape[0]
-        fallback = np.zeros(n, dtype=np.int64)
-        failures = np.zeros(n, dtype=np.int64)
+        failures, fallback = self._failures, self._fallback
         team = (np.ascontiguousarray(measured, dtype=float), np.ascontiguousarray(u_prev, dtype=float),
                 p.nearest, self.in_row, self.has_plan)
         sh = p.shared
@@ -131,7 +132,8 @@ class TeamCore:
         )
         elapsed = time.perf_counter() - start
         out.step_times_s[:] = elapsed / max(n, 1)  # one call for the team: its time shared evenly
-        out.fallbacks[:] = fallback > 0
+        np.greater(fallback, 0, out=out.fallbacks)
         total = int(out.iterations.sum())
-        out.qp_times_s.extend([elapsed / total] * total if total else [])
+        if total:
+            out.qp_times_s.extend([elapsed / total] * total)
         out.qp_failures += int(failures.sum())

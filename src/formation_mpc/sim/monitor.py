@@ -24,30 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.sim_kernels import team_scan
 from formation_mpc.sim.contacts import contact_text
 from formation_mpc.world.bodies import contact_distances
 from formation_mpc.world.formation import Formation
-
-
-@njit
-def pair_extremes(
-    pos: np.ndarray, first: np.ndarray, second: np.ndarray, touch: np.ndarray, nominal: np.ndarray
-):
-    """Smallest clearance and largest stretch over the pairs ``(first[p], second[p])`` and where (m).
-
-    Returns ``(p_clear, clearance, p_stretch, stretch)``: clearance is the
-    centre distance less ``touch``, stretch the distance less ``nominal``.
-    """
-    p_clear, p_stretch = 0, 0
-    clear, stretch = np.inf, -np.inf
-    for p in range(first.shape[0]):
-        d = np.hypot(pos[first[p], 0] - pos[second[p], 0], pos[first[p], 1] - pos[second[p], 1])
-        if d - touch[p] < clear:
-            clear, p_clear = d - touch[p], p
-        if d - nominal[p] > stretch:
-            stretch, p_stretch = d - nominal[p], p
-    return p_clear, clear, p_stretch, stretch
 
 
 @dataclass(frozen=True)
@@ -86,6 +66,7 @@ class TeamMonitor:
         self._gaps = np.zeros((window, formation.size))
         self._count = 0
         self._expected_v: np.ndarray | None = None
+        self._pairs = (self._i, self._j, np.ascontiguousarray(self.touch, dtype=float), self.nominal)
 
     def expect(self, measured: np.ndarray, applied: np.ndarray) -> None:
         """Record each robot's own one-step speed prediction: measured speed + applied ``a dt``."""
@@ -99,25 +80,39 @@ class TeamMonitor:
         self._count += 1
         self._expected_v = None
 
-    def _extremes(self, state: np.ndarray) -> tuple[int, float, int, float]:
-        return pair_extremes(np.ascontiguousarray(state[:, :2]), self._i, self._j, self.touch, self.nominal)
+    def scan(self, state: np.ndarray) -> tuple[int, float, int, float, int, float]:
+        """What the checks read off ``state`` (n, 4): see :func:`~formation_mpc.core.sim_kernels.team_scan`.
 
-    def contact(self, state: np.ndarray, t: float) -> Event | None:
-        """A ``collision`` event when two bodies overlap in ``state`` (n, 4) at time ``t`` (s)."""
-        p, clear, _p, _stretch = self._extremes(state)
+        ``(p_clear, clearance, p_stretch, stretch, robot, lost)``: the closest
+        pair's index in :attr:`pairs` and its clearance (m), the most stretched
+        pair and its stretch (m), the robot that lost the most speed over the
+        window and that loss (m/s).
+        """
+        return team_scan(np.ascontiguousarray(state, dtype=float), self._pairs, self._gaps)
+
+    def contact(self, state: np.ndarray, t: float, scan: tuple | None = None) -> Event | None:
+        """A ``collision`` event when two bodies overlap in ``state`` (n, 4) at time ``t`` (s).
+
+        ``scan``: :meth:`scan` of ``state`` when the caller already has it.
+        """
+        p, clear = (scan or self.scan(state))[:2]
         if clear >= 0.0:
             return None
         return Event(
             "collision", contact_text(self.pairs[p], t, float(-clear), state) + "; all robots braked"
         )
 
-    def check(self, state: np.ndarray, t: float, contacts: bool = True) -> Event | None:
+    def check(
+        self, state: np.ndarray, t: float, contacts: bool = True, scan: tuple | None = None
+    ) -> Event | None:
         """The first event of the module docstring's list in ``state`` (n, 4) at ``t`` (s), or None.
 
-        ``contacts=False`` skips contacts and squeezes (a run that goes on through them).
+        ``contacts=False`` skips contacts and squeezes (a run that goes on
+        through them); ``scan``: :meth:`scan` of ``state`` when the caller
+        already has it.
         """
         fa = self.faults
-        p, clear, q, stretch = self._extremes(state)
+        p, clear, q, stretch, r, lost = scan or self.scan(state)
         if not contacts:
             clear = np.inf
         if clear < 0.0:
@@ -138,14 +133,11 @@ class TeamMonitor:
                 f"formation break: robots {i}-{j} {stretch:.2f} m from their {self.nominal[q]:.2f} m "
                 f"at t = {t:.2f} s (tolerance {fa.break_tolerance_m:.2f} m); all robots braked",
             )
-        if fa.gap_speed_mps > 0 and self._count:
-            lost = self._gaps.sum(axis=0)
-            r = int(np.argmax(lost))
-            if lost[r] > fa.gap_speed_mps:
-                return Event(
-                    "aborted",
-                    f"fault: robot {r} lost {lost[r]:.2f} m/s more than it predicted over "
-                    f"{self._gaps.shape[0] * self.dt:.2f} s, at t = {t:.2f} s (tolerance "
-                    f"{fa.gap_speed_mps:.2f} m/s); all robots braked",
-                )
+        if fa.gap_speed_mps > 0 and self._count and lost > fa.gap_speed_mps:
+            return Event(
+                "aborted",
+                f"fault: robot {r} lost {lost:.2f} m/s more than it predicted over "
+                f"{self._gaps.shape[0] * self.dt:.2f} s, at t = {t:.2f} s (tolerance "
+                f"{fa.gap_speed_mps:.2f} m/s); all robots braked",
+            )
         return None

@@ -19,9 +19,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from formation_mpc.core.sim_kernels import team_step_states
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import Settings
-from formation_mpc.world.model import step
 
 InputFilter = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
@@ -75,10 +75,15 @@ class Plant:
             noise.measurement_position_std, noise.measurement_position_std,
             noise.measurement_heading_std, noise.measurement_speed_std,
         ])
+        self._measure_noise = bool(np.any(self._std))
+        self._actuation_std = float(noise.actuation_std)
+        self._dt = float(settings.mpc.dt)
+        # the stopped-robot fault can fire in this run (else its per-step checks are skipped)
+        self._stop_fault = settings.faults.stop_robot >= 0
 
     def measure(self) -> np.ndarray:
         """The states the controllers see: the true states plus measurement noise."""
-        if not np.any(self._std):  # no draw at all: a noise-free run uses no random numbers
+        if not self._measure_noise:  # no draw at all: a noise-free run uses no random numbers
             return self.state.copy()
         return self.state + self.rng.normal(0.0, 1.0, self.state.shape) * self._std
 
@@ -108,7 +113,6 @@ class Plant:
         ndarray, shape (n, 2)
             The inputs the plant took (the log's inputs), before actuation noise.
         """
-        s = self.settings
         u_now = commanded
         if not braking and self._delay:
             self._delay.append(u_now)
@@ -116,15 +120,19 @@ class Plant:
         if self.input_filter is not None:
             u_now = np.asarray(self.input_filter(t, measured, u_now.copy()), dtype=float)
         applied = u_now.copy()
-        if s.noise.actuation_std > 0 and not braking:
-            applied += self.rng.normal(0.0, s.noise.actuation_std, applied.shape)
+        if self._actuation_std > 0 and not braking:
+            applied += self.rng.normal(0.0, self._actuation_std, applied.shape)
         if self.safety is not None:
+            if not self._stop_fault:  # no stopped robot in this run: the plain step
+                self.state = team_step_states(self.state, applied, self._dt)
+                self.u_prev = u_now
+                return u_now
             stopped = self.safety.stop_fault(t, self.state, applied, self.u_prev)
             if stopped >= 0:
                 u_now = u_now.copy()
                 u_now[stopped] = applied[stopped]
             before = self.state.copy()
-            self.state = step(self.state, applied, s.mpc.dt)
+            self.state = team_step_states(self.state, applied, self._dt)
             self.safety.after_step(stopped, before, self.state)
             self.u_prev = u_now
             return u_now
@@ -135,7 +143,7 @@ class Plant:
             u_now[stopped] = 0.0
             before = self.state[stopped].copy()
             self.state[stopped, 3] = 0.0
-        self.state = step(self.state, applied, s.mpc.dt)
+        self.state = team_step_states(self.state, applied, self._dt)
         if stopped >= 0:
             self.state[stopped] = before
             self.state[stopped, 3] = 0.0

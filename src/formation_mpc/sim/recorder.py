@@ -108,18 +108,37 @@ class Recorder:
         self.states = np.empty((max_steps + 1, n, 4))
         self.states[0] = initial_states
         self.inputs = np.empty((max_steps, n, 2))
-        self.references = np.empty((max_steps, n, 4))
-        self.predictions = np.empty((max_steps, n, horizon + 1, 4))
+        # what the team plans is written in place (plan_row), so a step nobody planned stays zeros
+        self.planned = np.zeros((max_steps, n, 2))
+        self.references = np.zeros((max_steps, n, 4))
+        self.predictions = np.zeros((max_steps, n, horizon + 1, 4))
         self.progress = np.empty((max_steps, n), dtype=int)
-        self.step_times_s = np.empty((max_steps, n))
-        self.iterations = np.empty((max_steps, n), dtype=int)
-        self.fallbacks = np.empty((max_steps, n), dtype=bool)
+        self.step_times_s = np.zeros((max_steps, n))
+        self.iterations = np.zeros((max_steps, n), dtype=int)
+        self.fallbacks = np.zeros((max_steps, n), dtype=bool)
         self.modes = np.empty(max_steps, dtype=object)
         self.blend = np.empty(max_steps)
         self.sim_step_times_s = np.empty(max_steps)
         self.qp_times_s = np.empty(max(max_steps * n * max_qps_per_step, 1))
         self.qp_count = 0
         self.qp_failures = 0
+        self._row: TeamPlan | None = None
+
+    def plan_row(self) -> TeamPlan:
+        """A zeroed :class:`TeamPlan` whose arrays are the log's rows of the next step.
+
+        A planner that fills it writes the log directly: :meth:`record` of this
+        plan copies only what the plan does not hold (the inputs taken, the
+        states, the times). Its ``inputs`` are the planned inputs, kept apart
+        from the inputs the plant took.
+        """
+        k = self.steps
+        self._row = TeamPlan(
+            inputs=self.planned[k], references=self.references[k], predictions=self.predictions[k],
+            step_times_s=self.step_times_s[k], iterations=self.iterations[k], fallbacks=self.fallbacks[k],
+            qp_times_s=[], qp_failures=0,
+        )
+        return self._row
 
     def record(
         self,
@@ -135,12 +154,15 @@ class Recorder:
         k = self.steps
         self.states[k + 1] = states
         self.inputs[k] = inputs
-        self.references[k] = plan.references
-        self.predictions[k] = plan.predictions
+        if plan is not self._row:  # (the row of plan_row() is written already)
+            self.planned[k] = plan.inputs
+            self.references[k] = plan.references
+            self.predictions[k] = plan.predictions
+            self.step_times_s[k] = plan.step_times_s
+            self.iterations[k] = plan.iterations
+            self.fallbacks[k] = plan.fallbacks
+        self._row = None
         self.progress[k] = progress
-        self.step_times_s[k] = plan.step_times_s
-        self.iterations[k] = plan.iterations
-        self.fallbacks[k] = plan.fallbacks
         self.modes[k] = mode
         self.blend[k] = blend
         self.sim_step_times_s[k] = wall_s

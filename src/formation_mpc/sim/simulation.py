@@ -25,6 +25,7 @@ import numpy as np
 
 from formation_mpc.control.protocol import Controller
 from formation_mpc.control.team import TeamPlanner
+from formation_mpc.core.sim_kernels import all_slower
 from formation_mpc.qp import Backend, StateTerms, make_backend
 from formation_mpc.sim.ekf import make_estimator
 from formation_mpc.sim.plant import InputFilter, Plant
@@ -170,34 +171,38 @@ class Simulation:
         RuntimeError
             When the run is already done (call :meth:`reset`).
         """
-        if self.done:
-            raise RuntimeError("the run has ended; call reset() to start again")
-        start = time.perf_counter()
-        t_now = self.t
-        self.measured = self.measure()
-        self.safety.monitor.observe(self.measured)
-        plan = self.team.plan(self.measured, self.plant.u_prev, t_now, solve=not self.braking)
-        commanded = self.plant.braking_inputs() if self.braking else plan.inputs
-        inputs = self.plant.advance(commanded, t_now, self.measured, self.braking)
-        if self.estimator is not None:  # odometry: the inputs the robots commanded
-            self.estimator.predict(inputs)
-        self.safety.monitor.expect(self.measured, self.safety.commanded(inputs))
-        wall = time.perf_counter() - start
-        self.recorder.record(
-            plan, inputs, self.plant.state, self.team.nearest, self.team.mode, self.team.blend, wall
-        )
-        self._decide_end()
-        cap = self.max_steps + (self._rest if self.braking else 0)
-        if self.outcome is None and self.recorder.steps >= cap:
-            self.outcome = "timeout" if self._touched is None else "collision"
-        self.wall_time_s += time.perf_counter() - start
-        return self.team_state(inputs)
+        return self.team_state(self._advance())
 
     def run(self) -> RunLog:
         """Step until every robot is at its goal, the run is aborted or time runs out; the log."""
-        while not self.done:
-            self.step()
+        while self.outcome is None:
+            self._advance()
         return self.log()
+
+    def _advance(self) -> np.ndarray:
+        """One control step of :meth:`step`, without the :class:`TeamState`; the inputs (n, 2) taken."""
+        if self.outcome is not None:
+            raise RuntimeError("the run has ended; call reset() to start again")
+        start = time.perf_counter()
+        recorder, plant, monitor, team = self.recorder, self.plant, self.safety.monitor, self.team
+        t_now = self.t
+        measured = self.measure()
+        monitor.observe(measured)
+        braking = self.braking
+        plan = team.plan(measured, plant.u_prev, t_now, solve=not braking, out=recorder.plan_row())
+        commanded = plant.braking_inputs() if braking else plan.inputs
+        inputs = plant.advance(commanded, t_now, measured, braking)
+        if self.estimator is not None:  # odometry: the inputs the robots commanded
+            self.estimator.predict(inputs)
+        monitor.expect(measured, self.safety.commanded(inputs))
+        wall = time.perf_counter() - start
+        recorder.record(plan, inputs, plant.state, team.nearest, team.mode, team.blend, wall)
+        self._decide_end()
+        cap = self.max_steps + (self._rest if self.braking else 0)
+        if self.outcome is None and recorder.steps >= cap:
+            self.outcome = "timeout" if self._touched is None else "collision"
+        self.wall_time_s += time.perf_counter() - start
+        return inputs
 
     def log(self) -> RunLog:
         """The :class:`RunLog` of the steps so far (outcome ``"timeout"`` while still running)."""
@@ -213,32 +218,34 @@ class Simulation:
         """Goal, abort after braking to rest, or start braking on a formation break."""
         s = self.settings
         state = self.plant.state
+        monitor = self.safety.monitor
+        t = self.t
         if self.braking:
-            contact = self.safety.monitor.contact(state, self.t) if self._end != "collision" else None
+            contact = monitor.contact(state, t) if self._end != "collision" else None
             if contact is not None:
                 self._end, self.abort_reason = contact.outcome, contact.reason
-            if np.all(np.abs(state[:, 3]) < 1e-3):
+            if all_slower(state, 1e-3):
                 self.outcome = self._end if self._touched is None else "collision"
             return
-        stopped = np.abs(state[:, 3]) < s.goal.stop_speed
-        if stopped.all():  # (cheap first: a moving team is not at its goal)
+        if all_slower(state, s.goal.stop_speed):  # (cheap first: a moving team is not at its goal)
             at_goal = np.hypot(*(state[:, :2] - self._goals).T) <= s.goal.tolerance
             # ... having come along the path: a closed loop's robots start at their goals
             travelled = 2 * self.team.nearest >= self._last_index
             if np.all(at_goal & travelled):
-                self.goal_reached_s = self.t
+                self.goal_reached_s = t
                 if self._touched is None:
-                    self.outcome, self.time_to_goal_s = "goal", self.t
+                    self.outcome, self.time_to_goal_s = "goal", t
                 else:  # bodies touched on the way: a collision, never a success
                     self.outcome = "collision"
                 return
+        scan = monitor.scan(state)  # one pass over the pairs for the contact and the checks
         if not s.safety.stop_on_contact and self._touched is None:
-            contact = self.safety.monitor.contact(state, self.t)
+            contact = monitor.contact(state, t, scan)
             if contact is not None:
                 self._touched = self.abort_reason = contact.reason.replace(
                     "all robots braked", "the run went on (safety.stop_on_contact = false)"
                 )
-        event = self.safety.monitor.check(state, self.t, contacts=s.safety.stop_on_contact)
+        event = monitor.check(state, t, contacts=s.safety.stop_on_contact, scan=scan)
         if event is not None:
             self.braking, self._end, self.abort_reason = True, event.outcome, event.reason
 
