@@ -35,9 +35,11 @@ class TeamCore:
 
     def __init__(self, planner: TeamPlanner) -> None:
         from formation_mpc.core.model_kernels import input_jacobian
+        from formation_mpc.core.sim_kernels import plan_totals
         from formation_mpc.core.team_step import team_step
 
         self._team_step = team_step
+        self._totals = plan_totals
         self.planner = planner
         sc = planner.scenario
         s = planner.settings
@@ -132,8 +134,7 @@ class TeamCore:
         )
         elapsed = time.perf_counter() - start
         out.step_times_s[:] = elapsed / max(n, 1)  # one call for the team: its time shared evenly
-        np.greater(fallback, 0, out=out.fallbacks)
-        total = int(out.iterations.sum())
+        total, failed = self._totals(out.iterations, failures, fallback, out.fallbacks)
         if total:
             out.qp_times_s.extend([elapsed / total] * total)
-        out.qp_failures += int(failures.sum())
+        out.qp_failures += failed

@@ -4,9 +4,12 @@ Each step of a run moves the team once and scans it once; in numpy these are a
 dozen small array operations (several microseconds each for a team of four),
 compiled they are one call each. :func:`team_step_states` is
 :func:`formation_mpc.world.model.step` over a team, :func:`team_scan` is what
-:class:`~formation_mpc.sim.monitor.TeamMonitor` reads off the states (closest
-and most stretched pair, the largest speed lost), :func:`all_slower` the
-loop's "is everybody (nearly) at rest" test. The readable numpy versions are
+:class:`~formation_mpc.sim.monitor.TeamMonitor` and the loop's end checks read
+off the states (closest and most stretched pair, the largest speed lost, the
+fastest robot), :func:`plan_totals`, :func:`expect_speeds` and :func:`add_gap` the small
+sums and differences of the team's plan and of the monitor's speed
+bookkeeping. The
+readable numpy versions are
 the reference: ``tests/test_sim_kernels.py`` checks the kernels against them
 bit for bit.
 """
@@ -19,8 +22,8 @@ from formation_mpc.core.jit import njit
 
 
 @njit
-def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float) -> np.ndarray:
-    """The team's states after one forward-Euler step (eqs. 4-7), as a new array.
+def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """Write the team's states after one forward-Euler step (eqs. 4-7) into ``out`` (n, 4).
 
     Parameters
     ----------
@@ -30,29 +33,16 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float) -> np.nda
         Inputs ``[a, omega]`` (m/s^2, rad/s).
     dt : float
         Step length (s).
-
-    Returns
-    -------
-    ndarray, shape (n, 4)
-        :func:`formation_mpc.world.model.step` ``(state, inputs, dt)``.
+    out : ndarray, shape (n, 4)
+        Written: :func:`formation_mpc.world.model.step` ``(state, inputs, dt)``
+        (``out`` may be ``state`` itself).
     """
-    out = np.empty(state.shape)
     for i in range(state.shape[0]):
         theta, v = state[i, 2], state[i, 3]
         out[i, 0] = state[i, 0] + v * np.cos(theta) * dt
         out[i, 1] = state[i, 1] + v * np.sin(theta) * dt
         out[i, 2] = theta + inputs[i, 1] * dt
         out[i, 3] = v + inputs[i, 0] * dt
-    return out
-
-
-@njit
-def all_slower(state: np.ndarray, speed: float) -> bool:
-    """True when every robot's ``|v|`` (``state[:, 3]``, m/s) is below ``speed`` (m/s)."""
-    for i in range(state.shape[0]):
-        if not abs(state[i, 3]) < speed:
-            return False
-    return True
 
 
 @njit
@@ -72,11 +62,13 @@ def team_scan(state: np.ndarray, pairs: tuple, gaps: np.ndarray) -> tuple:
     Returns
     -------
     tuple
-        ``(p_clear, clearance, p_stretch, stretch, robot, lost)``: the pair of
-        least centre distance less ``touch`` and that clearance (m), the pair of
-        largest distance less ``nominal`` and that stretch (m) (the first such
-        pair on ties), and the robot of the largest window sum of ``gaps`` with
-        that sum (m/s), the first such robot on ties.
+        ``(p_clear, clearance, p_stretch, stretch, robot, lost, speed)``: the
+        pair of least centre distance less ``touch`` and that clearance (m),
+        the pair of largest distance less ``nominal`` and that stretch (m) (the
+        first such pair on ties), the robot of the largest window sum of
+        ``gaps`` with that sum (m/s), the first such robot on ties, and the
+        largest ``|v|`` of the team (m/s; ``inf`` when a speed is NaN, so that
+        ``speed < s`` is exactly "every ``|v| < s``").
     """
     first, second, touch, nominal = pairs
     p_clear, p_stretch = 0, 0
@@ -95,4 +87,50 @@ def team_scan(state: np.ndarray, pairs: tuple, gaps: np.ndarray) -> tuple:
             total += gaps[w, r]
         if total > lost:
             robot, lost = r, total
-    return p_clear, clear, p_stretch, stretch, robot, lost
+    speed = 0.0
+    for i in range(state.shape[0]):
+        v = abs(state[i, 3])
+        if np.isnan(v):
+            speed = np.inf
+            break
+        speed = max(speed, v)
+    return p_clear, clear, p_stretch, stretch, robot, lost, speed
+
+
+@njit
+def plan_totals(
+    iterations: np.ndarray, failures: np.ndarray, fallback: np.ndarray, fallbacks: np.ndarray
+) -> tuple:
+    """Totals of one team step: ``(iterations.sum(), failures.sum())``; ``fallbacks[:] = fallback > 0``.
+
+    Parameters
+    ----------
+    iterations, failures, fallback : ndarray of int, shape (n,)
+        QP solves, failed solves and fallback kind (0 none) of every robot.
+    fallbacks : ndarray of bool, shape (n,)
+        Written: True where a robot used a fallback plan.
+    """
+    total, failed = 0, 0
+    for i in range(iterations.shape[0]):
+        total += iterations[i]
+        failed += failures[i]
+        fallbacks[i] = fallback[i] > 0
+    return total, failed
+
+
+@njit
+def expect_speeds(out: np.ndarray, measured: np.ndarray, applied: np.ndarray, dt: float) -> None:
+    """``out[:] = measured[:, 3] + applied[:, 0] * dt``: each robot's own one-step speed prediction (m/s).
+
+    ``measured`` (n, 4) the measured states, ``applied`` (n, 2) the inputs
+    ``[a, omega]`` commanded, ``dt`` the step (s).
+    """
+    for i in range(out.shape[0]):
+        out[i] = measured[i, 3] + applied[i, 0] * dt
+
+
+@njit
+def add_gap(gaps: np.ndarray, row: int, expected: np.ndarray, measured: np.ndarray) -> None:
+    """``gaps[row] = expected - measured[:, 3]``: the speed (m/s) each robot lost against its prediction."""
+    for i in range(expected.shape[0]):
+        gaps[row, i] = expected[i] - measured[i, 3]

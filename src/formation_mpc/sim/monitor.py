@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_mpc.core.sim_kernels import team_scan
+from formation_mpc.core.sim_kernels import add_gap, expect_speeds, team_scan
 from formation_mpc.sim.contacts import contact_text
 from formation_mpc.world.bodies import contact_distances
 from formation_mpc.world.formation import Formation
@@ -65,28 +65,30 @@ class TeamMonitor:
         window = max(1, int(round(faults.gap_window_s / dt)))
         self._gaps = np.zeros((window, formation.size))
         self._count = 0
-        self._expected_v: np.ndarray | None = None
+        self._expected_v = np.zeros(formation.size)  # the speeds predicted at the last step (m/s)
+        self._expecting = False
         self._pairs = (self._i, self._j, np.ascontiguousarray(self.touch, dtype=float), self.nominal)
 
     def expect(self, measured: np.ndarray, applied: np.ndarray) -> None:
         """Record each robot's own one-step speed prediction: measured speed + applied ``a dt``."""
-        self._expected_v = measured[:, 3] + applied[:, 0] * self.dt
+        expect_speeds(self._expected_v, measured, applied, self.dt)
+        self._expecting = True
 
     def observe(self, measured: np.ndarray) -> None:
         """Add the gap between the speed each robot predicted and the one now measured."""
-        if self._expected_v is None:
+        if not self._expecting:
             return
-        self._gaps[self._count % self._gaps.shape[0]] = self._expected_v - measured[:, 3]
+        add_gap(self._gaps, self._count % self._gaps.shape[0], self._expected_v, measured)
         self._count += 1
-        self._expected_v = None
+        self._expecting = False
 
-    def scan(self, state: np.ndarray) -> tuple[int, float, int, float, int, float]:
+    def scan(self, state: np.ndarray) -> tuple[int, float, int, float, int, float, float]:
         """What the checks read off ``state`` (n, 4): see :func:`~formation_mpc.core.sim_kernels.team_scan`.
 
-        ``(p_clear, clearance, p_stretch, stretch, robot, lost)``: the closest
-        pair's index in :attr:`pairs` and its clearance (m), the most stretched
-        pair and its stretch (m), the robot that lost the most speed over the
-        window and that loss (m/s).
+        ``(p_clear, clearance, p_stretch, stretch, robot, lost, speed)``: the
+        closest pair's index in :attr:`pairs` and its clearance (m), the most
+        stretched pair and its stretch (m), the robot that lost the most speed
+        over the window and that loss (m/s), and the largest ``|v|`` (m/s).
         """
         return team_scan(np.ascontiguousarray(state, dtype=float), self._pairs, self._gaps)
 
@@ -112,7 +114,7 @@ class TeamMonitor:
         already has it.
         """
         fa = self.faults
-        p, clear, q, stretch, r, lost = scan or self.scan(state)
+        p, clear, q, stretch, r, lost, _speed = scan or self.scan(state)
         if not contacts:
             clear = np.inf
         if clear < 0.0:

@@ -87,6 +87,12 @@ class Plant:
             return self.state.copy()
         return self.state + self.rng.normal(0.0, 1.0, self.state.shape) * self._std
 
+    def _moved(self, applied: np.ndarray) -> np.ndarray:
+        """The true states one step ``dt`` on under the ``applied`` inputs (n, 2), as a new array."""
+        moved = np.empty(self.state.shape)
+        team_step_states(self.state, applied, self._dt, moved)
+        return moved
+
     def stopped_robot(self, t: float) -> int:
         """Index of the robot stopped by the fault at time ``t`` (s), or -1."""
         faults = self.settings.faults
@@ -124,7 +130,7 @@ class Plant:
             applied += self.rng.normal(0.0, self._actuation_std, applied.shape)
         if self.safety is not None:
             if not self._stop_fault:  # no stopped robot in this run: the plain step
-                self.state = team_step_states(self.state, applied, self._dt)
+                self.state = self._moved(applied)
                 self.u_prev = u_now
                 return u_now
             stopped = self.safety.stop_fault(t, self.state, applied, self.u_prev)
@@ -132,7 +138,7 @@ class Plant:
                 u_now = u_now.copy()
                 u_now[stopped] = applied[stopped]
             before = self.state.copy()
-            self.state = team_step_states(self.state, applied, self._dt)
+            self.state = self._moved(applied)
             self.safety.after_step(stopped, before, self.state)
             self.u_prev = u_now
             return u_now
@@ -143,7 +149,7 @@ class Plant:
             u_now[stopped] = 0.0
             before = self.state[stopped].copy()
             self.state[stopped, 3] = 0.0
-        self.state = team_step_states(self.state, applied, self._dt)
+        self.state = self._moved(applied)
         if stopped >= 0:
             self.state[stopped] = before
             self.state[stopped, 3] = 0.0

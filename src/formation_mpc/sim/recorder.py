@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -96,13 +97,9 @@ class Recorder:
         States at ``t = 0``.
     horizon : int
         Prediction horizon ``T``.
-    max_qps_per_step : int
-        Largest number of QP solves of one robot step (``mpc.max_iterations``).
     """
 
-    def __init__(
-        self, max_steps: int, initial_states: np.ndarray, horizon: int, max_qps_per_step: int
-    ) -> None:
+    def __init__(self, max_steps: int, initial_states: np.ndarray, horizon: int) -> None:
         n = initial_states.shape[0]
         self.steps = 0
         self.states = np.empty((max_steps + 1, n, 4))
@@ -119,8 +116,7 @@ class Recorder:
         self.modes = np.empty(max_steps, dtype=object)
         self.blend = np.empty(max_steps)
         self.sim_step_times_s = np.empty(max_steps)
-        self.qp_times_s = np.empty(max(max_steps * n * max_qps_per_step, 1))
-        self.qp_count = 0
+        self._qp_times: list = []  # every step's list of QP times (s), joined by log()
         self.qp_failures = 0
         self._row: TeamPlan | None = None
 
@@ -166,11 +162,7 @@ class Recorder:
         self.modes[k] = mode
         self.blend[k] = blend
         self.sim_step_times_s[k] = wall_s
-        q = len(plan.qp_times_s)
-        if self.qp_count + q > self.qp_times_s.size:  # a backend solved more than declared: grow
-            self.qp_times_s = np.concatenate([self.qp_times_s, np.empty(max(q, self.qp_times_s.size))])
-        self.qp_times_s[self.qp_count : self.qp_count + q] = plan.qp_times_s
-        self.qp_count += q
+        self._qp_times.append(plan.qp_times_s)
         self.qp_failures += plan.qp_failures
         self.steps = k + 1
 
@@ -195,7 +187,7 @@ class Recorder:
             step_times_s=self.step_times_s[:s].copy(),
             iterations=self.iterations[:s].copy(),
             fallbacks=self.fallbacks[:s].copy(),
-            qp_times_s=self.qp_times_s[: self.qp_count].copy(),
+            qp_times_s=np.fromiter(chain.from_iterable(self._qp_times), dtype=float),
             qp_failures=self.qp_failures,
             outcome=outcome,
             abort_reason=abort_reason,

@@ -25,7 +25,6 @@ import numpy as np
 
 from formation_mpc.control.protocol import Controller
 from formation_mpc.control.team import TeamPlanner
-from formation_mpc.core.sim_kernels import all_slower
 from formation_mpc.qp import Backend, StateTerms, make_backend
 from formation_mpc.sim.ekf import make_estimator
 from formation_mpc.sim.plant import InputFilter, Plant
@@ -135,7 +134,7 @@ class Simulation:
         # a braking team runs on past the time cap until it is at rest
         rest = int(np.ceil(2.0 * max(s.limits.v_max, -s.limits.v_min) / (s.limits.a_max * s.mpc.dt))) + 10
         self._rest = rest
-        self.recorder = Recorder(self.max_steps + rest, self.plant.state, s.mpc.horizon, s.mpc.max_iterations)
+        self.recorder = Recorder(self.max_steps + rest, self.plant.state, s.mpc.horizon)
         self.outcome: str | None = None
         self.abort_reason: str | None = None
         self.time_to_goal_s: float | None = None
@@ -144,6 +143,7 @@ class Simulation:
         self.braking = False
         self._end = "aborted"
         self.wall_time_s = 0.0
+        self._t = 0.0  # round(recorder.steps * dt, 9), kept by _advance
         return self.team_state(np.zeros((n, 2)))
 
     @property
@@ -154,7 +154,7 @@ class Simulation:
     @property
     def t(self) -> float:
         """Simulated time now (s)."""
-        return round(self.recorder.steps * self.settings.mpc.dt, 9)
+        return self._t
 
     def team_state(self, inputs: np.ndarray) -> TeamState:
         """The team now, with the ``inputs`` (n, 2) of the last step."""
@@ -185,7 +185,7 @@ class Simulation:
             raise RuntimeError("the run has ended; call reset() to start again")
         start = time.perf_counter()
         recorder, plant, monitor, team = self.recorder, self.plant, self.safety.monitor, self.team
-        t_now = self.t
+        t_now = self._t
         measured = self.measure()
         monitor.observe(measured)
         braking = self.braking
@@ -197,7 +197,8 @@ class Simulation:
         monitor.expect(measured, self.safety.commanded(inputs))
         wall = time.perf_counter() - start
         recorder.record(plan, inputs, plant.state, team.nearest, team.mode, team.blend, wall)
-        self._decide_end()
+        self._t = round(recorder.steps * self.settings.mpc.dt, 9)
+        self._decide_end(self._t)
         cap = self.max_steps + (self._rest if self.braking else 0)
         if self.outcome is None and recorder.steps >= cap:
             self.outcome = "timeout" if self._touched is None else "collision"
@@ -214,20 +215,21 @@ class Simulation:
         log.goal_reached_s = self.goal_reached_s
         return self.safety.annotate(log)
 
-    def _decide_end(self) -> None:
-        """Goal, abort after braking to rest, or start braking on a formation break."""
+    def _decide_end(self, t: float) -> None:
+        """Goal, abort after braking to rest, or start braking on a formation break, at ``t`` (s)."""
         s = self.settings
         state = self.plant.state
         monitor = self.safety.monitor
-        t = self.t
+        scan = monitor.scan(state)  # one pass over the team for every check below
+        speed = scan[6]  # the largest |v| (m/s)
         if self.braking:
-            contact = monitor.contact(state, t) if self._end != "collision" else None
+            contact = monitor.contact(state, t, scan) if self._end != "collision" else None
             if contact is not None:
                 self._end, self.abort_reason = contact.outcome, contact.reason
-            if all_slower(state, 1e-3):
+            if speed < 1e-3:
                 self.outcome = self._end if self._touched is None else "collision"
             return
-        if all_slower(state, s.goal.stop_speed):  # (cheap first: a moving team is not at its goal)
+        if speed < s.goal.stop_speed:  # (cheap first: a moving team is not at its goal)
             at_goal = np.hypot(*(state[:, :2] - self._goals).T) <= s.goal.tolerance
             # ... having come along the path: a closed loop's robots start at their goals
             travelled = 2 * self.team.nearest >= self._last_index
@@ -238,7 +240,6 @@ class Simulation:
                 else:  # bodies touched on the way: a collision, never a success
                     self.outcome = "collision"
                 return
-        scan = monitor.scan(state)  # one pass over the pairs for the contact and the checks
         if not s.safety.stop_on_contact and self._touched is None:
             contact = monitor.contact(state, t, scan)
             if contact is not None:
