@@ -50,17 +50,17 @@ def test_the_team_scan_is_numpys_argmin_argmax_and_sum(n: int) -> None:
         touch = RNG.uniform(0.5, 1.0, first.size)
         nominal = RNG.uniform(1.0, 3.0, first.size)
         gaps = RNG.normal(size=(int(RNG.integers(1, 12)), n)) * 0.1
-        got = team_scan(state, (first, second, touch, nominal), gaps)
+        got = team_scan(state, first, second, touch, nominal, gaps)
         assert tuple(got) == _scan_numpy(state, first, second, touch, nominal, gaps)
 
 
 def test_the_scan_takes_the_first_pair_and_robot_on_ties_and_a_nan_speed_as_moving() -> None:
     state = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [2.0, 0.0, 0.0, 0.0]])
     first, second = np.array([0, 1, 0]), np.array([1, 2, 2])
-    got = team_scan(state, (first, second, np.full(3, 0.5), np.array([2.0, 2.0, 3.0])), np.zeros((3, 3)))
+    got = team_scan(state, first, second, np.full(3, 0.5), np.array([2.0, 2.0, 3.0]), np.zeros((3, 3)))
     assert (got[0], got[2], got[4]) == (0, 0, 0)
     state[1, 3] = np.nan
-    assert team_scan(state, (first, second, np.ones(3), np.ones(3)), np.zeros((1, 3)))[6] == np.inf
+    assert team_scan(state, first, second, np.ones(3), np.ones(3), np.zeros((1, 3)))[6] == np.inf
 
 
 def test_the_monitor_bookkeeping_is_numpys() -> None:

@@ -46,16 +46,20 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
 
 
 @njit
-def team_scan(state: np.ndarray, pairs: tuple, gaps: np.ndarray) -> tuple:
+def team_scan(
+    state: np.ndarray, first: np.ndarray, second: np.ndarray, touch: np.ndarray, nominal: np.ndarray,
+    gaps: np.ndarray,
+) -> tuple:
     """The monitor's view of ``state`` (n, 4): the closest and most stretched pair, the most speed lost.
 
     Parameters
     ----------
     state : ndarray, shape (n, 4)
         True states (m, m, rad, m/s).
-    pairs : tuple
-        ``(first, second, touch, nominal)``: the pairs ``(first[p], second[p])``
-        (int arrays), their contact distances and nominal distances (m).
+    first, second : ndarray of int, shape (P,)
+        The pairs ``(first[p], second[p])``.
+    touch, nominal : ndarray, shape (P,)
+        Their contact distances and nominal distances (m).
     gaps : ndarray, shape (W, n)
         Speed lost per step over the window (m/s).
 
@@ -70,7 +74,6 @@ def team_scan(state: np.ndarray, pairs: tuple, gaps: np.ndarray) -> tuple:
         largest ``|v|`` of the team (m/s; ``inf`` when a speed is NaN, so that
         ``speed < s`` is exactly "every ``|v| < s``").
     """
-    first, second, touch, nominal = pairs
     p_clear, p_stretch = 0, 0
     clear, stretch = np.inf, -np.inf
     for p in range(first.shape[0]):

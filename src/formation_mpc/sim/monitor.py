@@ -90,7 +90,7 @@ class TeamMonitor:
         stretched pair and its stretch (m), the robot that lost the most speed
         over the window and that loss (m/s), and the largest ``|v|`` (m/s).
         """
-        return team_scan(np.ascontiguousarray(state, dtype=float), self._pairs, self._gaps)
+        return team_scan(np.ascontiguousarray(state, dtype=float), *self._pairs, self._gaps)
 
     def contact(self, state: np.ndarray, t: float, scan: tuple | None = None) -> Event | None:
         """A ``collision`` event when two bodies overlap in ``state`` (n, 4) at time ``t`` (s).
