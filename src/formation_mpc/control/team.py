@@ -101,6 +101,14 @@ class TeamPlan:
             qp_times_s=[], qp_failures=0,
         )
 
+    def clear(self) -> None:
+        """Set every entry to zero (no QP times, no failures), in place."""
+        for a in (self.inputs, self.references, self.predictions, self.step_times_s, self.iterations,
+                  self.fallbacks):
+            a[...] = 0
+        self.qp_times_s.clear()
+        self.qp_failures = 0
+
 
 class TeamPlanner:
     """Every robot's controller, the shared predictions and the strategy graph in force.
@@ -368,8 +376,8 @@ class TeamPlanner:
 
         With ``solve=False`` (a braking team) the mode and the shared
         predictions move on, but nobody plans: the plan is all zeros. ``out``:
-        a zeroed plan to write into (:meth:`TeamPlan.empty` by default), e.g.
-        the log's own rows.
+        a plan to write into, every entry overwritten (a new one by default),
+        e.g. the log's own rows (:meth:`~formation_mpc.sim.recorder.Recorder.plan_row`).
         """
         self.measured = measured
         self.update_mode()
@@ -378,8 +386,9 @@ class TeamPlanner:
             out = TeamPlan.empty(measured.shape[0], s.mpc.horizon)
         if solve and self._use_core():
             assert self.core is not None
-            self.core.plan(measured, u_prev, out)  # shifts the shared predictions itself
+            self.core.plan(measured, u_prev, out)  # writes every entry; shifts the shared predictions
             return out
+        out.clear()
         self.shift_shared()
         self._neighbours = self.nearby_robots() if solve and s.safety.avoidance else None
         for i in self.graph.solve_order if solve else ():

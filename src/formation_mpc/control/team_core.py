@@ -71,6 +71,8 @@ class TeamCore:
         self.ws, self.daqp = backend.buffers_for(horizon, term_rows(most), MAX_NEIGHBOURS)
         self._couplings: tuple | None = None
         self._static: tuple | None = None
+        if sorted(planner.graph.solve_order) != list(range(n)):  # (plan() writes every robot's entries)
+            raise ValueError(f"the solve order {planner.graph.solve_order} is not every robot once")
         self._failures = np.zeros(n, dtype=np.int64)  # written for every robot at every step
         self._fallback = np.zeros(n, dtype=np.int64)
 
@@ -111,7 +113,10 @@ class TeamCore:
         return table
 
     def plan(self, measured: np.ndarray, u_prev: np.ndarray, out: TeamPlan) -> None:
-        """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2)."""
+        """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2).
+
+        Every array entry of ``out`` is written; its QP times and failures are added to.
+        """
         p = self.planner
         start = time.perf_counter()
         table = self._coupling_table()

@@ -105,14 +105,13 @@ class Recorder:
         self.states = np.empty((max_steps + 1, n, 4))
         self.states[0] = initial_states
         self.inputs = np.empty((max_steps, n, 2))
-        # what the team plans is written in place (plan_row), so a step nobody planned stays zeros
-        self.planned = np.zeros((max_steps, n, 2))
-        self.references = np.zeros((max_steps, n, 4))
-        self.predictions = np.zeros((max_steps, n, horizon + 1, 4))
+        self.planned = np.empty((max_steps, n, 2))  # the team's plan is written in place (plan_row)
+        self.references = np.empty((max_steps, n, 4))
+        self.predictions = np.empty((max_steps, n, horizon + 1, 4))
         self.progress = np.empty((max_steps, n), dtype=int)
-        self.step_times_s = np.zeros((max_steps, n))
-        self.iterations = np.zeros((max_steps, n), dtype=int)
-        self.fallbacks = np.zeros((max_steps, n), dtype=bool)
+        self.step_times_s = np.empty((max_steps, n))
+        self.iterations = np.empty((max_steps, n), dtype=int)
+        self.fallbacks = np.empty((max_steps, n), dtype=bool)
         self.modes = np.empty(max_steps, dtype=object)
         self.blend = np.empty(max_steps)
         self.sim_step_times_s = np.empty(max_steps)
@@ -121,12 +120,13 @@ class Recorder:
         self._row: TeamPlan | None = None
 
     def plan_row(self) -> TeamPlan:
-        """A zeroed :class:`TeamPlan` whose arrays are the log's rows of the next step.
+        """A :class:`TeamPlan` whose arrays are the log's rows of the next step (not yet written).
 
-        A planner that fills it writes the log directly: :meth:`record` of this
-        plan copies only what the plan does not hold (the inputs taken, the
-        states, the times). Its ``inputs`` are the planned inputs, kept apart
-        from the inputs the plant took.
+        A planner that fills every entry of it (``TeamPlanner.plan(..., out=)``)
+        writes the log directly: :meth:`record` of this plan copies only what
+        the plan does not hold (the inputs taken, the states, the times). Its
+        ``inputs`` are the planned inputs, kept apart from the inputs the plant
+        took.
         """
         k = self.steps
         self._row = TeamPlan(
