@@ -119,13 +119,13 @@ class TeamCore:
         """
         p = self.planner
         start = time.perf_counter()
-        table = self._coupling_table()
-        if self._static is None or self._static[0] is not table:
-            ptr, other, rel, weights, links, order = table
+        blend = None if p.hybrid is None else p.hybrid.blend  # the coupling table follows the blend alone
+        if self._static is None or self._static[0] != blend:
+            ptr, other, rel, weights, links, order = self._coupling_table()
             pack = p._track_packs[0]
             static = (self.tracks, self.track_ptr, pack[5], pack[6], p._terms_settings, self.params,
                       self.loop, order, links, self.separation)
-            self._static = (table, static, (ptr, other, rel, weights),
+            self._static = (blend, static, (ptr, other, rel, weights),
                             (self.B, self.ws.buffers(), self.daqp.as_tuple()))
         _, static, couplings, qp = self._static
         n = measured.shape[0]
