@@ -138,8 +138,9 @@ class TeamCore:
             (out.inputs, out.references, out.predictions, out.iterations, failures, fallback), qp,
         )
         elapsed = time.perf_counter() - start
-        out.step_times_s[:] = elapsed / max(n, 1)  # one call for the team: its time shared evenly
-        total, failed = self._totals(out.iterations, failures, fallback, out.fallbacks)
+        # one call for the team: its time shared evenly
+        total, failed = self._totals((out.iterations, failures, fallback, out.fallbacks, out.step_times_s),
+                                     elapsed / max(n, 1))
         if total:
             out.qp_times_s.extend([elapsed / total] * total)
         out.qp_failures += failed

@@ -101,23 +101,26 @@ def team_scan(
 
 
 @njit
-def plan_totals(
-    iterations: np.ndarray, failures: np.ndarray, fallback: np.ndarray, fallbacks: np.ndarray
-) -> tuple:
-    """Totals of one team step: ``(iterations.sum(), failures.sum())``; ``fallbacks[:] = fallback > 0``.
+def plan_totals(plan: tuple, step_time_s: float) -> tuple:
+    """Finish one team step's plan in place; its totals ``(iterations.sum(), failures.sum())``.
 
     Parameters
     ----------
-    iterations, failures, fallback : ndarray of int, shape (n,)
-        QP solves, failed solves and fallback kind (0 none) of every robot.
-    fallbacks : ndarray of bool, shape (n,)
-        Written: True where a robot used a fallback plan.
+    plan : tuple
+        ``(iterations, failures, fallback, fallbacks, step_times_s)``, each of
+        shape (n,): QP solves, failed solves and fallback kind (0 none) of
+        every robot (int), and, written, ``fallbacks = fallback > 0`` (bool)
+        and every robot's share of the step's time (s).
+    step_time_s : float
+        That share (s).
     """
+    iterations, failures, fallback, fallbacks, step_times = plan
     total, failed = 0, 0
     for i in range(iterations.shape[0]):
         total += iterations[i]
         failed += failures[i]
         fallbacks[i] = fallback[i] > 0
+        step_times[i] = step_time_s
     return total, failed
 
 
