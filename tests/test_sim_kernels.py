@@ -85,3 +85,20 @@ def test_the_plan_totals_are_numpys_sums() -> None:
     assert got == (iterations.sum(), failures.sum())
     assert np.array_equal(fallbacks, fallback > 0)
     assert np.all(times == 2.5e-5)
+
+
+@pytest.mark.parametrize("rows, cols, spacing", [(2, 2, 0.5), (3, 2, 0.5), (7, 5, 0.37)])
+def test_the_monitor_watches_the_formations_pairs_at_their_nominal_distances(rows, cols, spacing) -> None:
+    from formation_mpc.settings.schema import resolve_settings
+    from formation_mpc.sim.monitor import TeamMonitor
+    from formation_mpc.world.bodies import contact_distances
+    from formation_mpc.world.formation import grid_formation
+
+    s = resolve_settings("dual", None, [])
+    formation = grid_formation(rows, cols, spacing)
+    radii = np.linspace(0.1, 0.2, formation.size)
+    monitor = TeamMonitor(formation, radii, s.faults, s.mpc.dt)
+    pairs = formation.all_pairs
+    assert monitor.pairs == pairs
+    assert np.array_equal(monitor.nominal, [formation.nominal_distance(i, j) for i, j in pairs])
+    assert np.array_equal(monitor.touch, [contact_distances(radii)[i, j] for i, j in pairs])

@@ -54,11 +54,10 @@ class TeamMonitor:
     """
 
     def __init__(self, formation: Formation, radii: np.ndarray, faults, dt: float) -> None:
-        pairs = formation.all_pairs
-        self.pairs = pairs
-        self._i = np.array([p[0] for p in pairs], dtype=int)
-        self._j = np.array([p[1] for p in pairs], dtype=int)
-        self.nominal = np.array([formation.nominal_distance(i, j) for i, j in pairs])
+        # every pair (i < j) in the order of formation.all_pairs, as arrays (a 1000-robot team has 499500)
+        self._i, self._j = (a.astype(int) for a in np.triu_indices(formation.size, 1))
+        gap = formation.offsets[self._i] - formation.offsets[self._j]
+        self.nominal = np.hypot(gap[:, 0], gap[:, 1])  # formation.nominal_distance of each pair
         self.touch = contact_distances(radii)[self._i, self._j]
         self.faults = faults
         self.dt = dt
@@ -68,6 +67,15 @@ class TeamMonitor:
         self._expected_v = np.zeros(formation.size)  # the speeds predicted at the last step (m/s)
         self._expecting = False
         self._pairs = (self._i, self._j, np.ascontiguousarray(self.touch, dtype=float), self.nominal)
+
+    @property
+    def pairs(self) -> tuple[tuple[int, int], ...]:
+        """The watched pairs ``(i, j)``, ``i < j``, as :attr:`Formation.all_pairs` lists them."""
+        return tuple(zip(self._i.tolist(), self._j.tolist(), strict=True))
+
+    def _pair(self, p: int) -> tuple[int, int]:
+        """The robots of pair ``p``."""
+        return int(self._i[p]), int(self._j[p])
 
     def expect(self, measured: np.ndarray, applied: np.ndarray) -> None:
         """Record each robot's own one-step speed prediction: measured speed + applied ``a dt``."""
@@ -101,7 +109,7 @@ class TeamMonitor:
         if clear >= 0.0:
             return None
         return Event(
-            "collision", contact_text(self.pairs[p], t, float(-clear), state) + "; all robots braked"
+            "collision", contact_text(self._pair(p), t, float(-clear), state) + "; all robots braked"
         )
 
     def check(
@@ -119,17 +127,17 @@ class TeamMonitor:
             clear = np.inf
         if clear < 0.0:
             return Event(
-                "collision", contact_text(self.pairs[p], t, float(-clear), state) + "; all robots braked"
+                "collision", contact_text(self._pair(p), t, float(-clear), state) + "; all robots braked"
             )
         if clear < fa.squeeze_clearance_m:
-            i, j = self.pairs[p]
+            i, j = self._pair(p)
             return Event(
                 "aborted",
                 f"squeeze: robots {i}-{j} {clear:.3f} m apart surface to surface at t = {t:.2f} s "
                 f"(tolerance {fa.squeeze_clearance_m:.2f} m); all robots braked",
             )
         if fa.break_tolerance_m > 0 and stretch > fa.break_tolerance_m:
-            i, j = self.pairs[q]
+            i, j = self._pair(q)
             return Event(
                 "aborted",
                 f"formation break: robots {i}-{j} {stretch:.2f} m from their {self.nominal[q]:.2f} m "
