@@ -101,6 +101,14 @@ class TeamPlan:
             qp_times_s=[], qp_failures=0,
         )
 
+    def clear(self) -> None:
+        """Set every entry to zero (no QP times, no failures), in place."""
+        for a in (self.inputs, self.references, self.predictions, self.step_times_s, self.iterations,
+                  self.fallbacks):
+            a[...] = 0
+        self.qp_times_s.clear()
+        self.qp_failures = 0
+
 
 class TeamPlanner:
     """Every robot's controller, the shared predictions and the strategy graph in force.
@@ -356,21 +364,31 @@ class TeamPlanner:
         ext = step(last[:, -1], self.shared.plans[:, -1], self.settings.mpc.dt)
         self.shared.predictions = np.concatenate([last[:, 1:], ext[:, None, :]], axis=1)
 
-    def plan(self, measured: np.ndarray, u_prev: np.ndarray, t: float, solve: bool = True) -> TeamPlan:
+    def plan(
+        self,
+        measured: np.ndarray,
+        u_prev: np.ndarray,
+        t: float,
+        solve: bool = True,
+        out: TeamPlan | None = None,
+    ) -> TeamPlan:
         """Plan every robot from the measured states (n, 4) and last applied inputs (n, 2) at ``t`` (s).
 
         With ``solve=False`` (a braking team) the mode and the shared
-        predictions move on, but nobody plans: the plan is all zeros.
+        predictions move on, but nobody plans: the plan is all zeros. ``out``:
+        a plan to write into, every entry overwritten (a new one by default),
+        e.g. the log's own rows (:meth:`~formation_mpc.sim.recorder.Recorder.plan_row`).
         """
         self.measured = measured
         self.update_mode()
         s = self.settings
-        n = measured.shape[0]
-        out = TeamPlan.empty(n, s.mpc.horizon)
+        if out is None:
+            out = TeamPlan.empty(measured.shape[0], s.mpc.horizon)
         if solve and self._use_core():
             assert self.core is not None
-            self.core.plan(measured, u_prev, out)  # shifts the shared predictions itself
+            self.core.plan(measured, u_prev, out)  # writes every entry; shifts the shared predictions
             return out
+        out.clear()
         self.shift_shared()
         self._neighbours = self.nearby_robots() if solve and s.safety.avoidance else None
         for i in self.graph.solve_order if solve else ():

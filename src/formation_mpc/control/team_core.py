@@ -35,9 +35,11 @@ class TeamCore:
 
     def __init__(self, planner: TeamPlanner) -> None:
         from formation_mpc.core.model_kernels import input_jacobian
+        from formation_mpc.core.sim_kernels import plan_totals
         from formation_mpc.core.team_step import team_step
 
         self._team_step = team_step
+        self._totals = plan_totals
         self.planner = planner
         sc = planner.scenario
         s = planner.settings
@@ -69,6 +71,10 @@ class TeamCore:
         self.ws, self.daqp = backend.buffers_for(horizon, term_rows(most), MAX_NEIGHBOURS)
         self._couplings: tuple | None = None
         self._static: tuple | None = None
+        if sorted(planner.graph.solve_order) != list(range(n)):  # (plan() writes every robot's entries)
+            raise ValueError(f"the solve order {planner.graph.solve_order} is not every robot once")
+        self._failures = np.zeros(n, dtype=np.int64)  # written for every robot at every step
+        self._fallback = np.zeros(n, dtype=np.int64)
 
     def _links(self) -> tuple:
         """Unlock and boost leaders of the graph in force, as arrays (-1: none)."""
@@ -107,21 +113,23 @@ class TeamCore:
         return table
 
     def plan(self, measured: np.ndarray, u_prev: np.ndarray, out: TeamPlan) -> None:
-        """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2)."""
+        """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2).
+
+        Every array entry of ``out`` is written; its QP times and failures are added to.
+        """
         p = self.planner
         start = time.perf_counter()
-        table = self._coupling_table()
-        if self._static is None or self._static[0] is not table:
-            ptr, other, rel, weights, links, order = table
+        blend = None if p.hybrid is None else p.hybrid.blend  # the coupling table follows the blend alone
+        if self._static is None or self._static[0] != blend:
+            ptr, other, rel, weights, links, order = self._coupling_table()
             pack = p._track_packs[0]
             static = (self.tracks, self.track_ptr, pack[5], pack[6], p._terms_settings, self.params,
                       self.loop, order, links, self.separation)
-            self._static = (table, static, (ptr, other, rel, weights),
+            self._static = (blend, static, (ptr, other, rel, weights),
                             (self.B, self.ws.buffers(), self.daqp.as_tuple()))
         _, static, couplings, qp = self._static
         n = measured.shape[0]
-        fallback = np.zeros(n, dtype=np.int64)
-        failures = np.zeros(n, dtype=np.int64)
+        failures, fallback = self._failures, self._fallback
         team = (np.ascontiguousarray(measured, dtype=float), np.ascontiguousarray(u_prev, dtype=float),
                 p.nearest, self.in_row, self.has_plan)
         sh = p.shared
@@ -130,8 +138,9 @@ class TeamCore:
             (out.inputs, out.references, out.predictions, out.iterations, failures, fallback), qp,
         )
         elapsed = time.perf_counter() - start
-        out.step_times_s[:] = elapsed / max(n, 1)  # one call for the team: its time shared evenly
-        out.fallbacks[:] = fallback > 0
-        total = int(out.iterations.sum())
-        out.qp_times_s.extend([elapsed / total] * total if total else [])
-        out.qp_failures += int(failures.sum())
+        # one call for the team: its time shared evenly
+        total, failed = self._totals((out.iterations, failures, fallback, out.fallbacks, out.step_times_s),
+                                     elapsed / max(n, 1))
+        if total:
+            out.qp_times_s.extend([elapsed / total] * total)
+        out.qp_failures += failed

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -96,18 +97,15 @@ class Recorder:
         States at ``t = 0``.
     horizon : int
         Prediction horizon ``T``.
-    max_qps_per_step : int
-        Largest number of QP solves of one robot step (``mpc.max_iterations``).
     """
 
-    def __init__(
-        self, max_steps: int, initial_states: np.ndarray, horizon: int, max_qps_per_step: int
-    ) -> None:
+    def __init__(self, max_steps: int, initial_states: np.ndarray, horizon: int) -> None:
         n = initial_states.shape[0]
         self.steps = 0
         self.states = np.empty((max_steps + 1, n, 4))
         self.states[0] = initial_states
         self.inputs = np.empty((max_steps, n, 2))
+        self.planned = np.empty((max_steps, n, 2))  # the team's plan is written in place (plan_row)
         self.references = np.empty((max_steps, n, 4))
         self.predictions = np.empty((max_steps, n, horizon + 1, 4))
         self.progress = np.empty((max_steps, n), dtype=int)
@@ -117,9 +115,26 @@ class Recorder:
         self.modes = np.empty(max_steps, dtype=object)
         self.blend = np.empty(max_steps)
         self.sim_step_times_s = np.empty(max_steps)
-        self.qp_times_s = np.empty(max(max_steps * n * max_qps_per_step, 1))
-        self.qp_count = 0
+        self._qp_times: list = []  # every step's list of QP times (s), joined by log()
         self.qp_failures = 0
+        self._row: TeamPlan | None = None
+
+    def plan_row(self) -> TeamPlan:
+        """A :class:`TeamPlan` whose arrays are the log's rows of the next step (not yet written).
+
+        A planner that fills every entry of it (``TeamPlanner.plan(..., out=)``)
+        writes the log directly: :meth:`record` of this plan copies only what
+        the plan does not hold (the inputs taken, the states, the times). Its
+        ``inputs`` are the planned inputs, kept apart from the inputs the plant
+        took.
+        """
+        k = self.steps
+        self._row = TeamPlan(
+            inputs=self.planned[k], references=self.references[k], predictions=self.predictions[k],
+            step_times_s=self.step_times_s[k], iterations=self.iterations[k], fallbacks=self.fallbacks[k],
+            qp_times_s=[], qp_failures=0,
+        )
+        return self._row
 
     def record(
         self,
@@ -135,20 +150,19 @@ class Recorder:
         k = self.steps
         self.states[k + 1] = states
         self.inputs[k] = inputs
-        self.references[k] = plan.references
-        self.predictions[k] = plan.predictions
+        if plan is not self._row:  # (the row of plan_row() is written already)
+            self.planned[k] = plan.inputs
+            self.references[k] = plan.references
+            self.predictions[k] = plan.predictions
+            self.step_times_s[k] = plan.step_times_s
+            self.iterations[k] = plan.iterations
+            self.fallbacks[k] = plan.fallbacks
+        self._row = None
         self.progress[k] = progress
-        self.step_times_s[k] = plan.step_times_s
-        self.iterations[k] = plan.iterations
-        self.fallbacks[k] = plan.fallbacks
         self.modes[k] = mode
         self.blend[k] = blend
         self.sim_step_times_s[k] = wall_s
-        q = len(plan.qp_times_s)
-        if self.qp_count + q > self.qp_times_s.size:  # a backend solved more than declared: grow
-            self.qp_times_s = np.concatenate([self.qp_times_s, np.empty(max(q, self.qp_times_s.size))])
-        self.qp_times_s[self.qp_count : self.qp_count + q] = plan.qp_times_s
-        self.qp_count += q
+        self._qp_times.append(plan.qp_times_s)
         self.qp_failures += plan.qp_failures
         self.steps = k + 1
 
@@ -173,7 +187,7 @@ class Recorder:
             step_times_s=self.step_times_s[:s].copy(),
             iterations=self.iterations[:s].copy(),
             fallbacks=self.fallbacks[:s].copy(),
-            qp_times_s=self.qp_times_s[: self.qp_count].copy(),
+            qp_times_s=np.fromiter(chain.from_iterable(self._qp_times), dtype=float),
             qp_failures=self.qp_failures,
             outcome=outcome,
             abort_reason=abort_reason,
