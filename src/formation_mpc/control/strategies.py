@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import Settings
@@ -70,8 +71,16 @@ class LeaderGraph:
     boost_leader: dict[int, int]
 
     def couplings_of(self, robot: int) -> tuple[Coupling, ...]:
-        """The formation terms in ``robot``'s cost."""
-        return tuple(c for c in self.couplings if c.robot == robot)
+        """The formation terms in ``robot``'s cost, in the order of :attr:`couplings`."""
+        return self._by_robot.get(robot, ())
+
+    @cached_property
+    def _by_robot(self) -> dict[int, tuple[Coupling, ...]]:
+        """Every robot's couplings, grouped once (a team of n robots asks n times)."""
+        groups: dict[int, list[Coupling]] = {}
+        for c in self.couplings:
+            groups.setdefault(c.robot, []).append(c)
+        return {robot: tuple(group) for robot, group in groups.items()}
 
 
 def _front_to_back(formation: Formation) -> tuple[int, ...]:
