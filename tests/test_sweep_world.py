@@ -59,3 +59,25 @@ def test_cli_sweep_with_a_world(cli, tmp_path: Path) -> None:
     )
     assert code == 2
     assert err.startswith("error: ") and "rack C" in err and len(err.strip().splitlines()) == 1
+
+
+def test_compare_with_seeded_runs_takes_the_world_into_every_run(cli, tmp_path: Path) -> None:
+    world = tmp_path / "aisle.toml"
+    world.write_text(AISLE)
+    out = tmp_path / "cmp"
+    code, _stdout, err = cli(
+        "compare", "--strategies", "dual", "--paths", "straight", "--runs", "2", "--duration", "0.5",
+        "--world", str(world), "--out", str(out),
+    )
+    assert code == 0, err
+    assert f"Racks and arena read from `{world}`" in (out / "intervals.md").read_text()
+    rows = list(csv.DictReader((out / "runs.csv").open()))
+    assert len(rows) == 2 and all(r["contact_steps"] == "0" for r in rows)
+    blocked = tmp_path / "w.toml"
+    blocked.write_text(THROUGH)
+    code, _stdout, err = cli(
+        "compare", "--strategies", "single", "--paths", "straight", "--runs", "2",
+        "--world", str(blocked), "--out", str(tmp_path / "refused"),
+    )
+    assert code == 2 and "rack C" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "refused" / "intervals.md").exists()

@@ -350,8 +350,6 @@ def compare(
     path_list = _split(paths, "--paths", None)
     noise = _noise(noise_position, noise_heading, noise_actuation)
     overrides = _with_formation([*noise, *(set_ or [])], formation)
-    if runs > 1 and world is not None:
-        raise InputError("--world: not with --runs above 1 (the seeded runs are a sweep, which has no racks)")
     from formation_mpc.world.scenarios import path_labels
 
     path_labels(path_list, "--paths")  # refuses the same path listed twice
@@ -368,7 +366,9 @@ def compare(
     typer.echo(table)
     typer.echo(f"wrote {out / 'summary.csv'} and {out / 'comparison.md'}", err=True)
     if runs > 1:
-        _intervals(out, strategy_list, path_list, runs, seed, config, overrides, backend, duration, preset)
+        _intervals(
+            out, strategy_list, path_list, runs, seed, config, overrides, backend, duration, preset, world
+        )
 
 
 @app.command()
@@ -738,6 +738,7 @@ def _check_runs(runs: int) -> int:
 def _intervals(
     out: Path, strategies: list[str], paths: list[str], runs: int, seed: int | None, config: Path | None,
     overrides: list[str], backend: str, duration: float | None, preset: str | None = None,
+    world: Path | None = None,
 ) -> None:
     """The grid ``runs`` times: OUT/intervals.md and OUT/runs.csv; the judged findings printed.
 
@@ -748,7 +749,7 @@ def _intervals(
     seed = 0 if seed is None else seed
     _, judgements = write_interval_report(
         out, strategies, paths, runs, seed, config, overrides, backend, duration, progress=_Progress(),
-        preset=preset,
+        preset=preset, world=world,
     )
     for j in judgements:
         typer.echo(f"({j.key}) {j.path}: {j.claim}: {j.verdict}; {j.evidence}")

@@ -75,6 +75,7 @@ def write_interval_report(
     duration_s: float | None = None,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
     preset: str | None = None,
+    world: Path | None = None,
 ) -> tuple[str, list[Judgement]]:
     """Run the grid ``runs`` times (:func:`~formation_mpc.experiments.replicated.run_replicates`),
     write ``runs.csv`` and ``intervals.md`` into ``out``; return the Markdown and the judgements."""
@@ -83,7 +84,7 @@ def write_interval_report(
 
     rows = run_replicates(
         strategies, paths, runs, seed, config_file, overrides, backend, duration_s, progress=progress,
-        preset=preset,
+        preset=preset, world=world,
     )
     judgements = judge(rows)
     notes = [f"Grid seed {seed}; every run's seed derives from it, its strategy, path and number."]
@@ -93,6 +94,8 @@ def write_interval_report(
         notes.append(f"Settings read from `{config_file}`.")
     if preset is not None:
         notes.append(f"Preset `{preset}`.")
+    if world is not None:
+        notes.append(f"Racks and arena read from `{world}`.")
     markdown = intervals_markdown(rows, judgements, notes)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "runs.csv", rows_csv(rows, list(rows[0])))

@@ -26,6 +26,7 @@ def run_replicates(
     workers: int | None = 1,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
     preset: str | None = None,
+    world: Path | None = None,
 ) -> list[dict[str, Any]]:
     """``runs`` seeded runs of every strategy on every path; their rows sorted by run.
 
@@ -45,9 +46,11 @@ def run_replicates(
         ``progress(done, total, row)`` after each run.
     preset : str, optional
         Named configuration the settings start from.
+    world : Path, optional
+        World file (racks, arena) every run must clear.
     """
     tasks = plan_sweep(
-        strategies, paths, runs, seed, config_file, overrides, backend, duration_s, preset=preset
+        strategies, paths, runs, seed, config_file, overrides, backend, duration_s, preset=preset, world=world
     )
     rows = []
     with engine("local", workers) as run_all:
