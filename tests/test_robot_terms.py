@@ -229,7 +229,11 @@ def run_both_builders(sim: Simulation) -> int:
         return fast_terms, fast_ref, fast_idx
 
     team.robot_terms = both
-    sim.run()
+    planned = 0  # steps at which the team planned (a braking team does not)
+    while not sim.done:
+        planned += not sim.braking
+        sim.step()
+    assert calls == planned * sim.scenario.formation.size, (calls, planned)
     return calls
 
 
@@ -279,4 +283,6 @@ def test_compiled_terms_equal_the_readable_on_random_settings(d: dict) -> None:
     ]
     path = {"curved": "curved", "turn-left": arc_waypoints(1.0), "turn-right": arc_waypoints(-1.0)}[d["path"]]
     sim = Simulation(build_scenario(resolve_settings(d["strategy"], None, overrides), path), duration_s=1.5)
-    assert run_both_builders(sim) == 30 * sim.scenario.formation.size
+    # every robot at every planned step: 30 steps, fewer when a formation break brakes the team
+    # (e.g. dual on grid:3x2 with weak relaxation plans 27 steps)
+    assert run_both_builders(sim) >= sim.scenario.formation.size
