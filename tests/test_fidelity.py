@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from formation_mpc.control.controller import scripts_linearize
 from formation_mpc.control.costs import heading_terms, speed_matching_terms
-from formation_mpc.control.fidelity_terms import fidelity_robot_terms, uses_fidelity_terms
+from formation_mpc.control.fidelity_terms import uses_fidelity_terms
 from formation_mpc.control.input_costs import adjust_condensed, adjusted_cost, jerk_matrix
 from formation_mpc.control.reference import (
     adjusted_reference_speed,
@@ -173,25 +172,6 @@ def test_default_settings_use_none_of_the_scripts_mechanisms() -> None:
     assert not uses_fidelity_terms(paper_config("single"))
     assert not uses_fidelity_terms(paper_config("dual"))
     assert uses_fidelity_terms(preset_settings("paper-scripts", "single"))
-
-
-@pytest.mark.parametrize("strategy", ["single", "dual"])
-def test_fidelity_builder_with_defaults_equals_the_default_builder(strategy: str) -> None:
-    settings = replace(paper_config(strategy), goal=replace(paper_config(strategy).goal, max_time_s=3.0))
-    log = Simulation(build_scenario(settings, "turn")).run()
-    sim = Simulation(build_scenario(settings, "turn")).team
-    sim.measured = log.states[-1].copy()
-    sim.shared.predictions = log.predictions[-1].copy()
-    sim.nearest = log.progress[-1].copy()
-    for i in sim.graph.solve_order:
-        start = sim.nearest.copy()
-        a, ref_a, idx_a = fidelity_robot_terms(sim, i)
-        sim.nearest = start.copy()
-        b, ref_b, idx_b = sim.robot_terms_reference(i)
-        assert np.array_equal(idx_a, idx_b) and np.allclose(ref_a, ref_b)
-        for part in ("rows", "targets", "weights"):
-            assert np.allclose(getattr(a, part), getattr(b, part)), part
-        sim.shared.indices[i] = idx_b
 
 
 def test_peer_prediction_previous_reads_last_steps_unshifted_prediction() -> None:

@@ -1,9 +1,10 @@
-"""One robot's cost terms with the authors' scripts' mechanisms as options (readable, numpy).
+"""One robot's cost terms, readable (numpy): the definition the compiled builder is tested against.
 
-The simulator's default term builder (``TeamPlanner.robot_terms_reference`` and
-its compiled twin) implements the paper's equations. The authors' published
-scripts (``Single-Leader.py``, ``Dual-Leader.py``) do several things the
-equations do not say; each is a setting (see ``docs/fidelity.md``):
+:func:`readable_robot_terms` implements the paper's equations, and the
+mechanisms of the authors' published scripts (``Single-Leader.py``,
+``Dual-Leader.py``) that the equations do not say, each a setting (see
+``docs/fidelity.md``); with all of them at their defaults it is the paper's
+builder:
 
 ========================================  ==========================================
 setting                                   what the scripts do
@@ -20,9 +21,10 @@ setting                                   what the scripts do
 ``formation.heading_target``              formation heading row against own reference yaw
 ========================================  ==========================================
 
-With every one of these at its default, :func:`fidelity_robot_terms` gives
-the same terms as the default builder (a test checks it); the simulation
-uses it only when one of them is set (:func:`uses_fidelity_terms`).
+Runs build the terms with the compiled twin
+(:func:`formation_mpc.core.terms_kernel.fill_terms`, every option above); the
+whole-team compiled step takes the options that need no per-robot links
+(:func:`core_supports_terms`).
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ from formation_mpc.world.formation import path_to_global, relax_offset
 if TYPE_CHECKING:  # pragma: no cover
     from formation_mpc.control.team import TeamPlanner
 
-# the settings this builder reads beyond the default builder's
+# the settings of the scripts' mechanisms this builder reads
 FIDELITY_TERM_FIELDS: tuple[tuple[str, str], ...] = (
     ("strategy", "unlock_rule"),
     ("strategy", "speed_adjust"),
@@ -80,6 +82,19 @@ def uses_fidelity_terms(settings: Settings) -> bool:
         getattr(getattr(settings, sec), name) != getattr(getattr(defaults, sec), name)
         for sec, name in FIDELITY_TERM_FIELDS
     )
+
+
+def core_supports_terms(settings: Settings) -> bool:
+    """True when the compiled team step builds these terms: no option needs per-robot links or extra rows.
+
+    The team step hands the term kernel the paper's links only, so the
+    scripts' unlock rule, speed matching, the previous peer prediction, the
+    front-row speed floor and the heading row run robot by robot (still with
+    the compiled term builder).
+    """
+    st = settings.strategy
+    return (st.unlock_rule == "gap" and st.speed_adjust != "matching" and st.peer_prediction == "shifted"
+            and settings.speed.leader_floor == 0 and settings.weights.heading == 0)
 
 
 def _unlock_limit(sim: TeamPlanner, i: int, leader: int | None) -> np.ndarray | None:
@@ -179,14 +194,15 @@ def _formation_parts(sim: TeamPlanner, i: int, ref: np.ndarray, idx: np.ndarray)
     return parts
 
 
-def fidelity_robot_terms(sim: TeamPlanner, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
+def readable_robot_terms(sim: TeamPlanner, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
     """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now.
 
-    The default builder's steps, each with its scripts option: nearest
+    The steps, each with its scripts option: nearest
     sample, unlock limit, reference samples, reference states (boost,
     floors, zero end), then the tracking, lateral, velocity (or matching),
     heading and formation rows; with ``weights.terminal_stage = false``
-    every row but the tracking ones is switched off at ``x_T``.
+    every row but the tracking ones is switched off at ``x_T``. The rows
+    follow :data:`formation_mpc.control.layout.TERM_BLOCKS`.
     """
     sc, s = sim.scenario, sim.settings
     st = s.strategy

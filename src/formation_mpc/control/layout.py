@@ -1,43 +1,84 @@
 """Where each cost term's rows sit in a robot's state terms: the layout, declared once.
 
 A robot's :class:`~formation_mpc.qp.problem.StateTerms` hold, per stage, the
-blocks below in this order; the readable builder
-(:meth:`formation_mpc.control.team.TeamPlanner.robot_terms_reference`) stacks
-the term functions of :mod:`formation_mpc.control.costs` in this order and the
-compiled builder (:mod:`formation_mpc.core.terms_kernel`) writes them at these
-offsets. Adding a term: its readable function in ``control/costs.py`` and its
-rows in the compiled builder, and one entry here.
+blocks of :data:`TERM_BLOCKS` that its settings switch on, in this order, then
+:data:`COUPLING_ROWS` rows per formation coupling. The readable builder
+(:func:`formation_mpc.control.fidelity_terms.readable_robot_terms`) stacks the
+term functions of :mod:`formation_mpc.control.costs` in this order; the
+compiled builder (:mod:`formation_mpc.core.terms_kernel`) reads each block's
+first row from :func:`offsets` (packed with the settings once per run), so no
+offset is kept by hand. ``docs/extending.md`` walks through adding a term.
 """
 
 from __future__ import annotations
 
-TERM_BLOCKS: tuple[tuple[str, int], ...] = (
-    ("tracking", 4),  # x, y, theta, v against the reference: Q (Qf at the last stage)
-    ("lateral", 1),  # cross-track error
-    ("velocity", 1),  # speed against the reference speed
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from formation_mpc.settings.schema import Settings
+
+
+def _always(_settings: Settings) -> bool:
+    return True
+
+
+@dataclass(frozen=True)
+class TermBlock:
+    """One block of rows per stage of a robot's own cost.
+
+    Attributes
+    ----------
+    name : str
+        The block's name (the key of :func:`offsets`).
+    rows : int
+        Rows per stage.
+    weight : str
+        The settings field(s) that weigh it (documentation and ``docs/extending.md``).
+    enabled : callable
+        ``enabled(settings)``: whether a run with these settings has the block
+        (a block that is off takes no rows).
+    """
+
+    name: str
+    rows: int
+    weight: str
+    enabled: Callable[[Settings], bool] = _always
+
+
+TERM_BLOCKS: tuple[TermBlock, ...] = (
+    TermBlock("tracking", 4, "weights.q, weights.qf"),  # x, y, theta, v against the reference (eq. 8)
+    TermBlock("lateral", 1, "weights.lateral"),  # cross-track error
+    TermBlock("velocity", 1, "weights.velocity (weights.matching when speed_adjust = matching)"),
+    TermBlock("heading", 1, "weights.heading", lambda s: s.weights.heading > 0),  # the scripts' extra yaw row
 )
-"""The robot's own blocks: name and rows per stage."""
+"""The robot's own blocks, in row order."""
 COUPLING_ROWS = 3
 """Rows per formation coupling (x, y, theta), after the own blocks, one group per coupling."""
 
 
-def offsets() -> dict[str, int]:
-    """First row of each own block, and ``"formation"``: the first coupling's first row."""
+def offsets(settings: Settings | None = None) -> dict[str, int]:
+    """First row of each block the settings switch on (default settings when None), and ``"formation"``.
+
+    ``"formation"`` is the first coupling's first row (the number of own rows).
+    A block that is off has no key.
+    """
+    settings = Settings() if settings is None else settings
     out: dict[str, int] = {}
     row = 0
-    for name, size in TERM_BLOCKS:
-        out[name] = row
-        row += size
+    for block in TERM_BLOCKS:
+        if block.enabled(settings):
+            out[block.name] = row
+            row += block.rows
     out["formation"] = row
     return out
 
 
 OFFSETS = offsets()
 OWN_ROWS = OFFSETS["formation"]
-TRACKING, LATERAL, VELOCITY = OFFSETS["tracking"], OFFSETS["lateral"], OFFSETS["velocity"]
-FORMATION = OFFSETS["formation"]
+"""Own rows per stage with the default settings."""
 
 
-def term_rows(couplings: int) -> int:
-    """Rows per stage of a robot with ``couplings`` formation couplings."""
-    return OWN_ROWS + COUPLING_ROWS * couplings
+def term_rows(couplings: int, settings: Settings | None = None) -> int:
+    """Rows per stage of a robot with ``couplings`` formation couplings (default settings when None)."""
+    own = OWN_ROWS if settings is None else offsets(settings)["formation"]
+    return own + COUPLING_ROWS * couplings

@@ -17,25 +17,16 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from formation_mpc.control.controller import RobotController
-from formation_mpc.control.costs import formation_terms, lateral_terms, tracking_terms, velocity_terms
-from formation_mpc.control.fidelity_terms import fidelity_robot_terms, uses_fidelity_terms
+from formation_mpc.control.fidelity_terms import _prediction_of, core_supports_terms, readable_robot_terms
 from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead
 from formation_mpc.control.hybrid import update as hybrid_update
 from formation_mpc.control.layout import term_rows
 from formation_mpc.control.protocol import Controller, Observation, clip_input
-from formation_mpc.control.reference import (
-    along_track_lag,
-    progress_index,
-    reference_indices,
-    reference_states,
-    speed_boost,
-    unlock_limits,
-)
+from formation_mpc.control.reference import progress_index
 from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, candidate_pairs, separation_rows
 from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateInequalities, StateTerms
-from formation_mpc.world.formation import path_to_global, relax_offset
 from formation_mpc.world.model import rollout, step
 from formation_mpc.world.scenarios import Scenario
 
@@ -145,13 +136,13 @@ class TeamPlanner:
             self.dual_graph = dual_leader(s, scenario.formation)
             self.single_graph = single_leader(s, scenario.formation)
             self.hybrid = HybridState()
-        # the compiled term builder follows the controllers (numba present and a fast backend)
-        self.fidelity_terms = uses_fidelity_terms(s)  # the scripts' mechanisms: readable builder only
-        self.fast_terms = all(c.compiled for c in self.controllers) and not self.fidelity_terms
+        # the compiled term builder follows the backends (the readable one is the oracle of the tests)
+        self.fast_terms = all(bool(getattr(b, "compiled", False)) for b in backends)
         if self.fast_terms:
-            from formation_mpc.core.terms_kernel import fill_robot_terms
+            from formation_mpc.core.terms_kernel import fill_terms, no_scripts_links
 
-            self._fill_terms = fill_robot_terms
+            self._fill_terms = fill_terms
+            self._no_scripts_links = no_scripts_links(s.mpc.horizon)
             self._pack_terms_static()
         self._last_index = np.array([tr.last_index for tr in scenario.tracks])
         self._coupling_arrays: dict[int, tuple] = {}
@@ -214,8 +205,6 @@ class TeamPlanner:
         """Cost terms, reference states (T, 4) and reference samples (T,) of robot ``i`` now."""
         if self.fast_terms:
             return self._robot_terms_compiled(i)
-        if self.fidelity_terms:
-            return fidelity_robot_terms(self, i)
         return self.robot_terms_reference(i)
 
     def _couplings_as_arrays(self, i: int) -> tuple:
@@ -235,10 +224,9 @@ class TeamPlanner:
 
     def _pack_terms_static(self) -> None:
         """Pack once per run what the compiled term builder reads: every robot's track and the settings."""
+        from formation_mpc.core.terms_kernel import pack_settings
+
         sc = self.scenario
-        s = self.settings
-        st = s.strategy
-        w = s.weights
         center = (np.ascontiguousarray(sc.centerline.yaw, dtype=float),
                   np.ascontiguousarray(sc.centerline.curvature, dtype=float))
         self._track_packs = [
@@ -246,23 +234,44 @@ class TeamPlanner:
                   for a in (tr.path.x, tr.path.y, tr.path.yaw, tr.speed, tr.speed_cap)) + center
             for tr in sc.tracks
         ]
-        cfg = np.array([
-            s.mpc.dt, s.path.ds, st.unlock_curvature_gain, st.boost_gain, st.boost_cap, s.limits.v_max,
-            w.lateral, w.velocity, s.formation.relax_sx, s.formation.relax_sy, s.formation.deadband_m,
-            *w.q, *w.qf,
-        ], dtype=float)
-        icfg = np.array([
-            s.path.search_window, st.lookahead_speed == "measured", st.lookahead_max_samples,
-            st.formation_frame == "path",
-        ], dtype=np.int64)
-        self._terms_settings = (cfg, icfg)
+        self._terms_settings = pack_settings(self.settings)
+        self._front = frozenset(sc.formation.front_row())
+
+    def _scripts_links(self, i: int) -> tuple:
+        """The scripts' per-robot links of robot ``i`` (see :func:`.core.terms_kernel.fill_terms`)."""
+        s = self.settings
+        st = s.strategy
+        leader = self.graph.unlock_leader.get(i)
+        boost_leader = self.graph.boost_leader.get(i)
+        scripts_rule = st.unlock_rule == "scripts" and leader is not None
+        matching = st.speed_adjust == "matching" and boost_leader is not None
+        front = s.speed.leader_floor > 0 and i in self._front
+        if not (scripts_rule or matching or front):
+            return self._no_scripts_links
+        lead_nearest, norm, behind = -1, 0.0, False
+        if scripts_rule:
+            offsets = self.scenario.formation.offsets
+            lead_nearest = int(self.nearest[leader])
+            norm = float(np.hypot(*(offsets[i] - offsets.mean(axis=0))))
+            behind = bool(offsets[i, 0] < offsets[leader, 0] - 1e-6)
+        match_xy = self._no_scripts_links[5]
+        if matching:
+            match_xy = np.ascontiguousarray(_prediction_of(self, i, boost_leader)[1:, :2])
+        return (front, lead_nearest, norm, behind, matching, match_xy)
+
+    def _coupled_predictions(self, i: int, others: np.ndarray) -> np.ndarray:
+        """The predictions (K, T + 1, 4) robot ``i`` reads of the robots it couples to."""
+        if self.settings.strategy.peer_prediction == "shifted":
+            return self.shared.predictions[others]
+        return np.stack([_prediction_of(self, i, int(o)) for o in others]) if others.size else \
+            self.shared.predictions[others]
 
     def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
         """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.core.terms_kernel`)."""
         sc = self.scenario
         horizon = self.settings.mpc.horizon
         others, rel, cw, others_last = self._couplings_as_arrays(i)
-        m = term_rows(others.size)
+        m = term_rows(others.size, self.settings)
         out = (
             np.empty((horizon, m, 4)), np.empty((horizon, m)), np.empty((horizon, m)), np.empty((horizon, m)),
             np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64),
@@ -276,9 +285,12 @@ class TeamPlanner:
             self.unlock_gap(i, leader) if leader is not None else 0.0, leader is not None,
             boost_leader is not None, self.measured[boost, :2].copy(), sc.formation.relative_offset(i, boost),
         )
-        coupling = (self.shared.predictions[others], self.shared.indices[others], others_last, rel, cw)
+        coupling = (self._coupled_predictions(i, others), self.shared.indices[others], others_last, rel, cw)
+        scripts = self._scripts_links(i)
+        if scripts[1] >= 0:  # the scripts' unlock rule replaces the paper's
+            nav = (*nav[:4], False, *nav[5:])
         self.nearest[i] = self._fill_terms(
-            self.measured[i], self._track_packs[i], nav, coupling, self._terms_settings, out
+            self.measured[i], self._track_packs[i], nav, scripts, coupling, self._terms_settings, out
         )
         rows, targets, weights, deadband, ref, idx = out
         terms = StateTerms(rows=rows, targets=targets, weights=weights,
@@ -286,67 +298,8 @@ class TeamPlanner:
         return terms, ref, idx
 
     def robot_terms_reference(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
-        """The readable definition of :meth:`robot_terms`, function by function."""
-        sc = self.scenario
-        s = self.settings
-        st = s.strategy
-        track = sc.tracks[i]
-        x = self.measured[i]
-        self.nearest[i] = progress_index(track, x[:2], int(self.nearest[i]), s.path.search_window)
-        nearest = int(self.nearest[i])
-        speed = x[3] if st.lookahead_speed == "measured" else track.speed[nearest]
-        limit = None
-        leader = self.graph.unlock_leader.get(i)
-        if leader is not None:
-            lead_idx = self.shared.indices[leader]
-            limit = unlock_limits(
-                lead_idx,
-                sc.tracks[leader].center_curvature[np.minimum(lead_idx, sc.tracks[leader].last_index)],
-                self.unlock_gap(i, leader),
-                st.unlock_curvature_gain,
-                s.path.ds,
-            )
-        idx = reference_indices(
-            nearest, float(speed), s.mpc.horizon, s.mpc.dt, s.path.ds,
-            st.lookahead_max_samples, track.last_index, limit,
-        )
-        boost = 0.0
-        boost_leader = self.graph.boost_leader.get(i)
-        if boost_leader is not None:
-            yaw = float(track.center_yaw[nearest])
-            rel = sc.formation.relative_offset(i, boost_leader)[None, :]
-            offset = path_to_global(rel, np.array([yaw]))[0]
-            lag = along_track_lag(x[:2], self.measured[boost_leader, :2] + offset, yaw)
-            boost = speed_boost(lag, st.boost_gain, st.boost_cap)
-        ref = reference_states(track, idx, float(x[2]), boost, s.limits.v_max)
-        w = s.weights
-        yaw_ref = track.center_yaw[idx]
-        parts = [
-            tracking_terms(ref, np.asarray(w.q), np.asarray(w.qf)),
-            lateral_terms(ref, yaw_ref, w.lateral),
-            velocity_terms(ref[:, 3], w.velocity),
-        ]
-        for c in self.couplings_of(i):
-            other = self.shared.predictions[c.other]
-            # the pair's chord is oriented like the path midway between the two robots
-            mid = (idx + np.minimum(self.shared.indices[c.other], sc.tracks[c.other].last_index)) // 2
-            mid = np.minimum(mid, track.last_index)
-            relaxed = relax_offset(
-                sc.formation.relative_offset(i, c.other),
-                track.center_curvature[mid],
-                s.formation.relax_sx,
-                s.formation.relax_sy,
-            )
-            target_xy = other[1:, :2] + path_to_global(relaxed, track.center_yaw[mid])
-            theta = other[1:, 2]
-            theta = theta - 2.0 * np.pi * np.round((theta[0] - x[2]) / (2.0 * np.pi))
-            frame = track.center_yaw[mid] if st.formation_frame == "path" else None
-            parts.append(
-                formation_terms(
-                    target_xy, theta, c.w_x, c.w_y, c.w_theta, frame, deadband_m=s.formation.deadband_m
-                )
-            )
-        return StateTerms.stack(parts), ref, idx
+        """The readable definition of :meth:`robot_terms`: :func:`.fidelity_terms.readable_robot_terms`."""
+        return readable_robot_terms(self, i)
 
     # -- the team -------------------------------------------------------------------------
 
@@ -399,8 +352,11 @@ class TeamPlanner:
         set :attr:`use_core` to False before the first step to plan robot by robot.
         """
         if self.use_core is None:
+            controllers = self.controllers
             self.use_core = (
-                self.fast_terms and not self.user and not any(c.keep_problems for c in self.controllers)
+                self.fast_terms and all(c.compiled for c in controllers)
+                and core_supports_terms(self.settings) and not self.user
+                and not any(c.keep_problems for c in controllers)
             )
             if self.use_core:
                 from formation_mpc.control.team_core import TeamCore

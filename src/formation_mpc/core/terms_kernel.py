@@ -1,42 +1,156 @@
 """One robot's reference and cost rows in a single compiled kernel.
 
-The same computation as :meth:`TeamPlanner.robot_terms_reference` with
-:mod:`formation_mpc.control.reference` and :mod:`formation_mpc.control.costs`
-(the readable reference, which stays the definition): nearest sample,
-look-ahead, path unlocking, speed boost, reference states, then the tracking,
-lateral, velocity and formation rows (with their dead-band) at the offsets of
-:mod:`formation_mpc.control.layout`, written into preallocated arrays. Tests
-check it against the reference at every step of real runs.
+The same computation as the readable builder
+(:func:`formation_mpc.control.fidelity_terms.readable_robot_terms` over
+:mod:`formation_mpc.control.reference` and :mod:`formation_mpc.control.costs`,
+which stays the definition): nearest sample, look-ahead, path unlocking (the
+paper's or the scripts' rule), speed boost, reference states (with the
+scripts' speed floors and zero end), then the tracking, lateral, velocity (or
+speed matching), heading and formation rows (with their dead-band) at the
+first rows :func:`formation_mpc.control.layout.offsets` gives, written into
+preallocated arrays. Tests check it against the readable builder at every step
+of real runs.
 
 Arguments are packed (see :func:`fill_robot_terms`): the robot's track once
-per run, its navigation links and couplings per step, the settings once per run.
+per run, its navigation links and couplings per step, the settings once per
+run by :func:`pack_settings`, whose slots :data:`FLOAT_SLOTS` and
+:data:`INT_SLOTS` are the only place a setting's position is stated.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-from formation_mpc.control.layout import COUPLING_ROWS, FORMATION, LATERAL, TRACKING, VELOCITY
+from formation_mpc.control.layout import offsets
 from formation_mpc.core.jit import njit
+from formation_mpc.settings.schema import Settings
 
-CFG = (
-    "dt", "ds", "unlock_gain", "boost_gain", "boost_cap", "v_max", "w_lateral", "w_velocity",
-    "relax_sx", "relax_sy", "deadband_m", "q0", "q1", "q2", "q3", "qf0", "qf1", "qf2", "qf3",
+FLOAT_SLOTS: tuple[tuple[str, Callable[[Settings], float]], ...] = (
+    ("dt", lambda s: s.mpc.dt),  # s
+    ("ds", lambda s: s.path.ds),  # m
+    ("unlock_gain", lambda s: s.strategy.unlock_curvature_gain),  # m^2
+    ("boost_gain", lambda s: s.strategy.boost_gain),  # 1/s
+    ("boost_cap", lambda s: s.strategy.boost_cap),  # m/s
+    ("v_max", lambda s: s.limits.v_max),  # m/s
+    ("w_lateral", lambda s: s.weights.lateral),
+    ("w_velocity", lambda s: s.weights.velocity),
+    ("w_heading", lambda s: s.weights.heading),
+    ("w_matching", lambda s: s.weights.matching),
+    ("matching_bias", lambda s: s.strategy.matching_bias),  # 1/s
+    ("relax_sx", lambda s: s.formation.relax_sx),  # m
+    ("relax_sy", lambda s: s.formation.relax_sy),  # m
+    ("deadband_m", lambda s: s.formation.deadband_m),  # m
+    ("unlock_shift_gain", lambda s: s.strategy.unlock_shift_gain),  # m
+    ("reference_floor", lambda s: s.speed.reference_floor),  # m/s
+    ("leader_floor", lambda s: s.speed.leader_floor),  # m/s
+    *((f"q{d}", lambda s, d=d: s.weights.q[d]) for d in range(4)),
+    *((f"qf{d}", lambda s, d=d: s.weights.qf[d]) for d in range(4)),
 )
+"""Float settings: slot name and how it is read from :class:`Settings`."""
+INT_SLOTS: tuple[tuple[str, Callable[[Settings], int]], ...] = (
+    ("search_window", lambda s: s.path.search_window),
+    ("lookahead_measured", lambda s: s.strategy.lookahead_speed == "measured"),
+    ("lookahead_max_samples", lambda s: s.strategy.lookahead_max_samples),
+    ("frame_path", lambda s: s.strategy.formation_frame == "path"),
+    ("unlock_samples", lambda s: s.strategy.unlock_samples),
+    ("end_zero_samples", lambda s: s.speed.end_zero_samples),
+    ("boost_on", lambda s: s.strategy.speed_adjust == "boost"),
+    ("terminal_stage", lambda s: s.weights.terminal_stage),
+    ("offset_yaw_reference", lambda s: s.formation.offset_yaw == "reference"),
+    ("relax_reference_yaw", lambda s: s.formation.relax_curvature == "reference-yaw"),
+    ("heading_target_reference", lambda s: s.formation.heading_target == "reference"),
+    ("row_lateral", lambda s: offsets(s)["lateral"]),
+    ("row_velocity", lambda s: offsets(s)["velocity"]),
+    ("row_heading", lambda s: offsets(s).get("heading", -1)),  # -1: no heading row
+    ("row_formation", lambda s: offsets(s)["formation"]),
+)
+"""Integer settings and the layout's first rows (the tracking block starts at row 0)."""
+CFG = tuple(name for name, _ in FLOAT_SLOTS)
 """Slots of the float settings array ``cfg``."""
-ICFG = ("search_window", "lookahead_measured", "lookahead_max_samples", "frame_path")
+ICFG = tuple(name for name, _ in INT_SLOTS)
 """Slots of the integer settings array ``icfg``."""
+
+# slot indices: compile-time constants of the kernels below, looked up by name
+DT = CFG.index("dt")
+DS = CFG.index("ds")
+UNLOCK_GAIN = CFG.index("unlock_gain")
+BOOST_GAIN = CFG.index("boost_gain")
+BOOST_CAP = CFG.index("boost_cap")
+V_MAX = CFG.index("v_max")
+W_LATERAL = CFG.index("w_lateral")
+W_VELOCITY = CFG.index("w_velocity")
+W_HEADING = CFG.index("w_heading")
+W_MATCHING = CFG.index("w_matching")
+MATCHING_BIAS = CFG.index("matching_bias")
+RELAX_SX = CFG.index("relax_sx")
+RELAX_SY = CFG.index("relax_sy")
+DEADBAND = CFG.index("deadband_m")
+SHIFT_GAIN = CFG.index("unlock_shift_gain")
+FLOOR = CFG.index("reference_floor")
+LEADER_FLOOR = CFG.index("leader_floor")
+Q0 = CFG.index("q0")
+QF0 = CFG.index("qf0")
+WINDOW = ICFG.index("search_window")
+LOOK_MEASURED = ICFG.index("lookahead_measured")
+LOOK_MAX = ICFG.index("lookahead_max_samples")
+FRAME_PATH = ICFG.index("frame_path")
+UNLOCK_SAMPLES = ICFG.index("unlock_samples")
+END_ZERO = ICFG.index("end_zero_samples")
+BOOST_ON = ICFG.index("boost_on")
+TERMINAL = ICFG.index("terminal_stage")
+OFFSET_YAW_REF = ICFG.index("offset_yaw_reference")
+RELAX_REF_YAW = ICFG.index("relax_reference_yaw")
+THETA_REF = ICFG.index("heading_target_reference")
+ROW_LATERAL = ICFG.index("row_lateral")
+ROW_VELOCITY = ICFG.index("row_velocity")
+ROW_HEADING = ICFG.index("row_heading")
+ROW_FORMATION = ICFG.index("row_formation")
+
+
+def pack_settings(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
+    """``(cfg, icfg)``: the settings the kernel reads, at the slots of :data:`CFG` and :data:`ICFG`."""
+    cfg = np.array([read(settings) for _, read in FLOAT_SLOTS], dtype=float)
+    icfg = np.array([int(read(settings)) for _, read in INT_SLOTS], dtype=np.int64)
+    return cfg, icfg
 
 
 @njit
-def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, cfg: np.ndarray, icfg: np.ndarray,
+def no_scripts_links(horizon: int) -> tuple:
+    """The ``scripts`` links of a robot without the scripts' per-robot mechanisms (see :func:`fill_terms`)."""
+    return (False, -1, 0.0, False, False, np.zeros((horizon, 2)))
+
+
+@njit
+def _unlock_limit(track: tuple, nav: tuple, scripts: tuple, cfg: np.ndarray, icfg: np.ndarray, k: int) -> int:
+    """Furthest sample horizon step ``k`` may reach (IV-F, or the scripts' rule; may be negative).
+
+    Only for a robot with an unlock leader (``nav[4]`` or ``scripts[1] >= 0``).
+    """
+    lead_nearest, offset_norm, behind = scripts[1], scripts[2], scripts[3]
+    last = track[0].shape[0] - 1
+    if lead_nearest >= 0:  # the scripts: leader's nearest - samples, signed curvature shift when behind
+        limit = max(0, lead_nearest - icfg[UNLOCK_SAMPLES])
+        if behind:
+            kappa = track[6][min(lead_nearest, track[6].shape[0] - 1)]
+            limit = min(last, limit + int(np.rint(offset_norm * kappa * cfg[SHIFT_GAIN])))
+        return limit
+    lead_idx, lead_last, unlock_gap = nav[1], nav[2], nav[3]
+    kappa = track[6][min(lead_idx[k], lead_last)]
+    shift = min(cfg[UNLOCK_GAIN] * abs(kappa), unlock_gap)
+    return lead_idx[k] - int(np.rint((unlock_gap - shift) / cfg[DS]))
+
+
+@njit
+def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, settings: tuple,
                        idx: np.ndarray) -> int:
     """Nearest sample (searched ahead of ``nav[0]``), then the look-ahead samples, unlocked, into ``idx``."""
+    cfg, icfg = settings
     px, py, speed = track[0], track[1], track[3]
-    center_kappa = track[6]
-    start, lead_idx, lead_last, unlock_gap, has_unlock = nav[0], nav[1], nav[2], nav[3], nav[4]
+    start = nav[0]
     last = px.shape[0] - 1
-    stop = min(last + 1, start + icfg[0] + 1)
+    stop = min(last + 1, start + icfg[WINDOW] + 1)
     nearest = start
     best = np.inf
     for j in range(start, stop):
@@ -46,86 +160,123 @@ def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, cfg: np.ndarray,
         if d < best:
             best = d
             nearest = j
-    v_look = x[3] if icfg[1] else speed[nearest]
+    v_look = x[3] if icfg[LOOK_MEASURED] else speed[nearest]
     v_look = max(v_look, 0.0)
+    unlocked = nav[4] or scripts[1] >= 0
     for k in range(idx.shape[0]):
-        ahead = int(np.rint(v_look * (k + 1) * cfg[0] / cfg[1]))
-        i = min(nearest + min(ahead, icfg[2]), last)
-        if has_unlock:
-            kappa = center_kappa[min(lead_idx[k], lead_last)]
-            shift = min(cfg[2] * abs(kappa), unlock_gap)
-            limit = lead_idx[k] - int(np.rint((unlock_gap - shift) / cfg[1]))
-            i = min(i, max(limit, 0))
+        ahead = int(np.rint(v_look * (k + 1) * cfg[DT] / cfg[DS]))
+        i = min(nearest + min(ahead, icfg[LOOK_MAX]), last)
+        if unlocked:
+            i = min(i, max(_unlock_limit(track, nav, scripts, cfg, icfg, k), 0))
         idx[k] = i
     return nearest
 
 
 @njit
-def _boost(x: np.ndarray, nearest: int, track: tuple, nav: tuple, cfg: np.ndarray) -> float:
+def _boost(x: np.ndarray, nearest: int, track: tuple, nav: tuple, settings: tuple) -> float:
     """Speed boost (m/s) from the along-track lag behind the boost leader's offset point."""
+    cfg, icfg = settings
     has_boost, boost_position, boost_offset = nav[5], nav[6], nav[7]
-    if not has_boost:
+    if not has_boost or not icfg[BOOST_ON]:
         return 0.0
     yaw = track[5][nearest]
     c, s = np.cos(yaw), np.sin(yaw)
     tx = boost_position[0] + (c * boost_offset[0] - s * boost_offset[1])
     ty = boost_position[1] + (s * boost_offset[0] + c * boost_offset[1])
     lag = (tx - x[0]) * c + (ty - x[1]) * s
-    return min(max(cfg[3] * lag, 0.0), cfg[4])
+    return min(max(cfg[BOOST_GAIN] * lag, 0.0), cfg[BOOST_CAP])
 
 
 @njit
-def _own_rows(x: np.ndarray, boost: float, track: tuple, cfg: np.ndarray, out: tuple) -> None:
-    """Reference states and the tracking, lateral and velocity rows."""
-    px, py, pyaw, speed, speed_cap, center_yaw = track[0], track[1], track[2], track[3], track[4], track[5]
-    rows, targets, weights, _deadband, ref, idx = out
-    horizon = idx.shape[0]
+def _reference(x: np.ndarray, boost: float, track: tuple, front: bool, settings: tuple, out: tuple) -> None:
+    """Reference states at the samples ``idx``: wrapped headings, boosted, capped and floored speeds."""
+    cfg, icfg = settings
+    px, py, pyaw, speed, speed_cap = track[0], track[1], track[2], track[3], track[4]
+    ref, idx = out[4], out[5]
     two_pi = 2.0 * np.pi
     wrap = two_pi * np.rint((pyaw[idx[0]] - x[2]) / two_pi)
-    for k in range(horizon):
+    floor, end_zero, leader_floor = cfg[FLOOR], icfg[END_ZERO], cfg[LEADER_FLOOR] if front else 0.0
+    for k in range(idx.shape[0]):
         i = idx[k]
         v = speed[i]
-        v = min(max(min(v + boost, speed_cap[i]), v), cfg[5])
+        v = min(max(min(v + boost, speed_cap[i]), v), cfg[V_MAX])
+        if end_zero > 0 or floor > 0:  # the scripts' floors and zero end
+            v = max(v, floor) if i < px.shape[0] - end_zero else 0.0
+        if leader_floor > 0:
+            v = max(v, leader_floor)
         ref[k, 0] = px[i]
         ref[k, 1] = py[i]
         ref[k, 2] = pyaw[i] - wrap
         ref[k, 3] = v
-        for d in range(4):
-            rows[k, TRACKING + d, d] = 1.0
-            targets[k, TRACKING + d] = ref[k, d]
-            weights[k, TRACKING + d] = cfg[15 + d] if k == horizon - 1 else cfg[11 + d]
-        psi = center_yaw[i]
-        nx, ny = -np.sin(psi), np.cos(psi)
-        rows[k, LATERAL, 0] = nx
-        rows[k, LATERAL, 1] = ny
-        targets[k, LATERAL] = nx * ref[k, 0] + ny * ref[k, 1]
-        weights[k, LATERAL] = cfg[6]
-        rows[k, VELOCITY, 3] = 1.0
-        targets[k, VELOCITY] = v
-        weights[k, VELOCITY] = cfg[7]
 
 
 @njit
-def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, cfg: np.ndarray, icfg: np.ndarray,
-                    out: tuple) -> None:
+def _own_rows(track: tuple, nav: tuple, scripts: tuple, settings: tuple, out: tuple) -> None:
+    """The tracking, lateral, velocity (or speed matching) and heading rows at the layout's rows."""
+    cfg, icfg = settings
+    center_yaw = track[5]
+    rows, targets, weights, _deadband, ref, idx = out
+    has_match, match_xy, d = scripts[4], scripts[5], nav[7]
+    horizon = idx.shape[0]
+    lat, vel, head = icfg[ROW_LATERAL], icfg[ROW_VELOCITY], icfg[ROW_HEADING]
+    for k in range(horizon):
+        for c in range(4):
+            rows[k, c, c] = 1.0
+            targets[k, c] = ref[k, c]
+            weights[k, c] = cfg[QF0 + c] if k == horizon - 1 else cfg[Q0 + c]
+        psi = center_yaw[idx[k]]
+        nx, ny = -np.sin(psi), np.cos(psi)
+        rows[k, lat, 0] = nx
+        rows[k, lat, 1] = ny
+        targets[k, lat] = nx * ref[k, 0] + ny * ref[k, 1]
+        weights[k, lat] = cfg[W_LATERAL]
+        rows[k, vel, 3] = 1.0
+        if has_match:  # Single-Leader.py's speed matching (control/costs.py speed_matching_terms)
+            gain = cfg[BOOST_GAIN]
+            rows[k, vel, 0] = gain * d[0]
+            rows[k, vel, 1] = gain * d[1]
+            targets[k, vel] = (ref[k, 3] + gain * (match_xy[k, 0] * d[0] + match_xy[k, 1] * d[1])
+                               + cfg[MATCHING_BIAS] * np.hypot(d[0], d[1]))
+            weights[k, vel] = cfg[W_MATCHING]
+        else:
+            targets[k, vel] = ref[k, 3]
+            weights[k, vel] = cfg[W_VELOCITY]
+        if head >= 0:
+            rows[k, head, 2] = 1.0
+            targets[k, head] = ref[k, 2]
+            weights[k, head] = cfg[W_HEADING]
+
+
+@njit
+def _yaw_curvature(ref: np.ndarray, dt: float, k: int) -> float:
+    """Curvature from consecutive reference headings at step ``k`` (1/m); 0 at the last step."""
+    if k == ref.shape[0] - 1:
+        return 0.0
+    return (ref[k + 1, 2] - ref[k, 2]) / (ref[k, 3] * dt + 1e-3)
+
+
+@njit
+def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, settings: tuple, out: tuple) -> None:
     """One group of x, y, theta rows per coupling (eqs. 16-18), relaxed and rotated offsets, dead-band."""
+    cfg, icfg = settings
     center_yaw, center_kappa = track[5], track[6]
     other_pred, other_idx, other_last, rel_offset, coupling_w = coupling
-    rows, targets, weights, deadband, _ref, idx = out
+    rows, targets, weights, deadband, ref, idx = out
     last = track[0].shape[0] - 1
     two_pi = 2.0 * np.pi
     for c_i in range(other_pred.shape[0]):
         theta_wrap = two_pi * np.rint((other_pred[c_i, 1, 2] - x[2]) / two_pi)
-        r = FORMATION + COUPLING_ROWS * c_i
+        r = icfg[ROW_FORMATION] + 3 * c_i
         for k in range(idx.shape[0]):
             mid = min((idx[k] + min(other_idx[c_i, k], other_last[c_i])) // 2, last)
-            kappa = center_kappa[mid]
-            along = rel_offset[c_i, 0] * (1.0 + kappa * cfg[8])
-            lateral = rel_offset[c_i, 1] * (1.0 + kappa * cfg[9])
-            c, s = np.cos(center_yaw[mid]), np.sin(center_yaw[mid])
+            yaw = ref[k, 2] if icfg[OFFSET_YAW_REF] else center_yaw[mid]
+            kappa = _yaw_curvature(ref, cfg[DT], k) if icfg[RELAX_REF_YAW] else center_kappa[mid]
+            along = rel_offset[c_i, 0] * (1.0 + kappa * cfg[RELAX_SX])
+            lateral = rel_offset[c_i, 1] * (1.0 + kappa * cfg[RELAX_SY])
+            c, s = np.cos(yaw), np.sin(yaw)
             tx = other_pred[c_i, k + 1, 0] + (c * along - s * lateral)
             ty = other_pred[c_i, k + 1, 1] + (s * along + c * lateral)
-            if icfg[3]:
+            if icfg[FRAME_PATH]:
                 rows[k, r, 0], rows[k, r, 1] = c, s
                 rows[k, r + 1, 0], rows[k, r + 1, 1] = -s, c
                 targets[k, r] = c * tx + s * ty
@@ -136,11 +287,37 @@ def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, cfg: np.ndarra
                 targets[k, r] = tx
                 targets[k, r + 1] = ty
             rows[k, r + 2, 2] = 1.0
-            targets[k, r + 2] = other_pred[c_i, k + 1, 2] - theta_wrap
+            targets[k, r + 2] = ref[k, 2] if icfg[THETA_REF] else other_pred[c_i, k + 1, 2] - theta_wrap
             for d in range(3):
                 weights[k, r + d] = coupling_w[c_i, d]
-            deadband[k, r] = cfg[10]
-            deadband[k, r + 1] = cfg[10]
+            deadband[k, r] = cfg[DEADBAND]
+            deadband[k, r + 1] = cfg[DEADBAND]
+
+
+@njit
+def fill_terms(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, coupling: tuple, settings: tuple,
+               out: tuple) -> int:
+    """:func:`fill_robot_terms` with the scripts' per-robot links ``scripts``.
+
+    ``scripts = (front, lead_nearest, offset_norm, behind, has_match, match_xy (T, 2))``:
+    whether the robot is in the front row (``speed.leader_floor``), its unlock
+    leader's nearest sample this step under ``unlock_rule = "scripts"`` (-1:
+    the paper's rule from ``nav``), its distance from the formation centre (m)
+    and whether it is behind its leader's row (the scripts' shift), and under
+    ``speed_adjust = "matching"`` whether it has a leader to match and that
+    leader's predicted positions (m) (the offset to it is ``nav[7]``).
+    """
+    rows, _targets, weights, deadband, _ref, idx = out
+    nearest = _reference_indices(x, track, nav, scripts, settings, idx)
+    boost = _boost(x, nearest, track, nav, settings)
+    rows[:] = 0.0
+    deadband[:] = 0.0
+    _reference(x, boost, track, scripts[0], settings, out)
+    _own_rows(track, nav, scripts, settings, out)
+    _formation_rows(x, track, coupling, settings, out)
+    if not settings[1][TERMINAL]:  # the scripts: only the tracking rows weigh x_T
+        weights[idx.shape[0] - 1, 4:] = 0.0
+    return nearest
 
 
 @njit
@@ -163,17 +340,9 @@ def fill_robot_terms(
         ``(other_pred (K, T + 1, 4), other_idx (K, T), other_last (K,),
         rel_offset (K, 2), weights (K, 3))``.
     settings : tuple
-        ``(cfg, icfg)``: see :data:`CFG` and :data:`ICFG`.
+        ``(cfg, icfg)`` from :func:`pack_settings`.
     out : tuple
         ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,))``,
-        ``m = 6 + 3 K``.
+        ``m = term_rows(K, settings)``.
     """
-    cfg, icfg = settings
-    rows, _targets, _weights, deadband, _ref, idx = out
-    nearest = _reference_indices(x, track, nav, cfg, icfg, idx)
-    boost = _boost(x, nearest, track, nav, cfg)
-    rows[:] = 0.0
-    deadband[:] = 0.0
-    _own_rows(x, boost, track, cfg, out)
-    _formation_rows(x, track, coupling, cfg, icfg, out)
-    return nearest
+    return fill_terms(x, track, nav, no_scripts_links(out[5].shape[0]), coupling, settings, out)
