@@ -35,12 +35,12 @@ import numpy as np
 
 from formation_mpc.control.costs import (
     formation_terms,
-    heading_terms,
     lateral_terms,
     speed_matching_terms,
     tracking_terms,
     velocity_terms,
 )
+from formation_mpc.control.layout import term_rows
 from formation_mpc.control.reference import (
     adjusted_reference_speed,
     along_track_lag,
@@ -52,6 +52,7 @@ from formation_mpc.control.reference import (
     speed_boost,
     unlock_limits,
 )
+from formation_mpc.control.terms import enabled_terms
 from formation_mpc.qp import StateTerms
 from formation_mpc.settings.schema import Settings
 from formation_mpc.world.formation import path_to_global, relax_offset
@@ -87,14 +88,15 @@ def uses_fidelity_terms(settings: Settings) -> bool:
 def core_supports_terms(settings: Settings) -> bool:
     """True when the compiled team step builds these terms: no option needs per-robot links or extra rows.
 
-    The team step hands the term kernel the paper's links only, so the
-    scripts' unlock rule, speed matching, the previous peer prediction, the
-    front-row speed floor and the heading row run robot by robot (still with
-    the compiled term builder).
+    The team step hands the term kernel the paper's links only and sizes the
+    rows for the default layout, so the scripts' unlock rule, speed matching,
+    the previous peer prediction, the front-row speed floor and a stage term
+    switched on beyond the defaults (the heading row) run robot by robot
+    (still with the compiled term builder).
     """
     st = settings.strategy
     return (st.unlock_rule == "gap" and st.speed_adjust != "matching" and st.peer_prediction == "shifted"
-            and settings.speed.leader_floor == 0 and settings.weights.heading == 0)
+            and settings.speed.leader_floor == 0 and term_rows(0, settings) == term_rows(0))
 
 
 def _unlock_limit(sim: TeamPlanner, i: int, leader: int | None) -> np.ndarray | None:
@@ -202,7 +204,7 @@ def readable_robot_terms(sim: TeamPlanner, i: int) -> tuple[StateTerms, np.ndarr
     floors, zero end), then the tracking, lateral, velocity (or matching),
     heading and formation rows; with ``weights.terminal_stage = false``
     every row but the tracking ones is switched off at ``x_T``. The rows
-    follow :data:`formation_mpc.control.layout.TERM_BLOCKS`.
+    follow :func:`formation_mpc.control.layout.term_blocks`.
     """
     sc, s = sim.scenario, sim.settings
     st = s.strategy
@@ -228,8 +230,8 @@ def readable_robot_terms(sim: TeamPlanner, i: int) -> tuple[StateTerms, np.ndarr
         lateral_terms(ref, track.center_yaw[idx], w.lateral),
         _speed_terms(sim, i, ref),
     ]
-    if w.heading > 0:
-        stage.append(heading_terms(ref[:, 2], w.heading))
+    path_yaw = track.center_yaw[idx]
+    stage += [term.readable(ref, path_yaw, term.weight(s)) for term in enabled_terms(s)]
     stage += _formation_parts(sim, i, ref, idx)
     if not w.terminal_stage:
         for part in stage:

@@ -1,7 +1,9 @@
 """Where each cost term's rows sit in a robot's state terms: the layout, declared once.
 
 A robot's :class:`~formation_mpc.qp.problem.StateTerms` hold, per stage, the
-blocks of :data:`TERM_BLOCKS` that its settings switch on, in this order, then
+blocks of :func:`term_blocks` that its settings switch on (the built-in
+tracking, lateral and velocity blocks, then the registered stage terms of
+:mod:`formation_mpc.control.terms`), in this order, then
 :data:`COUPLING_ROWS` rows per formation coupling. The readable builder
 (:func:`formation_mpc.control.fidelity_terms.readable_robot_terms`) stacks the
 term functions of :mod:`formation_mpc.control.costs` in this order; the
@@ -15,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from formation_mpc.control import terms
 from formation_mpc.settings.schema import Settings
 
 
@@ -45,13 +48,20 @@ class TermBlock:
     enabled: Callable[[Settings], bool] = _always
 
 
-TERM_BLOCKS: tuple[TermBlock, ...] = (
+BUILT_IN_BLOCKS: tuple[TermBlock, ...] = (
     TermBlock("tracking", 4, "weights.q, weights.qf"),  # x, y, theta, v against the reference (eq. 8)
     TermBlock("lateral", 1, "weights.lateral"),  # cross-track error
     TermBlock("velocity", 1, "weights.velocity (weights.matching when speed_adjust = matching)"),
-    TermBlock("heading", 1, "weights.heading", lambda s: s.weights.heading > 0),  # the scripts' extra yaw row
 )
-"""The robot's own blocks, in row order."""
+"""The blocks every robot has, written by the term builders themselves."""
+
+
+def term_blocks() -> tuple[TermBlock, ...]:
+    """The robot's own blocks, in row order: the built-in ones, then the registered stage terms."""
+    return BUILT_IN_BLOCKS + tuple(
+        TermBlock(t.name, t.rows, f"control/terms/{t.name}.py", t.enabled) for t in terms.STAGE_TERMS
+    )
+
 COUPLING_ROWS = 3
 """Rows per formation coupling (x, y, theta), after the own blocks, one group per coupling."""
 
@@ -65,7 +75,7 @@ def offsets(settings: Settings | None = None) -> dict[str, int]:
     settings = Settings() if settings is None else settings
     out: dict[str, int] = {}
     row = 0
-    for block in TERM_BLOCKS:
+    for block in term_blocks():
         if block.enabled(settings):
             out[block.name] = row
             row += block.rows

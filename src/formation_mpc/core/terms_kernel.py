@@ -6,7 +6,9 @@ The same computation as the readable builder
 which stays the definition): nearest sample, look-ahead, path unlocking (the
 paper's or the scripts' rule), speed boost, reference states (with the
 scripts' speed floors and zero end), then the tracking, lateral, velocity (or
-speed matching), heading and formation rows (with their dead-band) at the
+speed matching) rows, the registered stage terms' rows
+(:mod:`formation_mpc.control.terms`, e.g. the scripts' heading row) and the
+formation rows (with their dead-band) at the
 first rows :func:`formation_mpc.control.layout.offsets` gives, written into
 preallocated arrays. Tests check it against the readable builder at every step
 of real runs.
@@ -19,13 +21,29 @@ run by :func:`pack_settings`, whose slots :data:`FLOAT_SLOTS` and
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import numpy as np
 
 from formation_mpc.control.layout import offsets
+from formation_mpc.control.terms import STAGE_TERMS
 from formation_mpc.core.jit import njit
 from formation_mpc.settings.schema import Settings
+
+try:
+    from numba import literal_unroll
+except ImportError:  # pragma: no cover - without numba the kernels run as Python
+
+    def literal_unroll(items: tuple) -> tuple:
+        """Without numba: the tuple itself."""
+        return items
+
+# numba calls the registered writers through a tuple of compiled functions (its "first-class
+# function" types); each call is resolved when the kernel compiles
+warnings.filterwarnings("ignore", message="First-class function type feature is experimental")
+STAGE_WRITERS = tuple(njit(t.write) for t in STAGE_TERMS)
+"""The compiled row writers of the registered stage terms, in :data:`STAGE_TERMS` order."""
 
 FLOAT_SLOTS: tuple[tuple[str, Callable[[Settings], float]], ...] = (
     ("dt", lambda s: s.mpc.dt),  # s
@@ -36,7 +54,6 @@ FLOAT_SLOTS: tuple[tuple[str, Callable[[Settings], float]], ...] = (
     ("v_max", lambda s: s.limits.v_max),  # m/s
     ("w_lateral", lambda s: s.weights.lateral),
     ("w_velocity", lambda s: s.weights.velocity),
-    ("w_heading", lambda s: s.weights.heading),
     ("w_matching", lambda s: s.weights.matching),
     ("matching_bias", lambda s: s.strategy.matching_bias),  # 1/s
     ("relax_sx", lambda s: s.formation.relax_sx),  # m
@@ -63,7 +80,6 @@ INT_SLOTS: tuple[tuple[str, Callable[[Settings], int]], ...] = (
     ("heading_target_reference", lambda s: s.formation.heading_target == "reference"),
     ("row_lateral", lambda s: offsets(s)["lateral"]),
     ("row_velocity", lambda s: offsets(s)["velocity"]),
-    ("row_heading", lambda s: offsets(s).get("heading", -1)),  # -1: no heading row
     ("row_formation", lambda s: offsets(s)["formation"]),
 )
 """Integer settings and the layout's first rows (the tracking block starts at row 0)."""
@@ -81,7 +97,6 @@ BOOST_CAP = CFG.index("boost_cap")
 V_MAX = CFG.index("v_max")
 W_LATERAL = CFG.index("w_lateral")
 W_VELOCITY = CFG.index("w_velocity")
-W_HEADING = CFG.index("w_heading")
 W_MATCHING = CFG.index("w_matching")
 MATCHING_BIAS = CFG.index("matching_bias")
 RELAX_SX = CFG.index("relax_sx")
@@ -105,15 +120,21 @@ RELAX_REF_YAW = ICFG.index("relax_reference_yaw")
 THETA_REF = ICFG.index("heading_target_reference")
 ROW_LATERAL = ICFG.index("row_lateral")
 ROW_VELOCITY = ICFG.index("row_velocity")
-ROW_HEADING = ICFG.index("row_heading")
 ROW_FORMATION = ICFG.index("row_formation")
 
 
-def pack_settings(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
-    """``(cfg, icfg)``: the settings the kernel reads, at the slots of :data:`CFG` and :data:`ICFG`."""
+def pack_settings(settings: Settings) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(cfg, icfg, stage_rows, stage_weights)``: the settings the kernel reads.
+
+    ``cfg`` and ``icfg`` at the slots of :data:`CFG` and :data:`ICFG`; for each
+    registered stage term its first row (-1: off) and its weight.
+    """
     cfg = np.array([read(settings) for _, read in FLOAT_SLOTS], dtype=float)
     icfg = np.array([int(read(settings)) for _, read in INT_SLOTS], dtype=np.int64)
-    return cfg, icfg
+    rows = offsets(settings)
+    stage_rows = np.array([rows.get(t.name, -1) for t in STAGE_TERMS], dtype=np.int64)
+    stage_weights = np.array([float(t.weight(settings)) for t in STAGE_TERMS], dtype=float)
+    return cfg, icfg, stage_rows, stage_weights
 
 
 @njit
@@ -146,7 +167,7 @@ def _unlock_limit(track: tuple, nav: tuple, scripts: tuple, cfg: np.ndarray, icf
 def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, settings: tuple,
                        idx: np.ndarray) -> int:
     """Nearest sample (searched ahead of ``nav[0]``), then the look-ahead samples, unlocked, into ``idx``."""
-    cfg, icfg = settings
+    cfg, icfg = settings[0], settings[1]
     px, py, speed = track[0], track[1], track[3]
     start = nav[0]
     last = px.shape[0] - 1
@@ -175,7 +196,7 @@ def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, 
 @njit
 def _boost(x: np.ndarray, nearest: int, track: tuple, nav: tuple, settings: tuple) -> float:
     """Speed boost (m/s) from the along-track lag behind the boost leader's offset point."""
-    cfg, icfg = settings
+    cfg, icfg = settings[0], settings[1]
     has_boost, boost_position, boost_offset = nav[5], nav[6], nav[7]
     if not has_boost or not icfg[BOOST_ON]:
         return 0.0
@@ -190,7 +211,7 @@ def _boost(x: np.ndarray, nearest: int, track: tuple, nav: tuple, settings: tupl
 @njit
 def _reference(x: np.ndarray, boost: float, track: tuple, front: bool, settings: tuple, out: tuple) -> None:
     """Reference states at the samples ``idx``: wrapped headings, boosted, capped and floored speeds."""
-    cfg, icfg = settings
+    cfg, icfg = settings[0], settings[1]
     px, py, pyaw, speed, speed_cap = track[0], track[1], track[2], track[3], track[4]
     ref, idx = out[4], out[5]
     two_pi = 2.0 * np.pi
@@ -212,13 +233,13 @@ def _reference(x: np.ndarray, boost: float, track: tuple, front: bool, settings:
 
 @njit
 def _own_rows(track: tuple, nav: tuple, scripts: tuple, settings: tuple, out: tuple) -> None:
-    """The tracking, lateral, velocity (or speed matching) and heading rows at the layout's rows."""
-    cfg, icfg = settings
+    """The tracking, lateral and velocity (or speed matching) rows at the layout's rows."""
+    cfg, icfg = settings[0], settings[1]
     center_yaw = track[5]
     rows, targets, weights, _deadband, ref, idx = out
     has_match, match_xy, d = scripts[4], scripts[5], nav[7]
     horizon = idx.shape[0]
-    lat, vel, head = icfg[ROW_LATERAL], icfg[ROW_VELOCITY], icfg[ROW_HEADING]
+    lat, vel = icfg[ROW_LATERAL], icfg[ROW_VELOCITY]
     for k in range(horizon):
         for c in range(4):
             rows[k, c, c] = 1.0
@@ -241,10 +262,21 @@ def _own_rows(track: tuple, nav: tuple, scripts: tuple, settings: tuple, out: tu
         else:
             targets[k, vel] = ref[k, 3]
             weights[k, vel] = cfg[W_VELOCITY]
-        if head >= 0:
-            rows[k, head, 2] = 1.0
-            targets[k, head] = ref[k, 2]
-            weights[k, head] = cfg[W_HEADING]
+
+
+@njit
+def _stage_term_rows(track: tuple, settings: tuple, out: tuple) -> None:
+    """Every registered stage term that is on: its writer at its first row, every stage."""
+    rows, targets, weights, _deadband, ref, idx = out
+    stage_rows, stage_weights = settings[2], settings[3]
+    path_yaw = track[5][idx]
+    j = 0
+    for write in literal_unroll(STAGE_WRITERS):
+        r = stage_rows[j]
+        if r >= 0:
+            for k in range(idx.shape[0]):
+                write(k, ref, path_yaw, stage_weights[j], r, rows, targets, weights)
+        j += 1
 
 
 @njit
@@ -258,7 +290,7 @@ def _yaw_curvature(ref: np.ndarray, dt: float, k: int) -> float:
 @njit
 def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, settings: tuple, out: tuple) -> None:
     """One group of x, y, theta rows per coupling (eqs. 16-18), relaxed and rotated offsets, dead-band."""
-    cfg, icfg = settings
+    cfg, icfg = settings[0], settings[1]
     center_yaw, center_kappa = track[5], track[6]
     other_pred, other_idx, other_last, rel_offset, coupling_w = coupling
     rows, targets, weights, deadband, ref, idx = out
@@ -314,6 +346,7 @@ def fill_terms(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, coupling
     deadband[:] = 0.0
     _reference(x, boost, track, scripts[0], settings, out)
     _own_rows(track, nav, scripts, settings, out)
+    _stage_term_rows(track, settings, out)
     _formation_rows(x, track, coupling, settings, out)
     if not settings[1][TERMINAL]:  # the scripts: only the tracking rows weigh x_T
         weights[idx.shape[0] - 1, 4:] = 0.0
@@ -340,7 +373,7 @@ def fill_robot_terms(
         ``(other_pred (K, T + 1, 4), other_idx (K, T), other_last (K,),
         rel_offset (K, 2), weights (K, 3))``.
     settings : tuple
-        ``(cfg, icfg)`` from :func:`pack_settings`.
+        ``(cfg, icfg, stage_rows, stage_weights)`` from :func:`pack_settings`.
     out : tuple
         ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,))``,
         ``m = term_rows(K, settings)``.
