@@ -225,6 +225,9 @@ def run_both_builders(sim: Simulation) -> int:
         np.testing.assert_allclose(fast_terms.rows, terms.rows, rtol=0, atol=1e-12)
         np.testing.assert_allclose(fast_terms.targets, terms.targets, rtol=0, atol=1e-10)
         np.testing.assert_array_equal(fast_terms.weights, terms.weights)
+        none = np.zeros(terms.targets.shape)  # no dead-band: half-width 0 on every row
+        np.testing.assert_array_equal(none if fast_terms.deadband is None else fast_terms.deadband,
+                                      none if terms.deadband is None else terms.deadband)
         calls += 1
         return fast_terms, fast_ref, fast_idx
 

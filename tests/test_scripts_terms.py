@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from formation_mpc.control.fidelity_terms import core_supports_terms
-from formation_mpc.control.layout import term_rows
 from formation_mpc.qp.dense import DenseBackend
 from formation_mpc.qp.reference import ReferenceBackend
 from formation_mpc.settings.schema import resolve_settings
 from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import build_scenario
+from test_robot_terms import run_both_builders
 
 OPTIONS = [
     ("single", "turn", ["weights.heading=1000"]),
@@ -40,53 +40,18 @@ OPTIONS = [
 PRESETS = [("single", "curved"), ("single", "straight"), ("dual", "turn"), ("dual", "curved")]
 
 
-def _check_terms_at_every_step(sim: Simulation) -> int:
-    """Run ``sim`` robot by robot, comparing the compiled terms with the readable ones each time."""
-    team = sim.team
-    team.use_core = False
-    assert team.fast_terms
-    original = team._robot_terms_compiled
-    checked = 0
-
-    def both(i: int):  # noqa: ANN202 - the planner's robot_terms
-        nonlocal checked
-        start = int(team.nearest[i])
-        fast, fast_ref, fast_idx = original(i)
-        fast_nearest = int(team.nearest[i])
-        team.nearest[i] = start
-        ref, ref_ref, ref_idx = team.robot_terms_reference(i)
-        assert fast_nearest == int(team.nearest[i])
-        np.testing.assert_array_equal(fast_idx, ref_idx)
-        np.testing.assert_allclose(fast_ref, ref_ref, rtol=0, atol=1e-12)
-        assert fast.rows.shape == ref.rows.shape
-        assert fast.rows.shape[1] == term_rows(len(team.couplings_of(i)), team.settings)
-        np.testing.assert_allclose(fast.rows, ref.rows, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(fast.targets, ref.targets, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(fast.weights, ref.weights, rtol=0, atol=0)
-        if ref.deadband is None:
-            assert fast.deadband is None or not np.any(fast.deadband)
-        else:
-            np.testing.assert_array_equal(fast.deadband, ref.deadband)
-        checked += 1
-        return fast, fast_ref, fast_idx
-
-    team._robot_terms_compiled = both
-    sim.run()
-    return checked
-
-
 @pytest.mark.parametrize("strategy, path, overrides", OPTIONS)
 def test_compiled_terms_equal_the_readable_with_each_scripts_option(
     strategy: str, path: str, overrides: list[str]
 ) -> None:
     sim = Simulation(build_scenario(resolve_settings(strategy, None, overrides), path), duration_s=6.0)
-    assert _check_terms_at_every_step(sim) >= 4 * 100
+    assert run_both_builders(sim) >= 4 * 100
 
 
 @pytest.mark.parametrize("strategy, path", PRESETS)
 def test_compiled_terms_equal_the_readable_on_the_paper_scripts_presets(strategy: str, path: str) -> None:
     settings = resolve_settings(strategy, None, ["goal.max_time_s=8"], preset="paper-scripts")
-    assert _check_terms_at_every_step(Simulation(build_scenario(settings, path))) >= 4 * 150
+    assert run_both_builders(Simulation(build_scenario(settings, path))) >= 4 * 150
 
 
 @pytest.mark.parametrize("strategy, path", [("single", "curved"), ("dual", "turn")])
