@@ -139,10 +139,10 @@ class TeamPlanner:
         # the compiled term builder follows the backends (the readable one is the oracle of the tests)
         self.fast_terms = all(bool(getattr(b, "compiled", False)) for b in backends)
         if self.fast_terms:
-            from formation_mpc.core.terms_kernel import fill_terms, no_scripts_links
+            from formation_mpc.core.terms_kernel import fill_terms
 
             self._fill_terms = fill_terms
-            self._no_scripts_links = no_scripts_links(s.mpc.horizon)
+            self._no_match = np.zeros((s.mpc.horizon, 2))
             self._pack_terms_static()
         self._last_index = np.array([tr.last_index for tr in scenario.tracks])
         self._coupling_arrays: dict[int, tuple] = {}
@@ -237,7 +237,7 @@ class TeamPlanner:
         self._terms_settings = pack_settings(self.settings)
         self._front = frozenset(sc.formation.front_row())
 
-    def _scripts_links(self, i: int) -> tuple:
+    def _scripts_links(self, i: int) -> tuple | None:
         """The scripts' per-robot links of robot ``i`` (see :func:`.core.terms_kernel.fill_terms`)."""
         s = self.settings
         st = s.strategy
@@ -247,14 +247,14 @@ class TeamPlanner:
         matching = st.speed_adjust == "matching" and boost_leader is not None
         front = s.speed.leader_floor > 0 and i in self._front
         if not (scripts_rule or matching or front):
-            return self._no_scripts_links
+            return None
         lead_nearest, norm, behind = -1, 0.0, False
         if scripts_rule:
             offsets = self.scenario.formation.offsets
             lead_nearest = int(self.nearest[leader])
             norm = float(np.hypot(*(offsets[i] - offsets.mean(axis=0))))
             behind = bool(offsets[i, 0] < offsets[leader, 0] - 1e-6)
-        match_xy = self._no_scripts_links[5]
+        match_xy = self._no_match
         if matching:
             match_xy = np.ascontiguousarray(_prediction_of(self, i, boost_leader)[1:, :2])
         return (front, lead_nearest, norm, behind, matching, match_xy)
@@ -287,10 +287,10 @@ class TeamPlanner:
         )
         coupling = (self._coupled_predictions(i, others), self.shared.indices[others], others_last, rel, cw)
         scripts = self._scripts_links(i)
-        if scripts[1] >= 0:  # the scripts' unlock rule replaces the paper's
+        if scripts is not None and scripts[1] >= 0:  # the scripts' unlock rule replaces the paper's
             nav = (*nav[:4], False, *nav[5:])
         self.nearest[i] = self._fill_terms(
-            self.measured[i], self._track_packs[i], nav, scripts, coupling, self._terms_settings, out
+            self.measured[i], self._track_packs[i], nav, coupling, self._terms_settings, out, scripts
         )
         rows, targets, weights, deadband, ref, idx = out
         terms = StateTerms(rows=rows, targets=targets, weights=weights,

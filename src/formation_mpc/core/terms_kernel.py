@@ -123,44 +123,43 @@ ROW_VELOCITY = ICFG.index("row_velocity")
 ROW_FORMATION = ICFG.index("row_formation")
 
 
-def pack_settings(settings: Settings) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(cfg, icfg, stage_rows, stage_weights)``: the settings the kernel reads.
+STAGE_W0 = len(CFG)
+"""``cfg[STAGE_W0 + j]``: the weight of registered stage term ``j``."""
+STAGE_ON = len(ICFG)
+"""``icfg[STAGE_ON]``: 1 when any registered stage term is on."""
+STAGE_R0 = len(ICFG) + 1
+"""``icfg[STAGE_R0 + j]``: the first row of registered stage term ``j`` (-1: off)."""
 
-    ``cfg`` and ``icfg`` at the slots of :data:`CFG` and :data:`ICFG`; for each
-    registered stage term its first row (-1: off) and its weight.
+
+def pack_settings(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
+    """``(cfg, icfg)``: the settings the kernel reads, at the slots of :data:`CFG` and :data:`ICFG`.
+
+    Then, for the registered stage terms (:data:`STAGE_TERMS`), their weights
+    in ``cfg`` and, in ``icfg``, whether any is on and each one's first row.
     """
-    cfg = np.array([read(settings) for _, read in FLOAT_SLOTS], dtype=float)
-    icfg = np.array([int(read(settings)) for _, read in INT_SLOTS], dtype=np.int64)
     rows = offsets(settings)
-    stage_rows = np.array([rows.get(t.name, -1) for t in STAGE_TERMS], dtype=np.int64)
-    stage_weights = np.array([float(t.weight(settings)) for t in STAGE_TERMS], dtype=float)
-    return cfg, icfg, stage_rows, stage_weights
+    stage_rows = [rows.get(t.name, -1) for t in STAGE_TERMS]
+    cfg = np.array([read(settings) for _, read in FLOAT_SLOTS]
+                   + [float(t.weight(settings)) for t in STAGE_TERMS], dtype=float)
+    icfg = np.array([int(read(settings)) for _, read in INT_SLOTS]
+                    + [int(max(stage_rows, default=-1) >= 0), *stage_rows], dtype=np.int64)
+    return cfg, icfg
 
 
 @njit
-def no_scripts_links(horizon: int) -> tuple:
-    """The ``scripts`` links of a robot without the scripts' per-robot mechanisms (see :func:`fill_terms`)."""
-    return (False, -1, 0.0, False, False, np.zeros((horizon, 2)))
+def _scripts_limit(track: tuple, scripts: tuple, cfg: np.ndarray, icfg: np.ndarray) -> int:
+    """The scripts' unlock limit, one sample for the whole horizon (``unlock_rule = "scripts"``).
 
-
-@njit
-def _unlock_limit(track: tuple, nav: tuple, scripts: tuple, cfg: np.ndarray, icfg: np.ndarray, k: int) -> int:
-    """Furthest sample horizon step ``k`` may reach (IV-F, or the scripts' rule; may be negative).
-
-    Only for a robot with an unlock leader (``nav[4]`` or ``scripts[1] >= 0``).
+    The leader's nearest sample less ``unlock_samples``; for a robot behind
+    its leader's row, plus ``rint(offset_norm * kappa * unlock_shift_gain)`` with
+    the signed centerline curvature there, at most the goal sample.
     """
     lead_nearest, offset_norm, behind = scripts[1], scripts[2], scripts[3]
-    last = track[0].shape[0] - 1
-    if lead_nearest >= 0:  # the scripts: leader's nearest - samples, signed curvature shift when behind
-        limit = max(0, lead_nearest - icfg[UNLOCK_SAMPLES])
-        if behind:
-            kappa = track[6][min(lead_nearest, track[6].shape[0] - 1)]
-            limit = min(last, limit + int(np.rint(offset_norm * kappa * cfg[SHIFT_GAIN])))
-        return limit
-    lead_idx, lead_last, unlock_gap = nav[1], nav[2], nav[3]
-    kappa = track[6][min(lead_idx[k], lead_last)]
-    shift = min(cfg[UNLOCK_GAIN] * abs(kappa), unlock_gap)
-    return lead_idx[k] - int(np.rint((unlock_gap - shift) / cfg[DS]))
+    limit = max(0, lead_nearest - icfg[UNLOCK_SAMPLES])
+    if behind:
+        kappa = track[6][min(lead_nearest, track[6].shape[0] - 1)]
+        limit = min(track[0].shape[0] - 1, limit + int(np.rint(offset_norm * kappa * cfg[SHIFT_GAIN])))
+    return limit
 
 
 @njit
@@ -169,7 +168,8 @@ def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, 
     """Nearest sample (searched ahead of ``nav[0]``), then the look-ahead samples, unlocked, into ``idx``."""
     cfg, icfg = settings[0], settings[1]
     px, py, speed = track[0], track[1], track[3]
-    start = nav[0]
+    center_kappa = track[6]
+    start, lead_idx, lead_last, unlock_gap, has_unlock = nav[0], nav[1], nav[2], nav[3], nav[4]
     last = px.shape[0] - 1
     stop = min(last + 1, start + icfg[WINDOW] + 1)
     nearest = start
@@ -183,12 +183,18 @@ def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, 
             nearest = j
     v_look = x[3] if icfg[LOOK_MEASURED] else speed[nearest]
     v_look = max(v_look, 0.0)
-    unlocked = nav[4] or scripts[1] >= 0
+    scripts_rule = scripts[1] >= 0
+    fixed = _scripts_limit(track, scripts, cfg, icfg) if scripts_rule else 0
     for k in range(idx.shape[0]):
         ahead = int(np.rint(v_look * (k + 1) * cfg[DT] / cfg[DS]))
         i = min(nearest + min(ahead, icfg[LOOK_MAX]), last)
-        if unlocked:
-            i = min(i, max(_unlock_limit(track, nav, scripts, cfg, icfg, k), 0))
+        if scripts_rule:
+            i = min(i, max(fixed, 0))
+        elif has_unlock:  # IV-F: the leader's samples less the gap, shifted forward in curves
+            kappa = center_kappa[min(lead_idx[k], lead_last)]
+            shift = min(cfg[UNLOCK_GAIN] * abs(kappa), unlock_gap)
+            limit = lead_idx[k] - int(np.rint((unlock_gap - shift) / cfg[DS]))
+            i = min(i, max(limit, 0))
         idx[k] = i
     return nearest
 
@@ -209,18 +215,25 @@ def _boost(x: np.ndarray, nearest: int, track: tuple, nav: tuple, settings: tupl
 
 
 @njit
-def _reference(x: np.ndarray, boost: float, track: tuple, front: bool, settings: tuple, out: tuple) -> None:
-    """Reference states at the samples ``idx``: wrapped headings, boosted, capped and floored speeds."""
+def _own_rows(x: np.ndarray, boost: float, track: tuple, nav: tuple, scripts: tuple, settings: tuple,
+              out: tuple) -> None:
+    """Reference states, then the tracking, lateral and velocity (or speed matching) rows.
+
+    The reference at the samples ``idx``: headings wrapped within pi of the
+    robot's, speeds boosted, capped and (the scripts) floored.
+    """
     cfg, icfg = settings[0], settings[1]
-    px, py, pyaw, speed, speed_cap = track[0], track[1], track[2], track[3], track[4]
-    ref, idx = out[4], out[5]
+    px, py, pyaw, speed, speed_cap, center_yaw = track[0], track[1], track[2], track[3], track[4], track[5]
+    rows, targets, weights, _deadband, ref, idx = out
+    has_match, match_xy, d = scripts[4], scripts[5], nav[7]
+    horizon = idx.shape[0]
+    lat, vel = icfg[ROW_LATERAL], icfg[ROW_VELOCITY]
     two_pi = 2.0 * np.pi
     wrap = two_pi * np.rint((pyaw[idx[0]] - x[2]) / two_pi)
-    floor, end_zero, leader_floor = cfg[FLOOR], icfg[END_ZERO], cfg[LEADER_FLOOR] if front else 0.0
-    for k in range(idx.shape[0]):
+    floor, end_zero, leader_floor = cfg[FLOOR], icfg[END_ZERO], cfg[LEADER_FLOOR] if scripts[0] else 0.0
+    for k in range(horizon):
         i = idx[k]
-        v = speed[i]
-        v = min(max(min(v + boost, speed_cap[i]), v), cfg[V_MAX])
+        v = min(max(min(speed[i] + boost, speed_cap[i]), speed[i]), cfg[V_MAX])
         if end_zero > 0 or floor > 0:  # the scripts' floors and zero end
             v = max(v, floor) if i < px.shape[0] - end_zero else 0.0
         if leader_floor > 0:
@@ -229,17 +242,6 @@ def _reference(x: np.ndarray, boost: float, track: tuple, front: bool, settings:
         ref[k, 1] = py[i]
         ref[k, 2] = pyaw[i] - wrap
         ref[k, 3] = v
-
-
-@njit
-def _own_rows(track: tuple, nav: tuple, scripts: tuple, settings: tuple, out: tuple) -> None:
-    """The tracking, lateral and velocity (or speed matching) rows at the layout's rows."""
-    cfg, icfg = settings[0], settings[1]
-    center_yaw = track[5]
-    rows, targets, weights, _deadband, ref, idx = out
-    has_match, match_xy, d = scripts[4], scripts[5], nav[7]
-    horizon = idx.shape[0]
-    lat, vel = icfg[ROW_LATERAL], icfg[ROW_VELOCITY]
     for k in range(horizon):
         for c in range(4):
             rows[k, c, c] = 1.0
@@ -268,23 +270,15 @@ def _own_rows(track: tuple, nav: tuple, scripts: tuple, settings: tuple, out: tu
 def _stage_term_rows(track: tuple, settings: tuple, out: tuple) -> None:
     """Every registered stage term that is on: its writer at its first row, every stage."""
     rows, targets, weights, _deadband, ref, idx = out
-    stage_rows, stage_weights = settings[2], settings[3]
+    cfg, icfg = settings[0], settings[1]
     path_yaw = track[5][idx]
     j = 0
     for write in literal_unroll(STAGE_WRITERS):
-        r = stage_rows[j]
+        r = icfg[STAGE_R0 + j]
         if r >= 0:
             for k in range(idx.shape[0]):
-                write(k, ref, path_yaw, stage_weights[j], r, rows, targets, weights)
+                write(k, ref, path_yaw, cfg[STAGE_W0 + j], r, rows, targets, weights)
         j += 1
-
-
-@njit
-def _yaw_curvature(ref: np.ndarray, dt: float, k: int) -> float:
-    """Curvature from consecutive reference headings at step ``k`` (1/m); 0 at the last step."""
-    if k == ref.shape[0] - 1:
-        return 0.0
-    return (ref[k + 1, 2] - ref[k, 2]) / (ref[k, 3] * dt + 1e-3)
 
 
 @njit
@@ -296,19 +290,26 @@ def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, settings: tupl
     rows, targets, weights, deadband, ref, idx = out
     last = track[0].shape[0] - 1
     two_pi = 2.0 * np.pi
+    # settings read once: the loops below store into arrays the compiler cannot tell apart from them
+    yaw_ref, kappa_ref, frame_path, theta_ref = (icfg[OFFSET_YAW_REF] != 0, icfg[RELAX_REF_YAW] != 0,
+                                                 icfg[FRAME_PATH] != 0, icfg[THETA_REF] != 0)
+    sx, sy, band, dt, first = cfg[RELAX_SX], cfg[RELAX_SY], cfg[DEADBAND], cfg[DT], icfg[ROW_FORMATION]
+    horizon = idx.shape[0]
     for c_i in range(other_pred.shape[0]):
         theta_wrap = two_pi * np.rint((other_pred[c_i, 1, 2] - x[2]) / two_pi)
-        r = icfg[ROW_FORMATION] + 3 * c_i
-        for k in range(idx.shape[0]):
+        r = first + 3 * c_i
+        for k in range(horizon):
             mid = min((idx[k] + min(other_idx[c_i, k], other_last[c_i])) // 2, last)
-            yaw = ref[k, 2] if icfg[OFFSET_YAW_REF] else center_yaw[mid]
-            kappa = _yaw_curvature(ref, cfg[DT], k) if icfg[RELAX_REF_YAW] else center_kappa[mid]
-            along = rel_offset[c_i, 0] * (1.0 + kappa * cfg[RELAX_SX])
-            lateral = rel_offset[c_i, 1] * (1.0 + kappa * cfg[RELAX_SY])
+            yaw = ref[k, 2] if yaw_ref else center_yaw[mid]
+            kappa = center_kappa[mid]
+            if kappa_ref:  # the scripts: from consecutive reference headings, 0 at the last step
+                kappa = (ref[k + 1, 2] - ref[k, 2]) / (ref[k, 3] * dt + 1e-3) if k < horizon - 1 else 0.0
+            along = rel_offset[c_i, 0] * (1.0 + kappa * sx)
+            lateral = rel_offset[c_i, 1] * (1.0 + kappa * sy)
             c, s = np.cos(yaw), np.sin(yaw)
             tx = other_pred[c_i, k + 1, 0] + (c * along - s * lateral)
             ty = other_pred[c_i, k + 1, 1] + (s * along + c * lateral)
-            if icfg[FRAME_PATH]:
+            if frame_path:
                 rows[k, r, 0], rows[k, r, 1] = c, s
                 rows[k, r + 1, 0], rows[k, r + 1, 1] = -s, c
                 targets[k, r] = c * tx + s * ty
@@ -319,44 +320,16 @@ def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, settings: tupl
                 targets[k, r] = tx
                 targets[k, r + 1] = ty
             rows[k, r + 2, 2] = 1.0
-            targets[k, r + 2] = ref[k, 2] if icfg[THETA_REF] else other_pred[c_i, k + 1, 2] - theta_wrap
+            targets[k, r + 2] = ref[k, 2] if theta_ref else other_pred[c_i, k + 1, 2] - theta_wrap
             for d in range(3):
                 weights[k, r + d] = coupling_w[c_i, d]
-            deadband[k, r] = cfg[DEADBAND]
-            deadband[k, r + 1] = cfg[DEADBAND]
+            deadband[k, r] = band
+            deadband[k, r + 1] = band
 
 
 @njit
-def fill_terms(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, coupling: tuple, settings: tuple,
-               out: tuple) -> int:
-    """:func:`fill_robot_terms` with the scripts' per-robot links ``scripts``.
-
-    ``scripts = (front, lead_nearest, offset_norm, behind, has_match, match_xy (T, 2))``:
-    whether the robot is in the front row (``speed.leader_floor``), its unlock
-    leader's nearest sample this step under ``unlock_rule = "scripts"`` (-1:
-    the paper's rule from ``nav``), its distance from the formation centre (m)
-    and whether it is behind its leader's row (the scripts' shift), and under
-    ``speed_adjust = "matching"`` whether it has a leader to match and that
-    leader's predicted positions (m) (the offset to it is ``nav[7]``).
-    """
-    rows, _targets, weights, deadband, _ref, idx = out
-    nearest = _reference_indices(x, track, nav, scripts, settings, idx)
-    boost = _boost(x, nearest, track, nav, settings)
-    rows[:] = 0.0
-    deadband[:] = 0.0
-    _reference(x, boost, track, scripts[0], settings, out)
-    _own_rows(track, nav, scripts, settings, out)
-    _stage_term_rows(track, settings, out)
-    _formation_rows(x, track, coupling, settings, out)
-    if not settings[1][TERMINAL]:  # the scripts: only the tracking rows weigh x_T
-        weights[idx.shape[0] - 1, 4:] = 0.0
-    return nearest
-
-
-@njit
-def fill_robot_terms(
-    x: np.ndarray, track: tuple, nav: tuple, coupling: tuple, settings: tuple, out: tuple
-) -> int:
+def fill_terms(x: np.ndarray, track: tuple, nav: tuple, coupling: tuple, settings: tuple, out: tuple,
+               scripts: tuple | None = None) -> int:
     """Fill one robot's reference and state terms; return its nearest sample.
 
     Parameters
@@ -373,9 +346,38 @@ def fill_robot_terms(
         ``(other_pred (K, T + 1, 4), other_idx (K, T), other_last (K,),
         rel_offset (K, 2), weights (K, 3))``.
     settings : tuple
-        ``(cfg, icfg, stage_rows, stage_weights)`` from :func:`pack_settings`.
+        ``(cfg, icfg)`` from :func:`pack_settings`.
     out : tuple
         ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,))``,
         ``m = term_rows(K, settings)``.
+    scripts : tuple, optional
+        The scripts' per-robot links, ``(front, lead_nearest, offset_norm,
+        behind, has_match, match_xy (T, 2))``: whether the robot is in the front
+        row (``speed.leader_floor``), its unlock leader's nearest sample this
+        step under ``unlock_rule = "scripts"`` (-1: the paper's rule from
+        ``nav``), its distance from the formation centre (m) and whether it is
+        behind its leader's row (the scripts' shift), and under ``speed_adjust
+        = "matching"`` whether it has a leader to match and that leader's
+        predicted positions (m) (the offset to it is ``nav[7]``). None (the
+        team step): none of them.
     """
-    return fill_terms(x, track, nav, no_scripts_links(out[5].shape[0]), coupling, settings, out)
+    rows, _targets, weights, deadband, ref, idx = out
+    if scripts is None:  # decided when compiled: no per-robot links (ref stands in, never read)
+        links = (False, -1, 0.0, False, False, ref)
+    else:
+        links = scripts
+    nearest = _reference_indices(x, track, nav, links, settings, idx)
+    boost = _boost(x, nearest, track, nav, settings)
+    rows[:] = 0.0
+    deadband[:] = 0.0
+    _own_rows(x, boost, track, nav, links, settings, out)
+    if settings[1][STAGE_ON]:  # a registered stage term is on
+        _stage_term_rows(track, settings, out)
+    _formation_rows(x, track, coupling, settings, out)
+    if not settings[1][TERMINAL]:  # the scripts: only the tracking rows weigh x_T
+        weights[idx.shape[0] - 1, 4:] = 0.0
+    return nearest
+
+
+fill_robot_terms = fill_terms
+"""The team step's name of :func:`fill_terms` (called without ``scripts``)."""
