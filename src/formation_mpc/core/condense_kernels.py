@@ -5,8 +5,10 @@
 inputs, then dead-band slacks, then inequality slacks), but exploits what the
 readable version leaves to numpy: the state map ``G`` is block lower
 triangular (``x_{k+1}`` depends on ``u_0 .. u_k`` only), the least-squares
-rows of one stage fold into one 4 x 4 weight ``M' W M`` before they meet
-``G``, and the input-rate cost is banded. Everything is written into
+rows of one stage fold into one 4 x 4 weight ``Q_k = M' W M`` before they meet
+``G``, the stage sums ``sum_{k >= i}`` of the Hessian's input blocks come from
+one backward recursion (:func:`_input_blocks`: ``O(T^2)`` work instead of
+``O(T^3)``), and the input-rate cost is banded. Everything is written into
 caller-owned flat buffers in DAQP's layout (row-major ``H`` (n, n) and general
 rows ``A`` (m_g, n), simple bounds first), so a control step allocates
 nothing here.
@@ -18,7 +20,7 @@ The arguments are four tuples (see :func:`condense_qp`):
   changes at every step;
 * ``params``: ``[r_a, r_w, rd_a, rd_w, a_max, omega_max, v_min, v_max,
   domega_step_max, rho, mu]``, packed once per run (:data:`PARAMS`);
-* ``ws = (G, H, f, A_g, upper, lower, slack_rows)``: the buffers.
+* ``ws = (G, H, f, A_g, upper, lower, slack_rows, stages, work)``: the buffers.
 """
 
 from __future__ import annotations
@@ -73,19 +75,20 @@ def _count_deadband(weights: np.ndarray, deadband: np.ndarray, slack_rows: np.nd
 
 @njit
 def _fold_stage(
-    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, z0: int, scratch: tuple
+    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, z0: int, stages: np.ndarray
 ) -> tuple[float, int]:
-    """Add stage ``k``'s least-squares rows to ``H`` (upper triangle) and ``f``; dead-band slacks from ``z0``.
+    """Fold stage ``k``'s least-squares rows into its weight and add its dead-band slacks from ``z0``.
 
-    ``qp = (H, f)``; ``scratch = (Q (4, 4), q (4,), QG (4, 2T))``. Returns the
-    stage's constant ``sum w e^2`` and the next free slack index.
+    Writes ``Q_k = sum w M'M`` into ``stages[k, :, :4]`` and ``q_k = -sum w M' e``
+    (``e = M h - t``, the residual at ``u = 0``) into ``stages[k, :, 4]``; a
+    dead-band row's slack ``z`` (cost ``w (M x - t - z)^2``) gets ``H_zz = w``,
+    ``H_uz = -w M G`` and ``f_z = -w e`` in ``qp = (H, f)`` (upper triangle).
+    Returns the stage's constant ``sum w e^2`` and the next free slack index.
     """
     rows, targets, weights, deadband = terms[0], terms[1], terms[2], terms[3]
     H, f = qp
-    Q, q, QG = scratch
     width = 2 * (k + 1)  # x_{k+1} depends on u_0 .. u_k only
-    Q[:] = 0.0
-    q[:] = 0.0
+    stages[k] = 0.0
     constant = 0.0
     z = z0
     for j in range(rows.shape[1]):
@@ -98,11 +101,10 @@ def _fold_stage(
         constant += w * e * e
         for i in range(4):
             wm = w * rows[k, j, i]
-            q[i] -= wm * e
+            stages[k, i, 4] -= wm * e
             for s in range(4):
-                Q[i, s] += wm * rows[k, j, s]
+                stages[k, i, s] += wm * rows[k, j, s]
         if deadband[k, j] > 0.0:
-            # slack z: cost w (M x - t - z)^2: H_zz = w, H_uz = -w M G, f_z = -w e
             for col in range(width):
                 acc = 0.0
                 for s in range(4):
@@ -111,23 +113,68 @@ def _fold_stage(
             H[z * n + z] += w
             f[z] -= w * e
             z += 1
-    for i in range(4):
-        for col in range(width):
-            acc = 0.0
-            for s in range(4):
-                acc += Q[i, s] * G[k, s, col]
-            QG[i, col] = acc
-    for a in range(width):
-        acc_f = 0.0
-        for i in range(4):
-            acc_f += G[k, i, a] * q[i]
-        f[a] -= acc_f
-        for b in range(a, width):
-            acc = 0.0
-            for i in range(4):
-                acc += G[k, i, a] * QG[i, b]
-            H[a * n + b] += acc
     return constant, z
+
+
+@njit
+def _input_blocks(dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: int, work: np.ndarray) -> None:
+    """Add the state cost's input blocks to ``H`` (upper triangle) and ``f``, in ``O(T^2)``.
+
+    With ``x_{k+1} = G_k u + h_k`` and stage weights ``Q_k``, ``q_k``
+    (:func:`_fold_stage`), the input block ``(i, j)``, ``i >= j``, of
+    ``sum_k G_k' Q_k G_k`` is ``B_i' P_i G_i^(j)`` and the input part of
+    ``-sum_k G_k' q_k`` at stage ``i`` is ``-B_i' lam_i``, where the backward
+    recursions ``P_i = Q_i + A_{i+1}' P_{i+1} A_{i+1}`` and
+    ``lam_i = q_i + A_{i+1}' lam_{i+1}`` (``P_{T-1} = Q_{T-1}``) sum the
+    stages ``k >= i`` once. ``qp = (H, f)``; ``work`` (4, 16) is scratch.
+    """
+    A, B = dyn[0], dyn[1]
+    H, f = qp
+    P, AP, lam, tmp = work[:, 2:6], work[:, 6:10], work[:, 10], work[:, 11]
+    BP = work[:, 12:14]  # (B_i' P_i)' : BP[s, d]
+    horizon = A.shape[0]
+    for i in range(horizon - 1, -1, -1):
+        if i == horizon - 1:
+            for r in range(4):
+                lam[r] = stages[i, r, 4]
+                for c in range(4):
+                    P[r, c] = stages[i, r, c]
+        else:
+            a_next = A[i + 1]
+            for r in range(4):
+                acc = 0.0
+                for s in range(4):
+                    acc += a_next[s, r] * lam[s]
+                tmp[r] = acc
+                for c in range(4):
+                    acc = 0.0
+                    for s in range(4):
+                        acc += P[r, s] * a_next[s, c]
+                    AP[r, c] = acc
+            for r in range(4):
+                lam[r] = stages[i, r, 4] + tmp[r]
+                for c in range(4):
+                    acc = stages[i, r, c]
+                    for s in range(4):
+                        acc += a_next[s, r] * AP[s, c]
+                    P[r, c] = acc
+        for d in range(2):
+            acc_f = 0.0
+            for s in range(4):
+                acc_f += B[i, s, d] * lam[s]
+                acc = 0.0
+                for r in range(4):
+                    acc += B[i, r, d] * P[r, s]
+                BP[s, d] = acc
+            f[2 * i + d] -= acc_f
+        for a in range(2 * i + 2):
+            for d in range(2):
+                b = 2 * i + d
+                if a <= b:
+                    acc = 0.0
+                    for s in range(4):
+                        acc += BP[s, d] * G[i, s, a]
+                    H[a * n + b] += acc
 
 
 @njit
@@ -187,7 +234,7 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
         See :data:`PARAMS`.
     ws : tuple
         ``(G (T, 4, 2T), H (>= n*n,), f (>= n,), A_g (>= m_g*n,), upper, lower (>= n + m_g,),
-        slack_rows (>= T m,))``.
+        slack_rows (>= T m,), stages (T, 4, 5), work (4, 16))``; the last two are scratch.
 
     Returns
     -------
@@ -199,7 +246,7 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     """
     A, B, C, x0, u_prev = dyn
     weights, deadband, ineq_upper = terms[2], terms[3], terms[5]
-    G, H, f, A_g, upper, lower, slack_rows = ws
+    G, H, f, A_g, upper, lower, slack_rows, stages, work = ws
     horizon = A.shape[0]
     n_u = 2 * horizon
     n_z = _count_deadband(weights, deadband, slack_rows)
@@ -209,9 +256,8 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     H[: n * n] = 0.0
     f[:n] = 0.0
     A_g[: n_gen * n] = 0.0
-    h = x0.copy()
-    h_next = np.empty(4)
-    scratch = (np.empty((4, 4)), np.empty(4), np.empty((4, n_u)))
+    h, h_next = work[:, 0], work[:, 1]
+    h[:] = x0
     constant = 0.0
     z = n_u
     r = 2 * horizon
@@ -219,10 +265,11 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
         _state_map_stage(k, A, B, C, G, h, h_next)
         upper[n + k] = params[7] - h[3]  # v_max - v_{k+1}(u = 0)
         lower[n + k] = params[6] - h[3]  # v_min - v_{k+1}(u = 0)
-        part, z = _fold_stage(k, h, G, terms, (H, f), n, z, scratch)
+        part, z = _fold_stage(k, h, G, terms, (H, f), n, z, stages)
         constant += part
         if n_s:
             r = _inequality_stage(k, h, G, terms, (A_g, upper, lower), n, r)
+    _input_blocks(dyn, G, stages, (H, f), n, work)
     # input cost r and input-rate cost (D u + d)' diag(rd) (D u + d), d = [-u_prev, 0, ...]
     for a in range(n_u):
         c = a % 2

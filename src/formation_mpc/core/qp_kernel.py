@@ -28,7 +28,8 @@ def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tu
         not finite), the number of variables ``n`` (the inputs are
         ``solver[1][:2T]``) and DAQP's iterations.
     """
-    G, H, f, A_g, upper, lower, slack_rows = ws
+    G = ws[0]
+    H, f, A_g, upper, lower = ws[1], ws[2], ws[3], ws[4], ws[5]
     sense, x, lam, problem, result, settings = solver
     n, m_g, _constant = condense_qp(dyn, terms, params, ws)
     qp = (H, f, A_g, upper, lower, sense, x, lam)

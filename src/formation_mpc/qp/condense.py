@@ -238,6 +238,10 @@ class DenseWorkspace:
         Simple bounds of every variable, then the bounds of the ``A_g`` rows.
     slack_rows : ndarray of int, shape (T m,)
         Flat term row of each dead-band slack.
+    stages : ndarray, shape (T, 4, 5)
+        Each stage's folded state weight and linear term (scratch).
+    work : ndarray, shape (4, 16)
+        Small scratch of the backward recursion.
     """
 
     G: np.ndarray
@@ -247,6 +251,8 @@ class DenseWorkspace:
     upper: np.ndarray
     lower: np.ndarray
     slack_rows: np.ndarray
+    stages: np.ndarray
+    work: np.ndarray
 
     @classmethod
     def for_sizes(cls, horizon: int, n_terms: int, n_inequalities: int = 0) -> DenseWorkspace:
@@ -262,6 +268,8 @@ class DenseWorkspace:
             upper=np.zeros(n + m_g),
             lower=np.zeros(n + m_g),
             slack_rows=np.zeros(max(horizon * n_terms, 1), dtype=np.int64),
+            stages=np.zeros((horizon, STATE_SIZE, STATE_SIZE + 1)),
+            work=np.zeros((STATE_SIZE, 16)),
         )
 
     @property
@@ -276,8 +284,9 @@ class DenseWorkspace:
         return horizon == self.horizon and self.f.size >= n and self.A_g.size >= m_g * n
 
     def buffers(self) -> tuple:
-        """``(G, H, f, A_g, upper, lower, slack_rows)``, the kernel's ``ws`` argument."""
-        return (self.G, self.H, self.f, self.A_g, self.upper, self.lower, self.slack_rows)
+        """``(G, H, f, A_g, upper, lower, slack_rows, stages, work)``, the kernel's ``ws`` argument."""
+        return (self.G, self.H, self.f, self.A_g, self.upper, self.lower, self.slack_rows, self.stages,
+                self.work)
 
     def qp(self, n: int, m_g: int, constant: float, n_z: int) -> DenseQp:
         """The last condensed QP (``n`` variables, ``m_g`` general rows) as a :class:`DenseQp` of views."""
