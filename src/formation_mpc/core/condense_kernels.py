@@ -48,10 +48,12 @@ def _state_map_stage(
             acc += A[k, i, s] * h[s]
         h_next[i] = acc
         for n in range(2 * k):
-            acc = 0.0
-            for s in range(4):
-                acc += A[k, i, s] * G[k - 1, s, n]
-            G[k, i, n] = acc
+            G[k, i, n] = 0.0
+        for s in range(4):
+            a = A[k, i, s]
+            if a != 0.0:  # a unicycle's A has 8 nonzero entries of 16
+                for n in range(2 * k):
+                    G[k, i, n] += a * G[k - 1, s, n]
         G[k, i, 2 * k] = B[k, i, 0]
         G[k, i, 2 * k + 1] = B[k, i, 1]
         for n in range(2 * (k + 1), n_u):
@@ -101,6 +103,8 @@ def _fold_stage(
         constant += w * e * e
         for i in range(4):
             wm = w * rows[k, j, i]
+            if wm == 0.0:  # most rows have one or two nonzero entries; a zero adds nothing
+                continue
             stages[k, i, 4] -= wm * e
             for s in range(4):
                 stages[k, i, s] += wm * rows[k, j, s]
@@ -139,34 +143,35 @@ def _input_blocks(dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: i
                 lam[r] = stages[i, r, 4]
                 for c in range(4):
                     P[r, c] = stages[i, r, c]
-        else:
+        else:  # zero entries of A (most of a unicycle's) and B are skipped: they add nothing
             a_next = A[i + 1]
-            for r in range(4):
-                acc = 0.0
-                for s in range(4):
-                    acc += a_next[s, r] * lam[s]
-                tmp[r] = acc
+            AP[:] = 0.0
+            tmp[:] = 0.0
+            for s in range(4):
                 for c in range(4):
-                    acc = 0.0
-                    for s in range(4):
-                        acc += P[r, s] * a_next[s, c]
-                    AP[r, c] = acc
+                    a = a_next[s, c]
+                    if a != 0.0:
+                        tmp[c] += a * lam[s]
+                        for r in range(4):
+                            AP[r, c] += P[r, s] * a
             for r in range(4):
                 lam[r] = stages[i, r, 4] + tmp[r]
                 for c in range(4):
-                    acc = stages[i, r, c]
-                    for s in range(4):
-                        acc += a_next[s, r] * AP[s, c]
-                    P[r, c] = acc
-        for d in range(2):
-            acc_f = 0.0
+                    P[r, c] = stages[i, r, c]
             for s in range(4):
-                acc_f += B[i, s, d] * lam[s]
-                acc = 0.0
                 for r in range(4):
-                    acc += B[i, r, d] * P[r, s]
-                BP[s, d] = acc
-            f[2 * i + d] -= acc_f
+                    a = a_next[s, r]
+                    if a != 0.0:
+                        for c in range(4):
+                            P[r, c] += a * AP[s, c]
+        BP[:] = 0.0
+        for r in range(4):
+            for d in range(2):
+                b_rd = B[i, r, d]
+                if b_rd != 0.0:
+                    f[2 * i + d] -= b_rd * lam[r]
+                    for c in range(4):
+                        BP[c, d] += b_rd * P[r, c]
         for a in range(2 * i + 2):
             for d in range(2):
                 b = 2 * i + d

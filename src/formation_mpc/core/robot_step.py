@@ -81,7 +81,8 @@ def iterate(
     solved = False
     for _ in range(max_iterations):
         linearize_into(x_bar, dt, A, C)
-        flag, _n, _qp_iterations = solve_qp((A, B, C, x0, u_prev), terms, params, ws, solver)
+        # from the second QP on, DAQP starts from the active set of the last (same sizes, same rows)
+        flag, _n, _qp_iterations = solve_qp((A, B, C, x0, u_prev), terms, params, ws, solver, solved)
         iterations += 1
         if flag != 1 and flag != 2:
             failures += 1
