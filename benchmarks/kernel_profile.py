@@ -24,14 +24,14 @@ import argparse
 import copy
 import time
 
+import numba
 import numpy as np
 
 from formation_mpc.core import team_step as team_step_module
 from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.daqp_c import quadprog
-from formation_mpc.core.jit import njit
 from formation_mpc.core.model_kernels import linearize_into, rollout_into
-from formation_mpc.core.separation_kernel import fill_separation
+from formation_mpc.core.separation_kernel import fill_separation, neighbour_grid
 from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
 from formation_mpc.qp.dense import DaqpBuffers
 from formation_mpc.settings.schema import resolve_settings
@@ -41,7 +41,7 @@ from formation_mpc.world.scenarios import build_scenario
 _robot_terms = team_step_module._robot_terms
 
 
-@njit
+@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_terms(reps: int, static: tuple, couplings: tuple, team: tuple, shared: tuple) -> None:
     order = static[7]
     for _ in range(reps):
@@ -49,15 +49,16 @@ def _repeat_terms(reps: int, static: tuple, couplings: tuple, team: tuple, share
             _robot_terms(order[oi], static, couplings, team, shared)
 
 
-@njit
+@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_separation(reps: int, order: np.ndarray, measured: np.ndarray, preds: np.ndarray,
                        sep: np.ndarray) -> None:
     for _ in range(reps):
+        grid = neighbour_grid(measured, sep[2])
         for oi in range(order.shape[0]):
-            fill_separation(order[oi], measured, preds, sep)
+            fill_separation(order[oi], measured, preds, sep, grid)
 
 
-@njit
+@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_model(reps: int, x0: np.ndarray, u: np.ndarray, dt: float, x_bar: np.ndarray, A: np.ndarray,
                   C: np.ndarray) -> None:
     for _ in range(reps):
@@ -65,13 +66,13 @@ def _repeat_model(reps: int, x0: np.ndarray, u: np.ndarray, dt: float, x_bar: np
         linearize_into(x_bar, dt, A, C)
 
 
-@njit
+@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_condense(reps: int, dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> None:
     for _ in range(reps):
         condense_qp(dyn, terms, params, ws)
 
 
-@njit
+@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_quadprog(reps: int, qp: tuple, sizes: tuple, raw: tuple) -> None:
     for _ in range(reps):
         quadprog(qp, sizes, raw)

@@ -1,13 +1,19 @@
 """Separation rows in compiled code: :func:`formation_mpc.control.separation.separation_rows` for one robot.
 
-Neighbours are the robots within ``reach`` of the robot's measured position
-(checked against every robot, ``O(n)`` per robot), of which those whose
+Neighbours are the robots within ``reach`` of the robot's measured position,
+found through a grid of square cells at least ``reach`` wide
+(:func:`neighbour_grid`, built once per team step), so a robot looks at the
+robots of its own and the eight adjacent cells rather than at the whole team
+(``O(n)`` for the team instead of ``O(n^2)``). Of those, the ones whose
 predictions come within ``d + activation`` at some stage get rows, at most
-``MAX_NEIGHBOURS``, the closest first, exactly as
-:meth:`formation_mpc.control.team.TeamPlanner.separation` selects them.
+``MAX_NEIGHBOURS``, the closest first (ties by index), exactly as
+:meth:`formation_mpc.control.team.TeamPlanner.separation` selects them from
+:func:`~formation_mpc.control.separation.candidate_pairs`.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -18,23 +24,88 @@ NO_BOUND = 1e30
 
 
 @njit
-def fill_separation(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.ndarray) -> tuple:
+def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
+    """The robots bucketed into square cells of side ``>= reach`` (m), from the states (n, 4).
+
+    The side grows beyond ``reach`` when the team is spread so thin that the
+    grid would have more than about ``4 n`` cells. Returns ``(cell (n,),
+    start (cells + 1,), members (n,), geometry)``: robot ``i`` is in cell
+    ``cell[i]``, whose robots are ``members[start[c]:start[c + 1]]`` in index
+    order, and ``geometry = [x0, y0, side, nx, ny]``.
+    """
+    n = measured.shape[0]
+    x0, y0 = np.inf, np.inf
+    x1, y1 = -np.inf, -np.inf
+    for i in range(n):
+        x0, x1 = min(x0, measured[i, 0]), max(x1, measured[i, 0])
+        y0, y1 = min(y0, measured[i, 1]), max(y1, measured[i, 1])
+    width, height = max(x1 - x0, 0.0), max(y1 - y0, 0.0)
+    cells = 4.0 * max(n, 1)
+    side = max(reach, math.sqrt(width * height / cells), max(width, height) / cells, 1e-9)
+    nx, ny = int(width / side) + 1, int(height / side) + 1
+    cell = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        cx = min(int((measured[i, 0] - x0) / side), nx - 1)
+        cy = min(int((measured[i, 1] - y0) / side), ny - 1)
+        cell[i] = cy * nx + cx
+        start[cell[i] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):  # in index order, so each cell lists its robots by index
+        members[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    return cell, start, members, np.array([x0, y0, side, float(nx), float(ny)])
+
+
+@njit
+def _candidates(i: int, measured: np.ndarray, reach: float, grid: tuple, out: np.ndarray) -> int:
+    """The robots other than ``i`` within ``reach`` of it, ascending, into ``out``; their number."""
+    cell, start, members, geometry = grid
+    nx, ny = int(geometry[3]), int(geometry[4])
+    cx, cy = cell[i] % nx, cell[i] // nx
+    count = 0
+    for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
+        for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
+            c = gy * nx + gx
+            for m in range(start[c], start[c + 1]):
+                j = members[m]
+                if j == i:
+                    continue
+                dx = measured[j, 0] - measured[i, 0]
+                dy = measured[j, 1] - measured[i, 1]
+                if dx * dx + dy * dy <= reach * reach:
+                    out[count] = j
+                    count += 1
+    out[:count].sort()
+    return count
+
+
+@njit
+def fill_separation(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.ndarray, grid: tuple) -> tuple:
     """Robot ``i``'s separation rows ``(rows (T, c, 4), upper (T, c))``; ``c = 0`` when none apply.
 
-    ``sep = [d, activation, reach]`` (m).
+    ``sep = [d, activation, reach]`` (m); ``grid``: :func:`neighbour_grid` of
+    ``measured`` with this ``reach``.
     """
     n = measured.shape[0]
     horizon = preds.shape[1] - 1
     d, activation, reach = sep[0], sep[1], sep[2]
+    near = np.empty(n, dtype=np.int64)
     gaps = np.empty(n)
     chosen = np.empty(n, dtype=np.int64)
     count = 0
-    for j in range(n):
-        if j == i:
-            continue
-        dx = measured[j, 0] - measured[i, 0]
-        dy = measured[j, 1] - measured[i, 1]
-        if dx * dx + dy * dy > reach * reach:
+    close2 = (d + activation) ** 2 * (1.0 + 1e-9)  # a squared-distance screen, looser than the test below
+    for q in range(_candidates(i, measured, reach, grid, near)):
+        j = near[q]
+        best2 = np.inf
+        for k in range(horizon):
+            dx = preds[i, k + 1, 0] - preds[j, k + 1, 0]
+            dy = preds[i, k + 1, 1] - preds[j, k + 1, 1]
+            best2 = min(best2, dx * dx + dy * dy)
+        if best2 >= close2:
             continue
         best = np.inf
         for k in range(horizon):

@@ -33,7 +33,7 @@ from formation_mpc.control.layout import term_rows
 from formation_mpc.core.jit import njit
 from formation_mpc.core.model_kernels import rollout_into
 from formation_mpc.core.robot_step import iterate
-from formation_mpc.core.separation_kernel import fill_separation
+from formation_mpc.core.separation_kernel import fill_separation, neighbour_grid
 from formation_mpc.core.terms_kernel import fill_robot_terms
 
 OWN = term_rows(0)
@@ -127,11 +127,12 @@ def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: 
     x_bar = np.empty((horizon + 1, 4))
     u_bar = np.empty((horizon, 2))
     shift_shared(preds, plans, loop[0])
+    grid = neighbour_grid(measured, separation[3])  # the robots within reach of each other, found by cells
     for oi in range(order.shape[0]):
         i = order[oi]
         rows, targets, weights, deadband, ref, idx = _robot_terms(i, static, couplings, team, shared)
         if separation[0] > 0.0:
-            ineq_rows, ineq_upper = fill_separation(i, measured, preds, separation[1:])
+            ineq_rows, ineq_upper = fill_separation(i, measured, preds, separation[1:], grid)
         else:
             ineq_rows, ineq_upper = np.zeros((horizon, 0, 4)), np.zeros((horizon, 0))
         # warm start: the last plan shifted by one step, or zeros
