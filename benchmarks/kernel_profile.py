@@ -31,7 +31,7 @@ from formation_mpc.core import team_step as team_step_module
 from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.daqp_c import quadprog
 from formation_mpc.core.model_kernels import linearize_into, rollout_into
-from formation_mpc.core.separation_kernel import fill_separation, neighbour_grid
+from formation_mpc.core.separation_kernel import fill_separation
 from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
 from formation_mpc.qp.dense import DaqpBuffers
 from formation_mpc.settings.schema import resolve_settings
@@ -39,6 +39,13 @@ from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import build_scenario
 
 _robot_terms = team_step_module._robot_terms
+try:
+    from formation_mpc.core.separation_kernel import neighbour_grid
+
+    GRID = True
+except ImportError:
+    GRID = False
+    neighbour_grid = None
 
 
 @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
@@ -53,9 +60,13 @@ def _repeat_terms(reps: int, static: tuple, couplings: tuple, team: tuple, share
 def _repeat_separation(reps: int, order: np.ndarray, measured: np.ndarray, preds: np.ndarray,
                        sep: np.ndarray) -> None:
     for _ in range(reps):
-        grid = neighbour_grid(measured, sep[2])
-        for oi in range(order.shape[0]):
-            fill_separation(order[oi], measured, preds, sep, grid)
+        if GRID:
+            grid = neighbour_grid(measured, sep[2])
+            for oi in range(order.shape[0]):
+                fill_separation(order[oi], measured, preds, sep, grid)
+        else:  # a tree before the neighbour grid
+            for oi in range(order.shape[0]):
+                fill_separation(order[oi], measured, preds, sep)
 
 
 @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls

@@ -13,7 +13,8 @@ def _teams() -> list[np.ndarray]:
     rng = np.random.default_rng(3)
     grid = np.stack(np.meshgrid(np.arange(25) * 0.5, np.arange(40) * 0.5), -1).reshape(-1, 2)
     return [
-        rng.uniform(-5, 5, (30, 2)),  # dense
+        rng.uniform(-5, 5, (30, 2)),  # dense, small: no cells
+        rng.uniform(-5, 5, (300, 2)),  # dense, in cells
         rng.uniform(-500, 500, (40, 2)),  # sparse: the cells grow beyond the reach
         np.column_stack([np.linspace(0, 1e4, 50), np.zeros(50)]),  # a long line
         grid,  # the 1000-robot grid, with distances exactly at the reach
@@ -22,7 +23,7 @@ def _teams() -> list[np.ndarray]:
     ]
 
 
-@pytest.mark.parametrize("team", range(6))
+@pytest.mark.parametrize("team", range(7))
 @pytest.mark.parametrize("reach", [0.5, 3.3, 40.0])
 def test_grid_candidates_are_the_kd_tree_pairs(team: int, reach: float) -> None:
     positions = _teams()[team]
@@ -35,10 +36,11 @@ def test_grid_candidates_are_the_kd_tree_pairs(team: int, reach: float) -> None:
         np.testing.assert_array_equal(out[:count], expected[i])
 
 
-def test_rows_equal_the_readable_selection_and_rows() -> None:
+@pytest.mark.parametrize("small", [True, False])
+def test_rows_equal_the_readable_selection_and_rows(small: bool) -> None:
     rng = np.random.default_rng(11)
-    n, horizon, d = 12, 5, 0.5
-    measured = np.column_stack([rng.uniform(0, 2, (n, 2)), np.zeros((n, 2))])
+    n, horizon, d = 12 if small else 60, 5, 0.5
+    measured = np.column_stack([rng.uniform(0, 2 if small else 12, (n, 2)), np.zeros((n, 2))])
     preds = np.repeat(measured[:, None, :], horizon + 1, axis=1)
     preds[:, 1:, :2] += rng.normal(scale=0.05, size=(n, horizon, 2)).cumsum(axis=1)
     reach = 3.0

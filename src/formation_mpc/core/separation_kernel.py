@@ -21,6 +21,8 @@ from formation_mpc.control.separation import MAX_NEIGHBOURS
 from formation_mpc.core.jit import njit
 
 NO_BOUND = 1e30
+SCAN_TEAM = 32
+"""Teams up to this size skip the cells: each robot checks every other (``O(n)`` each, cheaper when small)."""
 
 
 @njit
@@ -28,12 +30,18 @@ def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
     """The robots bucketed into square cells of side ``>= reach`` (m), from the states (n, 4).
 
     The side grows beyond ``reach`` when the team is spread so thin that the
-    grid would have more than about ``4 n`` cells. Returns ``(cell (n,),
+    grid would have more than about ``4 n`` cells. A team of at most
+    :data:`SCAN_TEAM` robots gets no cells (``nx = ny = 0``): each robot then
+    checks all the others. Returns ``(cell (n,),
     start (cells + 1,), members (n,), geometry)``: robot ``i`` is in cell
     ``cell[i]``, whose robots are ``members[start[c]:start[c + 1]]`` in index
     order, and ``geometry = [x0, y0, side, nx, ny]``.
     """
     n = measured.shape[0]
+    scratch = np.empty((2, n), dtype=np.int64), np.empty(n)
+    if n <= SCAN_TEAM:  # one cell: every robot looks at every other, cheaper than cells for a small team
+        return np.zeros(n, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), \
+            np.zeros(5), scratch[0], scratch[1]
     x0, y0 = np.inf, np.inf
     x1, y1 = -np.inf, -np.inf
     for i in range(n):
@@ -57,14 +65,24 @@ def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
     for i in range(n):  # in index order, so each cell lists its robots by index
         members[fill[cell[i]]] = i
         fill[cell[i]] += 1
-    return cell, start, members, np.array([x0, y0, side, float(nx), float(ny)])
+    geometry = np.array([x0, y0, side, float(nx), float(ny)])
+    return cell, start, members, geometry, scratch[0], scratch[1]
 
 
 @njit
 def _candidates(i: int, measured: np.ndarray, reach: float, grid: tuple, out: np.ndarray) -> int:
     """The robots other than ``i`` within ``reach`` of it, ascending, into ``out``; their number."""
-    cell, start, members, geometry = grid
+    cell, start, members, geometry = grid[0], grid[1], grid[2], grid[3]
     nx, ny = int(geometry[3]), int(geometry[4])
+    if nx == 0:  # a small team: no cells, all robots in index order
+        count = 0
+        for j in range(measured.shape[0]):
+            dx = measured[j, 0] - measured[i, 0]
+            dy = measured[j, 1] - measured[i, 1]
+            if j != i and dx * dx + dy * dy <= reach * reach:
+                out[count] = j
+                count += 1
+        return count
     cx, cy = cell[i] % nx, cell[i] // nx
     count = 0
     for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
@@ -90,12 +108,9 @@ def fill_separation(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.nda
     ``sep = [d, activation, reach]`` (m); ``grid``: :func:`neighbour_grid` of
     ``measured`` with this ``reach``.
     """
-    n = measured.shape[0]
     horizon = preds.shape[1] - 1
     d, activation, reach = sep[0], sep[1], sep[2]
-    near = np.empty(n, dtype=np.int64)
-    gaps = np.empty(n)
-    chosen = np.empty(n, dtype=np.int64)
+    near, chosen, gaps = grid[4][0], grid[4][1], grid[5]
     count = 0
     close2 = (d + activation) ** 2 * (1.0 + 1e-9)  # a squared-distance screen, looser than the test below
     for q in range(_candidates(i, measured, reach, grid, near)):
