@@ -93,37 +93,6 @@ def struct_buffers() -> tuple[np.ndarray, np.ndarray]:
     return np.zeros(PROBLEM_BYTES, dtype=np.uint8), np.zeros(RESULT_BYTES, dtype=np.uint8)
 
 
-_ACTIVE, _LOWER = 1, 2  # DAQP's constraint-state bits (constants.h)
-
-
-@njit
-def _solve(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
-    """Point the structs at ``qp`` and call ``daqp_quadprog``, starting from the states in ``sense``."""
-    H, f, A, bupper, blower, sense, x, lam = qp
-    n, m, ms = sizes
-    problem, result, settings = raw
-    ints = problem.view(np.int32)
-    ptrs = problem.view(np.int64)
-    ints[_P_N] = n
-    ints[_P_M] = m
-    ints[_P_MS] = ms
-    ptrs[_P_H] = H.ctypes.data
-    ptrs[_P_F] = f.ctypes.data
-    ptrs[_P_A] = A.ctypes.data
-    ptrs[_P_BU] = bupper.ctypes.data
-    ptrs[_P_BL] = blower.ctypes.data
-    ptrs[_P_SENSE] = sense.ctypes.data
-    ptrs[_P_BREAK] = 0
-    ints[_P_NH] = 0
-    ints[_P_TYPE] = 0
-    rptrs = result.view(np.int64)
-    rptrs[_R_X] = x.ctypes.data
-    rptrs[_R_LAM] = lam.ctypes.data
-    _quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
-    rints = result.view(np.int32)
-    return rints[_R_EXITFLAG], rints[_R_ITER]
-
-
 @njit
 def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
     """Solve ``min 0.5 x'Hx + f'x`` s.t. ``blower <= [x[:ms]; A x] <= bupper`` with DAQP's C code.
@@ -146,31 +115,30 @@ def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
     (int, int)
         DAQP's exit flag (1 optimal, 2 soft optimal, < 0 failure) and its iterations.
     """
-    qp[5][: sizes[1]] = 0
-    return _solve(qp, sizes, raw)
-
-
-@njit
-def quadprog_warm(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
-    """:func:`quadprog` started from the active set of the last solve of a QP of the same sizes.
-
-    The constraints with a nonzero multiplier in ``lam`` (at the lower bound
-    when it is negative) start active. Strictly convex QPs have one optimum,
-    so the solution is the cold start's to rounding; only DAQP's path to it
-    is shorter. When the warm solve does not end optimal (e.g. the old set is
-    not a valid start for the new data), the QP is solved again cold, so a
-    failure is always the cold solve's.
-    """
-    sense, lam = qp[5], qp[7]
-    for i in range(sizes[1]):
-        if lam[i] == 0.0:
-            sense[i] = 0
-        else:
-            sense[i] = _ACTIVE | _LOWER if lam[i] < 0.0 else _ACTIVE
-    flag, iterations = _solve(qp, sizes, raw)
-    if flag == 1 or flag == 2:
-        return flag, iterations
-    return quadprog(qp, sizes, raw)
+    H, f, A, bupper, blower, sense, x, lam = qp
+    n, m, ms = sizes
+    problem, result, settings = raw
+    sense[:m] = 0
+    ints = problem.view(np.int32)
+    ptrs = problem.view(np.int64)
+    ints[_P_N] = n
+    ints[_P_M] = m
+    ints[_P_MS] = ms
+    ptrs[_P_H] = H.ctypes.data
+    ptrs[_P_F] = f.ctypes.data
+    ptrs[_P_A] = A.ctypes.data
+    ptrs[_P_BU] = bupper.ctypes.data
+    ptrs[_P_BL] = blower.ctypes.data
+    ptrs[_P_SENSE] = sense.ctypes.data
+    ptrs[_P_BREAK] = 0
+    ints[_P_NH] = 0
+    ints[_P_TYPE] = 0
+    rptrs = result.view(np.int64)
+    rptrs[_R_X] = x.ctypes.data
+    rptrs[_R_LAM] = lam.ctypes.data
+    _quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
+    rints = result.view(np.int32)
+    return rints[_R_EXITFLAG], rints[_R_ITER]
 
 
 def check_layout() -> None:

@@ -13,20 +13,13 @@ import math
 import numpy as np
 
 from formation_mpc.core.condense_kernels import condense_qp
-from formation_mpc.core.daqp_c import quadprog, quadprog_warm
+from formation_mpc.core.daqp_c import quadprog
 from formation_mpc.core.jit import njit
 
 
 @njit
-def solve_qp(
-    dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tuple, warm: bool = False
-) -> tuple[int, int, int]:
+def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tuple) -> tuple[int, int, int]:
     """Condense the problem ``(dyn, terms, params)`` into ``ws`` and solve it with DAQP.
-
-    ``warm``: the last QP solved with ``solver`` had the same sizes (the same
-    robot's previous re-linearization); DAQP starts from its active set
-    (:func:`~formation_mpc.core.daqp_c.quadprog_warm`), which changes the
-    solution only by rounding.
 
     Returns
     -------
@@ -40,10 +33,7 @@ def solve_qp(
     sense, x, lam, problem, result, settings = solver
     n, m_g, _constant = condense_qp(dyn, terms, params, ws)
     qp = (H, f, A_g, upper, lower, sense, x, lam)
-    if warm:
-        flag, iterations = quadprog_warm(qp, (n, n + m_g, n), (problem, result, settings))
-    else:
-        flag, iterations = quadprog(qp, (n, n + m_g, n), (problem, result, settings))
+    flag, iterations = quadprog(qp, (n, n + m_g, n), (problem, result, settings))
     if flag == 1 or flag == 2:
         for i in range(2 * G.shape[0]):
             if not math.isfinite(x[i]):

@@ -81,8 +81,7 @@ def iterate(
     solved = False
     for _ in range(max_iterations):
         linearize_into(x_bar, dt, A, C)
-        # from the second QP on, DAQP starts from the active set of the last (same sizes, same rows)
-        flag, _n, _qp_iterations = solve_qp((A, B, C, x0, u_prev), terms, params, ws, solver, solved)
+        flag, _n, _qp_iterations = solve_qp((A, B, C, x0, u_prev), terms, params, ws, solver)
         iterations += 1
         if flag != 1 and flag != 2:
             failures += 1
