@@ -62,3 +62,17 @@ def test_rows_equal_the_readable_selection_and_rows(small: bool) -> None:
         np.testing.assert_allclose(upper[present], want.upper[present], rtol=0, atol=1e-12)
         got_any = got_any or bool(present.any())
     assert got_any
+
+
+def test_a_position_not_finite_falls_back_to_checking_every_robot() -> None:
+    positions = np.random.default_rng(5).uniform(-20, 20, (40, 2))
+    positions[7] = np.nan
+    measured = np.column_stack([positions, np.zeros((40, 2))])
+    grid = neighbour_grid(measured, 5.0)
+    assert grid[3][3] == 0  # no cells
+    out = np.empty(40, dtype=np.int64)
+    finite = np.isfinite(positions[:, 0])
+    for i in np.flatnonzero(finite):
+        count = _candidates(i, measured, 5.0, grid, out)
+        within = np.flatnonzero(finite & (np.hypot(*(positions - positions[i]).T) <= 5.0))
+        np.testing.assert_array_equal(out[:count], within[within != i])

@@ -31,23 +31,27 @@ def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
 
     The side grows beyond ``reach`` when the team is spread so thin that the
     grid would have more than about ``4 n`` cells. A team of at most
-    :data:`SCAN_TEAM` robots gets no cells (``nx = ny = 0``): each robot then
-    checks all the others. Returns ``(cell (n,),
-    start (cells + 1,), members (n,), geometry)``: robot ``i`` is in cell
-    ``cell[i]``, whose robots are ``members[start[c]:start[c + 1]]`` in index
-    order, and ``geometry = [x0, y0, side, nx, ny]``.
+    :data:`SCAN_TEAM` robots, or one with a position that is not finite, gets
+    no cells (``nx = ny = 0``): each robot then checks all the others. Returns
+    ``(cell (n,), start (cells + 1,), members (n,), geometry, picks (2, n),
+    gaps (n,))``: robot ``i`` is in cell ``cell[i]``, whose robots are
+    ``members[start[c]:start[c + 1]]`` in index order, ``geometry = [x0, y0,
+    side, nx, ny]``; ``picks`` and ``gaps`` are scratch for :func:`fill_separation`.
     """
     n = measured.shape[0]
     scratch = np.empty((2, n), dtype=np.int64), np.empty(n)
-    if n <= SCAN_TEAM:  # one cell: every robot looks at every other, cheaper than cells for a small team
-        return np.zeros(n, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), \
-            np.zeros(5), scratch[0], scratch[1]
+    cells_pay = n > SCAN_TEAM
     x0, y0 = np.inf, np.inf
     x1, y1 = -np.inf, -np.inf
     for i in range(n):
+        if not (math.isfinite(measured[i, 0]) and math.isfinite(measured[i, 1])):
+            cells_pay = False  # a position not finite has no cell: check every robot, as in a small team
         x0, x1 = min(x0, measured[i, 0]), max(x1, measured[i, 0])
         y0, y1 = min(y0, measured[i, 1]), max(y1, measured[i, 1])
-    width, height = max(x1 - x0, 0.0), max(y1 - y0, 0.0)
+    if not cells_pay:  # no cells (nx = ny = 0): every robot looks at every other
+        empty = np.zeros(0, dtype=np.int64)
+        return np.zeros(n, dtype=np.int64), empty, empty, np.zeros(5), scratch[0], scratch[1]
+    width, height = x1 - x0, y1 - y0
     cells = 4.0 * max(n, 1)
     side = max(reach, math.sqrt(width * height / cells), max(width, height) / cells, 1e-9)
     nx, ny = int(width / side) + 1, int(height / side) + 1
