@@ -8,8 +8,11 @@ chosen, so importing the package or starting the CLI never imports numba.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
+from functools import cache
 from importlib.util import find_spec
+from pathlib import Path
 from typing import TypeVar
 
 F = TypeVar("F", bound=Callable)
@@ -36,4 +39,69 @@ def njit(function: F) -> F:
         import numba
     except ImportError:
         return function
+    _caches_checked()
     return numba.njit(cache=True, nogil=True)(function)
+
+
+PACKAGE = Path(__file__).resolve().parents[1]
+STAMP = "kernel_sources.stamp"
+
+
+def kernel_sources_digest(root: Path) -> str:
+    """A digest of every ``.py`` file below ``root`` that compiles a kernel (name, size, mtime)."""
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        try:
+            if "@njit" not in path.read_text(encoding="utf-8", errors="replace"):
+                continue
+            st = path.stat()
+        except OSError:
+            continue
+        digest.update(f"{path.relative_to(root)}:{st.st_size}:{st.st_mtime_ns};".encode())
+    return digest.hexdigest()
+
+
+def clear_stale_caches(root: Path) -> bool:
+    """Delete the kernel caches below ``root`` when a kernel source changed since they were written.
+
+    numba keys a cached kernel on its own source file only, so a kernel that
+    calls one of another file keeps stale machine code when only that other
+    file changes (an edit in a development checkout). The digest of every
+    kernel source is kept in ``root/core/__pycache__/kernel_sources.stamp``;
+    when it differs, every ``*.nbi`` / ``*.nbc`` below ``root`` goes and the
+    kernels compile afresh. Returns True when caches were cleared. A folder
+    that cannot be written (an installed package read-only to its user) is
+    left as it is: numba then caches elsewhere, by file, as before.
+    """
+    stamp = root / "core" / "__pycache__" / STAMP
+    digest = kernel_sources_digest(root)
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return False
+        stamp.parent.mkdir(exist_ok=True)
+        stamp.write_text(digest)  # first: a folder that cannot be written keeps its caches
+    except OSError:
+        return False
+    for cached in [*root.rglob("*.nbi"), *root.rglob("*.nbc")]:
+        try:
+            cached.unlink(missing_ok=True)
+        except OSError:
+            continue
+    return True
+
+
+@cache
+def _caches_checked() -> bool:
+    """Once per process, before the first kernel: :func:`clear_stale_caches` on this package,
+    and numba's notice that first-class function types are experimental kept off the
+    user's terminal (the term builder calls the registered terms' writers through them,
+    :mod:`formation_mpc.core.terms_kernel`; the warning says nothing a user can act on)."""
+    import warnings
+
+    from numba.core.errors import NumbaExperimentalFeatureWarning
+
+    warnings.filterwarnings(
+        "ignore", message=".*First-class function type feature is experimental",
+        category=NumbaExperimentalFeatureWarning,
+    )
+    return clear_stale_caches(PACKAGE)

@@ -1,0 +1,40 @@
+"""The kernel caches are cleared when any kernel source changes (numba keys each on its own file)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from formation_mpc.core.jit import STAMP, clear_stale_caches
+
+
+def _tree(root: Path) -> tuple[Path, Path, Path]:
+    (root / "core" / "__pycache__").mkdir(parents=True)
+    (root / "sim" / "__pycache__").mkdir(parents=True)
+    kernel = root / "sim" / "kern.py"
+    kernel.write_text("@njit\ndef f(x):\n    return x\n")
+    (root / "cli.py").write_text("def main():\n    pass\n")
+    cached = root / "sim" / "__pycache__" / "kern.f-1.py311.nbi"
+    cached.write_bytes(b"index")
+    return kernel, root / "cli.py", cached
+
+
+def test_caches_go_when_a_kernel_source_changes_and_stay_otherwise(tmp_path: Path) -> None:
+    kernel, plain, cached = _tree(tmp_path)
+    assert clear_stale_caches(tmp_path)  # no stamp yet: whatever is cached may be stale
+    assert not cached.exists() and (tmp_path / "core" / "__pycache__" / STAMP).is_file()
+    cached.write_bytes(b"index")  # numba writes its caches again
+    assert not clear_stale_caches(tmp_path) and cached.exists()
+    plain.write_text("def main():\n    return 1\n")  # not a kernel source: caches kept
+    assert not clear_stale_caches(tmp_path) and cached.exists()
+    kernel.write_text("@njit\ndef f(x):\n    return 2 * x\n")
+    os.utime(kernel, ns=(1, 1))  # a change of content and time
+    assert clear_stale_caches(tmp_path) and not cached.exists()
+
+
+def test_a_folder_that_cannot_be_written_is_left_alone(tmp_path: Path) -> None:
+    kernel, _plain, cached = _tree(tmp_path)
+    (tmp_path / "core" / "__pycache__").rmdir()
+    (tmp_path / "core" / "__pycache__").write_text("not a folder")  # the stamp cannot be written
+    assert not clear_stale_caches(tmp_path)
+    assert kernel.exists() and cached.exists()
