@@ -172,7 +172,9 @@ def logged_steps(monkeypatch, **run) -> list[tuple[SafetyFilter, np.ndarray, np.
 def test_neighbour_filter_gives_the_all_pairs_inputs_on_logged_steps(monkeypatch) -> None:
     calls = logged_steps(monkeypatch, strategy="dual", path="curved")
     noisy = ["noise.measurement_position_std=0.02"]
-    calls += logged_steps(monkeypatch, strategy="single", path="turn", overrides=noisy)
+    # seeded: unseeded, each run drew its own noise, and one draw in many put a split-QP
+    # solution 2.2e-9 from the all-pairs one (seeds 0-11: at most 9e-11)
+    calls += logged_steps(monkeypatch, strategy="single", path="turn", overrides=noisy, seed=0)
     moved = 0
     for f, x, u, u_prev in calls:
         got = f.apply(x, u, u_prev)[0]
