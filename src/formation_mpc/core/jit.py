@@ -39,7 +39,7 @@ def njit(function: F) -> F:
         import numba
     except ImportError:
         return function
-    _caches_checked()
+    _prepare_numba()
     return numba.njit(cache=True, nogil=True)(function)
 
 
@@ -91,11 +91,12 @@ def clear_stale_caches(root: Path) -> bool:
 
 
 @cache
-def _caches_checked() -> bool:
-    """Once per process, before the first kernel: :func:`clear_stale_caches` on this package,
-    and numba's notice that first-class function types are experimental kept off the
-    user's terminal (the term builder calls the registered terms' writers through them,
-    :mod:`formation_mpc.core.terms_kernel`; the warning says nothing a user can act on)."""
+def _prepare_numba() -> bool:
+    """Once per process, before the first kernel is compiled: :func:`clear_stale_caches`
+    on this package (its result returned), and numba's notice that first-class function
+    types are experimental kept off the user's terminal (the term builder calls the
+    registered terms' writers through them, :mod:`formation_mpc.core.terms_kernel`; the
+    warning says nothing a user can act on)."""
     import warnings
 
     from numba.core.errors import NumbaExperimentalFeatureWarning
