@@ -6,6 +6,7 @@ import copy
 import json
 import re
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from PIL import Image
 
 from formation_mpc.cli import main
 from formation_mpc.errors import InputError
-from formation_mpc.experiments.reproduce import reproduce
+from formation_mpc.experiments.reproduce import PAPER_GRID, reproduce
 from formation_mpc.outputs.report import paper_findings, paper_metrics, tables_markdown
 
 ORDER = [("a", "straight"), ("a", "turn"), ("a", "curved"), ("b", "straight"), ("b", "turn"),
@@ -132,7 +133,7 @@ def test_tables_quote_ours_the_papers_and_the_difference():
 def reproduction(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce") / "out"
     lines: list[str] = []
-    markdown, results, findings = reproduce(out, duration_s=1.0, echo=lines.append)
+    markdown, results, findings = reproduce(out, replace(PAPER_GRID, duration_s=1.0), echo=lines.append)
     return out, markdown, results, findings, lines
 
 
@@ -183,7 +184,7 @@ def test_reproduce_writes_wide_figures_and_one_animation_per_run(reproduction):
 def test_reproduce_checks_for_matplotlib_before_simulating(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     with pytest.raises(InputError, match=r"formation-mpc\[plot\]"):
-        reproduce(tmp_path / "out", duration_s=0.1)
+        reproduce(tmp_path / "out", replace(PAPER_GRID, duration_s=0.1))
     assert not (tmp_path / "out").exists()
 
 

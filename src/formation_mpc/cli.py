@@ -18,6 +18,7 @@ from typing import Annotated
 import typer
 
 from formation_mpc.errors import InputError, did_you_mean
+from formation_mpc.experiments.grid_spec import GridSpec
 
 app = typer.Typer(
     add_completion=False,
@@ -366,9 +367,11 @@ def compare(
     typer.echo(table)
     typer.echo(f"wrote {out / 'summary.csv'} and {out / 'comparison.md'}", err=True)
     if runs > 1:
-        _intervals(
-            out, strategy_list, path_list, runs, seed, config, overrides, backend, duration, preset, world
+        grid = GridSpec(
+            tuple(strategy_list), tuple(path_list), seed=seed, config_file=config, overrides=tuple(overrides),
+            backend=backend, duration_s=duration, preset=preset, world=world,
         )
+        _intervals(out, grid, runs)
 
 
 @app.command()
@@ -435,21 +438,18 @@ def reproduce(
     strategies = _preset_strategies(preset, None, ",".join(PAPER_STRATEGIES))
     beside = (["default"] if preset is not None else ["paper-scripts"]) if columns else []
     cells = len(PAPER_STRATEGIES) * len(PAPER_PATH_ORDER)
+    grid = GridSpec(
+        tuple((strategies or "").split(",")), PAPER_PATH_ORDER, seed=seed, config_file=config,
+        overrides=tuple(overrides), backend=backend, duration_s=duration, preset=preset,
+    )
     with _lines_progress("reproduce", cells * (2 if animate else 1)) as say:
-        _, _, findings = run_reproduction(
-            out, config_file=config, overrides=overrides, backend=backend, duration_s=duration,
-            plot=plot, animate=animate, echo=say, seed=seed,
-            strategies=(strategies or "").split(","), preset=preset, beside=beside,
-        )
+        _, _, findings = run_reproduction(out, grid, plot=plot, animate=animate, echo=say, beside=beside)
     for f in findings:
         typer.echo(f"[{'x' if f.reproduced else ' '}] ({f.key}) {f.path}: {f.claim}; {f.evidence}")
     typer.echo(f"{sum(f.reproduced for f in findings)} of {len(findings)} findings reproduced; "
                f"report: {out / 'report.md'}")
     if runs > 1:
-        _intervals(
-            out, (strategies or "").split(","), list(PAPER_PATH_ORDER), runs, seed, config, overrides,
-            backend, duration, preset,
-        )
+        _intervals(out, grid, runs)
 
 
 @app.command("config")
@@ -735,22 +735,17 @@ def _check_runs(runs: int) -> int:
     return runs
 
 
-def _intervals(
-    out: Path, strategies: list[str], paths: list[str], runs: int, seed: int | None, config: Path | None,
-    overrides: list[str], backend: str, duration: float | None, preset: str | None = None,
-    world: Path | None = None,
-) -> None:
+def _intervals(out: Path, grid: GridSpec, runs: int) -> None:
     """The grid ``runs`` times: OUT/intervals.md and OUT/runs.csv; the judged findings printed.
 
     Without ``--seed`` the seeded runs use grid seed 0, so ``intervals.md`` repeats.
     """
+    from dataclasses import replace
+
     from formation_mpc.experiments.intervals_report import write_interval_report
 
-    seed = 0 if seed is None else seed
-    _, judgements = write_interval_report(
-        out, strategies, paths, runs, seed, config, overrides, backend, duration, progress=_Progress(),
-        preset=preset, world=world,
-    )
+    grid = replace(grid, seed=0) if grid.seed is None else grid
+    _, judgements = write_interval_report(out, grid, runs, progress=_Progress())
     for j in judgements:
         typer.echo(f"({j.key}) {j.path}: {j.claim}: {j.verdict}; {j.evidence}")
     typer.echo(f"wrote {out / 'intervals.md'} and {out / 'runs.csv'}", err=True)

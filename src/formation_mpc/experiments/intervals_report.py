@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from formation_mpc.experiments.findings import HOLDS, UNDECIDED, Judgement, judge, show_interval
+from formation_mpc.experiments.grid_spec import GridSpec, settings_notes
 from formation_mpc.experiments.sweep_results import rows_csv, summarize
 from formation_mpc.outputs.paper_results import PAPER_DEVIATION_M, PAPER_TIME_TO_GOAL_S
 from formation_mpc.outputs.report import STRATEGY_NAMES
@@ -65,38 +66,22 @@ def _num(value: float | None, digits: int) -> str:
 
 def write_interval_report(
     out: Path,
-    strategies: list[str],
-    paths: list[str],
+    grid: GridSpec,
     runs: int,
-    seed: int,
-    config_file: Path | None = None,
-    overrides: list[str] | None = None,
-    backend: str = "dense",
-    duration_s: float | None = None,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
-    preset: str | None = None,
-    world: Path | None = None,
 ) -> tuple[str, list[Judgement]]:
     """Run the grid ``runs`` times (:func:`~formation_mpc.experiments.replicated.run_replicates`),
-    write ``runs.csv`` and ``intervals.md`` into ``out``; return the Markdown and the judgements."""
+    write ``runs.csv`` and ``intervals.md`` into ``out``; return the Markdown and the judgements.
+
+    ``grid.seed`` must be given: the intervals are of seeded runs.
+    """
     from formation_mpc.experiments.replicated import run_replicates
     from formation_mpc.outputs.io import write_atomic
 
-    rows = run_replicates(
-        strategies, paths, runs, seed, config_file, overrides, backend, duration_s, progress=progress,
-        preset=preset, world=world,
-    )
+    rows = run_replicates(grid, runs, progress=progress)
     judgements = judge(rows)
-    notes = [f"Grid seed {seed}; every run's seed derives from it, its strategy, path and number."]
-    if overrides:
-        notes.append("Settings changed from the paper's: " + ", ".join(f"`{o}`" for o in overrides) + ".")
-    if config_file is not None:
-        notes.append(f"Settings read from `{config_file}`.")
-    if preset is not None:
-        notes.append(f"Preset `{preset}`.")
-    if world is not None:
-        notes.append(f"Racks and arena read from `{world}`.")
-    markdown = intervals_markdown(rows, judgements, notes)
+    notes = [f"Grid seed {grid.seed}; every run's seed derives from it, its strategy, path and number."]
+    markdown = intervals_markdown(rows, judgements, notes + settings_notes(grid))
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "runs.csv", rows_csv(rows, list(rows[0])))
     write_atomic(out / "intervals.md", markdown)

@@ -8,49 +8,36 @@ rows do not depend on the number of worker processes.
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
+from formation_mpc.experiments.grid_spec import GridSpec
 from formation_mpc.experiments.sweep import engine, plan_sweep
 
 
 def run_replicates(
-    strategies: list[str],
-    paths: list[str],
+    grid: GridSpec,
     runs: int,
-    seed: int,
-    config_file: Path | None = None,
-    overrides: list[str] | None = None,
-    backend: str = "dense",
-    duration_s: float | None = None,
     workers: int | None = 1,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
-    preset: str | None = None,
-    world: Path | None = None,
 ) -> list[dict[str, Any]]:
     """``runs`` seeded runs of every strategy on every path; their rows sorted by run.
 
     Parameters
     ----------
-    strategies, paths : list of str
-        The grid.
+    grid : GridSpec
+        The strategies, paths, grid seed and settings, as for
+        :func:`formation_mpc.experiments.sweep.plan_sweep` (``grid.seed``
+        must be given).
     runs : int
         Runs per strategy and path.
-    seed : int
-        Grid seed.
-    config_file, overrides, backend, duration_s
-        As for :func:`formation_mpc.experiments.sweep.plan_sweep`.
     workers : int, optional
         Worker processes (1: this process).
     progress : callable, optional
         ``progress(done, total, row)`` after each run.
-    preset : str, optional
-        Named configuration the settings start from.
-    world : Path, optional
-        World file (racks, arena) every run must clear.
     """
     tasks = plan_sweep(
-        strategies, paths, runs, seed, config_file, overrides, backend, duration_s, preset=preset, world=world
+        list(grid.strategies), list(grid.paths), runs, grid.seed, grid.config_file, list(grid.overrides),
+        grid.backend, grid.duration_s, preset=grid.preset, world=grid.world,
     )
     rows = []
     with engine("local", workers) as run_all:
