@@ -145,6 +145,31 @@ def _spline_samples(
     a sweep builds the same path for every run. Waypoints that fail a check
     raise here every time (nothing is stored for them).
     """
+    _check_settings(pts, ds, bc_type)
+    chord = _check_legs(pts, min_leg_m, max_turn_deg)
+    t = np.concatenate([[0.0], np.cumsum(chord)])
+    if t[-1] / ds > max_samples:
+        raise InputError(
+            f"waypoints: the path is at least {t[-1]:.6g} m long; at path.ds = {ds:g} m that is more "
+            f"than {max_samples} samples"
+        )
+    if pts.shape[0] == 2 and bc_type == "not-a-knot":
+        bc_type = "natural"
+    from scipy.interpolate import CubicSpline  # here, not at import: scipy.interpolate takes ~0.3 s
+
+    sx = CubicSpline(t, pts[:, 0], bc_type=bc_type)
+    sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
+    tt, s = _sample_parameters(sx, sy, t[-1], ds, sampling)
+    _check_no_cusp(sx, sy, t, chord, ds, tt, s, bc_type)
+    dx, dy = sx(tt, 1), sy(tt, 1)
+    ddx, ddy = sx(tt, 2), sy(tt, 2)
+    yaw = np.unwrap(np.arctan2(dy, dx))
+    curvature = (dx * ddy - dy * ddx) / np.power(dx * dx + dy * dy, 1.5)
+    return sx(tt), sy(tt), yaw, curvature, s
+
+
+def _check_settings(pts: np.ndarray, ds: float, bc_type: str) -> None:
+    """Refuse waypoints that are not n >= 2 finite points, a non-positive ``ds``, an unknown ``bc_type``."""
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
         raise InputError(f"waypoints: expected at least 2 points of (x, y), got shape {pts.shape}")
     bad = np.flatnonzero(~np.all(np.isfinite(pts), axis=1))
@@ -154,6 +179,10 @@ def _spline_samples(
         raise InputError(f"path.ds: expected a positive sample spacing (m), got {ds!r}")
     if bc_type not in ("natural", "not-a-knot"):
         raise InputError(f"path.spline_bc: expected natural or not-a-knot, got {bc_type!r}")
+
+
+def _check_legs(pts: np.ndarray, min_leg_m: float, max_turn_deg: float) -> np.ndarray:
+    """The legs' chord lengths (m), after refusing repeated or too close waypoints and doubling back."""
     legs = np.diff(pts, axis=0)
     chord = np.hypot(*legs.T)
     same = np.flatnonzero(chord <= 0)
@@ -181,20 +210,19 @@ def _spline_samples(
                 f"waypoints: the path doubles back at waypoint {i + 1} ({pts[i, 0]:g}, {pts[i, 1]:g}): "
                 f"it turns by {turn[back[0]]:.0f} deg there, more than {max_turn_deg:g} deg"
             )
-    t = np.concatenate([[0.0], np.cumsum(chord)])
-    if t[-1] / ds > max_samples:
-        raise InputError(
-            f"waypoints: the path is at least {t[-1]:.6g} m long; at path.ds = {ds:g} m that is more "
-            f"than {max_samples} samples"
-        )
-    if pts.shape[0] == 2 and bc_type == "not-a-knot":
-        bc_type = "natural"
-    from scipy.interpolate import CubicSpline  # here, not at import: scipy.interpolate takes ~0.3 s
+    return chord
 
-    sx = CubicSpline(t, pts[:, 0], bc_type=bc_type)
-    sy = CubicSpline(t, pts[:, 1], bc_type=bc_type)
-    # arc length s(t) by trapezoidal quadrature on a fine grid
-    fine = np.linspace(0.0, t[-1], max(2001, int(t[-1] / ds) * 20 + 1))
+
+def _sample_parameters(
+    sx: Any, sy: Any, t_end: float, ds: float, sampling: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """The spline parameter ``tt`` and arc length ``s`` (m) of every sample.
+
+    The arc length ``s(t)`` comes from trapezoidal quadrature on a fine grid;
+    ``"arc-length"`` samples it every ``ds`` (and at its end), ``"parameter"``
+    samples ``t`` every ``ds`` (the final waypoint left out).
+    """
+    fine = np.linspace(0.0, t_end, max(2001, int(t_end / ds) * 20 + 1))
     speed = np.hypot(sx(fine, 1), sy(fine, 1))
     s_fine = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(fine))])
     length = s_fine[-1]
@@ -208,10 +236,21 @@ def _spline_samples(
         raise InputError(f"waypoints: the path is only {length:.3g} m long, less than one sample")
     tt = np.interp(s, s_fine, fine)
     if sampling == "parameter":
-        tt = np.arange(0.0, t[-1], ds)
+        tt = np.arange(0.0, t_end, ds)
         s = np.interp(tt, fine, s_fine)
-    # total turning of the tangent between consecutive samples, on a grid that resolves every
-    # leg however short: a cusp (the spline stops and reverses) or a small loop turns a lot
+    return tt, s
+
+
+def _check_no_cusp(
+    sx: Any, sy: Any, t: np.ndarray, chord: np.ndarray, ds: float, tt: np.ndarray, s: np.ndarray, bc_type: str
+) -> None:
+    """Refuse a spline that turns by more than 90 degrees between two consecutive samples (a cusp or a loop).
+
+    The total turning of the tangent is taken on a grid that resolves every
+    leg (``t`` the waypoints' parameters, ``chord`` the legs' lengths)
+    however short: a cusp (the spline stops and reverses) or a small loop
+    turns a lot. ``tt`` and ``s`` are the samples' parameters and arc lengths.
+    """
     check = np.unique(np.concatenate([
         np.linspace(t[i], t[i + 1], max(20, int(np.ceil(chord[i] / ds * 20))) + 1) for i in range(chord.size)
     ]))
@@ -226,11 +265,6 @@ def _spline_samples(
             f"waypoints make a cusp or a loop there (or path.ds = {ds:g} m is too coarse for the turn)"
             + ("; the natural spline (path.spline_bc) may not hook" if bc_type == "not-a-knot" else "")
         )
-    dx, dy = sx(tt, 1), sy(tt, 1)
-    ddx, ddy = sx(tt, 2), sy(tt, 2)
-    yaw = np.unwrap(np.arctan2(dy, dx))
-    curvature = (dx * ddy - dy * ddx) / np.power(dx * dx + dy * dy, 1.5)
-    return sx(tt), sy(tt), yaw, curvature, s
 
 
 def nearest_index(path: Path, point: np.ndarray, start: int, window: int) -> int:

@@ -7,6 +7,7 @@ import math
 import os
 import re
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 
@@ -172,6 +173,24 @@ def clean_waypoints(
         ``max_coordinate``, fewer than two distinct waypoints, or a path that
         doubles back.
     """
+    pts = _as_points(waypoints, source)
+    if lines is not None and len(lines) != len(pts):
+        raise ValueError(f"lines: expected {len(pts)} line numbers, got {len(lines)}")  # a caller's bug
+    where = _waypoint_names(source, lines)
+    for i, (x, y) in enumerate(pts):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InputError(f"{where(i)}: coordinates must be finite numbers, got ({x}, {y})")
+        if max(abs(x), abs(y)) > max_coordinate:
+            raise InputError(f"{where(i)}: ({x:g}, {y:g}) m is beyond +/-{max_coordinate:g} m")
+    keep = _without_repeats(pts, where)
+    if len(keep) < 2:
+        raise InputError(f"{source}: expected at least 2 distinct waypoints, got {len(keep)}")
+    _check_turns(pts, keep, where, max_turn_deg)
+    return pts[keep]
+
+
+def _as_points(waypoints: object, source: str) -> np.ndarray:
+    """``waypoints`` as an (n, 2) float array, after refusing text, booleans and any other shape."""
     try:
         raw = np.asarray(waypoints)
     except (TypeError, ValueError):
@@ -189,31 +208,37 @@ def clean_waypoints(
         ) from None
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise InputError(f"{source}: expected an (n, 2) array of waypoints (x, y), got shape {pts.shape}")
-    if lines is not None and len(lines) != len(pts):
-        raise ValueError(f"lines: expected {len(pts)} line numbers, got {len(lines)}")  # a caller's bug
+    return pts
+
+
+def _waypoint_names(source: str, lines: list[int] | None) -> Callable[[int], str]:
+    """How messages name waypoint ``i``: its file line, else its 1-based position."""
 
     def where(i: int) -> str:
         if lines is not None:
             return f"{source}:{lines[i]}"
         return f"waypoint {i + 1}" if source == "waypoints" else f"{source}: waypoint {i + 1}"
 
-    for i, (x, y) in enumerate(pts):
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise InputError(f"{where(i)}: coordinates must be finite numbers, got ({x}, {y})")
-        if max(abs(x), abs(y)) > max_coordinate:
-            raise InputError(f"{where(i)}: ({x:g}, {y:g}) m is beyond +/-{max_coordinate:g} m")
+    return where
+
+
+def _without_repeats(pts: np.ndarray, where: Callable[[int], str]) -> list[int]:
+    """Indices of the waypoints kept: each exact repeat of the one before dropped with a warning."""
     keep = [0]
     for i in range(1, len(pts)):
         if pts[i, 0] == pts[keep[-1], 0] and pts[i, 1] == pts[keep[-1], 1]:
             warnings.warn(
                 f"{where(i)}: dropped waypoint ({pts[i, 0]:g}, {pts[i, 1]:g}), a repeat of the one before",
                 WaypointWarning,
-                stacklevel=2,
+                stacklevel=3,  # the caller of clean_waypoints
             )
         else:
             keep.append(i)
-    if len(keep) < 2:
-        raise InputError(f"{source}: expected at least 2 distinct waypoints, got {len(keep)}")
+    return keep
+
+
+def _check_turns(pts: np.ndarray, keep: list[int], where: Callable[[int], str], max_turn_deg: float) -> None:
+    """Refuse a path that turns by more than ``max_turn_deg`` (deg) at a kept waypoint: it doubles back."""
     for a, b, c in zip(keep, keep[1:], keep[2:], strict=False):
         before, after = pts[b] - pts[a], pts[c] - pts[b]
         cross = before[0] * after[1] - before[1] * after[0]
@@ -223,7 +248,6 @@ def clean_waypoints(
                 f"{where(b)}: the path doubles back at waypoint ({pts[b, 0]:g}, {pts[b, 1]:g}): it turns "
                 f"by {turn:.0f} deg there, more than {max_turn_deg:g} deg"
             )
-    return pts[keep]
 
 
 def resolve_waypoints(path: str | os.PathLike[str]) -> tuple[str, np.ndarray]:
