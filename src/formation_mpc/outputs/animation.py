@@ -21,7 +21,7 @@ import io
 import os
 from collections.abc import Callable
 from pathlib import Path as FilePath
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -124,9 +124,7 @@ class FormationAnimator:
     ) -> None:
         require_matplotlib()
         from matplotlib import colormaps
-        from matplotlib.cm import ScalarMappable
         from matplotlib.colors import Normalize
-        from matplotlib.patches import Polygon, Rectangle
         from matplotlib.transforms import Affine2D
 
         if log.states.shape[0] < 1:
@@ -140,7 +138,6 @@ class FormationAnimator:
         self.outline = payload_outline(scenario.formation)
         self.cmap = colormaps["RdYlGn_r"]
         self.norm = Normalize(0.0, float(deviation_scale_m))
-        n = log.states.shape[1]
 
         fig = new_figure(width_in, height_in, dpi)
         self.fig = fig
@@ -151,13 +148,23 @@ class FormationAnimator:
         self.shift = Affine2D()
         moving = self.shift + follow.transData
         self.dynamic: list = []
+        self._build_overview()
+        self._build_follow_paths(moving)
+        self._build_robots(moving, footprint_length_m, footprint_width_m)
+        self._finish_layout()
 
-        def animated(artist):
-            artist.set_animated(True)
-            self.dynamic.append(artist)
-            return artist
+    def _animated(self, artist: Any) -> Any:
+        """Mark ``artist`` as one that moves: drawn every frame, in the order they were made."""
+        artist.set_animated(True)
+        self.dynamic.append(artist)
+        return artist
 
-        # whole-path view: static paths, moving trails, payload and the follow window
+    def _build_overview(self) -> None:
+        """The whole-path view: static paths, moving trails, payload and the follow window."""
+        from matplotlib.patches import Polygon, Rectangle
+
+        overview, scenario, log = self.overview, self.scenario, self.log
+        n = log.states.shape[1]
         centre = scenario.centerline
         overview.plot(centre.x, centre.y, color="0.15", lw=1.0, ls=(0, (6, 2, 1, 2)), label="centerline")
         for i, track in enumerate(scenario.tracks):
@@ -173,73 +180,92 @@ class FormationAnimator:
         overview.set_ylabel("y (m)")
         overview.legend(loc="upper left", fontsize="x-small", framealpha=0.85)
         self.overview_trails = [
-            animated(overview.plot([], [], color=robot_color(i), lw=1.2)[0]) for i in range(n)
+            self._animated(overview.plot([], [], color=robot_color(i), lw=1.2)[0]) for i in range(n)
         ]
-        self.overview_payload = animated(Polygon(np.zeros((len(self.outline), 2)), closed=True, zorder=4,
-                                                 facecolor="0.5", edgecolor="0.1", lw=0.6))
+        self.overview_payload = self._animated(Polygon(
+            np.zeros((len(self.outline), 2)), closed=True, zorder=4, facecolor="0.5", edgecolor="0.1", lw=0.6,
+        ))
         overview.add_patch(self.overview_payload)
-        self.window = animated(Rectangle((0, 0), self.view_m, self.view_m, fill=False, ec="0.3", lw=0.8,
-                                         ls=":"))
+        self.window = self._animated(Rectangle((0, 0), self.view_m, self.view_m, fill=False, ec="0.3", lw=0.8,
+                                               ls=":"))
         overview.add_patch(self.window)
 
-        # follow view: fixed limits relative to the centroid, world data drawn through `shift`
+    def _build_follow_paths(self, moving: Any) -> None:
+        """The follow view's frame, paths, trails and payload: fixed limits relative to the centroid,
+        world data drawn through ``moving`` (the shift, then the axes' data transform)."""
+        from matplotlib.patches import Polygon
+
+        follow, scenario = self.follow, self.scenario
+        n = self.log.states.shape[1]
         half = 0.5 * self.view_m
         follow.set_xlim(-half, half)
         follow.set_ylim(-half, half)
         follow.set_title("following the formation", fontsize="medium")
         follow.set_xlabel("x relative to the formation centre (m)")
         follow.set_ylabel("y relative to the formation centre (m)")
-        animated(follow.plot(centre.x, centre.y, color="0.15", lw=1.0, ls=(0, (6, 2, 1, 2)),
-                             transform=moving)[0])
+        centre = scenario.centerline
+        self._animated(follow.plot(centre.x, centre.y, color="0.15", lw=1.0, ls=(0, (6, 2, 1, 2)),
+                                   transform=moving)[0])
         for i, track in enumerate(scenario.tracks):
-            animated(follow.plot(track.path.x, track.path.y, color=robot_color(i), lw=0.8, ls="--",
-                                 alpha=0.5, transform=moving)[0])
+            self._animated(follow.plot(track.path.x, track.path.y, color=robot_color(i), lw=0.8, ls="--",
+                                       alpha=0.5, transform=moving)[0])
         self.trails = [
-            animated(follow.plot([], [], color=robot_color(i), lw=1.4, label=f"robot {i}",
-                                 transform=moving)[0])
+            self._animated(follow.plot([], [], color=robot_color(i), lw=1.4, label=f"robot {i}",
+                                       transform=moving)[0])
             for i in range(n)
         ]
-        self.payload = animated(Polygon(np.zeros((len(self.outline), 2)), closed=True, zorder=3, alpha=0.55,
-                                        facecolor=self.cmap(0.25), edgecolor="0.15", lw=1.0, label="payload",
-                                        transform=moving))
+        self.payload = self._animated(Polygon(
+            np.zeros((len(self.outline), 2)), closed=True, zorder=3, alpha=0.55, facecolor=self.cmap(0.25),
+            edgecolor="0.15", lw=1.0, label="payload", transform=moving,
+        ))
         follow.add_patch(self.payload)
-        from matplotlib.patches import Circle
+
+    def _build_robots(self, moving: Any, length_m: float | None, width_m: float | None) -> None:
+        """Each robot's body disc, footprint, predicted horizon and reference point, and the clock."""
+        from matplotlib.patches import Circle, Polygon
 
         from formation_mpc.outputs.plots import body_radii_of
 
-        self.radii = body_radii_of(scenario, log)
+        follow, n = self.follow, self.log.states.shape[1]
+        self.radii = body_radii_of(self.scenario, self.log)
         self.sizes_m = [
-            (1.6 * r if footprint_length_m is None else float(footprint_length_m),
-             1.2 * r if footprint_width_m is None else float(footprint_width_m))
+            (1.6 * r if length_m is None else float(length_m), 1.2 * r if width_m is None else float(width_m))
             for r in self.radii
         ]
         self.bodies = []
         for i in range(n):  # the body to scale: a disc of the robot's radius
-            body = animated(Circle((0.0, 0.0), self.radii[i], zorder=4, facecolor=robot_color(i), alpha=0.3,
-                                   edgecolor="0.3", lw=0.8, transform=moving))
+            body = self._animated(Circle((0.0, 0.0), self.radii[i], zorder=4, facecolor=robot_color(i),
+                                         alpha=0.3, edgecolor="0.3", lw=0.8, transform=moving))
             follow.add_patch(body)
             self.bodies.append(body)
         self.footprints = []
         for i in range(n):
-            patch = animated(Polygon(np.zeros((5, 2)), closed=True, zorder=5, facecolor=robot_color(i),
-                                     edgecolor="0.05", lw=0.8, alpha=0.9, transform=moving))
+            patch = self._animated(Polygon(np.zeros((5, 2)), closed=True, zorder=5, facecolor=robot_color(i),
+                                           edgecolor="0.05", lw=0.8, alpha=0.9, transform=moving))
             follow.add_patch(patch)
             self.footprints.append(patch)
         self.horizons = [
-            animated(follow.plot([], [], color=robot_color(i), lw=1.0, marker=".", ms=4, zorder=6,
-                                 label="predicted horizon" if i == 0 else None, transform=moving)[0])
+            self._animated(follow.plot([], [], color=robot_color(i), lw=1.0, marker=".", ms=4, zorder=6,
+                                       label="predicted horizon" if i == 0 else None, transform=moving)[0])
             for i in range(n)
         ]
         self.references = [
-            animated(follow.plot([], [], ls="none", marker="x", ms=7, mew=1.6, color=robot_color(i), zorder=7,
-                                 label="reference point" if i == 0 else None, transform=moving)[0])
+            self._animated(follow.plot([], [], ls="none", marker="x", ms=7, mew=1.6, color=robot_color(i),
+                                       zorder=7, label="reference point" if i == 0 else None,
+                                       transform=moving)[0])
             for i in range(n)
         ]
-        self.clock = animated(follow.text(
+        self.clock = self._animated(follow.text(
             0.02, 0.97, "", transform=follow.transAxes, va="top", ha="left", fontsize="medium",
             family="monospace", bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"}, zorder=8,
         ))
-        for ax in (overview, follow):
+
+    def _finish_layout(self) -> None:
+        """Aspect, grids, legend and colour bar; then lay out once, freeze it, cache the static picture."""
+        from matplotlib.cm import ScalarMappable
+
+        fig, follow = self.fig, self.follow
+        for ax in (self.overview, follow):
             ax.set_aspect("equal", adjustable="box")
             ax.grid(True, lw=0.4, alpha=0.5)
         handles = [
@@ -248,7 +274,6 @@ class FormationAnimator:
         follow.legend(handles=handles, loc="lower right", fontsize="x-small", framealpha=0.85, ncol=2)
         colorbar = fig.colorbar(ScalarMappable(self.norm, self.cmap), ax=follow, shrink=0.85, extend="max")
         colorbar.set_label("formation deviation (m)")
-        # lay out once, freeze it, and cache the static picture
         fig.canvas.draw()
         fig.set_layout_engine("none")
         fig.canvas.draw()

@@ -298,100 +298,127 @@ def write_mcap(
     from mcap.writer import Writer
 
     from formation_mpc import __version__
-    from formation_mpc.outputs.io import planned
-    from formation_mpc.outputs.plots import payload_outline
-    from formation_mpc.sim.metrics import formation_deviation
 
     path = FilePath(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    n = log.states.shape[1]
-    outline = payload_outline(scenario.formation)
-    deviation = np.max(formation_deviation(log.states[:, :, :2], scenario.formation), axis=1)
-    per_step = step_metrics(scenario, log)
-    from formation_mpc.outputs.series import robot_radii
-
-    radii = robot_radii(scenario)
-    counts: dict[str, int] = {}
     try:
         with open(tmp, "wb") as stream:
             writer = Writer(stream)
             writer.start(profile="", library=f"formation-mpc {__version__}")
-            schema_ids = {
-                name: writer.register_schema(
-                    name=name, encoding="jsonschema", data=json.dumps(schema).encode()
-                )
-                for name, schema in SCHEMAS.items()
-            }
-            channels: dict[str, int] = {}
-
-            def channel(topic: str, schema: str) -> None:
-                channels[topic] = writer.register_channel(
-                    topic=topic, message_encoding="json", schema_id=schema_ids[schema]
-                )
-                counts[topic] = 0
-
-            def send(topic: str, t_s: float, message: dict[str, Any]) -> None:
-                ns = int(round(t_s * 1e9))
-                writer.add_message(channels[topic], log_time=ns, publish_time=ns,
-                                   data=json.dumps(message, separators=(",", ":")).encode(),
-                                   sequence=counts[topic])
-                counts[topic] += 1
-
-            for i in range(n):
-                channel(f"/robot_{i}/pose", "foxglove.PoseInFrame")
-                channel(f"/robot_{i}/reference", "foxglove.PoseInFrame")
-                channel(f"/robot_{i}/prediction", "foxglove.PosesInFrame")
-                channel(f"/robot_{i}/state", "formation_mpc.RobotState")
-            channel("/payload", "foxglove.SceneUpdate")
-            channel("/paths", "foxglove.SceneUpdate")
-            channel("/robots", "foxglove.SceneUpdate")
-            channel("/metrics", "formation_mpc.StepMetrics")
+            topics = _Topics(writer, log.states.shape[1])
             for name, record in run_metadata(scenario, metrics).items():
                 writer.add_metadata(name=name, data=record)
-
-            lines = [_line(scenario.centerline.points, False, (0.1, 0.1, 0.1, 1.0), 0.03)]
-            for track in scenario.tracks:
-                lines.append(_line(track.path.points, False, (0.3, 0.5, 0.9, 0.6), 0.015))
-            lines += _world_lines(getattr(scenario, "world", None))
-            send("/paths", 0.0, {"deletions": [], "entities": [
-                _entity("paths", 0.0, lines, {"path": scenario.name})
-            ]})
-            has_plan = planned(log)
-            for k in range(log.steps + 1):  # the final state too
-                t = float(log.t[k])
-                head = {"timestamp": stamp(t), "frame_id": FRAME_ID}
-                final = k == log.steps
-                for i in range(n):
-                    x, y, theta, v = (float(c) for c in log.states[k, i])
-                    send(f"/robot_{i}/pose", t, {**head, "pose": pose(x, y, theta)})
-                    plan = not final and bool(has_plan[k, i])
-                    ref = log.references[k, i] if plan else [None] * 4
-                    if plan:
-                        send(f"/robot_{i}/reference", t, {**head, "pose": pose(*ref[:3])})
-                        send(f"/robot_{i}/prediction", t, {
-                            **head, "poses": [pose(*p[:3]) for p in log.predictions[k, i]],
-                        })
-                    a, omega = (None, None) if final else (float(u) for u in log.inputs[k, i])
-                    send(f"/robot_{i}/state", t, {
-                        "t": t, "x": x, "y": y, "theta": theta, "v": v, "a": a, "omega": omega,
-                        "ref_x": None if ref[0] is None else float(ref[0]),
-                        "ref_y": None if ref[1] is None else float(ref[1]),
-                        "ref_v": None if ref[3] is None else float(ref[3]),
-                    })
-                polygon = log.states[k, outline, :2]
-                colour = deviation_rgba(deviation[k], deviation_scale_m)
-                send("/payload", t, {"deletions": [], "entities": [_entity(
-                    "payload", t, [_line(polygon, True, colour, 0.04)],
-                    {"formation_deviation_m": f"{deviation[k]:.6f}"},
-                )]})
-                send("/robots", t, {"deletions": [], "entities": [
-                    _footprint(i, t, log.states[k, i], float(radii[i])) for i in range(n)
-                ]})
-                send("/metrics", t, {name: float(v[k]) for name, v in per_step.items()})
+            _send_paths(topics, scenario)
+            _send_steps(topics, scenario, log, deviation_scale_m)
             writer.finish()
         tmp.replace(path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return counts
+    return topics.counts
+
+
+class _Topics:
+    """The file's channels, registered in the order of the module docstring, and the messages sent on each.
+
+    Parameters
+    ----------
+    writer : mcap.writer.Writer
+        A started writer.
+    robots : int
+        Team size: four channels per robot.
+    """
+
+    def __init__(self, writer: Any, robots: int) -> None:
+        self.writer = writer
+        self.schema_ids = {
+            name: writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            for name, schema in SCHEMAS.items()
+        }
+        self.channels: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        for i in range(robots):
+            self._channel(f"/robot_{i}/pose", "foxglove.PoseInFrame")
+            self._channel(f"/robot_{i}/reference", "foxglove.PoseInFrame")
+            self._channel(f"/robot_{i}/prediction", "foxglove.PosesInFrame")
+            self._channel(f"/robot_{i}/state", "formation_mpc.RobotState")
+        self._channel("/payload", "foxglove.SceneUpdate")
+        self._channel("/paths", "foxglove.SceneUpdate")
+        self._channel("/robots", "foxglove.SceneUpdate")
+        self._channel("/metrics", "formation_mpc.StepMetrics")
+
+    def _channel(self, topic: str, schema: str) -> None:
+        self.channels[topic] = self.writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=self.schema_ids[schema]
+        )
+        self.counts[topic] = 0
+
+    def send(self, topic: str, t_s: float, message: dict[str, Any]) -> None:
+        """``message`` as compact JSON on ``topic``, logged and published at ``t_s`` (s)."""
+        ns = int(round(t_s * 1e9))
+        self.writer.add_message(self.channels[topic], log_time=ns, publish_time=ns,
+                                data=json.dumps(message, separators=(",", ":")).encode(),
+                                sequence=self.counts[topic])
+        self.counts[topic] += 1
+
+
+def _send_paths(topics: _Topics, scenario: Scenario) -> None:
+    """``/paths`` once, at 0 s: the centerline, each robot's offset path and the world's racks and arena."""
+    lines = [_line(scenario.centerline.points, False, (0.1, 0.1, 0.1, 1.0), 0.03)]
+    for track in scenario.tracks:
+        lines.append(_line(track.path.points, False, (0.3, 0.5, 0.9, 0.6), 0.015))
+    lines += _world_lines(getattr(scenario, "world", None))
+    topics.send("/paths", 0.0, {"deletions": [], "entities": [
+        _entity("paths", 0.0, lines, {"path": scenario.name})
+    ]})
+
+
+def _send_steps(topics: _Topics, scenario: Scenario, log: RunLog, deviation_scale_m: float) -> None:
+    """At every recorded state, the final one too: each robot's messages, then payload, bodies, metrics."""
+    from formation_mpc.outputs.io import planned
+    from formation_mpc.outputs.plots import payload_outline
+    from formation_mpc.outputs.series import robot_radii
+    from formation_mpc.sim.metrics import formation_deviation
+
+    n = log.states.shape[1]
+    outline = payload_outline(scenario.formation)
+    deviation = np.max(formation_deviation(log.states[:, :, :2], scenario.formation), axis=1)
+    per_step = step_metrics(scenario, log)
+    radii = robot_radii(scenario)
+    has_plan = planned(log)
+    for k in range(log.steps + 1):
+        t = float(log.t[k])
+        for i in range(n):
+            _send_robot(topics, log, k, i, k < log.steps and bool(has_plan[k, i]))
+        polygon = log.states[k, outline, :2]
+        colour = deviation_rgba(deviation[k], deviation_scale_m)
+        topics.send("/payload", t, {"deletions": [], "entities": [_entity(
+            "payload", t, [_line(polygon, True, colour, 0.04)],
+            {"formation_deviation_m": f"{deviation[k]:.6f}"},
+        )]})
+        topics.send("/robots", t, {"deletions": [], "entities": [
+            _footprint(i, t, log.states[k, i], float(radii[i])) for i in range(n)
+        ]})
+        topics.send("/metrics", t, {name: float(v[k]) for name, v in per_step.items()})
+
+
+def _send_robot(topics: _Topics, log: RunLog, k: int, i: int, plan: bool) -> None:
+    """Robot ``i`` at recorded state ``k``: pose and state, and where it planned, reference and prediction."""
+    t = float(log.t[k])
+    head = {"timestamp": stamp(t), "frame_id": FRAME_ID}
+    x, y, theta, v = (float(c) for c in log.states[k, i])
+    topics.send(f"/robot_{i}/pose", t, {**head, "pose": pose(x, y, theta)})
+    ref = log.references[k, i] if plan else [None] * 4
+    if plan:
+        topics.send(f"/robot_{i}/reference", t, {**head, "pose": pose(*ref[:3])})
+        topics.send(f"/robot_{i}/prediction", t, {
+            **head, "poses": [pose(*p[:3]) for p in log.predictions[k, i]],
+        })
+    a, omega = (None, None) if k == log.steps else (float(u) for u in log.inputs[k, i])
+    topics.send(f"/robot_{i}/state", t, {
+        "t": t, "x": x, "y": y, "theta": theta, "v": v, "a": a, "omega": omega,
+        "ref_x": None if ref[0] is None else float(ref[0]),
+        "ref_y": None if ref[1] is None else float(ref[1]),
+        "ref_v": None if ref[3] is None else float(ref[3]),
+    })
