@@ -9,10 +9,12 @@ Example
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -177,9 +179,9 @@ def simulate(
         Called as ``progress(t_s, max_time_s)`` after every control step:
         simulated time so far and the most the run may take (s).
     """
-    sim = prepare_simulation(
-        strategy, path, settings, config_file, overrides, backend, duration_s, seed, preset, world
-    )
+    inputs = dict(locals())  # the parameters, read before any other name is bound
+    del inputs["progress"]
+    sim = _prepare(inputs)
     if progress is None:
         log = sim.run()
     else:
@@ -190,49 +192,57 @@ def simulate(
     return run_result(sim, log, strategy)
 
 
-def prepare_simulation(
-    strategy: str | None = None,
-    path: str | np.ndarray = "straight",
-    settings: Settings | None = None,
-    config_file: str | Path | None = None,
-    overrides: list[str] | None = None,
-    backend: str = "dense",
-    duration_s: float | None = None,
-    seed: int | None = None,
-    preset: str | None = None,
-    world: str | Path | World | None = None,
-) -> Simulation:
-    """The first part of :func:`simulate` (same parameters): checked inputs, settings, scenario, a ready
-    :class:`Simulation`, whose scenario's ``settings.noise.seed`` is the seed of the run.
+_PREPARE_SIGNATURE = inspect.signature(simulate).replace(
+    parameters=[p for name, p in inspect.signature(simulate).parameters.items() if name != "progress"],
+    return_annotation="Simulation",
+)
+
+
+def prepare_simulation(*args: Any, **kwargs: Any) -> Simulation:
+    """The first part of :func:`simulate` (its parameters but ``progress``): checked inputs, settings,
+    scenario, a ready :class:`Simulation`, whose scenario's ``settings.noise.seed`` is the seed of the run.
 
     With :func:`run_result` after ``Simulation.run``, this is :func:`simulate`
     without a progress callback; apart, the two time the fixed cost of a run
     (``formation-mpc bench``).
     """
-    if backend not in BACKEND_NAMES:
-        raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {backend!r}")
+    bound = _PREPARE_SIGNATURE.bind(*args, **kwargs)
+    bound.apply_defaults()
+    return _prepare(bound.arguments)
+
+
+prepare_simulation.__signature__ = _PREPARE_SIGNATURE
+
+
+def _prepare(inputs: dict[str, Any]) -> Simulation:
+    """:func:`prepare_simulation` of the parameters of :func:`simulate` but ``progress``, by name."""
+    run = SimpleNamespace(**inputs)
+    if run.backend not in BACKEND_NAMES:
+        raise InputError(f"backend: expected one of {', '.join(BACKEND_NAMES)}, got {run.backend!r}")
+    duration_s = run.duration_s
     if duration_s is not None and not (
         isinstance(duration_s, (int, float)) and not isinstance(duration_s, bool)
         and math.isfinite(duration_s) and duration_s > 0
     ):
         raise InputError(f"duration_s: expected a positive number of seconds, got {duration_s!r}")
-    if seed is not None and not (
-        isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and 0 <= seed < 2**63
+    if run.seed is not None and not (
+        isinstance(run.seed, (int, np.integer)) and not isinstance(run.seed, bool) and 0 <= run.seed < 2**63
     ):
-        raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {seed!r}")
+        raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {run.seed!r}")
+    settings = run.settings
     if settings is None:
-        settings = resolve_settings(
-            strategy, Path(config_file) if config_file is not None else None, overrides, preset=preset
-        )
+        config_file = Path(run.config_file) if run.config_file is not None else None
+        settings = resolve_settings(run.strategy, config_file, run.overrides, preset=run.preset)
     if not isinstance(settings, Settings):
         raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
-    seed = resolve_seed(seed, settings)
+    seed = resolve_seed(run.seed, settings)
     settings = replace(settings, noise=replace(settings.noise, seed=seed))
+    world = run.world
     if world is not None and not isinstance(world, World):
         world = load_world(world)
-    scenario = build_scenario(settings, path, world=world)
+    scenario = build_scenario(settings, run.path, world=world)
     check_run_budget(settings, scenario.formation.size, duration_s)
-    return Simulation(scenario, backend=backend, duration_s=duration_s, seed=seed)
+    return Simulation(scenario, backend=run.backend, duration_s=duration_s, seed=seed)
 
 
 def run_result(sim: Simulation, log: RunLog, strategy: str | None = None) -> RunResult:
