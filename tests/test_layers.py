@@ -1,4 +1,5 @@
-"""The package's layers: no import cycle, and lower layers never import higher ones."""
+"""The package's layers: no import cycle among modules or (but for the listed ones) among subpackages, and
+lower layers never import higher ones."""
 
 from __future__ import annotations
 
@@ -79,3 +80,77 @@ def test_lower_layers_do_not_import_higher_ones() -> None:
         forbidden = FORBIDDEN.get(_layer(module), set())
         bad += [f"{module} imports {other}" for other in imported if _layer(other) in forbidden]
     assert not bad, bad
+
+
+
+# the imports that close a cycle among the subpackages today (world <-> control, world <-> sim,
+# core <-> control): each goes up the layers; moving what it imports down removes its line here
+KNOWN_CYCLE_IMPORTS = {
+    ("formation_mpc.world.scenarios", "formation_mpc.control.strategies"),
+    ("formation_mpc.world.scenarios", "formation_mpc.control.reference"),
+    ("formation_mpc.world.scenarios", "formation_mpc.sim.pair_chunks"),
+    ("formation_mpc.core.team_step", "formation_mpc.control.layout"),
+    ("formation_mpc.core.terms_kernel", "formation_mpc.control.layout"),
+    ("formation_mpc.core.terms_kernel", "formation_mpc.control.terms"),
+    ("formation_mpc.core.separation_kernel", "formation_mpc.control.separation"),
+}
+
+
+def _package(module: str) -> str | None:
+    """``world`` for ``formation_mpc.world.path``, ``api`` for ``formation_mpc.api``; None for the root."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
+
+
+def _package_edges() -> dict[tuple[str, str], set[tuple[str, str]]]:
+    """Every import of one subpackage by another, with the module pairs behind it (the root's lazy
+    ``formation_mpc.__version__`` and attribute imports are no subpackage's)."""
+    edges: dict[tuple[str, str], set[tuple[str, str]]] = {}
+    for module, imported in _imports().items():
+        for other in imported:
+            a, b = _package(module), _package(other)
+            if a and b and a != b:
+                edges.setdefault((a, b), set()).add((module, other))
+    return edges
+
+
+def _cycle(edges: set[tuple[str, str]]) -> list[str] | None:
+    """One cycle of the graph ``edges`` as a list of nodes, or None."""
+    graph: dict[str, set[str]] = {}
+    for a, b in edges:
+        graph.setdefault(a, set()).add(b)
+    state: dict[str, int] = {}
+
+    def visit(node: str, stack: list[str]) -> list[str] | None:
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state and (found := visit(nxt, stack + [nxt])):
+                return found
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node, [node])):
+            return found
+    return None
+
+
+def test_cycle_finder_finds_a_package_cycle() -> None:
+    assert _cycle({("a", "b"), ("b", "c"), ("c", "a"), ("c", "d")}) == ["a", "b", "c", "a"]
+    assert _cycle({("a", "b"), ("b", "c"), ("a", "c")}) is None
+
+
+def test_no_import_cycle_among_subpackages_but_the_known_ones() -> None:
+    edges = _package_edges()
+    rest = {(a, b) for (a, b), pairs in edges.items() if pairs - KNOWN_CYCLE_IMPORTS}
+    found = _cycle(rest)
+    assert found is None, "import cycle among subpackages: " + " -> ".join(found or [])
+    imported = {pair for pairs in edges.values() for pair in pairs}
+    gone = KNOWN_CYCLE_IMPORTS - imported
+    assert not gone, f"no longer imported, remove from KNOWN_CYCLE_IMPORTS: {sorted(gone)}"
+    # each known import still closes a cycle: set aside, it is one of the graph's edges again
+    for module, other in sorted(KNOWN_CYCLE_IMPORTS):
+        edge = (_package(module), _package(other))
+        assert _cycle(rest | {edge}), f"{module} -> {other} no longer closes a cycle: remove it from the list"
