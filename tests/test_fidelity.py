@@ -16,7 +16,6 @@ from formation_mpc.control.reference import (
     reference_yaw_curvature,
     scripts_unlock_limit,
 )
-from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.experiments.fidelity import MECHANISMS, differing_fields, with_fields
 from formation_mpc.qp.condense import condense
 from formation_mpc.qp.problem import Bounds, MpcProblem, StateTerms
@@ -27,6 +26,7 @@ from formation_mpc.world.formation import square_formation
 from formation_mpc.world.path import spline_path
 from formation_mpc.world.scenarios import build_scenario, rigid_offset_path
 from formation_mpc.world.speed import scripts_speed_profile
+from formation_mpc.world.strategies import dual_leader, single_leader
 
 
 def test_scripts_linearize_zeroes_the_speed_after_the_first_step_and_the_affine_term() -> None:

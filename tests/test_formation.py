@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from formation_mpc import simulate
-from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import paper_config
 from formation_mpc.world.formation import (
@@ -16,6 +15,7 @@ from formation_mpc.world.formation import (
     relax_offset,
     square_formation,
 )
+from formation_mpc.world.strategies import dual_leader, single_leader
 
 
 def test_grid_2x2_is_the_paper_square() -> None:

@@ -9,8 +9,8 @@ import pytest
 
 from formation_mpc import simulate
 from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead, update
-from formation_mpc.control.strategies import Coupling, LeaderGraph
 from formation_mpc.settings.schema import StrategySettings
+from formation_mpc.world.strategies import Coupling, LeaderGraph
 
 SETTINGS = replace(
     StrategySettings(),

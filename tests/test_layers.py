@@ -83,12 +83,9 @@ def test_lower_layers_do_not_import_higher_ones() -> None:
 
 
 
-# the imports that close a cycle among the subpackages today (world <-> control, world <-> sim,
-# core <-> control): each goes up the layers; moving what it imports down removes its line here
+# the imports that close a cycle among the subpackages today (core <-> control): each goes up the
+# layers; moving what it imports down removes its line here
 KNOWN_CYCLE_IMPORTS = {
-    ("formation_mpc.world.scenarios", "formation_mpc.control.strategies"),
-    ("formation_mpc.world.scenarios", "formation_mpc.control.reference"),
-    ("formation_mpc.world.scenarios", "formation_mpc.sim.pair_chunks"),
     ("formation_mpc.core.team_step", "formation_mpc.control.layout"),
     ("formation_mpc.core.terms_kernel", "formation_mpc.control.layout"),
     ("formation_mpc.core.terms_kernel", "formation_mpc.control.terms"),

@@ -26,8 +26,8 @@ from formation_mpc.sim.pair_chunks import (
     chunked_sum,
     step_chunks,
 )
+from formation_mpc.sim.run_budget import MAX_RUN_BYTES, run_bytes
 from formation_mpc.world.formation import Formation, grid_formation
-from formation_mpc.world.scenarios import MAX_RUN_BYTES, run_bytes
 
 
 def full_pair_distances(positions: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:

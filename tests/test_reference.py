@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from formation_mpc.control.reference import (
-    RobotTrack,
     along_track_lag,
     progress_index,
     reference_indices,
@@ -23,6 +22,7 @@ from formation_mpc.control.reference import (
     unlock_limits,
 )
 from formation_mpc.world.path import Path
+from formation_mpc.world.track import RobotTrack
 
 
 def straight_track(n: int = 30, speed: np.ndarray | None = None, cap: np.ndarray | None = None,

@@ -1,13 +1,13 @@
-"""Strategy weights and graphs (control/strategies.py) against the paper's Table I and section V."""
+"""Strategy weights and graphs (world/strategies.py) against the paper's Table I and section V."""
 
 from __future__ import annotations
 
 import pytest
 
-from formation_mpc.control.strategies import make_strategy
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import paper_config, resolve_settings
 from formation_mpc.world.formation import square_formation
+from formation_mpc.world.strategies import make_strategy
 
 SQUARE = square_formation(0.5)
 
@@ -74,8 +74,8 @@ def test_coupling_scaled_multiplies_every_weight() -> None:
 
 
 def test_dual_graph_couples_every_front_row_neighbour_and_is_named_dual() -> None:
-    from formation_mpc.control.strategies import dual_leader
     from formation_mpc.world.formation import grid_formation
+    from formation_mpc.world.strategies import dual_leader
 
     graph = dual_leader(paper_config("dual"), grid_formation(2, 3, 0.5))
     assert graph.name == "dual"

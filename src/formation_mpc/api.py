@@ -23,9 +23,10 @@ from formation_mpc.errors import InputError
 from formation_mpc.qp import BACKEND_NAMES
 from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
 from formation_mpc.sim.metrics import run_metrics
+from formation_mpc.sim.run_budget import check_run_budget
 from formation_mpc.sim.simulation import RunLog, Simulation
 from formation_mpc.world.obstacles import World, load_world
-from formation_mpc.world.scenarios import Scenario, build_scenario, check_run_budget
+from formation_mpc.world.scenarios import Scenario, build_scenario
 
 
 @dataclass

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_mpc.control.strategies import Coupling, LeaderGraph
 from formation_mpc.settings.schema import StrategySettings
+from formation_mpc.world.strategies import Coupling, LeaderGraph
 
 DUAL, SINGLE = "dual", "single"
 

@@ -24,11 +24,11 @@ from formation_mpc.control.layout import term_rows
 from formation_mpc.control.protocol import Controller, Observation, clip_input
 from formation_mpc.control.reference import progress_index
 from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, candidate_pairs, separation_rows
-from formation_mpc.control.strategies import dual_leader, single_leader
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateInequalities, StateTerms
 from formation_mpc.world.model import rollout, step
 from formation_mpc.world.scenarios import Scenario
+from formation_mpc.world.strategies import dual_leader, single_leader
 
 
 @dataclass

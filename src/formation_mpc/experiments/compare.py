@@ -54,8 +54,9 @@ def run_grid(
     from formation_mpc.api import simulate
     from formation_mpc.experiments.sweep import run_seed
     from formation_mpc.settings.schema import resolve_settings
+    from formation_mpc.sim.run_budget import check_run_budget
     from formation_mpc.world.formation import make_formation
-    from formation_mpc.world.scenarios import check_run_budget, path_labels, resolve_waypoints
+    from formation_mpc.world.scenarios import path_labels, resolve_waypoints
 
     settings = {s: resolve_settings(s, config_file, overrides, preset=preset) for s in strategies}
     for s in settings.values():

@@ -133,9 +133,10 @@ def plan_sweep(
         For bad settings, paths or world file (before any run starts), a
         strategy or a path label listed twice, or a non-positive number of runs.
     """
+    from formation_mpc.sim.run_budget import check_run_budget
     from formation_mpc.world.formation import make_formation
     from formation_mpc.world.obstacles import load_world
-    from formation_mpc.world.scenarios import build_scenario, check_run_budget, checked_waypoints, path_labels
+    from formation_mpc.world.scenarios import build_scenario, checked_waypoints, path_labels
 
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise InputError(f"runs: expected a positive whole number of runs, got {runs!r}")

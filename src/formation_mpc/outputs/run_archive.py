@@ -123,10 +123,10 @@ def log_from_arrays(data: Any) -> Any:
 
 def scenario_from_arrays(data: Any, settings: Any) -> Any:
     """The :class:`Scenario` stored under ``scenario.*``, with ``settings`` and its leader graph."""
-    from formation_mpc.control.reference import RobotTrack
-    from formation_mpc.control.strategies import make_strategy
     from formation_mpc.world.formation import Formation
     from formation_mpc.world.scenarios import Scenario
+    from formation_mpc.world.strategies import make_strategy
+    from formation_mpc.world.track import RobotTrack
 
     radii = data.get("scenario.formation.radii")
     formation = Formation(

@@ -41,7 +41,7 @@ def leader_edges(scenario: Any, mode: str | None) -> list[tuple[int, int]]:
     ``"dual"``): a hybrid run uses the graph of that name; any other run its
     own graph whatever the mode says.
     """
-    from formation_mpc.control.strategies import dual_leader, single_leader
+    from formation_mpc.world.strategies import dual_leader, single_leader
 
     graph = scenario.strategy
     if scenario.settings.strategy.name == "hybrid" and mode in ("single", "dual"):

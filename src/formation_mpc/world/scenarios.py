@@ -13,18 +13,17 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from formation_mpc.control.reference import RobotTrack
-from formation_mpc.control.strategies import LeaderGraph, make_strategy
 from formation_mpc.errors import InputError, did_you_mean
 from formation_mpc.settings.schema import Settings, SpeedSettings, read_text_file, validate, warn_about
 from formation_mpc.settings.spec import PLAIN_DECIMAL
-from formation_mpc.sim.pair_chunks import PAIR_STEP_BYTES, all_pair_index, chunk_bytes
 from formation_mpc.world.bodies import body_radii, check_formation_fits
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
 from formation_mpc.world.memo import pure_cache
 from formation_mpc.world.obstacles import World, check_paths_clear
 from formation_mpc.world.path import Path, polyline_stray, sharp_turns, spline_path
 from formation_mpc.world.speed import scripts_speed_profile, speed_profile, stop_cap
+from formation_mpc.world.strategies import LeaderGraph, make_strategy
+from formation_mpc.world.track import RobotTrack
 
 BUILTIN_WAYPOINTS: dict[str, list[tuple[float, float]]] = {
     # the authors' waypoints (m)
@@ -291,7 +290,7 @@ def check_formation(formation: Formation, settings: Settings) -> None:
         Naming the two robots and their distance.
     """
     offsets = formation.offsets
-    first, second = all_pair_index(formation.size)
+    first, second = np.triu_indices(formation.size, 1)
     dist = np.hypot(*(offsets[first] - offsets[second]).T)
     worst = int(np.argmin(dist))
     i, j, d = int(first[worst]), int(second[worst]), float(dist[worst])
@@ -474,66 +473,6 @@ def warn_about_path(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray
             break
 
 
-MAX_RUN_BYTES = 4_000_000_000
-"""Largest memory a run's log and metrics may need (bytes); a larger run is refused before it starts."""
-
-
-def run_bytes(steps: int, robots: int, horizon: int) -> int:
-    """Memory a run of ``steps`` control steps needs for its log and its metrics (bytes), an upper bound.
-
-    The log keeps per step and robot the predicted horizon (``4 (T + 1)``
-    numbers) and about 16 more. The metrics over the side pairs (at most 3
-    per robot) hold a few arrays of them over the whole run; those over every
-    pair go over the ``steps + 1`` recorded states a chunk at a time and need
-    one chunk and the pair tables
-    (:func:`formation_mpc.sim.pair_chunks.chunk_bytes`).
-    """
-    pairs = robots * (robots - 1) // 2
-    log = 8 * steps * robots * (4 * (horizon + 1) + 16)
-    sides = PAIR_STEP_BYTES * 3 * robots * (steps + 1)
-    return log + sides + chunk_bytes(steps + 1, pairs)
-
-
-def check_run_budget(settings: Settings, robots: int, duration_s: float | None = None) -> int:
-    """The number of control steps a run may take, after checking it fits in memory.
-
-    Parameters
-    ----------
-    settings : Settings
-        Resolved configuration (``mpc.dt``, ``mpc.horizon``, ``goal.max_time_s``).
-    robots : int
-        Team size.
-    duration_s : float, optional
-        Cap on simulated time (s).
-
-    Raises
-    ------
-    InputError
-        For a duration shorter than one control step (nothing would be
-        simulated), or a run whose log and metrics would need more than
-        ``MAX_RUN_BYTES``.
-    """
-    dt = settings.mpc.dt
-    limit = settings.goal.max_time_s if duration_s is None else min(duration_s, settings.goal.max_time_s)
-    steps = int(math.floor(limit / dt + 1e-9))
-    if steps < 1:
-        capped = duration_s is not None and duration_s < settings.goal.max_time_s
-        what = "duration" if capped else "goal.max_time_s"
-        raise InputError(
-            f"{what}: {limit:g} s is shorter than one control step (mpc.dt = {dt:g} s): nothing would be "
-            "simulated"
-        )
-    need = run_bytes(steps, robots, settings.mpc.horizon)
-    if need > MAX_RUN_BYTES:
-        raise InputError(
-            f"goal.max_time_s: a run of up to {steps} steps ({limit:g} s at mpc.dt = {dt:g} s) with {robots} "
-            f"robots and mpc.horizon = {settings.mpc.horizon} would need about {need / 1e9:.3g} GB for its "
-            f"log and metrics, more than {MAX_RUN_BYTES / 1e9:g} GB: shorten goal.max_time_s (or the "
-            "duration), lower mpc.horizon or use fewer robots"
-        )
-    return steps
-
-
 @dataclass(frozen=True)
 class Scenario:
     """Everything a run needs before its first step.
@@ -641,7 +580,7 @@ def build_scenario(
 
 TrackTables = tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 """A robot's track as arrays: its path's ``(x, y, yaw, curvature, s)``, speed, centre yaw and curvature,
-speed cap (see :class:`~formation_mpc.control.reference.RobotTrack`)."""
+speed cap (see :class:`~formation_mpc.world.track.RobotTrack`)."""
 
 
 @pure_cache(maxsize=8)
