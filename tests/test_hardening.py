@@ -32,9 +32,9 @@ from formation_mpc.settings.schema import (
     resolve_settings,
     validate,
 )
+from formation_mpc.sim.run_budget import check_run_budget
 from formation_mpc.world.scenarios import (
     PathWarning,
-    check_run_budget,
     checked_waypoints,
     load_waypoints_csv,
     path_labels,

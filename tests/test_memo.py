@@ -229,3 +229,50 @@ def test_sharp_turns_are_the_stretches_found_sample_by_sample() -> None:
             assert got == loop_sharp_turns(path, radius)
             found += len(got)
     assert found > 100
+
+
+def test_scenario_warnings_are_raised_on_every_build_and_before_the_error_they_precede() -> None:
+    from dataclasses import replace
+
+    from formation_mpc.world.scenarios import FormationWarning
+
+    base = paper_config("single")
+    close = replace(base, formation=replace(base.formation, spacing=0.32))  # 2 r = 0.3 <= 0.32 < 0.35
+    for _ in range(3):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            build_scenario(close, WIGGLE)
+        kinds = [w.category for w in caught]
+        assert kinds.count(FormationWarning) == 1 and kinds.count(PathWarning) == 1
+        assert kinds.index(FormationWarning) < kinds.index(PathWarning)
+    short = np.array([(0.0, 0.0), (0.2, 0.0)])
+    for _ in range(2):  # the path is refused after the formation's warning, each time
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with pytest.raises(InputError, match="too short for a formation"):
+                build_scenario(close, short)
+        assert [w.category for w in caught] == [FormationWarning]
+
+
+def test_a_bad_spline_is_named_before_a_bad_formation_as_the_checks_run() -> None:
+    from dataclasses import replace
+
+    base = paper_config("single")
+    both = replace(base, formation=replace(base.formation, shape="grid:1x1:0.5"))
+    for _ in range(2):
+        with pytest.raises(InputError, match="doubles back"):
+            build_scenario(both, np.array([(0.0, 0.0), (5.0, 0.0), (0.0, 0.1)]))
+        with pytest.raises(InputError, match="at least 2 robots"):
+            build_scenario(both, "straight")
+
+
+def test_settings_given_to_simulate_are_still_checked() -> None:
+    from dataclasses import replace
+
+    from formation_mpc.api import simulate
+
+    base = paper_config("single")
+    bad = replace(base, limits=replace(base.limits, v_max=-1.0))
+    for _ in range(2):
+        with pytest.raises(InputError, match="limits.v_max"):
+            simulate(settings=bad, duration_s=0.1)

@@ -21,7 +21,7 @@ import numpy as np
 
 from formation_mpc.errors import InputError
 from formation_mpc.qp import BACKEND_NAMES
-from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml
+from formation_mpc.settings.schema import STRATEGY_VARIANTS, Settings, resolve_settings, to_toml, validate
 from formation_mpc.sim.metrics import run_metrics
 from formation_mpc.sim.run_budget import check_run_budget
 from formation_mpc.sim.simulation import RunLog, Simulation
@@ -231,7 +231,8 @@ def _prepare(inputs: dict[str, Any]) -> Simulation:
     ):
         raise InputError(f"seed: expected a whole number from 0 to 2**63 - 1, got {run.seed!r}")
     settings = run.settings
-    if settings is None:
+    resolved = settings is None  # resolve_settings validates its result, settings given are checked below
+    if resolved:
         config_file = Path(run.config_file) if run.config_file is not None else None
         settings = resolve_settings(run.strategy, config_file, run.overrides, preset=run.preset)
     if not isinstance(settings, Settings):
@@ -241,7 +242,10 @@ def _prepare(inputs: dict[str, Any]) -> Simulation:
     world = run.world
     if world is not None and not isinstance(world, World):
         world = load_world(world)
-    scenario = build_scenario(settings, run.path, world=world)
+    if not resolved:
+        validate(settings)
+    # the seed set is one resolve_seed admits, 0 to 2**63 - 1, within the range of noise.seed
+    scenario = build_scenario(settings, run.path, world=world, settings_checked=True)
     check_run_budget(settings, scenario.formation.size, duration_s)
     return Simulation(scenario, backend=run.backend, duration_s=duration_s, seed=seed)
 

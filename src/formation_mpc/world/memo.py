@@ -28,28 +28,51 @@ import numpy as np
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+_FIELDS: dict[type, tuple[str, ...]] = {}
+"""Field names of each frozen dataclass keyed so far (a class's fields never change)."""
+
+
+def _key(value: Any) -> Any:
+    """The exact key of one argument (see the module docstring); TypeError for a kind without one."""
+    kind = type(value)
+    if kind is float:
+        return (float, value.hex())
+    if kind is np.ndarray or isinstance(value, np.ndarray):
+        return ("array", value.dtype.str, value.shape, value.tobytes())
+    if kind is str or kind is int or kind is bool or value is None:
+        return (kind, value)
+    if isinstance(value, np.floating):
+        return (kind, float(value).hex())
+    if isinstance(value, (bool, int, str, np.integer)):
+        return (kind, value)
+    if kind is tuple:
+        return (tuple, *map(_key, value))
+    if isinstance(value, tuple):
+        return (kind, *map(_key, value))
+    names = _FIELDS.get(kind)
+    if names is None:
+        if not (dataclasses.is_dataclass(value) and kind.__dataclass_params__.frozen):  # type: ignore[attr-defined]
+            raise TypeError(f"pure_cache: cannot key an argument of type {kind.__name__}")
+        names = _FIELDS.setdefault(kind, tuple(f.name for f in dataclasses.fields(value)))
+    return (kind, tuple(_key(getattr(value, name)) for name in names))
+
+
 class _Arg:
     """An argument of a memoized call with its exact key; ``value`` is what the function receives."""
 
     __slots__ = ("key", "value")
 
     def __init__(self, value: Any) -> None:
-        if isinstance(value, np.ndarray):
-            frozen = np.array(value, copy=True)
+        self.key: Any = _key(value)
+        self.value: Any = value
+
+    def received(self) -> Any:
+        """What the function receives: a read-only copy of an array, the value itself otherwise."""
+        if isinstance(self.value, np.ndarray):
+            frozen = np.array(self.value, copy=True)
             frozen.setflags(write=False)
-            self.value: Any = frozen
-            self.key: Any = ("array", frozen.dtype.str, frozen.shape, frozen.tobytes())
-        elif isinstance(value, (float, np.floating)):
-            self.value, self.key = value, (type(value), float(value).hex())
-        elif value is None or isinstance(value, (bool, int, str, np.integer)):
-            self.value, self.key = value, (type(value), value)
-        elif isinstance(value, tuple):
-            self.value, self.key = value, (tuple, *(_Arg(v).key for v in value))
-        elif dataclasses.is_dataclass(value) and type(value).__dataclass_params__.frozen:  # type: ignore[attr-defined]
-            fields = tuple(_Arg(getattr(value, f.name)).key for f in dataclasses.fields(value))
-            self.value, self.key = value, (type(value), fields)
-        else:
-            raise TypeError(f"pure_cache: cannot key an argument of type {type(value).__name__}")
+            return frozen
+        return self.value
 
     def __hash__(self) -> int:
         return hash(self.key)
@@ -70,6 +93,8 @@ def _frozen(result: Any) -> Any:
 
 def _copied(result: Any) -> Any:
     """A fresh, writable copy of every array in ``result``."""
+    if type(result) is tuple:
+        return tuple([item.copy() if type(item) is np.ndarray else _copied(item) for item in result])
     if isinstance(result, np.ndarray):
         return result.copy()
     if isinstance(result, tuple):
@@ -92,7 +117,7 @@ def pure_cache(maxsize: int) -> Callable[[F], F]:
     def decorate(function: F) -> F:
         @functools.lru_cache(maxsize=maxsize)
         def stored(*args: _Arg) -> Any:
-            return _frozen(function(*(a.value for a in args)))
+            return _frozen(function(*(a.received() for a in args)))
 
         @functools.wraps(function)
         def wrapper(*args: Any) -> Any:

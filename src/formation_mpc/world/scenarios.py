@@ -289,26 +289,33 @@ def check_formation(formation: Formation, settings: Settings) -> None:
     InputError
         Naming the two robots and their distance.
     """
-    offsets = formation.offsets
-    first, second = np.triu_indices(formation.size, 1)
+    close = _formation_closeness(
+        formation.offsets, formation.name, settings.robot.radius_m, settings.safety.margin_m
+    )
+    if close is not None:
+        warnings.warn(close, FormationWarning, stacklevel=2)
+
+
+def _formation_closeness(offsets: np.ndarray, name: str, radius_m: float, margin_m: float) -> str | None:
+    """The :class:`FormationWarning` of :func:`check_formation` (None for none); raises its InputError."""
+    first, second = np.triu_indices(offsets.shape[0], 1)
     dist = np.hypot(*(offsets[first] - offsets[second]).T)
     worst = int(np.argmin(dist))
     i, j, d = int(first[worst]), int(second[worst]), float(dist[worst])
-    touch = 2.0 * settings.robot.radius_m
+    touch = 2.0 * radius_m
     if d < touch:
         raise InputError(
-            f"formation {formation.name}: robots {i} and {j} are {d:.3g} m apart (centre to centre), "
+            f"formation {name}: robots {i} and {j} are {d:.3g} m apart (centre to centre), "
             f"less than two robot radii (2 robot.radius_m = {touch:g} m): their bodies would overlap"
         )
-    keep = touch + settings.safety.margin_m
+    keep = touch + margin_m
     if d < keep:
-        warnings.warn(
-            f"formation {formation.name}: robots {i} and {j} are {d:.3g} m apart, less than "
+        return (
+            f"formation {name}: robots {i} and {j} are {d:.3g} m apart, less than "
             f"2 robot.radius_m + safety.margin_m = {keep:g} m: the separation kept between bodies is wider "
-            "than the formation",
-            FormationWarning,
-            stacklevel=2,
+            "than the formation"
         )
+    return None
 
 
 def path_labels(paths: list[str], option: str = "paths") -> list[str]:
@@ -373,27 +380,119 @@ def checked_waypoints(
         formation's half-width (the inner robots' offset paths would have a
         cusp and make them reverse).
     """
+    _check_settings(settings)
+    warn_about(settings)
+    label, source, waypoints = _waypoints(path)
+    formation = _formation(settings, waypoints, source)
+    _warn_of(_path_findings(waypoints, source, *_check_keys(settings, formation)))
+    return name or label, waypoints
+
+
+def _check_settings(settings: Settings) -> None:
+    """:func:`~formation_mpc.settings.schema.validate`, after refusing what is not :class:`Settings`."""
     if not isinstance(settings, Settings):
         raise InputError(f"settings: expected formation_mpc Settings, got {type(settings).__name__}")
     validate(settings)  # settings built in Python reach here without resolve_settings
-    warn_about(settings)
+
+
+def _waypoints(path: str | os.PathLike[str] | np.ndarray) -> tuple[str, str, np.ndarray]:
+    """A run's path as ``(label, source, waypoints)``: a built-in name, a CSV file or waypoints (n, 2)."""
     if isinstance(path, (str, os.PathLike)):
         label, waypoints = resolve_waypoints(path)
-        source = os.fspath(path)
-    else:
-        label, source = "waypoints", "waypoints"
-        waypoints = clean_waypoints(path, source=source)
-    ds = settings.path.ds
+        return label, os.fspath(path), waypoints
+    return "waypoints", "waypoints", clean_waypoints(path, source="waypoints")
+
+
+def _formation(settings: Settings, waypoints: np.ndarray, source: str) -> Formation:
+    """The run's formation; when it cannot be made, the spline's own error first, as the checks run."""
     try:
-        centerline = spline_path(waypoints, ds, settings.path.spline_bc)
+        return make_formation(settings.formation.shape, settings.formation.spacing)
+    except InputError:
+        _checked_spline(waypoints, source, settings.path.ds, settings.path.spline_bc)
+        raise
+
+
+def _checked_spline(waypoints: np.ndarray, source: str, ds: float, spline_bc: str) -> Path:
+    """:func:`~formation_mpc.world.path.spline_path` of the checks, its errors naming ``source``."""
+    try:
+        return spline_path(waypoints, ds, spline_bc)
     except InputError as exc:
         message = str(exc)
         if message.startswith("waypoints: ") and source != "waypoints":
             message = f"{source}: {message[len('waypoints: '):]}"
         raise InputError(message) from None
-    formation = make_formation(settings.formation.shape, settings.formation.spacing)
-    check_formation(formation, settings)
-    offsets = formation.offsets
+
+
+def _check_keys(settings: Settings, formation: Formation) -> tuple:
+    """The arguments of :func:`_path_findings` after the waypoints and their source."""
+    return (
+        settings.path.ds, settings.path.spline_bc, formation.offsets, formation.name,
+        settings.robot.radius_m, settings.safety.margin_m,
+    )
+
+
+class _Refused(Exception):
+    """An :class:`InputError` of :func:`_path_findings` with the warnings found before it."""
+
+    def __init__(self, error: InputError, found: tuple[tuple[str, str], ...]) -> None:
+        super().__init__(str(error))
+        self.error, self.found = error, found
+
+
+_WARNINGS: dict[str, type[Warning]] = {}
+"""The warning classes :func:`_path_findings` names (filled below, once the classes exist)."""
+
+
+def _warn_of(found: tuple[tuple[str, str], ...] | _Refused) -> None:
+    """Raise the warnings of :func:`_path_findings` (from the caller's caller), then its error if any."""
+    pending = found.found if isinstance(found, _Refused) else found
+    for kind, message in pending:
+        warnings.warn(message, _WARNINGS[kind], stacklevel=3)
+    if isinstance(found, _Refused):
+        raise found.error from None
+
+
+def _path_findings(*args: object) -> tuple[tuple[str, str], ...] | _Refused:
+    """:func:`_path_checks`, its refusal returned with the warnings before it rather than raised."""
+    try:
+        return _path_checks(*args)
+    except _Refused as refused:
+        return refused
+
+
+@pure_cache(maxsize=16)
+def _path_checks(
+    waypoints: np.ndarray,
+    source: str,
+    ds: float,
+    spline_bc: str,
+    offsets: np.ndarray,
+    formation_name: str,
+    radius_m: float,
+    margin_m: float,
+) -> tuple[tuple[str, str], ...]:
+    """The checks of :func:`checked_waypoints` after the settings', as ``(warning class, message)``s.
+
+    A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`)
+    of the cleaned waypoints (m), their ``source`` (for messages), the
+    ``[path]`` spline, the formation's offsets (m) and name, ``robot.radius_m``
+    and ``safety.margin_m`` (m): a sweep checks the same few paths for every
+    run; the caller raises the warnings on every call. An error is raised as
+    :class:`_Refused`, with the warnings found before it (nothing is stored).
+    """
+    centerline = _checked_spline(waypoints, source, ds, spline_bc)
+    close = _formation_closeness(offsets, formation_name, radius_m, margin_m)
+    found = () if close is None else (("formation", close),)
+    try:
+        _check_path_fits(centerline, offsets, source, ds)
+    except InputError as exc:
+        raise _Refused(exc, found) from None
+    strays_or_turns = path_warnings(centerline, waypoints, offsets, source)
+    return found + tuple(("path", message) for message in strays_or_turns)
+
+
+def _check_path_fits(centerline: Path, offsets: np.ndarray, source: str, ds: float) -> None:
+    """Refuse a path shorter than the formation is deep, or with a turn no wider than its half-width."""
     depth = float(np.ptp(offsets[:, 0]))
     if centerline.length < depth + ds:
         raise InputError(
@@ -411,8 +510,6 @@ def checked_waypoints(
             f"{1.0 / abs(centerline.curvature[worst]):.3f} m, not more than the formation's half-width "
             f"{half_width:.3f} m: the inner robots cannot follow it (smooth the turn or narrow the formation)"
         )
-    warn_about_path(centerline, waypoints, offsets, source)
-    return name or label, waypoints
 
 
 class PathWarning(UserWarning):
@@ -428,7 +525,13 @@ HAIRPIN_RADIUS_EXTENTS = 5.0
 
 
 def warn_about_path(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray, source: str) -> None:
-    """:class:`PathWarning` for a spline that strays from its waypoints or turns too tightly for long.
+    """The :class:`PathWarning` of each of :func:`path_warnings`."""
+    for message in path_warnings(centerline, waypoints, offsets, source):
+        warnings.warn(message, PathWarning, stacklevel=3)
+
+
+def path_warnings(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray, source: str) -> list[str]:
+    """The messages of :class:`PathWarning` for a spline that strays from its waypoints or turns too tightly.
 
     * The spline strays from the polyline through the waypoints by more than
       ``STRAY_FLOOR_M`` and by more than the waypoints near it are apart:
@@ -441,6 +544,7 @@ def warn_about_path(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray
       (it timed out at 2.5 m), while the turn path's 90-degree corner of
       0.8 m radius is taken.
     """
+    found = []
     spacing = 0.25 * float(np.min(np.diff(centerline.s)))
     distance, leg = polyline_stray(waypoints, centerline.points, spacing)
     chord = np.hypot(*np.diff(waypoints, axis=0).T)
@@ -448,29 +552,29 @@ def warn_about_path(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray
     excess = distance - np.maximum(STRAY_FLOOR_M, nearby)
     worst = int(np.argmax(excess))
     if excess[worst] > 0:
-        warnings.warn(
+        found.append(
             f"{source}: the spline strays {distance[worst]:.2f} m from the waypoints' polyline near s = "
             f"{centerline.s[worst]:.2f} m ({centerline.x[worst]:.2f}, {centerline.y[worst]:.2f}), farther "
             f"than the waypoints there are apart ({nearby[worst]:.2f} m): closely spaced waypoints make the "
-            "spline overshoot; drop or respace them",
-            PathWarning,
-            stacklevel=3,
+            "spline overshoot; drop or respace them"
         )
     extent = float(max(np.ptp(offsets[:, 0]), np.ptp(offsets[:, 1])))
     radius = HAIRPIN_RADIUS_EXTENTS * extent
     for first, last, turn in sharp_turns(centerline, radius):
         if abs(np.degrees(turn)) > HAIRPIN_TURN_DEG:
             tightest = 1.0 / float(np.max(np.abs(centerline.curvature[first : last + 1])))
-            warnings.warn(
+            found.append(
                 f"{source}: the path turns by {abs(np.degrees(turn)):.0f} deg between s = "
                 f"{centerline.s[first]:.2f} and {centerline.s[last]:.2f} m at a radius down to "
                 f"{tightest:.2f} m, under {radius:.2f} m ({HAIRPIN_RADIUS_EXTENTS:g} times the formation's "
                 f"{extent:.2f} m extent): the 0.5 m square breaks in hairpins up to a 2 m radius; "
-                "widen the turn",
-                PathWarning,
-                stacklevel=3,
+                "widen the turn"
             )
             break
+    return found
+
+
+_WARNINGS.update(formation=FormationWarning, path=PathWarning)
 
 
 @dataclass(frozen=True)
@@ -530,6 +634,8 @@ def build_scenario(
     path: str | np.ndarray = "straight",
     name: str | None = None,
     world: World | None = None,
+    *,
+    settings_checked: bool = False,
 ) -> Scenario:
     """Centerline, offset paths, speed profiles, formation and strategy of a run.
 
@@ -543,39 +649,83 @@ def build_scenario(
         Label of the path (defaults to the name or file stem).
     world : World, optional
         Racks and arena; a path along which a body would touch them is refused.
+    settings_checked : bool
+        True when ``settings`` passed :func:`~formation_mpc.settings.schema.validate`
+        already (as those of ``resolve_settings`` have): they are not checked
+        again. Every check of the path and the formation runs either way.
     """
-    name, path = checked_waypoints(settings, path, name)
-    if isinstance(path, str):
-        label, waypoints = resolve_waypoints(path)
-    else:
-        label, waypoints = "waypoints", np.asarray(path, dtype=float)
+    if not settings_checked:
+        _check_settings(settings)
+    warn_about(settings)
+    label, source, waypoints = _waypoints(path)
+    formation = _formation(settings, waypoints, source)
+    _warn_of(_path_findings(waypoints, source, *_check_keys(settings, formation)))
     p = settings.path
-    centerline = spline_path(waypoints, p.ds, p.spline_bc, sampling=p.sampling)
-    formation = make_formation(settings.formation.shape, settings.formation.spacing)
-    strategy = make_strategy(settings, formation)
-    tables = _track_tables(
-        waypoints, p.ds, p.spline_bc, p.sampling, formation.offsets, settings.formation.offset_paths,
-        settings.speed, settings.limits.v_max,
+    line, tables, initial = _scenario_tables(
+        waypoints, p.ds, p.spline_bc, p.sampling, formation.offsets, formation.radii, formation.name,
+        settings.robot.radius_m, settings.formation.offset_paths, settings.speed, settings.limits.v_max,
     )
-    tracks = [
+    tracks = tuple(
         RobotTrack(path=Path(*own), speed=speed, center_yaw=yaw, center_curvature=kappa, speed_cap=cap)
         for own, speed, yaw, kappa, cap in tables
-    ]
-    yaw0 = float(centerline.yaw[0])
-    start = np.array([centerline.x[0], centerline.y[0]])
-    placed = start + path_to_global(formation.offsets, np.full(formation.size, yaw0))
-    initial = np.column_stack([placed, np.full(formation.size, yaw0), np.zeros(formation.size)])
-    check_bodies(formation, settings, tracks, world)
+    )
+    if world is not None:
+        radii = body_radii(formation, settings.robot.radius_m)
+        check_paths_clear(
+            world, [np.column_stack([t.path.x, t.path.y]) for t in tracks], radii, [t.path.s for t in tracks]
+        )
     return Scenario(
         name=name or label,
         settings=settings,
-        centerline=centerline,
+        centerline=Path(*line),
         formation=formation,
-        strategy=strategy,
-        tracks=tuple(tracks),
+        strategy=make_strategy(settings, formation),
+        tracks=tracks,
         initial_states=initial,
         world=world,
     )
+
+
+@pure_cache(maxsize=8)
+def _scenario_tables(
+    waypoints: np.ndarray,
+    ds: float,
+    spline_bc: str,
+    sampling: str,
+    offsets: np.ndarray,
+    radii: np.ndarray | None,
+    formation_name: str,
+    radius_m: float,
+    offset_paths: str,
+    speed_settings: SpeedSettings,
+    v_max: float,
+) -> tuple[tuple[np.ndarray, ...], tuple[TrackTables, ...], np.ndarray]:
+    """The centerline's ``(x, y, yaw, curvature, s)``, each robot's tracks and the start states (n, 4).
+
+    A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`)
+    of checked waypoints (m), the ``[path]`` sampling, the formation's
+    offsets (n, 2) and radii (m, None for ``robot.radius_m``) and name,
+    ``formation.offset_paths``, the ``[speed]`` section and ``limits.v_max``
+    (m/s), for :func:`build_scenario`: the formation placed at the path start,
+    at rest, and refused when its bodies overlap.
+
+    Raises
+    ------
+    InputError
+        For a path too short or a turn too sharp for the formation
+        (:func:`_track_tables`), or bodies that overlap.
+    """
+    centerline = spline_path(waypoints, ds, spline_bc, sampling=sampling)
+    tables = _track_tables(waypoints, ds, spline_bc, sampling, offsets, offset_paths, speed_settings, v_max)
+    size = offsets.shape[0]
+    yaw0 = float(centerline.yaw[0])
+    start = np.array([centerline.x[0], centerline.y[0]])
+    placed = start + path_to_global(offsets, np.full(size, yaw0))
+    initial = np.column_stack([placed, np.full(size, yaw0), np.zeros(size)])
+    formation = Formation(offsets=offsets, side_pairs=(), name=formation_name, radii=radii)
+    check_formation_fits(formation, body_radii(formation, radius_m), f"formation {formation_name}")
+    line = (centerline.x, centerline.y, centerline.yaw, centerline.curvature, centerline.s)
+    return line, tables, initial
 
 
 TrackTables = tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -644,15 +794,3 @@ def _track_tables(
             stop_cap(own.s, speed_settings.max_decel, v_max),
         ))
     return tuple(tracks)
-
-
-def check_bodies(
-    formation: Formation, settings: Settings, tracks: list[RobotTrack], world: World | None
-) -> None:
-    """Refuse a formation whose bodies overlap, or paths along which a body would touch the world."""
-    radii = body_radii(formation, settings.robot.radius_m)
-    check_formation_fits(formation, radii, f"formation {formation.name}")
-    if world is not None:
-        check_paths_clear(
-            world, [np.column_stack([t.path.x, t.path.y]) for t in tracks], radii, [t.path.s for t in tracks]
-        )
