@@ -139,6 +139,18 @@ def test_rollout_repeats_step() -> None:
         np.testing.assert_array_equal(states[k + 1], step(states[k], u[k], DT))
 
 
+def test_rollout_is_step_after_step_bit_for_bit() -> None:
+    rng = np.random.default_rng(11)
+    for scale in (1e-3, 1.0, 100.0):
+        for _ in range(300):
+            x0 = rng.normal(0.0, [10.0, 10.0, 4.0, 2.0]) * scale
+            u = rng.normal(0.0, 2.0, (5, 2))
+            want = [x0]
+            for k in range(5):
+                want.append(step(want[-1], u[k], DT))
+            assert rollout(x0, u, DT).tobytes() == np.array(want).tobytes()
+
+
 def test_rollout_at_constant_speed_is_a_straight_line() -> None:
     x0 = np.array([1.0, -2.0, np.pi / 6, 2.0])
     states = rollout(x0, np.zeros((10, 2)), 0.1)

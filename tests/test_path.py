@@ -224,3 +224,30 @@ def test_distance_to_a_one_sample_path_is_the_distance_to_that_point() -> None:
     two = Path(x=np.array([0.0, 2.0]), y=zeros, yaw=zeros, curvature=zeros, s=np.array([0, 2.0]))
     np.testing.assert_allclose(distance_to_polyline(two, np.array([[1.0, 3.0], [3.0, 0.0], [-1.0, -1.0]])),
                                [3.0, 1.0, np.sqrt(2.0)])
+
+
+def loop_distance_to_polyline(path: Path, points: np.ndarray) -> np.ndarray:
+    """distance_to_polyline's former loop, segment before then after the nearest sample: the oracle."""
+    from scipy.spatial import cKDTree
+
+    samples = path.points
+    _, idx = cKDTree(samples).query(points)
+    best = np.full(len(points), np.inf)
+    for offset in (-1, 0):
+        seg = np.clip(idx + offset, 0, len(samples) - 2)
+        a, b = samples[seg], samples[seg + 1]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", points - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+        best = np.minimum(best, np.hypot(*(points - (a + t[:, None] * ab)).T))
+    return best
+
+
+def test_distance_to_polyline_equals_its_loop_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    for name in ("straight", "turn", "curved", "composite"):
+        path = spline_path(builtin_waypoints(name), 0.1)
+        for scale in (0.01, 0.5, 20.0):
+            points = path.points[rng.integers(0, len(path), 300)] + rng.normal(0.0, scale, (300, 2))
+            points[:3] = path.points[[0, 1, -1]]
+            want = loop_distance_to_polyline(path, points)
+            assert distance_to_polyline(path, points).tobytes() == want.tobytes()

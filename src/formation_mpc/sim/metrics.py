@@ -47,6 +47,12 @@ def formation_deviation(positions: np.ndarray, formation: Formation) -> np.ndarr
     return np.abs(pair_distances(positions, formation.side_pairs) - _side_nominal(formation))
 
 
+def _nominal(offsets: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Nominal distance of each pair ``(first[p], second[p])`` (m): each ``Formation.nominal_distance``."""
+    gap = offsets[first] - offsets[second]
+    return np.hypot(gap[:, 0], gap[:, 1])
+
+
 def _side_nominal(formation: Formation) -> np.ndarray:
     """Nominal distance of each side pair (m)."""
     return np.array([formation.nominal_distance(i, j) for i, j in formation.side_pairs])
@@ -143,10 +149,15 @@ def summarize(
         # minimum taken from it (the same numbers, bit for bit, as the functions above)
         every = distances(positions, first, second)
         rows = every[1:] if positions.shape[0] > 1 else every
-        column = {pair: k for k, pair in enumerate(zip(first.tolist(), second.tolist(), strict=True))}
-        sides = [column[min(i, j), max(i, j)] for i, j in formation.side_pairs]
-        dev = np.abs(rows[:, sides] - _side_nominal(formation))
-        shape_mean, shape_max = _shape_stats(iter([rows]), formation, rows.shape[0], CHUNK_BYTES)
+        n = formation.size
+        # the column of pair (i, j), i < j, in combinations order
+        ordered = (sorted(pair) for pair in formation.side_pairs)
+        sides = [i * (2 * n - i - 1) // 2 + j - i - 1 for i, j in ordered]
+        nominal = _nominal(formation.offsets, first, second)
+        dev = np.abs(rows[:, sides] - nominal[sides])
+        err = np.abs(rows - nominal)
+        # chunked_sum of one block is np.add.reduce of it, raveled (_shape_stats)
+        shape_mean, shape_max = float(np.add.reduce(err.ravel())) / err.size, float(np.max(err))
         closest = float(np.min(every))
     else:
         dev = formation_deviation(moving, formation)

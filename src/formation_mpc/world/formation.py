@@ -63,8 +63,8 @@ class Formation:
     @property
     def row_spacing(self) -> float:
         """Smallest along-track distance between two rows (m); 0 for a single row."""
-        along = np.unique(np.round(self.offsets[:, 0], 9))
-        return float(np.min(np.diff(along))) if along.size > 1 else 0.0
+        along = sorted(set(np.round(self.offsets[:, 0], 9).tolist()))  # np.unique's values, in Python
+        return min(b - a for a, b in zip(along, along[1:], strict=False)) if len(along) > 1 else 0.0
 
     def nominal_distance(self, i: int, j: int) -> float:
         """Distance robots ``i`` and ``j`` should keep (m)."""

@@ -43,10 +43,16 @@ def step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
 def rollout(x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     """States ``x_0 .. x_T`` of the nonlinear model under inputs ``u`` (T, 2)."""
     u = np.asarray(u, dtype=float)
+    if u.ndim != 2 or u.shape[1] != 2:
+        raise ValueError(f"expected inputs (T, 2), got {u.shape}")
     states = np.empty((u.shape[0] + 1, 4))
     states[0] = x0
+    cos, sin = np.cos, np.sin
     for k in range(u.shape[0]):
-        states[k + 1] = step(states[k], u[k], dt)
+        # step(states[k], u[k], dt) on numpy scalars: the same operations, the same bits, a third the time
+        x, y, theta, v = states[k]
+        a, omega = u[k]
+        states[k + 1] = (x + v * cos(theta) * dt, y + v * sin(theta) * dt, theta + omega * dt, v + a * dt)
     return states
 
 

@@ -285,15 +285,19 @@ def distance_to_polyline(path: Path, points: np.ndarray) -> np.ndarray:
     if len(samples) == 1:
         return np.hypot(*(pts - samples[0]).T)
     _, idx = _sample_tree(samples.shape, samples.tobytes()).query(pts)
-    best = np.full(len(pts), np.inf)
-    for offset in (-1, 0):
-        seg = np.clip(idx + offset, 0, len(samples) - 2)
-        a, b = samples[seg], samples[seg + 1]
-        ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", pts - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
-        proj = a + t[:, None] * ab
-        best = np.minimum(best, np.hypot(*(pts - proj).T))
-    return best
+    # the segments before and after the nearest sample (rows 0 and 1), clipped to the polyline
+    seg = np.clip(idx + _BEFORE_AFTER, 0, len(samples) - 2)
+    a = samples[seg]
+    ab = samples[seg + 1] - a
+    t = np.clip(np.einsum("kij,kij->ki", pts - a, ab) / np.einsum("kij,kij->ki", ab, ab), 0.0, 1.0)
+    gap = pts - (a + t[..., None] * ab)
+    d = np.hypot(gap[..., 0], gap[..., 1])
+    return np.minimum(np.minimum(np.inf, d[0]), d[1])
+
+
+_BEFORE_AFTER = np.array([[-1], [0]])
+"""Offsets from a sample to the first points of the segments before and after it."""
+_BEFORE_AFTER.setflags(write=False)
 
 
 @functools.lru_cache(maxsize=8)
