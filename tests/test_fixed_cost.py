@@ -36,3 +36,21 @@ def test_the_fixed_cost_is_measured_on_each_paper_scenario_and_reported() -> Non
         "fixed_cost_ms": fixed,
     }
     assert "fixed cost of simulate()" in format_targets(data)
+
+
+def test_prepare_simulation_takes_its_parameters_by_name_or_position_as_simulate_does() -> None:
+    import inspect
+
+    import pytest
+
+    from formation_mpc.api import _PREPARE_DEFAULTS
+
+    assert inspect.Parameter.empty not in _PREPARE_DEFAULTS.values()
+    by_name = prepare_simulation(strategy="dual", path="turn", seed=2, duration_s=1.0)
+    by_position = prepare_simulation("dual", "turn", seed=2, duration_s=1.0)
+    assert by_name.scenario.settings == by_position.scenario.settings
+    assert by_name.run().states.tobytes() == by_position.run().states.tobytes()
+    with pytest.raises(TypeError):
+        prepare_simulation(strategy="dual", progress=None)
+    with pytest.raises(TypeError):
+        prepare_simulation("dual", strategy="dual")

@@ -82,3 +82,18 @@ def test_a_plain_field_keeps_working_beside_spec_fields() -> None:
     specs = {f.name: f.metadata.get("spec") for f in dataclasses.fields(Section)}
     assert specs["plain"] is None and specs["declared"].problem(9) == "a value in [1, 5]"
     assert Section().declared == 3 and Section(plain=-1.0).plain == -1.0
+
+
+def test_settings_of_a_strategy_and_overrides_are_resolved_once_and_errors_raised_every_time() -> None:
+    from formation_mpc.errors import InputError
+    from formation_mpc.settings.schema import CommandLineOverrides, resolve_settings
+
+    first = resolve_settings("dual", None, ["mpc.horizon=7"])
+    assert resolve_settings("dual", None, ("mpc.horizon=7",)) is first and first.mpc.horizon == 7
+    assert resolve_settings("dual", None, ["mpc.horizon=8"]).mpc.horizon == 8
+    assert resolve_settings("single").strategy.name == "single"
+    for _ in range(2):
+        with pytest.raises(InputError, match=r"^--set mpc\.horizon: "):
+            resolve_settings("dual", None, CommandLineOverrides(["mpc.horizon=0"]))
+        with pytest.raises(InputError, match=r"^mpc\.horizon: "):
+            resolve_settings("dual", None, ["mpc.horizon=0"])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import secrets
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -207,12 +208,16 @@ def prepare_simulation(*args: Any, **kwargs: Any) -> Simulation:
     without a progress callback; apart, the two time the fixed cost of a run
     (``formation-mpc bench``).
     """
+    if not args and kwargs.keys() <= _PREPARE_DEFAULTS.keys():  # by name only: what bind would give
+        return _prepare({**_PREPARE_DEFAULTS, **kwargs})
     bound = _PREPARE_SIGNATURE.bind(*args, **kwargs)
     bound.apply_defaults()
     return _prepare(bound.arguments)
 
 
 prepare_simulation.__signature__ = _PREPARE_SIGNATURE
+_PREPARE_DEFAULTS = {name: p.default for name, p in _PREPARE_SIGNATURE.parameters.items()}
+"""Every parameter of :func:`prepare_simulation` (each has a default) and its default."""
 
 
 def _prepare(inputs: dict[str, Any]) -> Simulation:
@@ -265,7 +270,7 @@ def run_result(sim: Simulation, log: RunLog, strategy: str | None = None) -> Run
 
 def draw_seed() -> int:
     """A fresh seed from the operating system's entropy, 0 to 2**32 - 1."""
-    return int(np.random.SeedSequence().entropy % 2**32)
+    return secrets.randbits(32)
 
 
 def resolve_seed(seed: int | None, settings: Settings) -> int:

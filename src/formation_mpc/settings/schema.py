@@ -1071,7 +1071,15 @@ def resolve_settings(
     column, then the variant, the file and the overrides. The merged settings are
     validated once, so a file value that an override makes consistent is
     accepted; a message names the source of the field it is about.
+    Settings of a strategy and overrides alone (no file, no preset) are
+    resolved once per distinct input: they are frozen, so the one object is shared.
     """
+    if (
+        config_file is None and preset is None and (strategy is None or type(strategy) is str)
+        and (overrides is None or type(overrides) in (list, tuple, CommandLineOverrides))
+        and all(type(item) is str for item in overrides or ())
+    ):
+        return _resolved(strategy, tuple(overrides or ()), getattr(overrides, "source", "overrides"))
     source = getattr(overrides, "source", "overrides")
     file_data = load_toml(config_file) if config_file is not None else {}
     set_data = parse_set(overrides or [], source)
@@ -1107,6 +1115,20 @@ def resolve_settings(
         settings = replace(settings, strategy=replace(settings.strategy, name=strategy))
     _validate(settings, lambda name: origins.get(name, ""))
     return settings
+
+
+class _Overrides(list):
+    """Override items with the ``source`` their messages name, as :func:`_resolved` hands them on."""
+
+    def __init__(self, items: tuple[str, ...], source: str) -> None:
+        super().__init__(items)
+        self.source = source
+
+
+@functools.lru_cache(maxsize=64)
+def _resolved(strategy: str | None, overrides: tuple[str, ...], source: str) -> Settings:
+    """:func:`resolve_settings` of a strategy and overrides alone (a cache of a pure function)."""
+    return resolve_settings(strategy, None, _Overrides(overrides, source), None)
 
 
 def to_dict(settings: Settings) -> dict[str, dict[str, Any]]:
