@@ -76,21 +76,23 @@ class Formation:
 
     def front_row(self, tolerance: float = 1e-6) -> tuple[int, ...]:
         """Robots whose along offset is the largest (the front row), left to right."""
-        front = np.max(self.offsets[:, 0])
-        members = [i for i in range(self.size) if self.offsets[i, 0] >= front - tolerance]
-        return tuple(sorted(members, key=lambda i: -self.offsets[i, 1]))
+        along, lateral = self.offsets[:, 0].tolist(), self.offsets[:, 1].tolist()  # the same floats
+        front = max(along)
+        members = [i for i in range(self.size) if along[i] >= front - tolerance]
+        return tuple(sorted(members, key=lambda i: -lateral[i]))
 
     def ahead_in_column(self, i: int, tolerance: float = 1e-6) -> int | None:
         """The nearest robot ahead of ``i`` in its column (else the nearest robot ahead), or None."""
-        ahead = [j for j in range(self.size) if self.offsets[j, 0] > self.offsets[i, 0] + tolerance]
+        along, lateral = self.offsets[:, 0].tolist(), self.offsets[:, 1].tolist()  # the same floats
+        ahead = [j for j in range(self.size) if along[j] > along[i] + tolerance]
         if not ahead:
             return None
         return min(
             ahead,
             key=lambda j: (
-                abs(self.offsets[j, 1] - self.offsets[i, 1]) > tolerance,
-                self.offsets[j, 0] - self.offsets[i, 0],
-                abs(self.offsets[j, 1] - self.offsets[i, 1]),
+                abs(lateral[j] - lateral[i]) > tolerance,
+                along[j] - along[i],
+                abs(lateral[j] - lateral[i]),
             ),
         )
 
