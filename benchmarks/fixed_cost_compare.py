@@ -11,11 +11,13 @@ run in this process, alternately:
 * fixed cost: the CPU time of ``simulate()`` apart from ``Simulation.run``
   (``prepare_simulation`` and ``run_result``, as ``experiments/targets.py``
   times it), per paper scenario, the two trees alternating call by call,
-  median over ``--repeats`` warm calls each.
+  median over ``--repeats`` warm calls each;
+* sweep throughput (``--sweep N``): the six paper runs through ``simulate()``,
+  runs per CPU second, the two trees alternating grid by grid, median of N grids each.
 
 Usage::
 
-    PYTHONPATH=src python benchmarks/fixed_cost_compare.py --before 11f348e [--repeats 21] [--no-timing]
+    PYTHONPATH=src python benchmarks/fixed_cost_compare.py --before 11f348e [--repeats 21] [--sweep 5]
 """
 
 from __future__ import annotations
@@ -100,10 +102,19 @@ def fixed_cost_ms(api, strategy: str, path: str) -> float:  # noqa: ANN001
     return (t1 - t0 + time.process_time() - t2) * 1e3
 
 
+def grid_runs_per_s(api) -> float:  # noqa: ANN001
+    """Runs per CPU second of the paper grid through ``simulate()``."""
+    t = time.process_time()
+    for s, p in PAPER:
+        api.simulate(strategy=s, path=p)
+    return len(PAPER) / (time.process_time() - t)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--before", default="main", help="git ref of the older tree")
     parser.add_argument("--repeats", type=int, default=21)
+    parser.add_argument("--sweep", type=int, default=0, help="grids of the sweep throughput (0: none)")
     parser.add_argument("--no-timing", action="store_true", help="only compare the results")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
@@ -134,6 +145,13 @@ def main() -> int:
             print(f"{s + ' ' + p:48s} {before_all[-1]:10.2f} {now_all[-1]:8.2f}")
         label = "median over the paper scenarios"
         print(f"{label:48s} {np.median(before_all):10.2f} {np.median(now_all):8.2f}")
+        if args.sweep:
+            old, new = [], []
+            for _ in range(args.sweep):
+                old.append(grid_runs_per_s(old_api))
+                new.append(grid_runs_per_s(new_api))
+            label = f"sweep of the paper grid, runs/s (median of {args.sweep})"
+            print(f"{label:48s} {np.median(old):10.1f} {np.median(new):8.1f}")
         return 1 if failed else 0
 
 
