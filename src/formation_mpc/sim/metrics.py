@@ -22,7 +22,6 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from formation_mpc.sim.medians import median
 from formation_mpc.sim.pair_chunks import (
     CHUNK_BYTES,
     all_pair_index,
@@ -210,8 +209,8 @@ def run_metrics(log, scenario, backend: str) -> dict[str, object]:
         "solver_failures": int(np.sum(log.fallbacks)),
         "qp_failures": int(log.qp_failures),
         "qp_solves": int(qp_us.size),
-        "solve_time_median_us": median(qp_us) if qp_us.size else None,
-        "robot_step_time_median_us": median(step_us) if step_us.size else None,
+        "solve_time_median_us": float(np.median(qp_us)) if qp_us.size else None,
+        "robot_step_time_median_us": float(np.median(step_us)) if step_us.size else None,
         "iterations_mean": float(np.mean(log.iterations)) if log.steps else 0.0,
         "time_in_single_s": _time_in(log, "single", s.mpc.dt),
         "time_in_dual_s": _time_in(log, "dual", s.mpc.dt),

@@ -20,7 +20,6 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.sim.contacts import contact_summary
-from formation_mpc.sim.medians import median
 from formation_mpc.sim.validity import limit_violations, validity_summary
 from formation_mpc.world.bodies import body_radii
 
@@ -43,7 +42,7 @@ def filter_metrics(inputs: np.ndarray, nominal: np.ndarray | None, infeasible, t
         "filter_domega_mean_radps": float(np.mean(dw)) if count else 0.0,
         "filter_domega_max_radps": float(np.max(dw)) if count else 0.0,
         "filter_infeasible_steps": int(np.sum(infeasible)) if infeasible is not None else 0,
-        "filter_time_median_us": median(times) * 1e6 if times.size else None,
+        "filter_time_median_us": float(np.median(times) * 1e6) if times.size else None,
     }
 
 
