@@ -102,3 +102,64 @@ def test_the_monitor_watches_the_formations_pairs_at_their_nominal_distances(row
     assert monitor.pairs == pairs
     assert np.array_equal(monitor.nominal, [formation.nominal_distance(i, j) for i, j in pairs])
     assert np.array_equal(monitor.touch, [contact_distances(radii)[i, j] for i, j in pairs])
+
+
+def _monitor_and_ends(n: int, count: int, expecting: bool):
+    first, second = (a.astype(np.int64) for a in np.triu_indices(n, 1))
+    touch = RNG.uniform(0.01, 0.1, first.size)
+    nominal = RNG.uniform(0.5, 3.0, first.size)
+    gaps = RNG.normal(size=(4, n)) * 0.05
+    expected = RNG.normal(size=n)
+    book = np.array([count, int(expecting)], dtype=np.int64)
+    on = RNG.uniform(size=2) < 0.5  # the stretch and speed-loss checks, each on or off (0)
+    ends = np.array([RNG.uniform(0, 0.5), RNG.uniform(-1, 0.1), on[0] * RNG.uniform(0, 2.0),
+                     on[1] * RNG.uniform(0, 0.3)])
+    return (first, second, touch, nominal, gaps, expected), book, ends
+
+
+def _plain_numpy(u, measured, state, dt, watch, book, ends):
+    """The loop's plain step as the monitor and plant do it in numpy, and the end checks' quiet test."""
+    first, second, touch, nominal, gaps, expected = watch
+    if book[1]:
+        gaps[book[0] % gaps.shape[0]] = expected - measured[:, 3]
+        book[0] += 1
+    state[:] = step(state, u, dt)
+    expected[:] = measured[:, 3] + u[:, 0] * dt
+    book[1] = 1
+    _p, clear, _q, stretch, _r, lost, speed = _scan_numpy(state, first, second, touch, nominal, gaps)
+    events = (speed < ends[0], clear < 0.0, clear < ends[1], ends[2] > 0 and stretch > ends[2],
+              ends[3] > 0 and book[0] > 0 and lost > ends[3])
+    return not any(events)
+
+
+@pytest.mark.parametrize("n", [2, 4, 9])
+def test_the_plain_step_is_the_monitor_and_plant_in_numpy_and_writes_the_log_row(n: int) -> None:
+    from formation_mpc.core.sim_kernels import plain_step
+
+    horizon, steps = 6, 5
+    quiet_seen = set()
+    for trial in range(200):
+        u, measured = RNG.normal(size=(n, 2)), _states(n)
+        state = measured + (RNG.normal(size=(n, 4)) * 1e-3 if trial % 2 else 0.0)
+        watch, book, ends = _monitor_and_ends(n, int(RNG.integers(0, 9)), bool(trial % 3))
+        ref_watch = tuple(a.copy() for a in watch)
+        ref_state, ref_book = state.copy(), book.copy()
+        want = _plain_numpy(u, measured, ref_state, 0.05, ref_watch, ref_book, ends)
+        row = (RNG.normal(size=(n, 2)), RNG.normal(size=(n, 4)), RNG.normal(size=(n, horizon + 1, 4)),
+               RNG.uniform(size=n), RNG.integers(0, 5, n), RNG.uniform(size=n) > 0.5)
+        log = (np.zeros((steps, n, 2)), np.zeros((steps, n, 4)), np.zeros((steps, n, horizon + 1, 4)),
+               np.zeros((steps, n)), np.zeros((steps, n), dtype=np.int64), np.zeros((steps, n), dtype=bool),
+               np.zeros((steps, n, 2)), np.zeros((steps + 1, n, 4)), np.zeros((steps, n), dtype=np.int64))
+        progress = RNG.integers(0, 500, n)
+        k = int(RNG.integers(0, steps))
+        got = plain_step(k, u, measured, state, progress, 0.05, (watch, book), ends, row, log)
+        assert got == want
+        quiet_seen.add(got)
+        assert np.array_equal(state, ref_state) and np.array_equal(book, ref_book)
+        for a, b in zip(watch, ref_watch, strict=True):
+            assert np.array_equal(a, b)
+        for a, b in zip(log[:6], row, strict=True):
+            assert np.array_equal(a[k], b) and not np.any(np.delete(a, k, axis=0))
+        assert np.array_equal(log[6][k], u) and np.array_equal(log[7][k + 1], state)
+        assert np.array_equal(log[8][k], progress)
+    assert quiet_seen == {True, False}  # both answers were exercised

@@ -140,3 +140,103 @@ def add_gap(gaps: np.ndarray, row: int, expected: np.ndarray, measured: np.ndarr
     """``gaps[row] = expected - measured[:, 3]``: the speed (m/s) each robot lost against its prediction."""
     for i in range(expected.shape[0]):
         gaps[row, i] = expected[i] - measured[i, 3]
+
+
+@njit
+def watch_and_move(
+    u: np.ndarray, measured: np.ndarray, state: np.ndarray, dt: float, watch: tuple, book: np.ndarray,
+    ends: np.ndarray,
+) -> bool:
+    """One noise-free, fault-free step of the plant and the monitor, in place; False when a check may fire.
+
+    What the loop does in numpy between the filter and the end checks, in the
+    same order: the monitor adds the speed each robot lost against its last
+    prediction (:func:`add_gap` of ``measured``, when it expects one), the
+    team moves under ``u`` (:func:`team_step_states`, ``state`` in place),
+    the monitor records each robot's new prediction (:func:`expect_speeds`),
+    and the new states are scanned (:func:`team_scan`).
+
+    Parameters
+    ----------
+    u : ndarray, shape (n, 2)
+        Inputs taken ``[a, omega]`` (m/s^2, rad/s).
+    measured : ndarray, shape (n, 4)
+        The states the controllers saw (the true states: no noise).
+    state : ndarray, shape (n, 4)
+        True states, moved in place.
+    dt : float
+        Step (s).
+    watch : tuple
+        The monitor's ``(first, second, touch, nominal, gaps, expected)``:
+        pairs, their contact and nominal distances (m), the window of speed
+        lost (W, n) and the predicted speeds (n,) (m/s), both written.
+    book : ndarray of int, shape (2,)
+        The monitor's ``[steps observed, expecting]``, updated.
+    ends : ndarray, shape (4,)
+        ``[goal.stop_speed, faults.squeeze_clearance_m, faults.break_tolerance_m,
+        faults.gap_speed_mps]`` (m/s, m, m, m/s).
+
+    Returns
+    -------
+    bool
+        True when the scan shows nothing the end checks act on: the fastest
+        robot at or above the stop speed, no contact or squeeze (whether or
+        not contacts end the run), no stretch or speed loss past its
+        tolerance. False: the caller runs the end checks.
+    """
+    first, second, touch, nominal, gaps, expected = watch
+    if book[1]:
+        add_gap(gaps, book[0] % gaps.shape[0], expected, measured)
+        book[0] += 1
+    team_step_states(state, u, dt, state)
+    expect_speeds(expected, measured, u, dt)
+    book[1] = 1
+    _p, clear, _q, stretch, _r, lost, speed = team_scan(state, first, second, touch, nominal, gaps)
+    if speed < ends[0] or clear < 0.0 or clear < ends[1]:
+        return False
+    if ends[2] > 0 and stretch > ends[2]:
+        return False
+    return not (ends[3] > 0 and book[0] > 0 and lost > ends[3])
+
+
+@njit
+def record_step(
+    k: int, row: tuple, log: tuple, u: np.ndarray, state: np.ndarray, progress: np.ndarray
+) -> None:
+    """Copy one step into the log's row ``k``: the plan's arrays, the inputs taken, the states after.
+
+    ``row`` is ``(inputs, references, predictions, step_times_s, iterations,
+    fallbacks)`` of the step's :class:`~formation_mpc.control.team.TeamPlan`,
+    ``log`` the same arrays of the log (one row per step) followed by the
+    log's ``inputs``, ``states`` (one more row) and ``progress``.
+    """
+    planned, references, predictions, step_times, iterations, fallbacks = row
+    l_planned, l_references, l_predictions, l_step_times, l_iterations, l_fallbacks, l_inputs, l_states, \
+        l_progress = log
+    n = state.shape[0]
+    for i in range(n):
+        for c in range(2):
+            l_planned[k, i, c] = planned[i, c]
+            l_inputs[k, i, c] = u[i, c]
+        for c in range(4):
+            l_references[k, i, c] = references[i, c]
+            l_states[k + 1, i, c] = state[i, c]
+        for m in range(predictions.shape[1]):
+            for c in range(4):
+                l_predictions[k, i, m, c] = predictions[i, m, c]
+        l_step_times[k, i] = step_times[i]
+        l_iterations[k, i] = iterations[i]
+        l_fallbacks[k, i] = fallbacks[i]
+        l_progress[k, i] = progress[i]
+
+
+@njit
+def plain_step(k: int, u: np.ndarray, measured: np.ndarray, state: np.ndarray, progress: np.ndarray,
+               dt: float, monitor: tuple, ends: np.ndarray, row: tuple, log: tuple) -> bool:
+    """:func:`watch_and_move` then :func:`record_step` of row ``k``, in one call; the former's answer.
+
+    ``monitor`` is ``(watch, book)`` of :func:`watch_and_move`.
+    """
+    quiet = watch_and_move(u, measured, state, dt, monitor[0], monitor[1], ends)
+    record_step(k, row, log, u, state, progress)
+    return quiet

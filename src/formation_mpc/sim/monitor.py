@@ -63,10 +63,21 @@ class TeamMonitor:
         self.dt = dt
         window = max(1, int(round(faults.gap_window_s / dt)))
         self._gaps = np.zeros((window, formation.size))
-        self._count = 0
         self._expected_v = np.zeros(formation.size)  # the speeds predicted at the last step (m/s)
-        self._expecting = False
+        self.book = np.zeros(2, dtype=np.int64)  # [steps observed, expecting a measurement]
         self._pairs = (self._i, self._j, np.ascontiguousarray(self.touch, dtype=float), self.nominal)
+        # what the compiled loop step reads and writes (core.sim_kernels.watch_and_move)
+        self.watch = (*self._pairs, self._gaps, self._expected_v)
+
+    @property
+    def _count(self) -> int:
+        """Steps observed so far."""
+        return int(self.book[0])
+
+    @property
+    def _expecting(self) -> bool:
+        """True when :meth:`expect` ran since the last :meth:`observe`."""
+        return bool(self.book[1])
 
     @property
     def pairs(self) -> tuple[tuple[int, int], ...]:
@@ -80,15 +91,16 @@ class TeamMonitor:
     def expect(self, measured: np.ndarray, applied: np.ndarray) -> None:
         """Record each robot's own one-step speed prediction: measured speed + applied ``a dt``."""
         expect_speeds(self._expected_v, measured, applied, self.dt)
-        self._expecting = True
+        self.book[1] = 1
 
     def observe(self, measured: np.ndarray) -> None:
         """Add the gap between the speed each robot predicted and the one now measured."""
-        if not self._expecting:
+        book = self.book
+        if not book[1]:
             return
-        add_gap(self._gaps, self._count % self._gaps.shape[0], self._expected_v, measured)
-        self._count += 1
-        self._expecting = False
+        add_gap(self._gaps, book[0] % self._gaps.shape[0], self._expected_v, measured)
+        book[0] += 1
+        book[1] = 0
 
     def scan(self, state: np.ndarray) -> tuple[int, float, int, float, int, float, float]:
         """What the checks read off ``state`` (n, 4): see :func:`~formation_mpc.core.sim_kernels.team_scan`.

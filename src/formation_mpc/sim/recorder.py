@@ -118,6 +118,36 @@ class Recorder:
         self._qp_times: list = []  # every step's list of QP times (s), joined by log()
         self.qp_failures = 0
         self._row: TeamPlan | None = None
+        # the plan of a step recorded by the compiled loop step (core.sim_kernels.record_step)
+        self.scratch = TeamPlan.empty(n, horizon)
+        sc = self.scratch
+        self.row_arrays = (sc.inputs, sc.references, sc.predictions, sc.step_times_s, sc.iterations,
+                           sc.fallbacks)
+        self.log_arrays = (self.planned, self.references, self.predictions, self.step_times_s,
+                           self.iterations, self.fallbacks, self.inputs, self.states, self.progress)
+
+    def next_plan(self) -> TeamPlan:
+        """The one :class:`TeamPlan` a planner writes every step into, emptied of QP times and failures.
+
+        Its arrays are copied into the log's row by
+        :func:`~formation_mpc.core.sim_kernels.record_step` (with the inputs taken,
+        the states after and the progress); :meth:`recorded` then adds the rest.
+        """
+        plan = self.scratch
+        plan.qp_times_s = []
+        plan.qp_failures = 0
+        return plan
+
+    def recorded(self, mode: str, blend: float, wall_s: float) -> None:
+        """Finish the row ``record_step`` wrote from :meth:`next_plan`: mode, blend, times; one step more."""
+        k = self.steps
+        plan = self.scratch
+        self.modes[k] = mode
+        self.blend[k] = blend
+        self.sim_step_times_s[k] = wall_s
+        self._qp_times.append(plan.qp_times_s)
+        self.qp_failures += plan.qp_failures
+        self.steps = k + 1
 
     def plan_row(self) -> TeamPlan:
         """A :class:`TeamPlan` whose arrays are the log's rows of the next step (not yet written).

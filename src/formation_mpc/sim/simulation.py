@@ -25,6 +25,7 @@ import numpy as np
 
 from formation_mpc.control.protocol import Controller
 from formation_mpc.control.team import TeamPlanner
+from formation_mpc.core.sim_kernels import plain_step
 from formation_mpc.qp import Backend, StateTerms, make_backend
 from formation_mpc.sim.ekf import make_estimator
 from formation_mpc.sim.plant import InputFilter, Plant
@@ -144,6 +145,7 @@ class Simulation:
         self._end = "aborted"
         self.wall_time_s = 0.0
         self._t = 0.0  # round(recorder.steps * dt, 9), kept by _advance
+        self._plain = self._plain_step_data()
         return self.team_state(np.zeros((n, 2)))
 
     @property
@@ -179,10 +181,50 @@ class Simulation:
             self._advance()
         return self.log()
 
+    def _plain_step_data(self) -> tuple | None:
+        """What :meth:`_advance_plain` hands the compiled step, or None when the run needs the full step.
+
+        The plain step covers a run without measurement or actuation noise,
+        control delay, stopped robot, state estimator or user input filter:
+        the measured states are the true ones and the inputs the filter
+        returns are the inputs the plant takes.
+        """
+        plant, s = self.plant, self.settings
+        if (self.input_filter is not None or self.estimator is not None or plant._measure_noise
+                or plant._actuation_std > 0 or plant._delay or plant._stop_fault):
+            return None
+        fa = s.faults
+        ends = np.array([s.goal.stop_speed, fa.squeeze_clearance_m, fa.break_tolerance_m, fa.gap_speed_mps])
+        monitor = self.safety.monitor
+        rec = self.recorder
+        return (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays)
+
+    def _advance_plain(self) -> np.ndarray:
+        """:meth:`_advance` of a plain run (:meth:`_plain_step_data`), not braking: one compiled call."""
+        start = time.perf_counter()
+        recorder, plant, team = self.recorder, self.plant, self.team
+        k = recorder.steps
+        measured = plant.state.copy()
+        plan = team.plan(measured, plant.u_prev, self._t, True, recorder.next_plan())
+        inputs = self.safety.filter(measured, plan.inputs, plant.u_prev)
+        dt, monitor, ends, row, log = self._plain
+        quiet = plain_step(k, inputs, measured, plant.state, team.nearest, dt, monitor, ends, row, log)
+        plant.u_prev = inputs
+        recorder.recorded(team.mode, team.blend, time.perf_counter() - start)
+        self._t = t = round((k + 1) * dt, 9)
+        if not quiet:
+            self._decide_end(t)
+        if self.outcome is None and k + 1 >= self.max_steps + (self._rest if self.braking else 0):
+            self.outcome = "timeout" if self._touched is None else "collision"
+        self.wall_time_s += time.perf_counter() - start
+        return inputs
+
     def _advance(self) -> np.ndarray:
         """One control step of :meth:`step`, without the :class:`TeamState`; the inputs (n, 2) taken."""
         if self.outcome is not None:
             raise RuntimeError("the run has ended; call reset() to start again")
+        if self._plain is not None and not self.braking:
+            return self._advance_plain()
         start = time.perf_counter()
         recorder, plant, monitor, team = self.recorder, self.plant, self.safety.monitor, self.team
         t_now = self._t
