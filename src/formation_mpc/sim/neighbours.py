@@ -3,11 +3,12 @@
 :func:`near_pairs` lists every pair ``(i, j)``, ``i < j``, whose points are
 closer than ``reach_i + reach_j``, in lexicographic order (the order of the
 all-pairs list ``(0, 1), (0, 2), ..., (n - 2, n - 1)`` with the far pairs left
-out). Small teams are scanned pair by pair; larger ones through a uniform grid
-of cells of side ``2 max(reach)``: two points closer than that lie in the same
-or adjacent cells, so only the 3 x 3 cells around each robot are searched.
-The cells are found by sorting the robots on their cell's key, never by
-allocating the grid, so memory is O(n + pairs) however far apart robots are.
+out). Small teams are scanned pair by pair; larger ones through the cell grid
+of :mod:`formation_mpc.core.neighbour_grid` (the one the team step's
+separation search uses) with cells at least ``2 max(reach)`` wide: two
+points closer than that lie in the same or adjacent cells, so only the 3 x 3
+cells around each robot are searched, and memory is O(n + pairs) however far
+apart robots are.
 
 Used by the safety filter (sim/safety_filter.py) with each robot's braking
 reach; any per-step all-pairs check (the team monitor's contact test, say)
@@ -19,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.core.jit import njit
+from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid
 
 SCAN_ALL_BELOW = 48  # robots: below this, every pair is tested directly
 
@@ -52,69 +54,21 @@ def _scan_all(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
 
 
 @njit
-def _cell_keys(points: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """Cell column and row of each point, and the key stride ``width`` (rows plus a border of one)."""
-    n = points.shape[0]
-    x0, y0 = np.min(points[:, 0]), np.min(points[:, 1])
-    cx = np.empty(n, dtype=np.int64)
-    cy = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        cx[i] = int(np.floor((points[i, 0] - x0) / cell))
-        cy[i] = int(np.floor((points[i, 1] - y0) / cell))
-    return cx, cy, int(np.max(cy)) + 3
-
-
-@njit
-def _cell_starts(keys: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
-    """Robots ordered by cell key (counting sort) and where each key's robots start (cells + 1,)."""
-    starts = np.zeros(cells + 1, dtype=np.int64)
-    for k in keys:
-        starts[k + 1] += 1
-    for c in range(cells):
-        starts[c + 1] += starts[c]
-    fill = starts[:-1].copy()
-    order = np.empty(keys.shape[0], dtype=np.int64)
-    for i in range(keys.shape[0]):
-        order[fill[keys[i]]] = i
-        fill[keys[i]] += 1
-    return order, starts
-
-
-@njit
 def _scan_cells(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """:func:`near_pairs` through the cell grid of :mod:`formation_mpc.core.neighbour_grid`."""
     n = points.shape[0]
-    cell = 2.0 * np.max(reach)
-    cx, cy, width = _cell_keys(points, cell if cell > 0.0 else 1.0)
-    keys = cx * width + cy + 1  # row cy + dy + 1 stays in [0, width): neighbouring keys never alias
-    cells = (int(np.max(cx)) + 1) * width
-    if cells > 4 * n:  # a sparse spread: sort the keys, find each cell's run by binary search
-        order = np.argsort(keys)
-        starts = np.empty(0, dtype=np.int64)
-        sorted_keys = keys[order]
-    else:
-        order, starts = _cell_starts(keys, cells)
-        sorted_keys = keys[order]
+    grid = cell_grid(points, 2.0 * np.max(reach), 0)  # reach_i + reach_j <= 2 max(reach)
     found = np.empty((8 * n, 2), dtype=np.int64)
     count = 0
+    near = np.empty(n, dtype=np.int64)
     mine = np.empty(n, dtype=np.int64)  # robot i's neighbours j > i, sorted before they are appended
     for i in range(n):
         size = 0
-        for dx in range(-1, 2):
-            # the keys of the cells (cx + dx, cy - 1 .. cy + 1) are consecutive
-            first = (cx[i] + dx) * width + cy[i]
-            if first < 0:
-                continue
-            if starts.shape[0] > 0:
-                begin = starts[first] if first < cells else n
-            else:
-                begin = _first_at_least(sorted_keys, first)
-            for k in range(begin, n):
-                if sorted_keys[k] > first + 2:
-                    break
-                j = order[k]
-                if j > i and _is_near(points, reach, i, j):
-                    mine[size] = j
-                    size += 1
+        for q in range(cell_candidates(i, grid, near)):
+            j = near[q]
+            if j > i and _is_near(points, reach, i, j):
+                mine[size] = j
+                size += 1
         _insertion_sort(mine, size)
         if count + size > found.shape[0]:
             grown = np.empty((2 * (count + size), 2), dtype=np.int64)
@@ -190,19 +144,6 @@ def clusters(members: np.ndarray, n: int) -> np.ndarray:
             else:
                 label[i] = label[root]
     return label
-
-
-@njit
-def _first_at_least(sorted_keys: np.ndarray, key: int) -> int:
-    """The first index whose key is >= ``key`` (binary search; ``len`` when none)."""
-    lo, hi = 0, sorted_keys.shape[0]
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if sorted_keys[mid] < key:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
 
 
 @njit
