@@ -246,10 +246,19 @@ def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndar
 @njit
 def _pair_row(ai, ia, aj, ja, tb, i, j, keep, slack) -> tuple[float, float]:
     """One pair's row and floor: robot ``i`` on track ``ai[:, ia]`` or ``tb[:, i]``, ``j`` likewise (m)."""
-    bb = _pair_on_tracks(tb, i, tb, j) - keep
+    bb = _pair_on_tracks(tb, i, tb, j)
+    row = _row_of(bb, _pair_on_tracks(tb, i, aj, ja), _pair_on_tracks(ai, ia, tb, j),
+                  _pair_on_tracks(ai, ia, aj, ja), keep, slack)
+    return row, min(bb - keep, 0.0)
+
+
+@njit
+def _row_of(bb: float, ba: float, ab: float, aa: float, keep: float, slack: float) -> float:
+    """A pair's row from its four distances (m): both braking, ``i`` braking, ``j`` braking, neither."""
+    bb = bb - keep
     s = slack if bb >= 0.0 else 0.0
-    mixed = min(_pair_on_tracks(tb, i, aj, ja), _pair_on_tracks(ai, ia, tb, j)) - keep
-    return min(_pair_on_tracks(ai, ia, aj, ja) - keep, min(mixed, bb) + s), min(bb, 0.0)
+    mixed = min(ba, ab) - keep
+    return min(aa - keep, min(mixed, bb) + s)
 
 
 @njit
@@ -557,15 +566,20 @@ def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
     jac = np.zeros((active.shape[0], 4))
     for k in range(active.shape[0]):
         i, j, r = members[k, 0], members[k, 1], active[k]
+        keep = bb = ba = ab = 0.0
+        if j >= 0:  # the distances no perturbation of one robot changes, once (as _pair_row has them)
+            keep = radii[i] + radii[j] + par[_MARGIN]
+            bb = _pair_on_tracks(tb, i, tb, j)
+            ba, ab = _pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)
         for c in range(2):
             tm = moved[c]
             if j < 0:
                 h1 = _robot_row(tm, i, tb, i, racks, rack_keep[i], arena, slack)[0]
                 hj = h[r]
-            else:
-                keep = radii[i] + radii[j] + par[_MARGIN]
-                h1 = _pair_row(tm, i, ta, j, tb, i, j, keep, slack)[0]
-                hj = _pair_row(ta, i, tm, j, tb, i, j, keep, slack)[0]
+            else:  # _pair_row with robot i, then robot j, on its perturbed track tm
+                mi, mj = _pair_on_tracks(tm, i, tb, j), _pair_on_tracks(tb, i, tm, j)
+                h1 = _row_of(bb, ba, mi, _pair_on_tracks(tm, i, ta, j), keep, slack)
+                hj = _row_of(bb, mj, ab, _pair_on_tracks(ta, i, tm, j), keep, slack)
             for col, value in ((c, h1), (2 + c, hj)):
                 d = value - h[r]
                 if np.isfinite(d):
@@ -697,6 +711,64 @@ def sqp(x, u_nom, u_prev, geo, pairs, floor, raw, iterations) -> tuple[np.ndarra
     return u.reshape(n, 2), np.min(rel), np.min(rel) >= 0.0
 
 
+@njit
+def _rows_to_check(x, u, u_prev, geo, fixed) -> tuple:
+    """The safe-step test and, when it fails, the rows of the whole call: ``(margin, pairs, floor)``.
+
+    ``margin`` is :func:`safe_margin`; below 0, ``pairs`` are the call's pairs
+    (:func:`step_pairs`) and ``floor`` their rows' floors after ``u``
+    (:func:`next_rows`), from the same two tracks.
+    """
+    par = geo[4]
+    slack = par[_SLACK]
+    ta, tb = team_tracks(x, u, u_prev, par, 0.0)
+    pairs = fixed if fixed.shape[0] > 0 else track_pairs(ta, tb, geo)
+    h, floor = track_rows(ta, tb, pairs, geo, slack, ACTIVE_M)
+    margin = _margin(h, floor, slack)
+    if margin < 0.0 and fixed.shape[0] == 0:  # the test's pairs hold for u alone: the call's instead
+        pairs = filter_pairs(x, u, u_prev, geo)
+        h, floor = track_rows(ta, tb, pairs, geo, slack, ACTIVE_M)
+    return margin, pairs, floor
+
+
+@njit
+def filter_call(x, u_nom, u_prev, geo, fixed, raw, iterations) -> tuple:
+    """:meth:`SafetyFilter.apply` up to the braking blend, in one compiled call.
+
+    Returns ``(u, h, doomed, done, pairs, floor)``: the inputs and their
+    smallest row above its floor (m), whether a row was doomed (its robots
+    brake), and ``done``; when not done, the QP failed and the caller blends
+    ``u`` (the asked inputs, doomed robots braking) toward braking on
+    ``pairs`` with ``floor``.
+    """
+    margin, pairs, floor = _rows_to_check(x, u_nom, u_prev, geo, fixed)
+    if margin >= 0.0:
+        return u_nom, margin, False, True, pairs, floor
+    par = geo[4]
+    doom = -max(par[_SLACK], 1e-3)
+    doomed = np.flatnonzero(floor < doom)
+    if doomed.shape[0] > 0:
+        # contact even with every robot braking now (a robot stopped faster than a_max, or the
+        # state began too close): the robots of those rows brake now, the least impact speed
+        members = _row_members(pairs, doomed)
+        u_brake = braking_inputs(x, u_prev, par[_AMAX], par[_DW], par[_DT])
+        u_nom = u_nom.copy()
+        for k in range(members.shape[0]):
+            for c in range(2):
+                i = members[k, c]
+                if i >= 0:
+                    u_nom[i, 0], u_nom[i, 1] = u_brake[i, 0], u_brake[i, 1]
+        for r in doomed:
+            floor[r] = -np.inf
+        h = np.min(next_rows(x, u_nom, u_prev, geo, pairs, ACTIVE_M)[0] - floor)
+        if h >= 0.0:
+            return u_nom, h, True, True, pairs, floor
+    u, h, solved = sqp(x, u_nom, u_prev, geo, pairs, floor, raw, iterations)
+    if solved:
+        return u, h, doomed.shape[0] > 0, True, pairs, floor
+    return u_nom, h, doomed.shape[0] > 0, False, pairs, floor
+
+
 @dataclass(frozen=True)
 class SafetyFilter:
     """The team's safety filter with its geometry and bounds.
@@ -818,29 +890,16 @@ class SafetyFilter:
             the whole team braking now: those robots brake.
         """
         x, u_nom, u_prev = _arrays(x, u_nom, u_prev)
-        h = safe_margin(x, u_nom, u_prev, self.geo, self.fixed_pairs)
+        h = safe_margin(x, u_nom, u_prev, self.geo, self.fixed_pairs)  # (one small call: the common case)
         if h >= 0.0:
             return u_nom, float(h), False
-        pairs = step_pairs(x, u_nom, u_prev, self.geo, self.fixed_pairs)
-        _rows, floor = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)
-        doomed = floor < -max(self.fault_slack, 1e-3)
-        if np.any(doomed):
-            # contact even with every robot braking now (a robot stopped faster than a_max, or the
-            # state began too close): the robots of those rows brake now, the least impact speed
-            robots = _row_members(pairs, np.flatnonzero(doomed)).ravel()
-            robots = np.unique(robots[robots >= 0])
-            u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
-            u_nom = u_nom.copy()
-            u_nom[robots] = u_brake[robots]
-            floor = np.where(doomed, -np.inf, floor)
-            h = self._lowest(x, u_nom, u_prev, pairs, floor)
-            if h >= 0.0:
-                return u_nom, h, True
-        u, h, solved = sqp(x, u_nom, u_prev, self.geo, pairs, floor, self._raw, self.sqp_iterations)
-        if solved:
-            return u, float(h), bool(np.any(doomed))
-        u, h, infeasible = self._braking_blend(x, u_nom, u_prev, pairs, floor)
-        return u, h, infeasible or bool(np.any(doomed))
+        u, h, doomed, done, pairs, floor = filter_call(
+            x, u_nom, u_prev, self.geo, self.fixed_pairs, self._raw, self.sqp_iterations
+        )
+        if done:
+            return u, float(h), doomed
+        u, h, infeasible = self._braking_blend(x, u, u_prev, pairs, floor)
+        return u, h, infeasible or doomed
 
     def _lowest(self, x, u, u_prev, pairs, floor) -> float:
         """Smallest row above its floor after ``u`` (m)."""
@@ -882,4 +941,4 @@ class SafetyFilter:
 
 
 def _arrays(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-    return tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
+    return tuple([np.ascontiguousarray(a, dtype=float) for a in arrays])
