@@ -10,56 +10,70 @@ medians of ``--repeats`` runs in one process, measured in CPU time
 * ``loop_us_per_step``: the loop's own Python per control step, that is the
   run's CPU time less the time inside the compiled team step and inside the
   safety layer's filter, over the number of steps (both timed by wrapping
-  them, so the wrappers' own cost is counted in those two, not in the loop).
+  them, so the wrappers' own cost, about 1 us a step each, is counted in
+  those two, not in the loop).
 
-    PYTHONPATH=src python benchmarks/loop_overhead.py [--strategy dual] [--path curved] [--json FILE]
+With ``--before REF`` the same figures of an older commit (exported as the
+package ``formation_mpc_before``, as ``compare_before_after.py`` does) are
+measured in the same process, the two trees alternating run by run.
+
+    PYTHONPATH=src python benchmarks/loop_overhead.py [--strategy dual] [--path curved] [--before REF]
+        [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-import formation_mpc.core.team_step as team_step_module
-from formation_mpc.api import simulate
-from formation_mpc.experiments.targets import build_scenario, resolve_settings
-from formation_mpc.sim.simulation import Simulation
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
-def _median_cpu_s(call, repeats: int) -> float:
-    """Median CPU seconds of ``call()`` over ``repeats`` runs (after one warm run)."""
-    call()
-    times = []
-    for _ in range(repeats):
+class Tree:
+    """One version of the package and the scenario under test in it."""
+
+    def __init__(self, package: str, strategy: str, path: str) -> None:
+        self.package = package
+        self.strategy, self.path = strategy, path
+        self.team_step = importlib.import_module(f"{package}.core.team_step")
+        self.Simulation = importlib.import_module(f"{package}.sim.simulation").Simulation
+        self.simulate = importlib.import_module(f"{package}.api").simulate
+        targets = importlib.import_module(f"{package}.experiments.targets")
+        self.scenario = targets.build_scenario(targets.resolve_settings(strategy, None, []), path)
+
+    def run_cpu_s(self) -> float:
         start = time.process_time()
-        call()
-        times.append(time.process_time() - start)
-    return float(np.median(times))
+        self.Simulation(self.scenario).run()
+        return time.process_time() - start
 
-
-def loop_share(scenario, repeats: int) -> dict[str, float]:
-    """Per-step CPU (us) of the whole step, the team step, the filter, and the rest (the loop's Python)."""
-    spent = {"team": 0.0, "filter": 0.0}
-    plain = team_step_module.team_step
-
-    def timed_team_step(*args):
+    def simulate_cpu_s(self) -> float:
         start = time.process_time()
-        plain(*args)
-        spent["team"] += time.process_time() - start
+        self.simulate(strategy=self.strategy, path=self.path)
+        return time.process_time() - start
 
-    rows = []
-    team_step_module.team_step = timed_team_step  # TeamCore picks it up when a run starts
-    try:
-        for r in range(repeats + 1):
-            spent["team"] = spent["filter"] = 0.0
-            sim = Simulation(scenario)
+    def split(self) -> tuple[float, float, float, int]:
+        """One run's CPU seconds: in all, in the team step, in the filter; and its steps."""
+        spent = {"team": 0.0, "filter": 0.0}
+        plain = self.team_step.team_step
+
+        def timed_team_step(*args):  # noqa: ANN002, ANN202
+            start = time.process_time()
+            plain(*args)
+            spent["team"] += time.process_time() - start
+
+        self.team_step.team_step = timed_team_step  # TeamCore picks it up when a run starts
+        try:
+            sim = self.Simulation(self.scenario)
             inner = sim.safety.filter
 
-            def timed_filter(*args, inner=inner):
+            def timed_filter(*args):  # noqa: ANN002, ANN202
                 start = time.process_time()
                 out = inner(*args)
                 spent["filter"] += time.process_time() - start
@@ -69,38 +83,33 @@ def loop_share(scenario, repeats: int) -> dict[str, float]:
             start = time.process_time()
             log = sim.run()
             total = time.process_time() - start
-            if r:  # the first run warms
-                rows.append((total, spent["team"], spent["filter"], log.steps))
-    finally:
-        team_step_module.team_step = plain
-    total, team, filt, steps = (np.median([row[c] for row in rows]) for c in range(4))
-    per = 1e6 / steps
-    return {
-        "step_us": total * per,
-        "team_step_us": team * per,
-        "filter_us": filt * per,
-        "loop_us_per_step": (total - team - filt) * per,
-    }
+        finally:
+            self.team_step.team_step = plain
+        return total, spent["team"], spent["filter"], log.steps
 
 
-def measure(strategy: str, path: str, repeats: int) -> dict[str, float]:
-    """The figures of the module docstring for one scenario."""
-    scenario = build_scenario(resolve_settings(strategy, None, []), path)
-    log = Simulation(scenario).run()
-    sim_s = log.steps * scenario.settings.mpc.dt
-    run_s = _median_cpu_s(lambda: Simulation(scenario).run(), repeats)
-    api_s = _median_cpu_s(lambda: simulate(strategy=strategy, path=path), repeats)
-    return {
-        "strategy": strategy,
-        "path": path,
-        "steps": log.steps,
-        "sim_time_s": sim_s,
-        "run_ms": run_s * 1e3,
-        "run_rtf": sim_s / run_s,
-        "simulate_ms": api_s * 1e3,
-        "simulate_rtf": sim_s / api_s,
-        **loop_share(scenario, repeats),
-    }
+def measure(trees: list[Tree], repeats: int) -> dict[str, dict[str, float]]:
+    """The figures of the module docstring for every tree, the trees alternating (medians)."""
+    rows: dict[str, dict[str, list[float]]] = {t.package: {} for t in trees}
+    for t in trees:  # warm: compile or load every kernel
+        t.run_cpu_s()
+        t.simulate_cpu_s()
+        t.split()
+    steps = {t.package: t.Simulation(t.scenario).run().steps for t in trees}
+    for _ in range(repeats):
+        for t in trees:
+            row = rows[t.package]
+            sim_s = steps[t.package] * t.scenario.settings.mpc.dt
+            run_s, api_s = t.run_cpu_s(), t.simulate_cpu_s()
+            total, team, filt, n = t.split()
+            per = 1e6 / n
+            for key, value in (("run_ms", run_s * 1e3), ("run_rtf", sim_s / run_s),
+                               ("simulate_ms", api_s * 1e3), ("simulate_rtf", sim_s / api_s),
+                               ("step_us", total * per), ("team_step_us", team * per),
+                               ("filter_us", filt * per), ("loop_us_per_step", (total - team - filt) * per)):
+                row.setdefault(key, []).append(value)
+    return {name: {"steps": steps[name], **{k: float(np.median(v)) for k, v in r.items()}}
+            for name, r in rows.items()}
 
 
 def main() -> None:
@@ -108,13 +117,30 @@ def main() -> None:
     parser.add_argument("--strategy", default="dual")
     parser.add_argument("--path", default="curved")
     parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--before", default=None, help="git ref of an older tree to measure alongside")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    row = measure(args.strategy, args.path, args.repeats)
-    for key, value in row.items():
-        print(f"{key:>18}: {value:.2f}" if isinstance(value, float) else f"{key:>18}: {value}")
+    with tempfile.TemporaryDirectory() as tmp:
+        packages = ["formation_mpc"]
+        if args.before:
+            from compare_before_after import export_before
+
+            sys.path.insert(0, tmp)
+            packages.insert(0, export_before(args.before, Path(tmp)))
+        import warnings
+
+        warnings.simplefilter("ignore")
+        trees = [Tree(p, args.strategy, args.path) for p in packages]
+        result = measure(trees, args.repeats)
+    names = [args.before, "this tree"] if args.before else ["this tree"]
+    print(f"{args.strategy} {args.path}: CPU medians of {args.repeats} runs" +
+          (", the trees alternating" if args.before else ""))
+    print(f"{'':>18}" + "".join(f"{n[:12]:>14}" for n in names))
+    for key in result["formation_mpc"]:
+        print(f"{key:>18}" + "".join(f"{result[p][key]:>14.2f}" for p in packages))
     if args.json:
-        args.json.write_text(json.dumps(row, indent=2) + "\n")
+        args.json.write_text(json.dumps({n: result[p] for n, p in zip(names, packages, strict=True)},
+                                        indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -893,6 +893,13 @@ class SafetyFilter:
         h = safe_margin(x, u_nom, u_prev, self.geo, self.fixed_pairs)  # (one small call: the common case)
         if h >= 0.0:
             return u_nom, float(h), False
+        return self.resolve(x, u_nom, u_prev)
+
+    def resolve(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        """:meth:`apply` once ``u_nom`` failed the safe-step test (:func:`safe_margin` < 0).
+
+        The arrays as :meth:`apply` takes them, C-contiguous float64.
+        """
         u, h, doomed, done, pairs, floor = filter_call(
             x, u_nom, u_prev, self.geo, self.fixed_pairs, self._raw, self.sqp_iterations
         )

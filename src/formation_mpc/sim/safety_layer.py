@@ -93,11 +93,13 @@ class SafetyLayer:
         u_nom = np.array(u_nom, dtype=float)
         self.nominal.append(u_nom)
         self._commanded = u_nom
-        if self.safety_filter is None:
+        f = self.safety_filter
+        if f is None:
             return u_nom
         start = time.perf_counter()
-        estimate = self.estimator.update(measured, u_prev)
-        u, h, infeasible = self.safety_filter.apply(estimate, u_nom, u_prev)
+        estimator = self.estimator
+        estimate = measured if estimator.exact else estimator.update(measured, u_prev)
+        u, h, infeasible = f.apply(estimate, u_nom, u_prev)
         self.times_s.append(time.perf_counter() - start)
         self.barrier.append(h)
         self.infeasible.append(infeasible)

@@ -146,6 +146,8 @@ class Simulation:
         self.wall_time_s = 0.0
         self._t = 0.0  # round(recorder.steps * dt, 9), kept by _advance
         self._plain = self._plain_step_data()
+        # the graph in force and its blend, fixed unless the strategy is hybrid
+        self._mode = None if self.team.hybrid is not None else (self.team.mode, self.team.blend)
         return self.team_state(np.zeros((n, 2)))
 
     @property
@@ -210,7 +212,8 @@ class Simulation:
         dt, monitor, ends, row, log = self._plain
         quiet = plain_step(k, inputs, measured, plant.state, team.nearest, dt, monitor, ends, row, log)
         plant.u_prev = inputs
-        recorder.recorded(team.mode, team.blend, time.perf_counter() - start)
+        mode, blend = self._mode or (team.mode, team.blend)
+        recorder.recorded(mode, blend, time.perf_counter() - start)
         self._t = t = round((k + 1) * dt, 9)
         if not quiet:
             self._decide_end(t)
