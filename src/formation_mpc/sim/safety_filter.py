@@ -91,9 +91,15 @@ def braking_inputs(
     n = x.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
-        out[i, 0] = min(max(-x[i, 3] / dt, -a_max), a_max)
+        out[i, 0] = _braking_accel(x[i, 3], a_max, dt)
         out[i, 1] = _toward_zero(u_prev[i, 1], domega_step)
     return out
+
+
+@njit
+def _braking_accel(v: float, a_max: float, dt: float) -> float:
+    """The backup policy's acceleration at speed ``v`` (m/s): to rest in one step, at most ``a_max``."""
+    return min(max(-v / dt, -a_max), a_max)
 
 
 @njit
@@ -208,7 +214,7 @@ def _brake_into(track: np.ndarray, i: int, state: np.ndarray, w: float, bounds: 
         if w != 0.0:  # the heading turns: its cosine and sine anew (else they stand)
             th += w * dt
             c, s = np.cos(th), np.sin(th)
-        v += min(max(-v / dt, -a_max), a_max) * dt
+        v += _braking_accel(v, a_max, dt) * dt
         track[m + 1, i, 0] = px
         track[m + 1, i, 1] = py
 
@@ -332,17 +338,6 @@ def track_rows(ta, tb, pairs, geo, slack, skip_above) -> tuple[np.ndarray, np.nd
 
 
 @njit
-def _next_states(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        out[i, 0] = x[i, 0] + x[i, 3] * np.cos(x[i, 2]) * dt
-        out[i, 1] = x[i, 1] + x[i, 3] * np.sin(x[i, 2]) * dt
-        out[i, 2] = x[i, 2] + u[i, 1] * dt
-        out[i, 3] = x[i, 3] + u[i, 0] * dt
-    return out
-
-
-@njit
 def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]:
     """Braking tracks (S + 1, n, 2) after ``u`` (track ``A``) and after braking now (track ``B``).
 
@@ -351,15 +346,22 @@ def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]
     longer track changes no row.
     """
     a_max, dw, dt = par[_AMAX], par[_DW], par[_DT]
-    u_brake = braking_inputs(x, u_prev, a_max, dw, dt)
-    xa = _next_states(x, u, dt)
-    xb = _next_states(x, u_brake, dt)
+    n = x.shape[0]
     worst = 0.0
-    for i in range(x.shape[0]):
-        worst = max(worst, abs(xa[i, 3]) + extra_speed, abs(xb[i, 3]))
+    for i in range(n):  # the next speeds under u and under braking
+        v = x[i, 3]
+        worst = max(worst, abs(v + u[i, 0] * dt) + extra_speed, abs(v + _braking_accel(v, a_max, dt) * dt))
     steps = int(np.ceil(worst / (a_max * dt) - 1e-9)) + 1
-    ta = braking_track(xa, u[:, 1].copy(), a_max, dw, dt, steps)
-    tb = braking_track(xb, u_brake[:, 1].copy(), a_max, dw, dt, steps)
+    ta = np.empty((steps + 1, n, 2))
+    tb = np.empty((steps + 1, n, 2))
+    bounds = (a_max, dw, dt)
+    for i in range(n):  # braking_track from the next states under u and under braking_inputs
+        th, v = x[i, 2], x[i, 3]
+        px = x[i, 0] + v * np.cos(th) * dt
+        py = x[i, 1] + v * np.sin(th) * dt
+        _brake_into(ta, i, (px, py, th + u[i, 1] * dt, v + u[i, 0] * dt), u[i, 1], bounds)
+        w = _toward_zero(u_prev[i, 1], dw)
+        _brake_into(tb, i, (px, py, th + w * dt, v + _braking_accel(v, a_max, dt) * dt), w, bounds)
     return ta, tb
 
 
@@ -516,7 +518,7 @@ def _perturbed_tracks(x, u, involved, par, steps) -> np.ndarray:
         for c in range(2):
             a = u[i, 0] + (step[0] if c == 0 else 0.0)
             w = u[i, 1] + (step[1] if c == 1 else 0.0)
-            state[0] = x[i, 0] + x[i, 3] * np.cos(x[i, 2]) * dt  # as _next_states
+            state[0] = x[i, 0] + x[i, 3] * np.cos(x[i, 2]) * dt  # as team_tracks
             state[1] = x[i, 1] + x[i, 3] * np.sin(x[i, 2]) * dt
             state[2] = x[i, 2] + w * dt
             state[3] = x[i, 3] + a * dt
