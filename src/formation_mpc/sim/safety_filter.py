@@ -544,7 +544,8 @@ def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
     """Rows above their floors after ``u``, the rows below ``ACTIVE_M`` and their forward-difference Jacobian.
 
     Returns ``(rel, active, members, jac)``: ``rel`` (rows,) each row less
-    its floor (m); ``active`` (R,) the rows with ``rel < ACTIVE_M``;
+    its floor (m); ``active`` (R,) the rows with ``rel < ACTIVE_M`` (none
+    when every row is at or above its floor: nothing to solve);
     ``members`` (R, 2) their robots (:func:`_row_members`); ``jac`` (R, 4)
     the derivatives (m per m/s^2, m per rad/s) of each active row in
     ``a_i, omega_i, a_j, omega_j`` of its robots ``i, j``. Only a row's own
@@ -557,6 +558,8 @@ def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
     ta, tb = team_tracks(x, u, u_prev, par, du[0] * par[_DT])
     h, _floor = track_rows(ta, tb, pairs, geo, slack, ACTIVE_M)
     rel = h - floor
+    if np.min(rel) >= 0.0:  # every row at or above its floor: the QP is done, no Jacobian needed
+        return rel, np.zeros(0, dtype=np.int64), np.zeros((0, 2), dtype=np.int64), np.zeros((0, 4))
     active = np.flatnonzero(rel < ACTIVE_M)
     members = _row_members(pairs, active)
     involved = np.zeros(x.shape[0], dtype=np.bool_)
