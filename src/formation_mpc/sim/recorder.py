@@ -138,10 +138,10 @@ class Recorder:
         plan.qp_failures = 0
         return plan
 
-    def recorded(self, mode: str, blend: float, wall_s: float) -> None:
-        """Finish the row ``record_step`` wrote from :meth:`next_plan`: mode, blend, times; one step more."""
+    def recorded(self, mode: str, blend: float, wall_s: float, plan: TeamPlan | None = None) -> None:
+        """Finish the row of ``plan`` (default :meth:`next_plan`'s): mode, blend, times; one step more."""
         k = self.steps
-        plan = self.scratch
+        plan = self.scratch if plan is None else plan
         self.modes[k] = mode
         self.blend[k] = blend
         self.sim_step_times_s[k] = wall_s
@@ -189,12 +189,7 @@ class Recorder:
             self.fallbacks[k] = plan.fallbacks
         self._row = None
         self.progress[k] = progress
-        self.modes[k] = mode
-        self.blend[k] = blend
-        self.sim_step_times_s[k] = wall_s
-        self._qp_times.append(plan.qp_times_s)
-        self.qp_failures += plan.qp_failures
-        self.steps = k + 1
+        self.recorded(mode, blend, wall_s, plan)
 
     def log(
         self,
