@@ -11,7 +11,11 @@ medians of ``--repeats`` runs in one process, measured in CPU time
   run's CPU time less the time inside the compiled team step and inside the
   safety layer's filter, over the number of steps (both timed by wrapping
   them, so the wrappers' own cost, about 1 us a step each, is counted in
-  those two, not in the loop).
+  those two, not in the loop);
+* ``planner_us``, part of the loop: the planner's Python around the team step
+  (``TeamPlanner.plan`` less the team step, timed by a third wrapper), and
+  ``simulation_us``, the rest: the simulation's own (plant, monitor, recorder,
+  end checks).
 
 With ``--before REF`` the same figures of an older commit (exported as the
 package ``formation_mpc_before``, as ``compare_before_after.py`` does) are
@@ -58,10 +62,18 @@ class Tree:
         self.simulate(strategy=self.strategy, path=self.path)
         return time.process_time() - start
 
-    def split(self) -> tuple[float, float, float, int]:
-        """One run's CPU seconds: in all, in the team step, in the filter; and its steps."""
-        spent = {"team": 0.0, "filter": 0.0}
+    def split(self) -> tuple[float, float, float, float, int]:
+        """One run's CPU seconds: in all, in the team step, in the filter, in the planner; and its steps."""
+        spent = {"team": 0.0, "filter": 0.0, "plan": 0.0}
         plain = self.team_step.team_step
+        planner = importlib.import_module(f"{self.package}.control.team").TeamPlanner
+        plan = planner.plan
+
+        def timed_plan(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            start = time.process_time()
+            out = plan(*args, **kwargs)
+            spent["plan"] += time.process_time() - start
+            return out
 
         def timed_team_step(*args):  # noqa: ANN002, ANN202
             start = time.process_time()
@@ -69,6 +81,7 @@ class Tree:
             spent["team"] += time.process_time() - start
 
         self.team_step.team_step = timed_team_step  # TeamCore picks it up when a run starts
+        planner.plan = timed_plan
         try:
             sim = self.Simulation(self.scenario)
             inner = sim.safety.filter
@@ -85,7 +98,8 @@ class Tree:
             total = time.process_time() - start
         finally:
             self.team_step.team_step = plain
-        return total, spent["team"], spent["filter"], log.steps
+            planner.plan = plan
+        return total, spent["team"], spent["filter"], spent["plan"], log.steps
 
 
 def measure(trees: list[Tree], repeats: int) -> dict[str, dict[str, float]]:
@@ -101,12 +115,14 @@ def measure(trees: list[Tree], repeats: int) -> dict[str, dict[str, float]]:
             row = rows[t.package]
             sim_s = steps[t.package] * t.scenario.settings.mpc.dt
             run_s, api_s = t.run_cpu_s(), t.simulate_cpu_s()
-            total, team, filt, n = t.split()
+            total, team, filt, plan, n = t.split()
             per = 1e6 / n
             for key, value in (("run_ms", run_s * 1e3), ("run_rtf", sim_s / run_s),
                                ("simulate_ms", api_s * 1e3), ("simulate_rtf", sim_s / api_s),
                                ("step_us", total * per), ("team_step_us", team * per),
-                               ("filter_us", filt * per), ("loop_us_per_step", (total - team - filt) * per)):
+                               ("filter_us", filt * per), ("loop_us_per_step", (total - team - filt) * per),
+                               ("planner_us", (plan - team) * per),
+                               ("simulation_us", (total - plan - filt) * per)):
                 row.setdefault(key, []).append(value)
     return {name: {"steps": steps[name], **{k: float(np.median(v)) for k, v in r.items()}}
             for name, r in rows.items()}

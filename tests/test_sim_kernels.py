@@ -132,9 +132,14 @@ def _plain_numpy(u, measured, state, dt, watch, book, ends):
     return not any(events)
 
 
+LOGGED = ("planned", "references", "predictions", "step_times_s", "iterations", "fallbacks", "inputs",
+          "states", "progress")
+
+
 @pytest.mark.parametrize("n", [2, 4, 9])
 def test_the_plain_step_is_the_monitor_and_plant_in_numpy_and_writes_the_log_row(n: int) -> None:
     from formation_mpc.core.sim_kernels import plain_step
+    from formation_mpc.sim.recorder import Recorder
 
     horizon, steps = 6, 5
     quiet_seen = set()
@@ -145,21 +150,28 @@ def test_the_plain_step_is_the_monitor_and_plant_in_numpy_and_writes_the_log_row
         ref_watch = tuple(a.copy() for a in watch)
         ref_state, ref_book = state.copy(), book.copy()
         want = _plain_numpy(u, measured, ref_state, 0.05, ref_watch, ref_book, ends)
-        row = (RNG.normal(size=(n, 2)), RNG.normal(size=(n, 4)), RNG.normal(size=(n, horizon + 1, 4)),
-               RNG.uniform(size=n), RNG.integers(0, 5, n), RNG.uniform(size=n) > 0.5)
-        log = (np.zeros((steps, n, 2)), np.zeros((steps, n, 4)), np.zeros((steps, n, horizon + 1, 4)),
-               np.zeros((steps, n)), np.zeros((steps, n), dtype=np.int64), np.zeros((steps, n), dtype=bool),
-               np.zeros((steps, n, 2)), np.zeros((steps + 1, n, 4)), np.zeros((steps, n), dtype=np.int64))
+        recorder = Recorder(steps, RNG.normal(size=(n, 4)), horizon)
+        plan = recorder.next_plan()
+        for a in (plan.inputs, plan.references, plan.predictions, plan.step_times_s):
+            a[...] = RNG.normal(size=a.shape)
+        plan.iterations[:] = RNG.integers(0, 5, n)
+        plan.fallbacks[:] = RNG.uniform(size=n) > 0.5
         progress = RNG.integers(0, 500, n)
         k = int(RNG.integers(0, steps))
-        got = plain_step(k, u, measured, state, progress, 0.05, (watch, book), ends, row, log)
+        before = {name: getattr(recorder, name).copy() for name in LOGGED}
+        got = plain_step(k, u, measured, state, progress, 0.05, (watch, book), ends, recorder.row_arrays,
+                         recorder.log_arrays)
         assert got == want
         quiet_seen.add(got)
         assert np.array_equal(state, ref_state) and np.array_equal(book, ref_book)
         for a, b in zip(watch, ref_watch, strict=True):
             assert np.array_equal(a, b)
-        for a, b in zip(log[:6], row, strict=True):
-            assert np.array_equal(a[k], b) and not np.any(np.delete(a, k, axis=0))
-        assert np.array_equal(log[6][k], u) and np.array_equal(log[7][k + 1], state)
-        assert np.array_equal(log[8][k], progress)
+        wrote = {"planned": plan.inputs, "references": plan.references, "predictions": plan.predictions,
+                 "step_times_s": plan.step_times_s, "iterations": plan.iterations,
+                 "fallbacks": plan.fallbacks, "inputs": u, "progress": progress}
+        for name in LOGGED:  # the step's row and nothing else
+            now, was = getattr(recorder, name), before[name]
+            row = k + 1 if name == "states" else k
+            assert np.array_equal(now[row], state if name == "states" else wrote[name])
+            assert np.array_equal(np.delete(now, row, axis=0), np.delete(was, row, axis=0), equal_nan=True)
     assert quiet_seen == {True, False}  # both answers were exercised

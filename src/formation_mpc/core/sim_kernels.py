@@ -203,31 +203,29 @@ def watch_and_move(
 def record_step(
     k: int, row: tuple, log: tuple, u: np.ndarray, state: np.ndarray, progress: np.ndarray
 ) -> None:
-    """Copy one step into the log's row ``k``: the plan's arrays, the inputs taken, the states after.
+    """Copy one step into the log's row ``k``: the plan, the inputs taken, the states after, the progress.
 
-    ``row`` is ``(inputs, references, predictions, step_times_s, iterations,
-    fallbacks)`` of the step's :class:`~formation_mpc.control.team.TeamPlan`,
-    ``log`` the same arrays of the log (one row per step) followed by the
-    log's ``inputs``, ``states`` (one more row) and ``progress``.
+    ``row`` is ``(floats (P,), iterations (n,), fallbacks (n,))`` of the
+    step's :class:`~formation_mpc.control.team.TeamPlan` (its float arrays
+    laid out in one buffer), ``log`` is ``(rows (S + 1, P + 6 n), int_rows (S,
+    2 n), fallbacks (S, n))`` of the :class:`~formation_mpc.sim.recorder.Recorder`:
+    row ``k`` of ``rows`` takes the plan's floats then ``u`` (n, 2), row ``k +
+    1`` the states (n, 4) after the step in its last ``4 n`` columns; row ``k``
+    of ``int_rows`` the iterations then the ``progress``.
     """
-    planned, references, predictions, step_times, iterations, fallbacks = row
-    l_planned, l_references, l_predictions, l_step_times, l_iterations, l_fallbacks, l_inputs, l_states, \
-        l_progress = log
-    n = state.shape[0]
+    floats, iterations, fallbacks = row
+    rows, int_rows, l_fallbacks = log
+    n, size = state.shape[0], floats.shape[0]
+    for c in range(size):
+        rows[k, c] = floats[c]
     for i in range(n):
         for c in range(2):
-            l_planned[k, i, c] = planned[i, c]
-            l_inputs[k, i, c] = u[i, c]
+            rows[k, size + 2 * i + c] = u[i, c]
         for c in range(4):
-            l_references[k, i, c] = references[i, c]
-            l_states[k + 1, i, c] = state[i, c]
-        for m in range(predictions.shape[1]):
-            for c in range(4):
-                l_predictions[k, i, m, c] = predictions[i, m, c]
-        l_step_times[k, i] = step_times[i]
-        l_iterations[k, i] = iterations[i]
+            rows[k + 1, size + 2 * n + 4 * i + c] = state[i, c]
+        int_rows[k, i] = iterations[i]
+        int_rows[k, n + i] = progress[i]
         l_fallbacks[k, i] = fallbacks[i]
-        l_progress[k, i] = progress[i]
 
 
 @njit

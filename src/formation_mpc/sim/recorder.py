@@ -102,15 +102,19 @@ class Recorder:
     def __init__(self, max_steps: int, initial_states: np.ndarray, horizon: int) -> None:
         n = initial_states.shape[0]
         self.steps = 0
-        self.states = np.empty((max_steps + 1, n, 4))
+        # one row of floats per step (the plan, the inputs taken, the states after: row k + 1 holds
+        # the states after step k, row 0 the initial ones) and one of ints, so that the compiled
+        # step copies a step into three arrays (record_step); the log's arrays are views of them
+        plan_shapes = ((n, 2), (n, 4), (n, horizon + 1, 4), (n,))
+        self.rows = np.empty((max_steps + 1, sum(map(_size, plan_shapes)) + 6 * n))
+        self.planned, self.references, self.predictions, self.step_times_s, self.inputs, self.states = \
+            _blocks(self.rows, (*plan_shapes, (n, 2), (n, 4)))
+        self.planned, self.references, self.predictions, self.step_times_s, self.inputs = (
+            a[:max_steps] for a in (self.planned, self.references, self.predictions, self.step_times_s,
+                                    self.inputs))
         self.states[0] = initial_states
-        self.inputs = np.empty((max_steps, n, 2))
-        self.planned = np.empty((max_steps, n, 2))  # the team's plan is written in place (plan_row)
-        self.references = np.empty((max_steps, n, 4))
-        self.predictions = np.empty((max_steps, n, horizon + 1, 4))
-        self.progress = np.empty((max_steps, n), dtype=int)
-        self.step_times_s = np.empty((max_steps, n))
-        self.iterations = np.empty((max_steps, n), dtype=int)
+        self.int_rows = np.empty((max_steps, 2 * n), dtype=np.int64)
+        self.iterations, self.progress = _blocks(self.int_rows, ((n,), (n,)))
         self.fallbacks = np.empty((max_steps, n), dtype=bool)
         self.modes = np.empty(max_steps, dtype=object)
         self.blend = np.empty(max_steps)
@@ -118,13 +122,17 @@ class Recorder:
         self._qp_times: list = []  # every step's list of QP times (s), joined by log()
         self.qp_failures = 0
         self._row: TeamPlan | None = None
-        # the plan of a step recorded by the compiled loop step (core.sim_kernels.record_step)
-        self.scratch = TeamPlan.empty(n, horizon)
-        sc = self.scratch
-        self.row_arrays = (sc.inputs, sc.references, sc.predictions, sc.step_times_s, sc.iterations,
-                           sc.fallbacks)
-        self.log_arrays = (self.planned, self.references, self.predictions, self.step_times_s,
-                           self.iterations, self.fallbacks, self.inputs, self.states, self.progress)
+        # the plan of a step recorded by the compiled loop step (core.sim_kernels.record_step), its
+        # floats in one buffer laid out as the start of a row
+        buffer = np.empty(sum(map(_size, plan_shapes)))
+        inputs, references, predictions, step_times = (a[0] for a in _blocks(buffer[None], plan_shapes))
+        self.scratch = TeamPlan(
+            inputs=inputs, references=references, predictions=predictions, step_times_s=step_times,
+            iterations=np.zeros(n, dtype=np.int64), fallbacks=np.zeros(n, dtype=bool), qp_times_s=[],
+            qp_failures=0,
+        )
+        self.row_arrays = (buffer, self.scratch.iterations, self.scratch.fallbacks)
+        self.log_arrays = (self.rows, self.int_rows, self.fallbacks)
 
     def next_plan(self) -> TeamPlan:
         """The one :class:`TeamPlan` a planner writes every step into, emptied of QP times and failures.
@@ -223,3 +231,19 @@ class Recorder:
             mode_switches=mode_switches,
             sim_step_times_s=self.sim_step_times_s[:s].copy(),
         )
+
+
+def _size(shape: tuple[int, ...]) -> int:
+    return int(np.prod(shape))
+
+
+def _blocks(rows: np.ndarray, shapes: tuple[tuple[int, ...], ...]) -> list[np.ndarray]:
+    """Views of consecutive column blocks of ``rows`` (R, W), block ``b`` as (R, *shapes[b])."""
+    out, start = [], 0
+    for shape in shapes:
+        block = rows[:, start : start + _size(shape)].reshape(rows.shape[0], *shape)
+        if not np.may_share_memory(block, rows):  # (reshaping a block of whole rows never copies)
+            raise AssertionError("a log block is not a view of its rows")
+        out.append(block)
+        start += _size(shape)
+    return out
