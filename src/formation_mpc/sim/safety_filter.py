@@ -497,10 +497,21 @@ def safe_margin(x, u, u_prev, geo, fixed) -> float:
     ``ACTIVE_M``; otherwise at least ``ACTIVE_M`` (pairs whose tracks are that
     far apart beyond their keep-out are not traced).
     """
+    return screen(x, u, u_prev, geo, fixed, np.empty(0))
+
+
+@njit
+def screen(x, u, u_prev, geo, fixed, floor_out) -> float:
+    """:func:`safe_margin`, keeping the rows' floors in ``floor_out`` when it is their size (``fixed`` pairs).
+
+    A failed test then hands :func:`filter_call` the floors it would compute again.
+    """
     par = geo[4]
     ta, tb = team_tracks(x, u, u_prev, par, 0.0)
     pairs = fixed if fixed.shape[0] > 0 else track_pairs(ta, tb, geo)
     h, floor = track_rows(ta, tb, pairs, geo, par[_SLACK], ACTIVE_M)
+    if fixed.shape[0] > 0 and floor_out.shape[0] == floor.shape[0]:
+        floor_out[:] = floor
     return _margin(h, floor, par[_SLACK])
 
 
@@ -737,8 +748,11 @@ def _rows_to_check(x, u, u_prev, geo, fixed) -> tuple:
 
 
 @njit
-def filter_call(x, u_nom, u_prev, geo, fixed, raw, iterations) -> tuple:
+def filter_call(x, u_nom, u_prev, geo, fixed, raw, iterations, screened) -> tuple:
     """:meth:`SafetyFilter.apply` up to the braking blend, in one compiled call.
+
+    ``screened``: the floors :func:`screen` kept of ``u_nom`` on the ``fixed``
+    pairs, which failed the test; empty to test here.
 
     Returns ``(u, h, doomed, done, pairs, floor)``: the inputs and their
     smallest row above its floor (m), whether a row was doomed (its robots
@@ -746,9 +760,12 @@ def filter_call(x, u_nom, u_prev, geo, fixed, raw, iterations) -> tuple:
     ``u`` (the asked inputs, doomed robots braking) toward braking on
     ``pairs`` with ``floor``.
     """
-    margin, pairs, floor = _rows_to_check(x, u_nom, u_prev, geo, fixed)
-    if margin >= 0.0:
-        return u_nom, margin, False, True, pairs, floor
+    if fixed.shape[0] > 0 and screened.shape[0] > 0:
+        pairs, floor = fixed, screened.copy()
+    else:
+        margin, pairs, floor = _rows_to_check(x, u_nom, u_prev, geo, fixed)
+        if margin >= 0.0:
+            return u_nom, margin, False, True, pairs, floor
     par = geo[4]
     doom = -max(par[_SLACK], 1e-3)
     doomed = np.flatnonzero(floor < doom)
@@ -831,6 +848,8 @@ class SafetyFilter:
         n = self.radii.shape[0]
         fixed = all_pairs(n) if n < SCAN_ALL_BELOW else np.zeros((0, 2), dtype=np.int64)
         object.__setattr__(self, "fixed_pairs", fixed)
+        # the floors of the fixed pairs' and the robots' rows, kept by the screen for the rest of a call
+        object.__setattr__(self, "_floor", np.empty(fixed.shape[0] + n if fixed.shape[0] else 0))
 
     @property
     def a_max(self) -> float:
@@ -895,18 +914,23 @@ class SafetyFilter:
             the whole team braking now: those robots brake.
         """
         x, u_nom, u_prev = _arrays(x, u_nom, u_prev)
-        h = safe_margin(x, u_nom, u_prev, self.geo, self.fixed_pairs)  # (one small call: the common case)
+        floor = self._floor
+        h = screen(x, u_nom, u_prev, self.geo, self.fixed_pairs, floor)  # (one small call: the common case)
         if h >= 0.0:
             return u_nom, float(h), False
-        return self.resolve(x, u_nom, u_prev)
+        return self.resolve(x, u_nom, u_prev, floor)
 
-    def resolve(self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float, bool]:
+    def resolve(
+        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray, screened: np.ndarray | None = None
+    ) -> tuple[np.ndarray, float, bool]:
         """:meth:`apply` once ``u_nom`` failed the safe-step test (:func:`safe_margin` < 0).
 
-        The arrays as :meth:`apply` takes them, C-contiguous float64.
+        The arrays as :meth:`apply` takes them, C-contiguous float64;
+        ``screened`` the floors :func:`screen` kept of that test, if any.
         """
         u, h, doomed, done, pairs, floor = filter_call(
-            x, u_nom, u_prev, self.geo, self.fixed_pairs, self._raw, self.sqp_iterations
+            x, u_nom, u_prev, self.geo, self.fixed_pairs, self._raw, self.sqp_iterations,
+            np.empty(0) if screened is None else screened,
         )
         if done:
             return u, float(h), doomed
