@@ -81,6 +81,15 @@ class Plant:
         # the stopped-robot fault can fire in this run (else its per-step checks are skipped)
         self._stop_fault = settings.faults.stop_robot >= 0
 
+    @property
+    def plain(self) -> bool:
+        """True when the plant adds nothing to the inputs it is given: no noise, delay or stopped robot.
+
+        The measurement is then the true state, and the inputs a step is given
+        are the inputs it takes.
+        """
+        return not (self._measure_noise or self._actuation_std > 0 or self._delay or self._stop_fault)
+
     def measure(self) -> np.ndarray:
         """The states the controllers see: the true states plus measurement noise."""
         if not self._measure_noise:  # no draw at all: a noise-free run uses no random numbers

@@ -191,9 +191,8 @@ class Simulation:
         the measured states are the true ones and the inputs the filter
         returns are the inputs the plant takes.
         """
-        plant, s = self.plant, self.settings
-        if (self.input_filter is not None or self.estimator is not None or plant._measure_noise
-                or plant._actuation_std > 0 or plant._delay or plant._stop_fault):
+        s = self.settings
+        if self.input_filter is not None or self.estimator is not None or not self.plant.plain:
             return None
         fa = s.faults
         ends = np.array([s.goal.stop_speed, fa.squeeze_clearance_m, fa.break_tolerance_m, fa.gap_speed_mps])
@@ -206,7 +205,7 @@ class Simulation:
         start = time.perf_counter()
         recorder, plant, team = self.recorder, self.plant, self.team
         k = recorder.steps
-        measured = plant.state.copy()
+        measured = plant.measure()  # (a copy of the true states)
         plan = team.plan(measured, plant.u_prev, self._t, True, recorder.next_plan())
         inputs = self.safety.filter(measured, plan.inputs, plant.u_prev)
         dt, monitor, ends, row, log = self._plain
