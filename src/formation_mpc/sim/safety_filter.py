@@ -31,22 +31,26 @@ is below ``-fault_slack`` (contact even braking) makes its robots brake at
 once.
 
 Each step: the controllers' inputs pass unchanged when every row is at or
-above its floor (one compiled call; the common case). Otherwise a QP finds the
-least change, weighted by the bounds, that keeps every linearized row above
-its floor within the input bounds (box, speed after the step, yaw-rate
-change), solved with DAQP and re-linearized up to three times; if that fails,
-the robots of the violated rows are blended toward braking,
+above its floor (one compiled call, :func:`screen`; the common case).
+Otherwise one more compiled call (:func:`filter_call`, which takes the
+screen's floors) finds the call's pairs, brakes doomed robots and solves a
+QP for the least change, weighted by the bounds, that keeps every linearized
+row above its floor within the input bounds (box, speed after the step,
+yaw-rate change), with DAQP, re-linearized up to three times; if that fails,
+the robots of the violated rows are blended toward braking (in Python, the
+last resort),
 ``u_B + lambda (u - u_B)``, with the largest ``lambda`` in ``[0, 1]`` found by
 bisection (``lambda = 0``, the team braking, always meets the floors).
 
 Cost: only pairs near enough to bind are checked (:func:`filter_pairs`: a
-cutoff from each robot's braking reach, found through a cell grid,
+cutoff from each robot's braking reach, found through the cell grid of
+:mod:`formation_mpc.core.neighbour_grid`,
 :mod:`formation_mpc.sim.neighbours`), so a step costs O(n) in time and memory
-for a team spread over the floor; the Jacobian has a row per near pair that
-is close to its floor, each touching its two robots, and the QP splits into
-one small dense QP per group of robots those rows link, solved by DAQP's C
-routine from compiled code (:func:`cluster_step`). The result is the one the
-all-pairs filter gives: the pairs left out can change none of its decisions.
+for a team spread over the floor; the Jacobian has a row per near pair that is
+close to its floor, each touching its two robots, and the QP splits into one
+small dense QP per group of robots those rows link, solved by DAQP's C routine
+from compiled code (:func:`cluster_step`). The result is the one the all-pairs
+filter gives: the pairs left out can change none of its decisions.
 
 Pure numerics: arrays in, arrays out. The kernels compile with numba when it
 is installed (:func:`formation_mpc.core.jit.njit`).
