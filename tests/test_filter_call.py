@@ -2,10 +2,11 @@
 
 :func:`~formation_mpc.sim.safety_filter.filter_call` does in one compiled
 call what :meth:`SafetyFilter.apply` used to do between compiled pieces: the
-safe-step test, the call's pairs and floors, the doomed rows, the QP. The
-reference here is that sequence of pieces; every return must be the same,
-exactly, on crowded random teams (doomed rows and braking blends included:
-with one QP iteration the blend runs often).
+safe-step test, the call's pairs and floors, the doomed rows, the QP; and
+the braking blend is compiled too. The reference here is that sequence of
+pieces with the blend in numpy; every return must be the same, exactly, on
+crowded random teams (doomed rows and braking blends included: with one QP
+iteration the blend runs often).
 """
 
 from __future__ import annotations
@@ -38,8 +39,43 @@ def apply_by_pieces(f: sf.SafetyFilter, x: np.ndarray, u_nom: np.ndarray, u_prev
     u, h, solved = sf.sqp(x, u_nom, u_prev, f.geo, pairs, floor, f._raw, f.sqp_iterations)
     if solved:
         return u, float(h), bool(np.any(doomed))
-    u, h, infeasible = f._braking_blend(x, u_nom, u_prev, pairs, floor)
+    u, h, infeasible = blend_readable(f, x, u_nom, u_prev, pairs, floor)
     return u, h, infeasible or bool(np.any(doomed))
+
+
+def blend_readable(f: sf.SafetyFilter, x, u_nom, u_prev, pairs, floor) -> tuple:  # noqa: ANN001
+    """The braking blend in numpy, as the filter had it before it was compiled."""
+    n = x.shape[0]
+    u_brake = sf.braking_inputs(x, u_prev, f.a_max, f.domega_step, f.dt)
+    members = np.zeros(n, dtype=bool)
+    h = sf.next_rows(x, u_nom, u_prev, f.geo, pairs, sf.ACTIVE_M)[0] - floor
+    best_u, best_h = u_nom, float(np.min(h))
+    while True:
+        grow = sf._row_members(pairs, np.array([int(np.argmin(h))]))[0]
+        grow = grow[grow >= 0]
+        if members[grow].all():
+            if members.all():
+                break
+            members[:] = True
+        members[grow] = True
+        u = np.where(members[:, None], u_brake, u_nom)
+        h = sf.next_rows(x, u, u_prev, f.geo, pairs, sf.ACTIVE_M)[0] - floor
+        if np.min(h) > best_h:
+            best_u, best_h = u, float(np.min(h))
+        if best_h >= 0.0:
+            break
+    if best_h < 0.0:
+        return best_u, best_h, True
+    lo, hi = 0.0, 1.0
+    for _ in range(f.bisections):
+        mid = 0.5 * (lo + hi)
+        u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
+        h_mid = float(np.min(sf.next_rows(x, u, u_prev, f.geo, pairs, sf.ACTIVE_M)[0] - floor))
+        if h_mid >= 0.0:
+            lo, best_h = mid, h_mid
+        else:
+            hi = mid
+    return np.where(members[:, None], u_brake + lo * (u_nom - u_brake), u_nom), best_h, False
 
 
 @pytest.mark.parametrize("n, spacing", [(3, 0.35), (5, 0.5), (9, 0.8), (60, 0.5)])
@@ -48,7 +84,14 @@ def test_the_compiled_call_returns_what_the_pieces_return(n: int, spacing: float
     rng = np.random.default_rng(7 * n + iterations)
     f = make_filter(n)
     object.__setattr__(f, "sqp_iterations", iterations)
-    seen = {"passed": 0, "doomed": 0, "changed": 0}
+    seen = {"passed": 0, "doomed": 0, "changed": 0, "blends": 0}
+    blend = sf.SafetyFilter._braking_blend
+
+    def counted(*args):  # noqa: ANN002, ANN202
+        seen["blends"] += 1
+        return blend(f, *args)
+
+    object.__setattr__(f, "_braking_blend", counted)
     for _ in range(60 if n < 60 else 8):
         x, u, u_prev = random_dense_team(rng, n, spacing)
         got = f.apply(x, u, u_prev)
@@ -60,3 +103,4 @@ def test_the_compiled_call_returns_what_the_pieces_return(n: int, spacing: float
         seen["doomed"] += got[2]
         seen["changed"] += not np.array_equal(got[0], u)
     assert seen["changed"] > 0 and (n >= 60 or seen["doomed"] > 0)
+    assert iterations > 1 or n >= 60 or seen["blends"] > 0  # the compiled blend was compared too

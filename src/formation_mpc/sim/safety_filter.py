@@ -795,6 +795,86 @@ def filter_call(x, u_nom, u_prev, geo, fixed, raw, iterations, screened) -> tupl
     return u_nom, h, doomed.shape[0] > 0, False, pairs, floor
 
 
+@njit
+def _min_first(h: np.ndarray) -> tuple[float, int]:
+    """``(np.min(h), np.argmin(h))`` as numpy has them: NaN and its first index when there is one."""
+    best, at = h[0], 0
+    for r in range(h.shape[0]):
+        if np.isnan(h[r]):
+            return h[r], r
+        if h[r] < best:
+            best, at = h[r], r
+    return best, at
+
+
+@njit
+def _lowest_rows(x, u, u_prev, geo, pairs, floor) -> tuple[float, int]:
+    """The smallest row above its floor after ``u`` (m) and its index (:func:`_min_first`)."""
+    return _min_first(next_rows(x, u, u_prev, geo, pairs, ACTIVE_M)[0] - floor)
+
+
+@njit
+def _blended(u_brake, u_nom, members, factor) -> np.ndarray:
+    """``u_B + factor (u - u_B)`` for the ``members`` robots, ``u`` for the others (n, 2).
+
+    ``factor`` None: ``u_B`` itself for the members.
+    """
+    out = u_nom.copy()
+    for i in range(u_nom.shape[0]):
+        if members[i]:
+            for c in range(2):
+                if factor is None:
+                    out[i, c] = u_brake[i, c]
+                else:
+                    out[i, c] = u_brake[i, c] + factor * (u_nom[i, c] - u_brake[i, c])
+    return out
+
+
+@njit
+def braking_blend(x, u_nom, u_prev, geo, pairs, floor, bisections) -> tuple[np.ndarray, float, bool]:
+    """The last resort: the robots of violated rows toward braking, by the largest safe blend factor.
+
+    Robots join the braking set row by row (the worst row's robots first)
+    until the rows meet their floors (or every robot brakes); then the
+    factor ``lambda`` of ``u_B + lambda (u - u_B)`` for the set is bisected
+    ``bisections`` times. Returns the inputs (n, 2), their smallest row above
+    its floor (m) and True when even the best set braking left a row below
+    its floor.
+    """
+    n = x.shape[0]
+    par = geo[4]
+    u_brake = braking_inputs(x, u_prev, par[_AMAX], par[_DW], par[_DT])
+    members = np.zeros(n, dtype=np.bool_)
+    low, worst = _lowest_rows(x, u_nom, u_prev, geo, pairs, floor)
+    best_u, best_h = u_nom, low
+    while True:
+        grow = _row_members(pairs, np.array([worst]))[0]
+        if (grow[0] < 0 or members[grow[0]]) and (grow[1] < 0 or members[grow[1]]):
+            if np.all(members):
+                break
+            members[:] = True
+        for i in grow:
+            if i >= 0:
+                members[i] = True
+        u = _blended(u_brake, u_nom, members, None)
+        low, worst = _lowest_rows(x, u, u_prev, geo, pairs, floor)
+        if low > best_h:
+            best_u, best_h = u, low
+        if best_h >= 0.0:
+            break
+    if best_h < 0.0:
+        return best_u, best_h, True
+    lo, hi = 0.0, 1.0
+    for _ in range(bisections):
+        mid = 0.5 * (lo + hi)
+        h_mid = _lowest_rows(x, _blended(u_brake, u_nom, members, mid), u_prev, geo, pairs, floor)[0]
+        if h_mid >= 0.0:
+            lo, best_h = mid, h_mid
+        else:
+            hi = mid
+    return _blended(u_brake, u_nom, members, lo), best_h, False
+
+
 @dataclass(frozen=True)
 class SafetyFilter:
     """The team's safety filter with its geometry and bounds.
@@ -946,38 +1026,9 @@ class SafetyFilter:
         return float(np.min(next_rows(x, u, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor))
 
     def _braking_blend(self, x, u_nom, u_prev, pairs, floor) -> tuple[np.ndarray, float, bool]:
-        """The last resort: the robots of violated rows toward braking, by the largest safe blend factor."""
-        n = x.shape[0]
-        u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
-        members = np.zeros(n, dtype=bool)
-        h = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor
-        best_u, best_h = u_nom, float(np.min(h))
-        while True:
-            grow = _row_members(pairs, np.array([int(np.argmin(h))]))[0]
-            grow = grow[grow >= 0]
-            if members[grow].all():
-                if members.all():
-                    break
-                members[:] = True
-            members[grow] = True
-            u = np.where(members[:, None], u_brake, u_nom)
-            h = next_rows(x, u, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor
-            if np.min(h) > best_h:
-                best_u, best_h = u, float(np.min(h))
-            if best_h >= 0.0:
-                break
-        if best_h < 0.0:
-            return best_u, best_h, True
-        lo, hi = 0.0, 1.0
-        for _ in range(self.bisections):
-            mid = 0.5 * (lo + hi)
-            u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-            h_mid = self._lowest(x, u, u_prev, pairs, floor)
-            if h_mid >= 0.0:
-                lo, best_h = mid, h_mid
-            else:
-                hi = mid
-        return np.where(members[:, None], u_brake + lo * (u_nom - u_brake), u_nom), best_h, False
+        """:func:`braking_blend` of this filter (the last resort)."""
+        u, h, infeasible = braking_blend(x, u_nom, u_prev, self.geo, pairs, floor, self.bisections)
+        return u, float(h), infeasible
 
 
 def _arrays(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
