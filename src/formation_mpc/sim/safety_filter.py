@@ -31,22 +31,26 @@ is below ``-fault_slack`` (contact even braking) makes its robots brake at
 once.
 
 Each step: the controllers' inputs pass unchanged when every row is at or
-above its floor (one compiled call; the common case). Otherwise a QP finds the
-least change, weighted by the bounds, that keeps every linearized row above
-its floor within the input bounds (box, speed after the step, yaw-rate
-change), solved with DAQP and re-linearized up to three times; if that fails,
-the robots of the violated rows are blended toward braking,
+above its floor (one compiled call, :func:`screen`; the common case).
+Otherwise one more compiled call (:func:`filter_call`, which takes the
+screen's floors) finds the call's pairs, brakes doomed robots and solves a
+QP for the least change, weighted by the bounds, that keeps every linearized
+row above its floor within the input bounds (box, speed after the step,
+yaw-rate change), with DAQP, re-linearized up to three times; if that fails,
+the robots of the violated rows are blended toward braking (in Python, the
+last resort),
 ``u_B + lambda (u - u_B)``, with the largest ``lambda`` in ``[0, 1]`` found by
 bisection (``lambda = 0``, the team braking, always meets the floors).
 
 Cost: only pairs near enough to bind are checked (:func:`filter_pairs`: a
-cutoff from each robot's braking reach, found through a cell grid,
+cutoff from each robot's braking reach, found through the cell grid of
+:mod:`formation_mpc.core.neighbour_grid`,
 :mod:`formation_mpc.sim.neighbours`), so a step costs O(n) in time and memory
-for a team spread over the floor; the Jacobian has a row per near pair that
-is close to its floor, each touching its two robots, and the QP splits into
-one small dense QP per group of robots those rows link, solved by DAQP's C
-routine from compiled code (:func:`cluster_step`). The result is the one the
-all-pairs filter gives: the pairs left out can change none of its decisions.
+for a team spread over the floor; the Jacobian has a row per near pair that is
+close to its floor, each touching its two robots, and the QP splits into one
+small dense QP per group of robots those rows link, solved by DAQP's C routine
+from compiled code (:func:`cluster_step`). The result is the one the all-pairs
+filter gives: the pairs left out can change none of its decisions.
 
 Pure numerics: arrays in, arrays out. The kernels compile with numba when it
 is installed (:func:`formation_mpc.core.jit.njit`).
@@ -91,9 +95,15 @@ def braking_inputs(
     n = x.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
-        out[i, 0] = min(max(-x[i, 3] / dt, -a_max), a_max)
+        out[i, 0] = _braking_accel(x[i, 3], a_max, dt)
         out[i, 1] = _toward_zero(u_prev[i, 1], domega_step)
     return out
+
+
+@njit
+def _braking_accel(v: float, a_max: float, dt: float) -> float:
+    """The backup policy's acceleration at speed ``v`` (m/s): to rest in one step, at most ``a_max``."""
+    return min(max(-v / dt, -a_max), a_max)
 
 
 @njit
@@ -208,7 +218,7 @@ def _brake_into(track: np.ndarray, i: int, state: np.ndarray, w: float, bounds: 
         if w != 0.0:  # the heading turns: its cosine and sine anew (else they stand)
             th += w * dt
             c, s = np.cos(th), np.sin(th)
-        v += min(max(-v / dt, -a_max), a_max) * dt
+        v += _braking_accel(v, a_max, dt) * dt
         track[m + 1, i, 0] = px
         track[m + 1, i, 1] = py
 
@@ -246,10 +256,19 @@ def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndar
 @njit
 def _pair_row(ai, ia, aj, ja, tb, i, j, keep, slack) -> tuple[float, float]:
     """One pair's row and floor: robot ``i`` on track ``ai[:, ia]`` or ``tb[:, i]``, ``j`` likewise (m)."""
-    bb = _pair_on_tracks(tb, i, tb, j) - keep
+    bb = _pair_on_tracks(tb, i, tb, j)
+    row = _row_of(bb, _pair_on_tracks(tb, i, aj, ja), _pair_on_tracks(ai, ia, tb, j),
+                  _pair_on_tracks(ai, ia, aj, ja), keep, slack)
+    return row, min(bb - keep, 0.0)
+
+
+@njit
+def _row_of(bb: float, ba: float, ab: float, aa: float, keep: float, slack: float) -> float:
+    """A pair's row from its four distances (m): both braking, ``i`` braking, ``j`` braking, neither."""
+    bb = bb - keep
     s = slack if bb >= 0.0 else 0.0
-    mixed = min(_pair_on_tracks(tb, i, aj, ja), _pair_on_tracks(ai, ia, tb, j)) - keep
-    return min(_pair_on_tracks(ai, ia, aj, ja) - keep, min(mixed, bb) + s), min(bb, 0.0)
+    mixed = min(ba, ab) - keep
+    return min(aa - keep, min(mixed, bb) + s)
 
 
 @njit
@@ -323,17 +342,6 @@ def track_rows(ta, tb, pairs, geo, slack, skip_above) -> tuple[np.ndarray, np.nd
 
 
 @njit
-def _next_states(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        out[i, 0] = x[i, 0] + x[i, 3] * np.cos(x[i, 2]) * dt
-        out[i, 1] = x[i, 1] + x[i, 3] * np.sin(x[i, 2]) * dt
-        out[i, 2] = x[i, 2] + u[i, 1] * dt
-        out[i, 3] = x[i, 3] + u[i, 0] * dt
-    return out
-
-
-@njit
 def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]:
     """Braking tracks (S + 1, n, 2) after ``u`` (track ``A``) and after braking now (track ``B``).
 
@@ -342,15 +350,22 @@ def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]
     longer track changes no row.
     """
     a_max, dw, dt = par[_AMAX], par[_DW], par[_DT]
-    u_brake = braking_inputs(x, u_prev, a_max, dw, dt)
-    xa = _next_states(x, u, dt)
-    xb = _next_states(x, u_brake, dt)
+    n = x.shape[0]
     worst = 0.0
-    for i in range(x.shape[0]):
-        worst = max(worst, abs(xa[i, 3]) + extra_speed, abs(xb[i, 3]))
+    for i in range(n):  # the next speeds under u and under braking
+        v = x[i, 3]
+        worst = max(worst, abs(v + u[i, 0] * dt) + extra_speed, abs(v + _braking_accel(v, a_max, dt) * dt))
     steps = int(np.ceil(worst / (a_max * dt) - 1e-9)) + 1
-    ta = braking_track(xa, u[:, 1].copy(), a_max, dw, dt, steps)
-    tb = braking_track(xb, u_brake[:, 1].copy(), a_max, dw, dt, steps)
+    ta = np.empty((steps + 1, n, 2))
+    tb = np.empty((steps + 1, n, 2))
+    bounds = (a_max, dw, dt)
+    for i in range(n):  # braking_track from the next states under u and under braking_inputs
+        th, v = x[i, 2], x[i, 3]
+        px = x[i, 0] + v * np.cos(th) * dt
+        py = x[i, 1] + v * np.sin(th) * dt
+        _brake_into(ta, i, (px, py, th + u[i, 1] * dt, v + u[i, 0] * dt), u[i, 1], bounds)
+        w = _toward_zero(u_prev[i, 1], dw)
+        _brake_into(tb, i, (px, py, th + w * dt, v + _braking_accel(v, a_max, dt) * dt), w, bounds)
     return ta, tb
 
 
@@ -486,10 +501,21 @@ def safe_margin(x, u, u_prev, geo, fixed) -> float:
     ``ACTIVE_M``; otherwise at least ``ACTIVE_M`` (pairs whose tracks are that
     far apart beyond their keep-out are not traced).
     """
+    return screen(x, u, u_prev, geo, fixed, np.empty(0))
+
+
+@njit
+def screen(x, u, u_prev, geo, fixed, floor_out) -> float:
+    """:func:`safe_margin`, keeping the rows' floors in ``floor_out`` when it is their size (``fixed`` pairs).
+
+    A failed test then hands :func:`filter_call` the floors it would compute again.
+    """
     par = geo[4]
     ta, tb = team_tracks(x, u, u_prev, par, 0.0)
     pairs = fixed if fixed.shape[0] > 0 else track_pairs(ta, tb, geo)
     h, floor = track_rows(ta, tb, pairs, geo, par[_SLACK], ACTIVE_M)
+    if fixed.shape[0] > 0 and floor_out.shape[0] == floor.shape[0]:
+        floor_out[:] = floor
     return _margin(h, floor, par[_SLACK])
 
 
@@ -507,7 +533,7 @@ def _perturbed_tracks(x, u, involved, par, steps) -> np.ndarray:
         for c in range(2):
             a = u[i, 0] + (step[0] if c == 0 else 0.0)
             w = u[i, 1] + (step[1] if c == 1 else 0.0)
-            state[0] = x[i, 0] + x[i, 3] * np.cos(x[i, 2]) * dt  # as _next_states
+            state[0] = x[i, 0] + x[i, 3] * np.cos(x[i, 2]) * dt  # as team_tracks
             state[1] = x[i, 1] + x[i, 3] * np.sin(x[i, 2]) * dt
             state[2] = x[i, 2] + w * dt
             state[3] = x[i, 3] + a * dt
@@ -533,7 +559,8 @@ def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
     """Rows above their floors after ``u``, the rows below ``ACTIVE_M`` and their forward-difference Jacobian.
 
     Returns ``(rel, active, members, jac)``: ``rel`` (rows,) each row less
-    its floor (m); ``active`` (R,) the rows with ``rel < ACTIVE_M``;
+    its floor (m); ``active`` (R,) the rows with ``rel < ACTIVE_M`` (none
+    when every row is at or above its floor: nothing to solve);
     ``members`` (R, 2) their robots (:func:`_row_members`); ``jac`` (R, 4)
     the derivatives (m per m/s^2, m per rad/s) of each active row in
     ``a_i, omega_i, a_j, omega_j`` of its robots ``i, j``. Only a row's own
@@ -546,6 +573,8 @@ def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
     ta, tb = team_tracks(x, u, u_prev, par, du[0] * par[_DT])
     h, _floor = track_rows(ta, tb, pairs, geo, slack, ACTIVE_M)
     rel = h - floor
+    if np.min(rel) >= 0.0:  # every row at or above its floor: the QP is done, no Jacobian needed
+        return rel, np.zeros(0, dtype=np.int64), np.zeros((0, 2), dtype=np.int64), np.zeros((0, 4))
     active = np.flatnonzero(rel < ACTIVE_M)
     members = _row_members(pairs, active)
     involved = np.zeros(x.shape[0], dtype=np.bool_)
@@ -557,15 +586,20 @@ def active_jacobian(x, u, u_prev, geo, pairs, floor) -> tuple:
     jac = np.zeros((active.shape[0], 4))
     for k in range(active.shape[0]):
         i, j, r = members[k, 0], members[k, 1], active[k]
+        keep = bb = ba = ab = 0.0
+        if j >= 0:  # the distances no perturbation of one robot changes, once (as _pair_row has them)
+            keep = radii[i] + radii[j] + par[_MARGIN]
+            bb = _pair_on_tracks(tb, i, tb, j)
+            ba, ab = _pair_on_tracks(tb, i, ta, j), _pair_on_tracks(ta, i, tb, j)
         for c in range(2):
             tm = moved[c]
             if j < 0:
                 h1 = _robot_row(tm, i, tb, i, racks, rack_keep[i], arena, slack)[0]
                 hj = h[r]
-            else:
-                keep = radii[i] + radii[j] + par[_MARGIN]
-                h1 = _pair_row(tm, i, ta, j, tb, i, j, keep, slack)[0]
-                hj = _pair_row(ta, i, tm, j, tb, i, j, keep, slack)[0]
+            else:  # _pair_row with robot i, then robot j, on its perturbed track tm
+                mi, mj = _pair_on_tracks(tm, i, tb, j), _pair_on_tracks(tb, i, tm, j)
+                h1 = _row_of(bb, ba, mi, _pair_on_tracks(tm, i, ta, j), keep, slack)
+                hj = _row_of(bb, mj, ab, _pair_on_tracks(ta, i, tm, j), keep, slack)
             for col, value in ((c, h1), (2 + c, hj)):
                 d = value - h[r]
                 if np.isfinite(d):
@@ -697,6 +731,150 @@ def sqp(x, u_nom, u_prev, geo, pairs, floor, raw, iterations) -> tuple[np.ndarra
     return u.reshape(n, 2), np.min(rel), np.min(rel) >= 0.0
 
 
+@njit
+def _rows_to_check(x, u, u_prev, geo, fixed) -> tuple:
+    """The safe-step test and, when it fails, the rows of the whole call: ``(margin, pairs, floor)``.
+
+    ``margin`` is :func:`safe_margin`; below 0, ``pairs`` are the call's pairs
+    (:func:`step_pairs`) and ``floor`` their rows' floors after ``u``
+    (:func:`next_rows`), from the same two tracks.
+    """
+    par = geo[4]
+    slack = par[_SLACK]
+    ta, tb = team_tracks(x, u, u_prev, par, 0.0)
+    pairs = fixed if fixed.shape[0] > 0 else track_pairs(ta, tb, geo)
+    h, floor = track_rows(ta, tb, pairs, geo, slack, ACTIVE_M)
+    margin = _margin(h, floor, slack)
+    if margin < 0.0 and fixed.shape[0] == 0:  # the test's pairs hold for u alone: the call's instead
+        pairs = filter_pairs(x, u, u_prev, geo)
+        h, floor = track_rows(ta, tb, pairs, geo, slack, ACTIVE_M)
+    return margin, pairs, floor
+
+
+@njit
+def filter_call(x, u_nom, u_prev, geo, fixed, raw, iterations, screened) -> tuple:
+    """:meth:`SafetyFilter.apply` up to the braking blend, in one compiled call.
+
+    ``screened``: the floors :func:`screen` kept of ``u_nom`` on the ``fixed``
+    pairs, which failed the test; empty to test here.
+
+    Returns ``(u, h, doomed, done, pairs, floor)``: the inputs and their
+    smallest row above its floor (m), whether a row was doomed (its robots
+    brake), and ``done``; when not done, the QP failed and the caller blends
+    ``u`` (the asked inputs, doomed robots braking) toward braking on
+    ``pairs`` with ``floor``.
+    """
+    if fixed.shape[0] > 0 and screened.shape[0] > 0:
+        pairs, floor = fixed, screened.copy()
+    else:
+        margin, pairs, floor = _rows_to_check(x, u_nom, u_prev, geo, fixed)
+        if margin >= 0.0:
+            return u_nom, margin, False, True, pairs, floor
+    par = geo[4]
+    doom = -max(par[_SLACK], 1e-3)
+    doomed = np.flatnonzero(floor < doom)
+    if doomed.shape[0] > 0:
+        # contact even with every robot braking now (a robot stopped faster than a_max, or the
+        # state began too close): the robots of those rows brake now, the least impact speed
+        members = _row_members(pairs, doomed)
+        u_brake = braking_inputs(x, u_prev, par[_AMAX], par[_DW], par[_DT])
+        u_nom = u_nom.copy()
+        for k in range(members.shape[0]):
+            for c in range(2):
+                i = members[k, c]
+                if i >= 0:
+                    u_nom[i, 0], u_nom[i, 1] = u_brake[i, 0], u_brake[i, 1]
+        for r in doomed:
+            floor[r] = -np.inf
+        h = np.min(next_rows(x, u_nom, u_prev, geo, pairs, ACTIVE_M)[0] - floor)
+        if h >= 0.0:
+            return u_nom, h, True, True, pairs, floor
+    u, h, solved = sqp(x, u_nom, u_prev, geo, pairs, floor, raw, iterations)
+    if solved:
+        return u, h, doomed.shape[0] > 0, True, pairs, floor
+    return u_nom, h, doomed.shape[0] > 0, False, pairs, floor
+
+
+@njit
+def _min_first(h: np.ndarray) -> tuple[float, int]:
+    """``(np.min(h), np.argmin(h))`` as numpy has them: NaN and its first index when there is one."""
+    best, at = h[0], 0
+    for r in range(h.shape[0]):
+        if np.isnan(h[r]):
+            return h[r], r
+        if h[r] < best:
+            best, at = h[r], r
+    return best, at
+
+
+@njit
+def _lowest_rows(x, u, u_prev, geo, pairs, floor) -> tuple[float, int]:
+    """The smallest row above its floor after ``u`` (m) and its index (:func:`_min_first`)."""
+    return _min_first(next_rows(x, u, u_prev, geo, pairs, ACTIVE_M)[0] - floor)
+
+
+@njit
+def _blended(u_brake, u_nom, members, factor) -> np.ndarray:
+    """``u_B + factor (u - u_B)`` for the ``members`` robots, ``u`` for the others (n, 2).
+
+    ``factor`` None: ``u_B`` itself for the members.
+    """
+    out = u_nom.copy()
+    for i in range(u_nom.shape[0]):
+        if members[i]:
+            for c in range(2):
+                if factor is None:
+                    out[i, c] = u_brake[i, c]
+                else:
+                    out[i, c] = u_brake[i, c] + factor * (u_nom[i, c] - u_brake[i, c])
+    return out
+
+
+@njit
+def braking_blend(x, u_nom, u_prev, geo, pairs, floor, bisections) -> tuple[np.ndarray, float, bool]:
+    """The last resort: the robots of violated rows toward braking, by the largest safe blend factor.
+
+    Robots join the braking set row by row (the worst row's robots first)
+    until the rows meet their floors (or every robot brakes); then the
+    factor ``lambda`` of ``u_B + lambda (u - u_B)`` for the set is bisected
+    ``bisections`` times. Returns the inputs (n, 2), their smallest row above
+    its floor (m) and True when even the best set braking left a row below
+    its floor.
+    """
+    n = x.shape[0]
+    par = geo[4]
+    u_brake = braking_inputs(x, u_prev, par[_AMAX], par[_DW], par[_DT])
+    members = np.zeros(n, dtype=np.bool_)
+    low, worst = _lowest_rows(x, u_nom, u_prev, geo, pairs, floor)
+    best_u, best_h = u_nom, low
+    while True:
+        grow = _row_members(pairs, np.array([worst]))[0]
+        if (grow[0] < 0 or members[grow[0]]) and (grow[1] < 0 or members[grow[1]]):
+            if np.all(members):
+                break
+            members[:] = True
+        for i in grow:
+            if i >= 0:
+                members[i] = True
+        u = _blended(u_brake, u_nom, members, None)
+        low, worst = _lowest_rows(x, u, u_prev, geo, pairs, floor)
+        if low > best_h:
+            best_u, best_h = u, low
+        if best_h >= 0.0:
+            break
+    if best_h < 0.0:
+        return best_u, best_h, True
+    lo, hi = 0.0, 1.0
+    for _ in range(bisections):
+        mid = 0.5 * (lo + hi)
+        h_mid = _lowest_rows(x, _blended(u_brake, u_nom, members, mid), u_prev, geo, pairs, floor)[0]
+        if h_mid >= 0.0:
+            lo, best_h = mid, h_mid
+        else:
+            hi = mid
+    return _blended(u_brake, u_nom, members, lo), best_h, False
+
+
 @dataclass(frozen=True)
 class SafetyFilter:
     """The team's safety filter with its geometry and bounds.
@@ -754,6 +932,8 @@ class SafetyFilter:
         n = self.radii.shape[0]
         fixed = all_pairs(n) if n < SCAN_ALL_BELOW else np.zeros((0, 2), dtype=np.int64)
         object.__setattr__(self, "fixed_pairs", fixed)
+        # the floors of the fixed pairs' and the robots' rows, kept by the screen for the rest of a call
+        object.__setattr__(self, "_floor", np.empty(fixed.shape[0] + n if fixed.shape[0] else 0))
 
     @property
     def a_max(self) -> float:
@@ -818,68 +998,38 @@ class SafetyFilter:
             the whole team braking now: those robots brake.
         """
         x, u_nom, u_prev = _arrays(x, u_nom, u_prev)
-        h = safe_margin(x, u_nom, u_prev, self.geo, self.fixed_pairs)
+        floor = self._floor
+        h = screen(x, u_nom, u_prev, self.geo, self.fixed_pairs, floor)  # (one small call: the common case)
         if h >= 0.0:
             return u_nom, float(h), False
-        pairs = step_pairs(x, u_nom, u_prev, self.geo, self.fixed_pairs)
-        _rows, floor = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)
-        doomed = floor < -max(self.fault_slack, 1e-3)
-        if np.any(doomed):
-            # contact even with every robot braking now (a robot stopped faster than a_max, or the
-            # state began too close): the robots of those rows brake now, the least impact speed
-            robots = _row_members(pairs, np.flatnonzero(doomed)).ravel()
-            robots = np.unique(robots[robots >= 0])
-            u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
-            u_nom = u_nom.copy()
-            u_nom[robots] = u_brake[robots]
-            floor = np.where(doomed, -np.inf, floor)
-            h = self._lowest(x, u_nom, u_prev, pairs, floor)
-            if h >= 0.0:
-                return u_nom, h, True
-        u, h, solved = sqp(x, u_nom, u_prev, self.geo, pairs, floor, self._raw, self.sqp_iterations)
-        if solved:
-            return u, float(h), bool(np.any(doomed))
-        u, h, infeasible = self._braking_blend(x, u_nom, u_prev, pairs, floor)
-        return u, h, infeasible or bool(np.any(doomed))
+        return self.resolve(x, u_nom, u_prev, floor)
+
+    def resolve(
+        self, x: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray, screened: np.ndarray | None = None
+    ) -> tuple[np.ndarray, float, bool]:
+        """:meth:`apply` once ``u_nom`` failed the safe-step test (:func:`safe_margin` < 0).
+
+        The arrays as :meth:`apply` takes them, C-contiguous float64;
+        ``screened`` the floors :func:`screen` kept of that test, if any.
+        """
+        u, h, doomed, done, pairs, floor = filter_call(
+            x, u_nom, u_prev, self.geo, self.fixed_pairs, self._raw, self.sqp_iterations,
+            np.empty(0) if screened is None else screened,
+        )
+        if done:
+            return u, float(h), doomed
+        u, h, infeasible = self._braking_blend(x, u, u_prev, pairs, floor)
+        return u, h, infeasible or doomed
 
     def _lowest(self, x, u, u_prev, pairs, floor) -> float:
         """Smallest row above its floor after ``u`` (m)."""
         return float(np.min(next_rows(x, u, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor))
 
     def _braking_blend(self, x, u_nom, u_prev, pairs, floor) -> tuple[np.ndarray, float, bool]:
-        """The last resort: the robots of violated rows toward braking, by the largest safe blend factor."""
-        n = x.shape[0]
-        u_brake = braking_inputs(x, u_prev, self.a_max, self.domega_step, self.dt)
-        members = np.zeros(n, dtype=bool)
-        h = next_rows(x, u_nom, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor
-        best_u, best_h = u_nom, float(np.min(h))
-        while True:
-            grow = _row_members(pairs, np.array([int(np.argmin(h))]))[0]
-            grow = grow[grow >= 0]
-            if members[grow].all():
-                if members.all():
-                    break
-                members[:] = True
-            members[grow] = True
-            u = np.where(members[:, None], u_brake, u_nom)
-            h = next_rows(x, u, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor
-            if np.min(h) > best_h:
-                best_u, best_h = u, float(np.min(h))
-            if best_h >= 0.0:
-                break
-        if best_h < 0.0:
-            return best_u, best_h, True
-        lo, hi = 0.0, 1.0
-        for _ in range(self.bisections):
-            mid = 0.5 * (lo + hi)
-            u = np.where(members[:, None], u_brake + mid * (u_nom - u_brake), u_nom)
-            h_mid = self._lowest(x, u, u_prev, pairs, floor)
-            if h_mid >= 0.0:
-                lo, best_h = mid, h_mid
-            else:
-                hi = mid
-        return np.where(members[:, None], u_brake + lo * (u_nom - u_brake), u_nom), best_h, False
+        """:func:`braking_blend` of this filter (the last resort)."""
+        u, h, infeasible = braking_blend(x, u_nom, u_prev, self.geo, pairs, floor, self.bisections)
+        return u, float(h), infeasible
 
 
 def _arrays(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-    return tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
+    return tuple([np.ascontiguousarray(a, dtype=float) for a in arrays])
