@@ -39,6 +39,8 @@ from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import build_scenario
 
 _robot_terms = team_step_module._robot_terms
+scratch_for = team_step_module.scratch_for
+OWN = team_step_module.OWN
 try:
     from formation_mpc.core.separation_kernel import neighbour_grid
 
@@ -51,9 +53,14 @@ except ImportError:
 @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_terms(reps: int, static: tuple, couplings: tuple, team: tuple, shared: tuple) -> None:
     order = static[7]
+    c_ptr = couplings[0]
+    most = 0
+    for i in range(order.shape[0]):
+        most = max(most, c_ptr[i + 1] - c_ptr[i])
+    scratch = scratch_for(shared[1].shape[1], OWN + 3 * most, most)
     for _ in range(reps):
         for oi in range(order.shape[0]):
-            _robot_terms(order[oi], static, couplings, team, shared)
+            _robot_terms(order[oi], static, couplings, team, shared, scratch)
 
 
 @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls

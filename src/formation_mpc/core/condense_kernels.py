@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit_inline
 
 NO_BOUND = 1e30
 PARAMS = (
@@ -36,7 +36,7 @@ PARAMS = (
 )
 
 
-@njit
+@njit_inline
 def _state_map_stage(
     k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, h: np.ndarray, h_next: np.ndarray
 ) -> None:
@@ -62,7 +62,7 @@ def _state_map_stage(
         h[s] = h_next[s]
 
 
-@njit
+@njit_inline
 def _count_deadband(weights: np.ndarray, deadband: np.ndarray, slack_rows: np.ndarray) -> int:
     """Fill ``slack_rows`` with the flat index of every row with ``b > 0`` and ``w > 0``; their number."""
     horizon, m = weights.shape
@@ -75,7 +75,7 @@ def _count_deadband(weights: np.ndarray, deadband: np.ndarray, slack_rows: np.nd
     return n_z
 
 
-@njit
+@njit_inline
 def _fold_stage(
     k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, z0: int, stages: np.ndarray
 ) -> tuple[float, int]:
@@ -120,7 +120,7 @@ def _fold_stage(
     return constant, z
 
 
-@njit
+@njit_inline
 def _input_blocks(dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: int, work: np.ndarray) -> None:
     """Add the state cost's input blocks to ``H`` (upper triangle) and ``f``, in ``O(T^2)``.
 
@@ -182,7 +182,7 @@ def _input_blocks(dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: i
                     H[a * n + b] += acc
 
 
-@njit
+@njit_inline
 def _inequality_stage(
     k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int
 ) -> int:
@@ -213,7 +213,7 @@ def _inequality_stage(
     return r
 
 
-@njit
+@njit_inline
 def count_inequalities(ineq_upper: np.ndarray) -> int:
     """Present inequality rows: those with an upper bound below :data:`NO_BOUND`."""
     count = 0
@@ -224,7 +224,7 @@ def count_inequalities(ineq_upper: np.ndarray) -> int:
     return count
 
 
-@njit
+@njit_inline
 def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tuple[int, int, float]:
     """Condense one MPC problem into DAQP's form, in place.
 
@@ -262,7 +262,8 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     f[:n] = 0.0
     A_g[: n_gen * n] = 0.0
     h, h_next = work[:, 0], work[:, 1]
-    h[:] = x0
+    for s in range(4):
+        h[s] = x0[s]
     constant = 0.0
     z = n_u
     r = 2 * horizon

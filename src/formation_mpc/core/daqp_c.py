@@ -2,7 +2,7 @@
 
 The daqp wheel's extension module exports DAQP's C API. This module loads
 ``daqp_quadprog(DAQPResult*, DAQPProblem*, DAQPSettings*)`` from it and calls it
-from numba with the structs as byte buffers, so a QP is set up and solved in C
+from numba with the structs as buffers (problem and result as int64 words), so a QP is set up and solved in C
 without a Python call. The struct layouts are those of DAQP 0.11 (``types.h``;
 the daqp Python interface's ``daqp.pxd``)::
 
@@ -23,22 +23,24 @@ buffers matches ``daqp.solve``. A daqp whose layout differs is refused with an
 from __future__ import annotations
 
 import ctypes
+import sys
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit_inline
 
 VERIFIED_DAQP = ("0.11",)
 PROBLEM_BYTES = 80
 RESULT_BYTES = 64
 SETTINGS_BYTES = 136
 
-_P_N, _P_M, _P_MS = 0, 1, 2  # int32 slots of DAQPProblem
-_P_H, _P_F, _P_A, _P_BU, _P_BL, _P_SENSE, _P_BREAK = 2, 3, 4, 5, 6, 7, 8  # int64 (pointer) slots
-_P_NH, _P_TYPE = 18, 19  # int32 slots
-_R_X, _R_LAM = 0, 1  # int64 slots of DAQPResult
-_R_FVAL = 2  # float64 slot
-_R_EXITFLAG, _R_ITER = 8, 9  # int32 slots
+# the structs as little-endian int64 words: two int32 fields share a word, low half first
+_P_SIZES, _P_MS = 0, 1  # int n @0 | int m @4; int ms @8
+_P_H, _P_F, _P_A, _P_BU, _P_BL, _P_SENSE, _P_BREAK = 2, 3, 4, 5, 6, 7, 8  # pointers
+_P_TAIL = 9  # int nh @72 | int problem_type @76
+_R_X, _R_LAM = 0, 1  # pointers of DAQPResult
+_R_FVAL = 2  # double fval @16 (read as float64)
+_R_FLAG_ITER = 4  # int exitflag @32 | int iter @36
 _S_PRIMAL_TOL = 0  # float64 slot of DAQPSettings
 _S_CYCLE_TOL, _S_ITER_LIMIT = 10, 11  # int32 slots
 
@@ -89,11 +91,11 @@ def settings_buffer(primal_tol: float = 1e-9, iter_limit: int = 1000) -> np.ndar
 
 
 def struct_buffers() -> tuple[np.ndarray, np.ndarray]:
-    """Zeroed ``DAQPProblem`` and ``DAQPResult`` byte buffers."""
-    return np.zeros(PROBLEM_BYTES, dtype=np.uint8), np.zeros(RESULT_BYTES, dtype=np.uint8)
+    """Zeroed ``DAQPProblem`` and ``DAQPResult`` buffers, as int64 words (little-endian)."""
+    return np.zeros(PROBLEM_BYTES // 8, dtype=np.int64), np.zeros(RESULT_BYTES // 8, dtype=np.int64)
 
 
-@njit
+@njit_inline
 def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
     """Solve ``min 0.5 x'Hx + f'x`` s.t. ``blower <= [x[:ms]; A x] <= bupper`` with DAQP's C code.
 
@@ -107,8 +109,8 @@ def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
     sizes : tuple of int
         ``(n, m, ms)``.
     raw : tuple
-        ``(problem, result, settings)`` byte buffers (:func:`struct_buffers`,
-        :func:`settings_buffer`).
+        ``(problem, result, settings)``: the structs' buffers (:func:`struct_buffers`,
+        int64 words; :func:`settings_buffer`, bytes).
 
     Returns
     -------
@@ -119,26 +121,24 @@ def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
     n, m, ms = sizes
     problem, result, settings = raw
     sense[:m] = 0
-    ints = problem.view(np.int32)
-    ptrs = problem.view(np.int64)
-    ints[_P_N] = n
-    ints[_P_M] = m
-    ints[_P_MS] = ms
-    ptrs[_P_H] = H.ctypes.data
-    ptrs[_P_F] = f.ctypes.data
-    ptrs[_P_A] = A.ctypes.data
-    ptrs[_P_BU] = bupper.ctypes.data
-    ptrs[_P_BL] = blower.ctypes.data
-    ptrs[_P_SENSE] = sense.ctypes.data
-    ptrs[_P_BREAK] = 0
-    ints[_P_NH] = 0
-    ints[_P_TYPE] = 0
-    rptrs = result.view(np.int64)
-    rptrs[_R_X] = x.ctypes.data
-    rptrs[_R_LAM] = lam.ctypes.data
+    problem[_P_SIZES] = n | (m << 32)
+    problem[_P_MS] = ms
+    problem[_P_H] = H.ctypes.data
+    problem[_P_F] = f.ctypes.data
+    problem[_P_A] = A.ctypes.data
+    problem[_P_BU] = bupper.ctypes.data
+    problem[_P_BL] = blower.ctypes.data
+    problem[_P_SENSE] = sense.ctypes.data
+    problem[_P_BREAK] = 0
+    problem[_P_TAIL] = 0
+    result[_R_X] = x.ctypes.data
+    result[_R_LAM] = lam.ctypes.data
     _quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
-    rints = result.view(np.int32)
-    return rints[_R_EXITFLAG], rints[_R_ITER]
+    word = result[_R_FLAG_ITER]
+    flag = word & 0xFFFFFFFF
+    if flag >= 0x80000000:  # a negative int32
+        flag -= 0x100000000
+    return flag, (word >> 32) & 0xFFFFFFFF
 
 
 def check_layout() -> None:
@@ -174,6 +174,8 @@ def check_layout() -> None:
         (H.ravel(), f, A.ravel(), bu, bl, np.zeros(4, dtype=np.int32), x, lam), (3, 4, 3),
         (problem, result, settings_buffer(1e-9, 1000)),
     )
+    if sys.byteorder != "little":
+        problems.append("byte order (the structs are written as little-endian words)")
     if got_flag != flag or not np.allclose(x, want, rtol=0, atol=1e-12):
         problems.append("DAQPProblem/DAQPResult")
     if abs(result.view(np.float64)[_R_FVAL] - fval) > 1e-12:

@@ -106,3 +106,20 @@ def _prepare_numba() -> bool:
         category=NumbaExperimentalFeatureWarning,
     )
     return clear_stale_caches(PACKAGE)
+
+
+def njit_inline(function: F) -> F:
+    """:func:`njit`, with every call inlined into its compiled caller (numba's ``inline="always"``).
+
+    For the small helpers a hot kernel calls in its loops: inlined, the
+    caller holds its arrays once instead of taking a reference to every
+    array argument at every call (atomic reference counting, a few
+    nanoseconds each, which added up to a quarter of a control step).
+    Without numba: ``function`` itself.
+    """
+    try:
+        import numba
+    except ImportError:
+        return function
+    _prepare_numba()
+    return numba.njit(cache=True, nogil=True, inline="always")(function)

@@ -14,10 +14,10 @@ import numpy as np
 
 from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.daqp_c import quadprog
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit_inline
 
 
-@njit
+@njit_inline
 def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tuple) -> tuple[int, int, int]:
     """Condense the problem ``(dyn, terms, params)`` into ``ws`` and solve it with DAQP.
 

@@ -15,12 +15,12 @@ import math
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit, njit_inline
 from formation_mpc.core.model_kernels import linearize_into, rollout_into
 from formation_mpc.core.qp_kernel import solve_qp
 
 
-@njit
+@njit_inline
 def accept_into(
     solution: np.ndarray, u_bar: np.ndarray, x0: np.ndarray, dt: float, x_bar: np.ndarray
 ) -> float:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.control.layout import term_rows
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit, njit_inline
 from formation_mpc.core.model_kernels import rollout_into
 from formation_mpc.core.robot_step import iterate
 from formation_mpc.core.separation_kernel import fill_separation, neighbour_grid
@@ -84,15 +84,48 @@ def shift_shared(preds: np.ndarray, plans: np.ndarray, dt: float) -> None:
 
 
 @njit
-def _robot_terms(i: int, static: tuple, couplings: tuple, team: tuple, shared: tuple) -> tuple:
-    """Robot ``i``'s terms tuple, reference (T, 4) and samples (T,); its nearest sample updated."""
-    tracks, track_ptr, center_yaw, center_kappa = static[0], static[1], static[2], static[3]
-    terms_settings = static[4]
-    unlock_leader, unlock_gap, boost_leader, boost_offset, last_index = static[8]
+def scratch_for(horizon: int, rows: int, couplings: int) -> tuple:
+    """One robot's term buffers ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,))``
+    and its couplings' ``(other_pred (K, T + 1, 4), other_idx (K, T), other_last (K,), rel (K, 2),
+    weights (K, 3))`` for up to ``m`` rows and ``K`` couplings: written afresh for every robot."""
+    terms = (np.empty((horizon, rows, 4)), np.empty((horizon, rows)), np.empty((horizon, rows)),
+             np.empty((horizon, rows)), np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64))
+    coupling = (np.empty((couplings, horizon + 1, 4)), np.empty((couplings, horizon), dtype=np.int64),
+                np.empty(couplings, dtype=np.int64), np.empty((couplings, 2)), np.empty((couplings, 3)))
+    return terms, coupling
+
+
+@njit_inline
+def _couplings_into(i: int, couplings: tuple, last_index: np.ndarray, shared: tuple, buf: tuple) -> tuple:
+    """Robot ``i``'s couplings gathered into ``buf`` (:func:`scratch_for`); the used leading part of each."""
     c_ptr, c_other, c_rel, c_w = couplings
-    measured, nearest = team[0], team[2]
     preds, indices = shared[0], shared[1]
-    horizon = indices.shape[1]
+    other_pred, other_idx, other_last, rel, w = buf
+    a = c_ptr[i]
+    k_c = c_ptr[i + 1] - a
+    for c in range(k_c):
+        j = c_other[a + c]
+        for k in range(other_idx.shape[1]):
+            other_idx[c, k] = indices[j, k]
+            for d in range(4):
+                other_pred[c, k, d] = preds[j, k, d]
+        for d in range(4):
+            other_pred[c, -1, d] = preds[j, -1, d]
+        other_last[c] = last_index[j]
+        rel[c, 0], rel[c, 1] = c_rel[a + c, 0], c_rel[a + c, 1]
+        w[c, 0], w[c, 1], w[c, 2] = c_w[a + c, 0], c_w[a + c, 1], c_w[a + c, 2]
+    return other_pred[:k_c], other_idx[:k_c], other_last[:k_c], rel[:k_c], w[:k_c]
+
+
+@njit_inline
+def _robot_terms(i: int, static: tuple, couplings: tuple, team: tuple, shared: tuple, scratch: tuple) -> None:
+    """Robot ``i``'s reference, samples and cost rows into ``scratch[0]``; its nearest sample updated.
+
+    Rows past the robot's own (``OWN + 3 K``) keep weight 0, so they add nothing.
+    """
+    tracks, track_ptr, center_yaw, center_kappa = static[0], static[1], static[2], static[3]
+    unlock_leader, unlock_gap, boost_leader, boost_offset, last_index = static[8]
+    measured, nearest = team[0], team[2]
     a, b = track_ptr[i], track_ptr[i + 1]
     track = (tracks[0, a:b], tracks[1, a:b], tracks[2, a:b], tracks[3, a:b], tracks[4, a:b],
              center_yaw, center_kappa)
@@ -100,17 +133,12 @@ def _robot_terms(i: int, static: tuple, couplings: tuple, team: tuple, shared: t
     lead_i = lead if lead >= 0 else i
     boost = boost_leader[i]
     boost_i = boost if boost >= 0 else i
-    nav = (nearest[i], indices[lead_i], last_index[lead_i], unlock_gap[i], lead >= 0,
-           boost >= 0, measured[boost_i, :2].copy(), boost_offset[i].copy())
-    others = c_other[c_ptr[i] : c_ptr[i + 1]]
-    k_c = others.shape[0]
-    coupling = (preds[others], indices[others], last_index[others], c_rel[c_ptr[i] : c_ptr[i + 1]].copy(),
-                c_w[c_ptr[i] : c_ptr[i + 1]].copy())
-    m = OWN + 3 * k_c
-    out = (np.empty((horizon, m, 4)), np.empty((horizon, m)), np.empty((horizon, m)), np.empty((horizon, m)),
-           np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64))
-    nearest[i] = fill_robot_terms(measured[i].copy(), track, nav, coupling, terms_settings, out)
-    return out
+    nav = (nearest[i], shared[1][lead_i], last_index[lead_i], unlock_gap[i], lead >= 0,
+           boost >= 0, measured[boost_i, :2], boost_offset[i])
+    coupling = _couplings_into(i, couplings, last_index, shared, scratch[1])
+    out = scratch[0]
+    out[2][:] = 0.0  # rows beyond this robot's weigh nothing
+    nearest[i] = fill_robot_terms(measured[i], track, nav, coupling, static[4], out)
 
 
 @njit
@@ -126,22 +154,32 @@ def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: 
     C = np.empty((horizon, 4))
     x_bar = np.empty((horizon + 1, 4))
     u_bar = np.empty((horizon, 2))
+    x0 = np.empty(4)
+    up = np.empty(2)
+    c_ptr = couplings[0]
+    most = 0
+    for i in range(order.shape[0]):
+        most = max(most, c_ptr[i + 1] - c_ptr[i])
+    scratch = scratch_for(horizon, OWN + 3 * most, most)
+    rows, targets, weights, deadband, ref, idx = scratch[0]
+    no_rows, no_upper = np.zeros((horizon, 0, 4)), np.zeros((horizon, 0))
     shift_shared(preds, plans, loop[0])
     grid = neighbour_grid(measured, separation[3])  # the robots within reach of each other, found by cells
     for oi in range(order.shape[0]):
         i = order[oi]
-        rows, targets, weights, deadband, ref, idx = _robot_terms(i, static, couplings, team, shared)
+        _robot_terms(i, static, couplings, team, shared, scratch)
         if separation[0] > 0.0:
             ineq_rows, ineq_upper = fill_separation(i, measured, preds, separation[1:], grid)
         else:
-            ineq_rows, ineq_upper = np.zeros((horizon, 0, 4)), np.zeros((horizon, 0))
+            ineq_rows, ineq_upper = no_rows, no_upper
         # warm start: the last plan shifted by one step, or zeros
         for k in range(horizon):
             src = min(k + 1, horizon - 1)
             for j in range(2):
                 u_bar[k, j] = plans[i, src, j] if has_plan[i] else 0.0
-        x0 = measured[i].copy()
-        up = u_prev[i].copy()
+        for d in range(4):
+            x0[d] = measured[i, d]
+        up[0], up[1] = u_prev[i, 0], u_prev[i, 1]
         params = qp_params[i]
         iterations, failures, solved = iterate(
             (x0, up), (rows, targets, weights, deadband, ineq_rows, ineq_upper), (u_bar, x_bar), (A, B, C),
