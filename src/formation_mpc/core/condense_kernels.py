@@ -38,15 +38,18 @@ PARAMS = (
 
 @njit_inline
 def _state_map_stage(
-    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, h: np.ndarray, h_next: np.ndarray
+    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, work: np.ndarray
 ) -> None:
-    """``G[k] = A_k G[k-1] + [0 .. B_k .. 0]`` and ``h <- A_k h + C_k`` in place (``h_next``: scratch)."""
+    """``G[k] = A_k G[k-1] + [0 .. B_k .. 0]`` and ``h <- A_k h + C_k`` in place (``h = work[:, 0]``).
+
+    ``work[:, 1]`` is scratch.
+    """
     n_u = G.shape[2]
     for i in range(4):
         acc = C[k, i]
         for s in range(4):
-            acc += A[k, i, s] * h[s]
-        h_next[i] = acc
+            acc += A[k, i, s] * work[s, 0]
+        work[i, 1] = acc
         for n in range(2 * k):
             G[k, i, n] = 0.0
         for s in range(4):
@@ -59,7 +62,7 @@ def _state_map_stage(
         for n in range(2 * (k + 1), n_u):
             G[k, i, n] = 0.0
     for s in range(4):
-        h[s] = h_next[s]
+        work[s, 0] = work[s, 1]
 
 
 @njit_inline
@@ -77,12 +80,12 @@ def _count_deadband(weights: np.ndarray, deadband: np.ndarray, slack_rows: np.nd
 
 @njit_inline
 def _fold_stage(
-    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, z0: int, stages: np.ndarray
+    k: int, work: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, z0: int, stages: np.ndarray
 ) -> tuple[float, int]:
     """Fold stage ``k``'s least-squares rows into its weight and add its dead-band slacks from ``z0``.
 
     Writes ``Q_k = sum w M'M`` into ``stages[k, :, :4]`` and ``q_k = -sum w M' e``
-    (``e = M h - t``, the residual at ``u = 0``) into ``stages[k, :, 4]``; a
+    (``e = M h - t``, the residual at ``u = 0``; ``h = work[:, 0]``) into ``stages[k, :, 4]``; a
     dead-band row's slack ``z`` (cost ``w (M x - t - z)^2``) gets ``H_zz = w``,
     ``H_uz = -w M G`` and ``f_z = -w e`` in ``qp = (H, f)`` (upper triangle).
     Returns the stage's constant ``sum w e^2`` and the next free slack index.
@@ -99,7 +102,7 @@ def _fold_stage(
             continue
         e = -targets[k, j]
         for s in range(4):
-            e += rows[k, j, s] * h[s]
+            e += rows[k, j, s] * work[s, 0]
         constant += w * e * e
         for i in range(4):
             wm = w * rows[k, j, i]
@@ -134,61 +137,64 @@ def _input_blocks(dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: i
     """
     A, B = dyn[0], dyn[1]
     H, f = qp
-    P, AP, lam, tmp = work[:, 2:6], work[:, 6:10], work[:, 10], work[:, 11]
-    BP = work[:, 12:14]  # (B_i' P_i)' : BP[s, d]
+    # work's columns (indexed, not sliced: a view would cost a reference count at every use)
+    p0, ap0, lam0, tmp0, bp0 = 2, 6, 10, 11, 12  # P (4, 4), A'P (4, 4), lam, scratch, (B_i' P_i)' (4, 2)
     horizon = A.shape[0]
     for i in range(horizon - 1, -1, -1):
         if i == horizon - 1:
             for r in range(4):
-                lam[r] = stages[i, r, 4]
+                work[r, lam0] = stages[i, r, 4]
                 for c in range(4):
-                    P[r, c] = stages[i, r, c]
+                    work[r, p0 + c] = stages[i, r, c]
         else:  # zero entries of A (most of a unicycle's) and B are skipped: they add nothing
-            a_next = A[i + 1]
-            AP[:] = 0.0
-            tmp[:] = 0.0
+            for r in range(4):
+                work[r, tmp0] = 0.0
+                for c in range(4):
+                    work[r, ap0 + c] = 0.0
             for s in range(4):
                 for c in range(4):
-                    a = a_next[s, c]
+                    a = A[i + 1, s, c]
                     if a != 0.0:
-                        tmp[c] += a * lam[s]
+                        work[c, tmp0] += a * work[s, lam0]
                         for r in range(4):
-                            AP[r, c] += P[r, s] * a
+                            work[r, ap0 + c] += work[r, p0 + s] * a
             for r in range(4):
-                lam[r] = stages[i, r, 4] + tmp[r]
+                work[r, lam0] = stages[i, r, 4] + work[r, tmp0]
                 for c in range(4):
-                    P[r, c] = stages[i, r, c]
+                    work[r, p0 + c] = stages[i, r, c]
             for s in range(4):
                 for r in range(4):
-                    a = a_next[s, r]
+                    a = A[i + 1, s, r]
                     if a != 0.0:
                         for c in range(4):
-                            P[r, c] += a * AP[s, c]
-        BP[:] = 0.0
+                            work[r, p0 + c] += a * work[s, ap0 + c]
+        for r in range(4):
+            work[r, bp0] = 0.0
+            work[r, bp0 + 1] = 0.0
         for r in range(4):
             for d in range(2):
                 b_rd = B[i, r, d]
                 if b_rd != 0.0:
-                    f[2 * i + d] -= b_rd * lam[r]
+                    f[2 * i + d] -= b_rd * work[r, lam0]
                     for c in range(4):
-                        BP[c, d] += b_rd * P[r, c]
+                        work[c, bp0 + d] += b_rd * work[r, p0 + c]
         for a in range(2 * i + 2):
             for d in range(2):
                 b = 2 * i + d
                 if a <= b:
                     acc = 0.0
                     for s in range(4):
-                        acc += BP[s, d] * G[i, s, a]
+                        acc += work[s, bp0 + d] * G[i, s, a]
                     H[a * n + b] += acc
 
 
 @njit_inline
 def _inequality_stage(
-    k: int, h: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int
+    k: int, work: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int
 ) -> int:
     """Stage ``k``'s present inequality rows ``N G u - s <= g - N h`` into ``A_g`` and the bounds.
 
-    ``qp = (A_g, upper, lower)``; the next present row is general row ``r0``
+    ``h = work[:, 0]``, ``qp = (A_g, upper, lower)``; the next present row is general row ``r0``
     (the slacks' ``-1`` entries are written by the caller). A row with
     ``g >= NO_BOUND`` is absent. Returns the next free row.
     """
@@ -201,7 +207,7 @@ def _inequality_stage(
             continue
         nh = 0.0
         for s in range(4):
-            nh += ineq_rows[k, j, s] * h[s]
+            nh += ineq_rows[k, j, s] * work[s, 0]
         for col in range(width):
             acc = 0.0
             for s in range(4):
@@ -261,20 +267,19 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     H[: n * n] = 0.0
     f[:n] = 0.0
     A_g[: n_gen * n] = 0.0
-    h, h_next = work[:, 0], work[:, 1]
     for s in range(4):
-        h[s] = x0[s]
+        work[s, 0] = x0[s]  # h = x_{k+1}(u = 0), from x_0
     constant = 0.0
     z = n_u
     r = 2 * horizon
     for k in range(horizon):
-        _state_map_stage(k, A, B, C, G, h, h_next)
-        upper[n + k] = params[7] - h[3]  # v_max - v_{k+1}(u = 0)
-        lower[n + k] = params[6] - h[3]  # v_min - v_{k+1}(u = 0)
-        part, z = _fold_stage(k, h, G, terms, (H, f), n, z, stages)
+        _state_map_stage(k, A, B, C, G, work)
+        upper[n + k] = params[7] - work[3, 0]  # v_max - v_{k+1}(u = 0)
+        lower[n + k] = params[6] - work[3, 0]  # v_min - v_{k+1}(u = 0)
+        part, z = _fold_stage(k, work, G, terms, (H, f), n, z, stages)
         constant += part
         if n_s:
-            r = _inequality_stage(k, h, G, terms, (A_g, upper, lower), n, r)
+            r = _inequality_stage(k, work, G, terms, (A_g, upper, lower), n, r)
     _input_blocks(dyn, G, stages, (H, f), n, work)
     # input cost r and input-rate cost (D u + d)' diag(rd) (D u + d), d = [-u_prev, 0, ...]
     for a in range(n_u):
