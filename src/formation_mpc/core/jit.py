@@ -123,3 +123,20 @@ def njit_inline(function: F) -> F:
         return function
     _prepare_numba()
     return numba.njit(cache=True, nogil=True, inline="always")(function)
+
+
+def njit_borrowing(function: F) -> F:
+    """:func:`njit` without numba's reference counting (``_nrt=False``), for kernels that allocate nothing.
+
+    Such a kernel only borrows the arrays its caller holds for the length of
+    the call, so counting references to them (an atomic operation per array
+    and per use, about a tenth of a control step) buys nothing. A kernel that
+    allocates an array does not compile this way (numba refuses it), so the
+    promise is checked when it compiles. Without numba: ``function`` itself.
+    """
+    try:
+        import numba
+    except ImportError:
+        return function
+    _prepare_numba()
+    return numba.njit(cache=True, nogil=True, _nrt=False)(function)

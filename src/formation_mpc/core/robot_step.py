@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from formation_mpc.core.jit import njit, njit_inline
+from formation_mpc.core.jit import njit_borrowing, njit_inline
 from formation_mpc.core.model_kernels import linearize_into, rollout_into
 from formation_mpc.core.qp_kernel import solve_qp
 
@@ -43,7 +43,7 @@ def accept_into(
     return change
 
 
-@njit
+@njit_borrowing
 def iterate(
     state: tuple, terms: tuple, plan: tuple, model: tuple, qp: tuple, loop: tuple
 ) -> tuple[int, int, bool]:
