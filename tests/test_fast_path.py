@@ -200,3 +200,32 @@ def test_team_step_equals_planning_robot_by_robot(strategy: str, path: str, over
     np.testing.assert_allclose(core.predictions, robot_by_robot.predictions, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(core.fallbacks, robot_by_robot.fallbacks)
     np.testing.assert_array_equal(core.iterations, robot_by_robot.iterations)
+
+
+def test_two_runs_of_one_scenario_are_bit_identical_on_the_core() -> None:
+    # the core's buffers (term rows, DAQP structs) are reused from robot to robot and from run to run:
+    # nothing written by one robot or one run may leak into the next
+    scenario = build_scenario(resolve_settings("dual", None, ["formation.deadband_m=0.05"]), "turn")
+    logs = []
+    for _ in range(2):
+        sim = Simulation(scenario, duration_s=3.0, seed=1)
+        logs.append(sim.run())
+        assert sim.team.core is not None
+    first, second = logs
+    for name in ("states", "inputs", "predictions", "iterations"):
+        a, b = np.asarray(getattr(first, name)), np.asarray(getattr(second, name))
+        assert a.shape == b.shape and np.array_equal(a, b), name
+
+
+def test_daqp_structs_written_as_words_match_daqp_solve() -> None:
+    # problem and result are int64 words (two int32 fields in one); a negative exit flag reads back negative
+    H, f = np.eye(2), np.zeros(2)
+    A = np.array([[1.0, 1.0]])
+    upper, lower = np.array([1.0, 1.0, -3.0]), np.array([-1.0, -1.0, -5.0])  # x0 + x1 <= -3: infeasible
+    problem, result = daqp_c.struct_buffers()
+    flag, _ = daqp_c.quadprog(
+        (H.ravel(), f, A.ravel(), upper, lower, np.zeros(3, dtype=np.int32), np.zeros(2), np.zeros(3)),
+        (2, 3, 2), (problem, result, daqp_c.settings_buffer()),
+    )
+    assert flag == -1  # infeasible
+    assert problem[0] == 2 | (3 << 32) and problem[1] == 2
