@@ -28,7 +28,7 @@ import numpy as np
 
 from formation_mpc.control.layout import offsets
 from formation_mpc.control.terms import STAGE_TERMS
-from formation_mpc.core.jit import njit, njit_inline
+from formation_mpc.core.jit import njit, njit_borrowing, njit_inline
 from formation_mpc.settings.schema import Settings
 
 try:
@@ -162,7 +162,7 @@ def _scripts_limit(track: tuple, scripts: tuple, cfg: np.ndarray, icfg: np.ndarr
     return limit
 
 
-@njit_inline
+@njit_borrowing
 def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, settings: tuple,
                        idx: np.ndarray) -> int:
     """Nearest sample (searched ahead of ``nav[0]``), then the look-ahead samples, unlocked, into ``idx``."""
@@ -199,7 +199,7 @@ def _reference_indices(x: np.ndarray, track: tuple, nav: tuple, scripts: tuple, 
     return nearest
 
 
-@njit_inline
+@njit_borrowing
 def _boost(x: np.ndarray, nearest: int, track: tuple, nav: tuple, settings: tuple) -> float:
     """Speed boost (m/s) from the along-track lag behind the boost leader's offset point."""
     cfg, icfg = settings[0], settings[1]
@@ -214,7 +214,7 @@ def _boost(x: np.ndarray, nearest: int, track: tuple, nav: tuple, settings: tupl
     return min(max(cfg[BOOST_GAIN] * lag, 0.0), cfg[BOOST_CAP])
 
 
-@njit_inline
+@njit_borrowing
 def _own_rows(x: np.ndarray, boost: float, track: tuple, nav: tuple, scripts: tuple, settings: tuple,
               out: tuple) -> None:
     """Reference states, then the tracking, lateral and velocity (or speed matching) rows.
@@ -281,7 +281,7 @@ def _stage_term_rows(track: tuple, settings: tuple, out: tuple) -> None:
         j += 1
 
 
-@njit_inline
+@njit_borrowing
 def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, settings: tuple, out: tuple) -> None:
     """One group of x, y, theta rows per coupling (eqs. 16-18), relaxed and rotated offsets, dead-band."""
     cfg, icfg = settings[0], settings[1]
