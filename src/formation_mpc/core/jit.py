@@ -106,3 +106,37 @@ def _prepare_numba() -> bool:
         category=NumbaExperimentalFeatureWarning,
     )
     return clear_stale_caches(PACKAGE)
+
+
+def njit_inline(function: F) -> F:
+    """:func:`njit`, with every call inlined into its compiled caller (numba's ``inline="always"``).
+
+    For the small helpers a hot kernel calls in its loops: inlined, the
+    caller holds its arrays once instead of taking a reference to every
+    array argument at every call (atomic reference counting, a few
+    nanoseconds each, which added up to a quarter of a control step).
+    Without numba: ``function`` itself.
+    """
+    try:
+        import numba
+    except ImportError:
+        return function
+    _prepare_numba()
+    return numba.njit(cache=True, nogil=True, inline="always")(function)
+
+
+def njit_borrowing(function: F) -> F:
+    """:func:`njit` without numba's reference counting (``_nrt=False``), for kernels that allocate nothing.
+
+    Such a kernel only borrows the arrays its caller holds for the length of
+    the call, so counting references to them (an atomic operation per array
+    and per use, about a tenth of a control step) buys nothing. A kernel that
+    allocates an array does not compile this way (numba refuses it), so the
+    promise is checked when it compiles. Without numba: ``function`` itself.
+    """
+    try:
+        import numba
+    except ImportError:
+        return function
+    _prepare_numba()
+    return numba.njit(cache=True, nogil=True, _nrt=False)(function)
