@@ -132,11 +132,18 @@ def njit_borrowing(function: F) -> F:
     the call, so counting references to them (an atomic operation per array
     and per use, about a tenth of a control step) buys nothing. A kernel that
     allocates an array does not compile this way (numba refuses it), so the
-    promise is checked when it compiles. Without numba: ``function`` itself.
+    promise is checked when it compiles. ``_nrt`` is an undocumented numba
+    option (present from 0.59 to at least 0.68): a numba without it gets the
+    plain :func:`njit`, the same results at the old speed. Without numba:
+    ``function`` itself.
     """
     try:
         import numba
     except ImportError:
         return function
     _prepare_numba()
+    from numba.core.options import TargetOptions
+
+    if not hasattr(TargetOptions, "_nrt"):  # an undocumented option: a numba without it counts references
+        return numba.njit(cache=True, nogil=True)(function)
     return numba.njit(cache=True, nogil=True, _nrt=False)(function)
