@@ -37,6 +37,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = [(s, p) for s in ("single", "dual") for p in ("straight", "curved", "turn")]
 
 
+def team_step_module(package: str):  # noqa: ANN201 - a module
+    """``package``'s module of ``team_step``: ``control.team_step`` (``core.team_step`` before)."""
+    try:
+        return importlib.import_module(f"{package}.control.team_step")
+    except ModuleNotFoundError:
+        return importlib.import_module(f"{package}.core.team_step")
+
+
 def export_before(ref: str, into: Path, name: str = "formation_mpc_before") -> str:
     """Export ``src/formation_mpc`` at ``ref`` into ``into/<name>``; the package name."""
     tar = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "src/formation_mpc"], check=True,
@@ -77,7 +85,7 @@ class Version:
 
     def record_team_steps(self, scenario) -> list:  # noqa: ANN001
         """The arguments of every team-step call of one run (deep copies)."""
-        module = importlib.import_module(f"{self.name}.core.team_step")
+        module = team_step_module(self.name)
         real, calls = module.team_step, []
 
         def recording(*args):  # noqa: ANN002, ANN202
@@ -93,7 +101,7 @@ class Version:
 
     def replay(self, calls: list) -> list[float]:
         """CPU seconds of each recorded team-step call, replayed on fresh copies, over the robots."""
-        step = importlib.import_module(f"{self.name}.core.team_step").team_step
+        step = team_step_module(self.name).team_step
         out = []
         for args in calls:
             fresh = copy.deepcopy(args)

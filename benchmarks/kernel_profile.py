@@ -1,7 +1,7 @@
 """Where a robot's compiled control step goes: each compiled piece timed in compiled loops.
 
 Runs dual curved (or ``--strategy``/``--path``) at each horizon, records the
-arguments of every :func:`formation_mpc.core.team_step.team_step` call and the
+arguments of every :func:`formation_mpc.control.team_step.team_step` call and the
 QPs a readable run solves, then times, per robot and step (CPU time, medians
 over the logged inputs):
 
@@ -27,7 +27,7 @@ import time
 import numba
 import numpy as np
 
-from formation_mpc.core import team_step as team_step_module
+from formation_mpc.control import team_step as team_step_module
 from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.daqp_c import quadprog
 from formation_mpc.core.model_kernels import linearize_into, rollout_into

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compare_before_after import export_before, team_step_module  # noqa: E402
 
 
 class Tree:
@@ -46,7 +47,7 @@ class Tree:
     def __init__(self, package: str, strategy: str, path: str) -> None:
         self.package = package
         self.strategy, self.path = strategy, path
-        self.team_step = importlib.import_module(f"{package}.core.team_step")
+        self.team_step = team_step_module(package)
         self.Simulation = importlib.import_module(f"{package}.sim.simulation").Simulation
         self.simulate = importlib.import_module(f"{package}.api").simulate
         targets = importlib.import_module(f"{package}.experiments.targets")
@@ -139,7 +140,6 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         packages = ["formation_mpc"]
         if args.before:
-            from compare_before_after import export_before
 
             sys.path.insert(0, tmp)
             packages.insert(0, export_before(args.before, Path(tmp)))

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from formation_mpc.control import terms
+from formation_mpc.control import terms_kernel as tk
 from formation_mpc.control.fidelity_terms import core_supports_terms
 from formation_mpc.control.layout import offsets, term_rows
-from formation_mpc.core import terms_kernel as tk
 from formation_mpc.qp.dense import DenseBackend
 from formation_mpc.qp.problem import Bounds, MpcProblem
 from formation_mpc.qp.reference import ReferenceBackend

@@ -1,5 +1,5 @@
-"""The package's layers: no import cycle among modules or (but for the listed ones) among subpackages, and
-lower layers never import higher ones."""
+"""The package's layers: no import cycle among modules or among subpackages, and lower layers never
+import higher ones."""
 
 from __future__ import annotations
 
@@ -82,17 +82,6 @@ def test_lower_layers_do_not_import_higher_ones() -> None:
     assert not bad, bad
 
 
-
-# the imports that close a cycle among the subpackages today (core <-> control): each goes up the
-# layers; moving what it imports down removes its line here
-KNOWN_CYCLE_IMPORTS = {
-    ("formation_mpc.core.team_step", "formation_mpc.control.layout"),
-    ("formation_mpc.core.terms_kernel", "formation_mpc.control.layout"),
-    ("formation_mpc.core.terms_kernel", "formation_mpc.control.terms"),
-    ("formation_mpc.core.separation_kernel", "formation_mpc.control.separation"),
-}
-
-
 def _package(module: str) -> str | None:
     """``world`` for ``formation_mpc.world.path``, ``api`` for ``formation_mpc.api``; None for the root."""
     parts = module.split(".")
@@ -139,15 +128,6 @@ def test_cycle_finder_finds_a_package_cycle() -> None:
     assert _cycle({("a", "b"), ("b", "c"), ("a", "c")}) is None
 
 
-def test_no_import_cycle_among_subpackages_but_the_known_ones() -> None:
-    edges = _package_edges()
-    rest = {(a, b) for (a, b), pairs in edges.items() if pairs - KNOWN_CYCLE_IMPORTS}
-    found = _cycle(rest)
+def test_no_import_cycle_among_subpackages() -> None:
+    found = _cycle(set(_package_edges()))
     assert found is None, "import cycle among subpackages: " + " -> ".join(found or [])
-    imported = {pair for pairs in edges.values() for pair in pairs}
-    gone = KNOWN_CYCLE_IMPORTS - imported
-    assert not gone, f"no longer imported, remove from KNOWN_CYCLE_IMPORTS: {sorted(gone)}"
-    # each known import still closes a cycle: set aside, it is one of the graph's edges again
-    for module, other in sorted(KNOWN_CYCLE_IMPORTS):
-        edge = (_package(module), _package(other))
-        assert _cycle(rest | {edge}), f"{module} -> {other} no longer closes a cycle: remove it from the list"

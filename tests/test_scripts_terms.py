@@ -2,7 +2,7 @@
 
 The readable builder (:func:`formation_mpc.control.fidelity_terms.readable_robot_terms`,
 checked against the scripts' own lines in ``test_fidelity.py``) is the
-definition; the compiled builder (:func:`formation_mpc.core.terms_kernel.fill_terms`)
+definition; the compiled builder (:func:`formation_mpc.control.terms_kernel.fill_terms`)
 must give the same rows at every step of real runs, each option on its own
 and the ``paper-scripts`` presets whole, and the options the whole-team
 compiled step takes must give the readable loop's run to 1e-9 at every step.

@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, candidate_pairs, separation_rows
-from formation_mpc.core.separation_kernel import NO_BOUND, _candidates, fill_separation, neighbour_grid
+from formation_mpc.control.separation import ACTIVATION_M, candidate_pairs, separation_rows
+from formation_mpc.core.separation_kernel import (
+    MAX_NEIGHBOURS,
+    NO_BOUND,
+    _candidates,
+    fill_separation,
+    neighbour_grid,
+)
 
 
 def _teams() -> list[np.ndarray]:

@@ -22,7 +22,7 @@ setting                                   what the scripts do
 ========================================  ==========================================
 
 Runs build the terms with the compiled twin
-(:func:`formation_mpc.core.terms_kernel.fill_terms`, every option above); the
+(:func:`formation_mpc.control.terms_kernel.fill_terms`, every option above); the
 whole-team compiled step takes the options that need no per-robot links
 (:func:`core_supports_terms`).
 """

@@ -7,7 +7,7 @@ tracking, lateral and velocity blocks, then the registered stage terms of
 :data:`COUPLING_ROWS` rows per formation coupling. The readable builder
 (:func:`formation_mpc.control.fidelity_terms.readable_robot_terms`) stacks the
 term functions of :mod:`formation_mpc.control.costs` in this order; the
-compiled builder (:mod:`formation_mpc.core.terms_kernel`) reads each block's
+compiled builder (:mod:`formation_mpc.control.terms_kernel`) reads each block's
 first row from :func:`offsets` (packed with the settings once per run), so no
 offset is kept by hand. ``docs/extending.md`` walks through adding a term.
 """

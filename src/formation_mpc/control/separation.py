@@ -16,7 +16,8 @@ feasible and is pushed out as hard as the penalty allows.
 
 A row is only made where it could matter: at stages where the predicted
 centres are closer than ``d + ACTIVATION_M``; elsewhere the row is absent.
-At most ``MAX_NEIGHBOURS`` neighbours get rows, the closest first.
+At most ``MAX_NEIGHBOURS`` (:mod:`formation_mpc.core.separation_kernel`) neighbours get rows, the
+closest first.
 """
 
 from __future__ import annotations
@@ -28,8 +29,6 @@ from formation_mpc.qp.problem import STATE_SIZE, StateInequalities
 
 ACTIVATION_M = 0.1
 """Rows appear at stages where predicted centres are closer than ``d`` plus this (m)."""
-MAX_NEIGHBOURS = 8
-"""At most this many neighbours get rows, the closest (smallest predicted gap) first."""
 SEPARATION_L1 = 1e5
 """Price of a metre of intrusion into the separation (per stage): the exact penalty."""
 SEPARATION_QUADRATIC = 1e3

@@ -23,7 +23,8 @@ from formation_mpc.control.hybrid import update as hybrid_update
 from formation_mpc.control.layout import term_rows
 from formation_mpc.control.protocol import Controller, Observation, clip_input
 from formation_mpc.control.reference import progress_index
-from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, candidate_pairs, separation_rows
+from formation_mpc.control.separation import ACTIVATION_M, candidate_pairs, separation_rows
+from formation_mpc.core.separation_kernel import MAX_NEIGHBOURS
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateInequalities, StateTerms
 from formation_mpc.world.model import rollout, step
@@ -147,7 +148,7 @@ class TeamPlanner:
         # the compiled term builder follows the backends (the readable one is the oracle of the tests)
         self.fast_terms = all(bool(getattr(b, "compiled", False)) for b in backends)
         if self.fast_terms:
-            from formation_mpc.core.terms_kernel import fill_terms
+            from formation_mpc.control.terms_kernel import fill_terms
 
             self._fill_terms = fill_terms
             self._no_match = np.zeros((s.mpc.horizon, 2))
@@ -232,7 +233,7 @@ class TeamPlanner:
 
     def _pack_terms_static(self) -> None:
         """Pack once per run what the compiled term builder reads: every robot's track and the settings."""
-        from formation_mpc.core.terms_kernel import pack_settings
+        from formation_mpc.control.terms_kernel import pack_settings
 
         sc = self.scenario
         center = (np.ascontiguousarray(sc.centerline.yaw, dtype=float),
@@ -246,7 +247,7 @@ class TeamPlanner:
         self._front = frozenset(sc.formation.front_row())
 
     def _scripts_links(self, i: int) -> tuple | None:
-        """The scripts' per-robot links of robot ``i`` (see :func:`.core.terms_kernel.fill_terms`)."""
+        """The scripts' per-robot links of robot ``i`` (see :func:`.terms_kernel.fill_terms`)."""
         s = self.settings
         st = s.strategy
         leader = self.graph.unlock_leader.get(i)
@@ -275,7 +276,7 @@ class TeamPlanner:
             self.shared.predictions[others]
 
     def _robot_terms_compiled(self, i: int) -> tuple[StateTerms, np.ndarray, np.ndarray]:
-        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`formation_mpc.core.terms_kernel`)."""
+        """:meth:`robot_terms_reference` in one compiled kernel (:mod:`.terms_kernel`)."""
         sc = self.scenario
         horizon = self.settings.mpc.horizon
         others, rel, cw, others_last = self._couplings_as_arrays(i)

@@ -1,6 +1,6 @@
 """The team's planning on the compiled core: static data packed once per run, one call per step.
 
-:class:`TeamCore` packs what :func:`formation_mpc.core.team_step.team_step`
+:class:`TeamCore` packs what :func:`formation_mpc.control.team_step.team_step`
 reads (every robot's track, the settings, the weights and bounds, the leader
 links, the QP buffers) when a run starts, and at each step hands it the
 measured states and the shared predictions. It plans exactly what
@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formation_mpc.control.layout import term_rows
-from formation_mpc.control.separation import ACTIVATION_M, MAX_NEIGHBOURS, SEPARATION_L1, SEPARATION_QUADRATIC
+from formation_mpc.control.separation import ACTIVATION_M, SEPARATION_L1, SEPARATION_QUADRATIC
+from formation_mpc.core.separation_kernel import MAX_NEIGHBOURS
 
 if TYPE_CHECKING:
     from formation_mpc.control.team import TeamPlan, TeamPlanner
@@ -34,9 +35,9 @@ class TeamCore:
     """
 
     def __init__(self, planner: TeamPlanner) -> None:
+        from formation_mpc.control.team_step import team_step
         from formation_mpc.core.model_kernels import input_jacobian
         from formation_mpc.core.sim_kernels import plan_totals
-        from formation_mpc.core.team_step import team_step
 
         self._team_step = team_step
         self._totals = plan_totals

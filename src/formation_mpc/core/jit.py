@@ -95,7 +95,7 @@ def _prepare_numba() -> bool:
     """Once per process, before the first kernel is compiled: :func:`clear_stale_caches`
     on this package (its result returned), and numba's notice that first-class function
     types are experimental kept off the user's terminal (the term builder calls the
-    registered terms' writers through them, :mod:`formation_mpc.core.terms_kernel`; the
+    registered terms' writers through them, :mod:`formation_mpc.control.terms_kernel`; the
     warning says nothing a user can act on)."""
     import warnings
 

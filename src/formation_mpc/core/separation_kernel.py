@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mpc.control.separation import MAX_NEIGHBOURS
 from formation_mpc.core.jit import njit
 from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid
 
 NO_BOUND = 1e30
 SCAN_TEAM = 32
 """Teams up to this size skip the cells: each robot checks every other (``O(n)`` each, cheaper when small)."""
+
+MAX_NEIGHBOURS = 8
+"""At most this many neighbours get rows, the closest (smallest predicted gap) first."""
 
 
 @njit

@@ -8,7 +8,7 @@ setting that weighs it and when it is on, its readable numpy rows (the oracle)
 and its compiled row writer. Registering it is one line in :data:`STAGE_TERMS`;
 the layout (:mod:`formation_mpc.control.layout`) gives it rows after the
 velocity row, the readable builder stacks its readable rows there and the
-compiled builder (:mod:`formation_mpc.core.terms_kernel`) calls its writer.
+compiled builder (:mod:`formation_mpc.control.terms_kernel`) calls its writer.
 ``docs/extending.md`` walks through adding one.
 """
 

@@ -1,7 +1,7 @@
 """The whole team's control step in one compiled call.
 
 For every robot in the strategy's solve order (leaders first): its reference
-and cost rows (:func:`~formation_mpc.core.terms_kernel.fill_robot_terms`), its
+and cost rows (:func:`~formation_mpc.control.terms_kernel.fill_robot_terms`), its
 separation rows (:func:`~formation_mpc.core.separation_kernel.fill_separation`),
 the re-linearization loop with DAQP's C solver
 (:func:`~formation_mpc.core.robot_step.iterate`), the fallback plan when no QP
@@ -30,11 +30,11 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.control.layout import term_rows
+from formation_mpc.control.terms_kernel import fill_robot_terms
 from formation_mpc.core.jit import njit, njit_inline
 from formation_mpc.core.model_kernels import rollout_into
 from formation_mpc.core.robot_step import iterate
 from formation_mpc.core.separation_kernel import fill_separation, neighbour_grid
-from formation_mpc.core.terms_kernel import fill_robot_terms
 
 OWN = term_rows(0)
 
