@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import pytest
+
 from formation_mpc.core.jit import STAMP, clear_stale_caches
 
 
@@ -38,3 +40,28 @@ def test_a_folder_that_cannot_be_written_is_left_alone(tmp_path: Path) -> None:
     (tmp_path / "core" / "__pycache__").write_text("not a folder")  # the stamp cannot be written
     assert not clear_stale_caches(tmp_path)
     assert kernel.exists() and cached.exists()
+
+
+def test_borrowing_kernels_compile_without_reference_counting() -> None:
+    """On the numba the project supports, ``njit_borrowing`` really drops the reference counts: a
+    kernel that returns a new array does not compile (it does with them), one that only reads its
+    arguments compiles and runs."""
+    pytest.importorskip("numba")
+    import numpy as np
+
+    from formation_mpc.core.jit import borrowing_supported, njit_borrowing
+
+    assert borrowing_supported()
+
+    def total(values: np.ndarray) -> float:
+        acc = 0.0
+        for v in values:
+            acc += v
+        return acc
+
+    def doubled(values: np.ndarray) -> np.ndarray:
+        return values * 2.0
+
+    assert njit_borrowing(total)(np.arange(4.0)) == 6.0
+    with pytest.raises(Exception, match="Only accept returning of array passed into the function"):
+        njit_borrowing(doubled)(np.arange(4.0))

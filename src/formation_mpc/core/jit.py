@@ -125,6 +125,15 @@ def njit_inline(function: F) -> F:
     return numba.njit(cache=True, nogil=True, inline="always")(function)
 
 
+def borrowing_supported() -> bool:
+    """Whether this numba takes the ``_nrt`` option :func:`njit_borrowing` relies on."""
+    try:
+        from numba.core.options import DefaultOptions
+    except ImportError:
+        return False
+    return hasattr(DefaultOptions, "_nrt")
+
+
 def njit_borrowing(function: F) -> F:
     """:func:`njit` without numba's reference counting (``_nrt=False``), for kernels that allocate nothing.
 
@@ -142,8 +151,6 @@ def njit_borrowing(function: F) -> F:
     except ImportError:
         return function
     _prepare_numba()
-    from numba.core.options import TargetOptions
-
-    if not hasattr(TargetOptions, "_nrt"):  # an undocumented option: a numba without it counts references
+    if not borrowing_supported():  # an undocumented option: a numba without it counts references
         return numba.njit(cache=True, nogil=True)(function)
     return numba.njit(cache=True, nogil=True, _nrt=False)(function)
