@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit, njit_inline
 
 SIDE_PAD = 1e-9
 """Relative widening of a cell past the cutoff: two points the cutoff apart never land two cells apart."""
@@ -85,7 +85,7 @@ def cell_grid(points: np.ndarray, cutoff: float, small: int) -> tuple:
     return cell, start, members, np.array([x0, y0, side, float(nx), float(ny)])
 
 
-@njit
+@njit_inline
 def cell_candidates(i: int, grid: tuple, out: np.ndarray) -> int:
     """The robots other than ``i`` that can be within the grid's cutoff of it, into ``out``; their number.
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit, njit_inline
 from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid
 
 NO_BOUND = 1e30
@@ -40,7 +40,7 @@ def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
     return cell, start, members, geometry, np.empty((2, n), dtype=np.int64), np.empty(n)
 
 
-@njit
+@njit_inline
 def _candidates(i: int, measured: np.ndarray, reach: float, grid: tuple, out: np.ndarray) -> int:
     """The robots other than ``i`` within ``reach`` of it (``<=``), ascending, into ``out``; their number."""
     count = 0
