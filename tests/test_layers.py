@@ -131,3 +131,20 @@ def test_cycle_finder_finds_a_package_cycle() -> None:
 def test_no_import_cycle_among_subpackages() -> None:
     found = _cycle(set(_package_edges()))
     assert found is None, "import cycle among subpackages: " + " -> ".join(found or [])
+
+
+LAYER_ORDER = (
+    "errors", "settings", "world", "core", "qp", "control", "sim", "outputs", "api", "experiments", "envs",
+    "cli", "__main__",
+)
+"""The subpackages from the bottom up, as the README's layout lists them: each imports only those before it."""
+
+
+def test_each_subpackage_imports_only_the_layers_below_it() -> None:
+    rank = {name: i for i, name in enumerate(LAYER_ORDER)}
+    edges = _package_edges()
+    unknown = sorted({name for edge in edges for name in edge} - set(rank))
+    assert not unknown, f"subpackages missing from LAYER_ORDER: {unknown}"
+    upward = sorted(f"{a} -> {b} ({sorted(pairs)[0][0]} imports {sorted(pairs)[0][1]})"
+                    for (a, b), pairs in edges.items() if rank[b] > rank[a])
+    assert not upward, upward
