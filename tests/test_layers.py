@@ -137,7 +137,7 @@ LAYER_ORDER = (
     "errors", "settings", "world", "core", "qp", "control", "sim", "outputs", "api", "experiments", "envs",
     "cli", "__main__",
 )
-"""The subpackages from the bottom up, as the README's layout lists them: each imports only those before it."""
+"""The subpackages from the bottom up, as the README's layout lists them: each imports only earlier ones."""
 
 
 def test_each_subpackage_imports_only_the_layers_below_it() -> None:
