@@ -231,6 +231,71 @@ def count_inequalities(ineq_upper: np.ndarray) -> int:
 
 
 @njit_inline
+def _input_costs(
+    qp: tuple, params: np.ndarray, u_prev: np.ndarray, n_u: int, n: int, constant: float
+) -> float:
+    """Add the input cost ``r`` and the input-rate cost ``(D u + d)' diag(rd) (D u + d)``,
+    ``d = [-u_prev, 0, ...]``, to ``qp = (H, f)`` (upper triangle); returns ``constant`` plus its constant."""
+    H, f = qp
+    for a in range(n_u):
+        c = a % 2
+        H[a * n + a] += params[c] + params[2 + c]
+        if a + 2 < n_u:
+            H[a * n + a] += params[2 + c]
+            H[a * n + a + 2] -= params[2 + c]
+    for c in range(2):
+        f[c] -= params[2 + c] * u_prev[c]
+        constant += params[2 + c] * u_prev[c] * u_prev[c]
+    return constant
+
+
+@njit_inline
+def _symmetric_with_slacks(qp: tuple, params: np.ndarray, sizes: tuple) -> None:
+    """Double and mirror the inputs' and dead-band slacks' part of ``H`` and ``f`` (DAQP's ``0.5 y'Hy``),
+    and add the inequality slacks: ``-s`` in each present row, cost ``rho s + mu s^2``, ``0 <= s``.
+
+    ``qp = (H, f, A_g, upper, lower)``; ``sizes = (n, n_y, n_s, T)`` with ``n_y`` inputs and dead-band slacks.
+    """
+    H, f, A_g, upper, lower = qp
+    n, n_y, n_s, horizon = sizes
+    for a in range(n_y):
+        f[a] *= 2.0
+        H[a * n + a] *= 2.0
+        for b in range(a + 1, n_y):
+            H[a * n + b] *= 2.0
+            H[b * n + a] = H[a * n + b]
+    for r in range(n_s):
+        A_g[(2 * horizon + r) * n + n_y + r] = -1.0
+    for a in range(n_y, n):
+        H[a * n + a] = 2.0 * params[10]
+        f[a] = params[9]
+        lower[a] = 0.0
+        upper[a] = NO_BOUND
+
+
+@njit_inline
+def _bounds_and_rows(qp: tuple, params: np.ndarray, G: np.ndarray, u_prev: np.ndarray, n: int) -> None:
+    """The inputs' simple bounds, the speed rows ``G[k, 3]`` and the yaw-rate change rows into
+    ``qp = (A_g, upper, lower)`` (the speed rows' bounds are written while condensing)."""
+    A_g, upper, lower = qp
+    horizon = G.shape[0]
+    n_u = 2 * horizon
+    for k in range(horizon):
+        upper[2 * k] = params[4]
+        upper[2 * k + 1] = params[5]
+        lower[2 * k] = -params[4]
+        lower[2 * k + 1] = -params[5]
+        for col in range(n_u):
+            A_g[k * n + col] = G[k, 3, col]
+        A_g[(horizon + k) * n + 2 * k + 1] = 1.0
+        if k > 0:
+            A_g[(horizon + k) * n + 2 * k - 1] = -1.0
+        offset = u_prev[1] if k == 0 else 0.0
+        upper[n + horizon + k] = offset + params[8]
+        lower[n + horizon + k] = offset - params[8]
+
+
+@njit_inline
 def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tuple[int, int, float]:
     """Condense one MPC problem into DAQP's form, in place.
 
@@ -281,44 +346,9 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
         if n_s:
             r = _inequality_stage(k, work, G, terms, (A_g, upper, lower), n, r)
     _input_blocks(dyn, G, stages, (H, f), n, work)
-    # input cost r and input-rate cost (D u + d)' diag(rd) (D u + d), d = [-u_prev, 0, ...]
-    for a in range(n_u):
-        c = a % 2
-        H[a * n + a] += params[c] + params[2 + c]
-        if a + 2 < n_u:
-            H[a * n + a] += params[2 + c]
-            H[a * n + a + 2] -= params[2 + c]
-    for c in range(2):
-        f[c] -= params[2 + c] * u_prev[c]
-        constant += params[2 + c] * u_prev[c] * u_prev[c]
-    n_y = n_u + n_z
-    for a in range(n_y):
-        f[a] *= 2.0
-        H[a * n + a] *= 2.0
-        for b in range(a + 1, n_y):
-            H[a * n + b] *= 2.0
-            H[b * n + a] = H[a * n + b]
-    for r in range(n_s):  # each present row's slack: -s in its row
-        A_g[(2 * horizon + r) * n + n_y + r] = -1.0
-    for a in range(n_y, n):  # inequality slacks: rho s + mu s^2, 0 <= s
-        H[a * n + a] = 2.0 * params[10]
-        f[a] = params[9]
-        lower[a] = 0.0
-        upper[a] = NO_BOUND
-    # simple bounds of the inputs and dead-band slacks; speed rows G[k, 3]; yaw-rate change rows
-    for k in range(horizon):
-        upper[2 * k] = params[4]
-        upper[2 * k + 1] = params[5]
-        lower[2 * k] = -params[4]
-        lower[2 * k + 1] = -params[5]
-        for col in range(n_u):
-            A_g[k * n + col] = G[k, 3, col]
-        A_g[(horizon + k) * n + 2 * k + 1] = 1.0
-        if k > 0:
-            A_g[(horizon + k) * n + 2 * k - 1] = -1.0
-        offset = u_prev[1] if k == 0 else 0.0
-        upper[n + horizon + k] = offset + params[8]
-        lower[n + horizon + k] = offset - params[8]
+    constant = _input_costs((H, f), params, u_prev, n_u, n, constant)
+    _symmetric_with_slacks((H, f, A_g, upper, lower), params, (n, n_u + n_z, n_s, horizon))
+    _bounds_and_rows((A_g, upper, lower), params, G, u_prev, n)
     m = weights.shape[1]
     for i in range(n_z):
         half = deadband[slack_rows[i] // m, slack_rows[i] % m]
