@@ -43,9 +43,8 @@ def test_prepare_simulation_takes_its_parameters_by_name_or_position_as_simulate
 
     import pytest
 
-    from formation_mpc.api import _PREPARE_DEFAULTS
-
-    assert inspect.Parameter.empty not in _PREPARE_DEFAULTS.values()
+    parameters = inspect.signature(prepare_simulation).parameters.values()
+    assert inspect.Parameter.empty not in [p.default for p in parameters]
     by_name = prepare_simulation(strategy="dual", path="turn", seed=2, duration_s=1.0)
     by_position = prepare_simulation("dual", "turn", seed=2, duration_s=1.0)
     assert by_name.scenario.settings == by_position.scenario.settings

@@ -208,16 +208,12 @@ def prepare_simulation(*args: Any, **kwargs: Any) -> Simulation:
     without a progress callback; apart, the two time the fixed cost of a run
     (``formation-mpc bench``).
     """
-    if not args and kwargs.keys() <= _PREPARE_DEFAULTS.keys():  # by name only: what bind would give
-        return _prepare({**_PREPARE_DEFAULTS, **kwargs})
     bound = _PREPARE_SIGNATURE.bind(*args, **kwargs)
     bound.apply_defaults()
     return _prepare(bound.arguments)
 
 
 prepare_simulation.__signature__ = _PREPARE_SIGNATURE
-_PREPARE_DEFAULTS = {name: p.default for name, p in _PREPARE_SIGNATURE.parameters.items()}
-"""Every parameter of :func:`prepare_simulation` (each has a default) and its default."""
 
 
 def _prepare(inputs: dict[str, Any]) -> Simulation:

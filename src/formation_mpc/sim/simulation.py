@@ -216,8 +216,7 @@ class Simulation:
         self._t = t = round((k + 1) * dt, 9)
         if not quiet:
             self._decide_end(t)
-        if self.outcome is None and k + 1 >= self.max_steps + (self._rest if self.braking else 0):
-            self.outcome = "timeout" if self._touched is None else "collision"
+        self._end_at_cap(k + 1)
         self.wall_time_s += time.perf_counter() - start
         return inputs
 
@@ -243,11 +242,15 @@ class Simulation:
         recorder.record(plan, inputs, plant.state, team.nearest, team.mode, team.blend, wall)
         self._t = round(recorder.steps * self.settings.mpc.dt, 9)
         self._decide_end(self._t)
-        cap = self.max_steps + (self._rest if self.braking else 0)
-        if self.outcome is None and recorder.steps >= cap:
-            self.outcome = "timeout" if self._touched is None else "collision"
+        self._end_at_cap(recorder.steps)
         self.wall_time_s += time.perf_counter() - start
         return inputs
+
+    def _end_at_cap(self, steps: int) -> None:
+        """End a run still going after ``steps`` steps at its cap (plus the braking rest): timeout, or
+        collision when bodies touched on the way."""
+        if self.outcome is None and steps >= self.max_steps + (self._rest if self.braking else 0):
+            self.outcome = "timeout" if self._touched is None else "collision"
 
     def log(self) -> RunLog:
         """The :class:`RunLog` of the steps so far (outcome ``"timeout"`` while still running)."""

@@ -274,30 +274,22 @@ class FormationWarning(UserWarning):
     """The formation is usable but closer than the safety margin asks; the message says which robots."""
 
 
-def check_formation(formation: Formation, settings: Settings) -> None:
-    """Refuse a formation whose robots' bodies overlap, whichever way it was given.
+def _formation_closeness(offsets: np.ndarray, name: str, radius_m: float, margin_m: float) -> str | None:
+    """Refuse a formation whose robots' bodies overlap, whichever way it was given; its warning, if any.
 
     The same limit holds for ``square`` (its ``formation.spacing``), a grid
     and a formation file: every pair of robots at least two radii
     (``2 robot.radius_m``) apart, centre to centre, or the bodies overlap at
     rest. Closer than ``2 robot.radius_m + safety.margin_m`` is usable, with a
-    :class:`FormationWarning`: the separation the controller and the safety
-    filter keep is then wider than the formation itself.
+    :class:`FormationWarning` (whose message this returns; None for none): the
+    separation the controller and the safety filter keep is then wider than
+    the formation itself.
 
     Raises
     ------
     InputError
         Naming the two robots and their distance.
     """
-    close = _formation_closeness(
-        formation.offsets, formation.name, settings.robot.radius_m, settings.safety.margin_m
-    )
-    if close is not None:
-        warnings.warn(close, FormationWarning, stacklevel=2)
-
-
-def _formation_closeness(offsets: np.ndarray, name: str, radius_m: float, margin_m: float) -> str | None:
-    """The :class:`FormationWarning` of :func:`check_formation` (None for none); raises its InputError."""
     first, second = np.triu_indices(offsets.shape[0], 1)
     dist = np.hypot(*(offsets[first] - offsets[second]).T)
     worst = int(np.argmin(dist))
@@ -522,12 +514,6 @@ HAIRPIN_TURN_DEG = 135.0
 """A turn by more than this (deg) ..."""
 HAIRPIN_RADIUS_EXTENTS = 5.0
 """... at a radius below this many formation extents warns: the paper's square was seen to break there."""
-
-
-def warn_about_path(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray, source: str) -> None:
-    """The :class:`PathWarning` of each of :func:`path_warnings`."""
-    for message in path_warnings(centerline, waypoints, offsets, source):
-        warnings.warn(message, PathWarning, stacklevel=3)
 
 
 def path_warnings(centerline: Path, waypoints: np.ndarray, offsets: np.ndarray, source: str) -> list[str]:
