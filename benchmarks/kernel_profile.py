@@ -28,8 +28,8 @@ import numba
 import numpy as np
 
 from formation_mpc.control import team_step as team_step_module
+from formation_mpc.core import daqp_c
 from formation_mpc.core.condense_kernels import condense_qp
-from formation_mpc.core.daqp_c import quadprog
 from formation_mpc.core.model_kernels import linearize_into, rollout_into
 from formation_mpc.core.separation_kernel import fill_separation
 from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
@@ -93,7 +93,14 @@ def _repeat_condense(reps: int, dyn: tuple, terms: tuple, params: np.ndarray, ws
 @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_quadprog(reps: int, qp: tuple, sizes: tuple, raw: tuple) -> None:
     for _ in range(reps):
-        quadprog(qp, sizes, raw)
+        daqp_c.quadprog(qp, sizes, raw)
+
+
+if hasattr(daqp_c, "solve_reusing"):
+    @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
+    def _repeat_reusing(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> None:
+        for _ in range(reps):
+            daqp_c.solve_reusing(qp, sizes, raw, work)
 
 
 def _cpu_per_call(kernel, args: tuple, reps: int) -> float:  # noqa: ANN001
@@ -169,10 +176,14 @@ def piece_times(calls: list, problems: list, reps: int) -> dict[str, float]:
         out["condense"].append(_cpu_per_call(_repeat_condense, (dyn, terms, params, buffers), reps))
         n_var, m_g, _ = condense_qp(dyn, terms, params, buffers)
         daqp = DaqpBuffers.for_workspace(ws, 1e-9, 1000)
-        sense, x, lam, prob, res, sett = daqp.as_tuple()
+        sense, x, lam, prob, res, sett = daqp.as_tuple()[:6]
         qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)
         sizes = (n_var, n_var + m_g, n_var)
-        out["daqp"].append(_cpu_per_call(_repeat_quadprog, (qp, sizes, (prob, res, sett)), reps))
+        if hasattr(daqp, "work"):  # the core solves in a set-up workspace
+            args = (qp, sizes, (prob, res, sett), daqp.work)
+            out["daqp"].append(_cpu_per_call(_repeat_reusing, args, reps))
+        else:
+            out["daqp"].append(_cpu_per_call(_repeat_quadprog, (qp, sizes, (prob, res, sett)), reps))
     return {k: float(np.median(v)) if v else 0.0 for k, v in out.items()}
 
 

@@ -14,6 +14,16 @@ the daqp Python interface's ``daqp.pxd``)::
         double solve_time @48, double setup_time @56
     DAQPSettings (136 bytes): double primal_tol @0, ..., int iter_limit @44, ...
 
+A run solves thousands of QPs of one size, so :func:`workspace_buffer` sets up
+one ``DAQPWorkspace`` (DAQP's ``setup_daqp_main``) for the largest QP a
+controller's buffers hold, and :func:`solve_reusing` forms each QP's
+least-distance problem in it (``daqp_update_ldp`` with every part marked new)
+and solves it (``daqp_solve``): ``daqp_quadprog`` does the same but allocates
+and frees its workspace, about a dozen buffers, at every call. The results are
+those of ``daqp_quadprog`` bit for bit (tests replay logged QPs of both)::
+
+    DAQPWorkspace: int n @8, int m @12, int ms @16, ..., DAQPSettings* settings @224
+
 :func:`check_layout` verifies them when this module is imported: the default
 settings read back where they should be, and a small QP solved through these
 buffers matches ``daqp.solve``. A daqp whose layout differs is refused with an
@@ -43,6 +53,13 @@ _R_FVAL = 2  # double fval @16 (read as float64)
 _R_FLAG_ITER = 4  # int exitflag @32 | int iter @36
 _S_PRIMAL_TOL = 0  # float64 slot of DAQPSettings
 _S_CYCLE_TOL, _S_ITER_LIMIT = 10, 11  # int32 slots
+WORKSPACE_WORDS = 64  # DAQPWorkspace is 328 bytes in daqp 0.11; 512 leave room
+_W_SIZES, _W_MS, _W_SETTINGS = 1, 2, 28  # int n @8 | int m @12; int ms @16; DAQPSettings* @224
+_W_CAPACITY = WORKSPACE_WORDS - 2  # our own words past the struct: the largest n and m it was set up for
+# daqp_update_ldp's mask (constants.h): Rinv, M, v, d and sense new, as a fresh setup_daqp_main forms them,
+# with daqp_quadprog's unconstrained check and equality elimination
+_UPDATE_ALL = 1 | 2 | 4 | 8 | 16 | 64 | 128
+_SETUP_MASK = 64 | 128
 
 
 def _library() -> ctypes.CDLL:
@@ -58,24 +75,29 @@ def _library() -> ctypes.CDLL:
     return ctypes.CDLL(daqp.__file__)
 
 
-def _external_quadprog():  # noqa: ANN202 - a numba type or a ctypes function
-    """``daqp_quadprog`` as numba links it (by symbol name), or the ctypes function without numba.
+def _external(name: str, returns: str, arguments: tuple[str, ...]):  # noqa: ANN202 - numba or ctypes
+    """DAQP's C function ``name`` as numba links it (by symbol name), or as a ctypes function without numba.
 
-    Its three pointer arguments are passed as pointer-sized integers (``intp``),
-    which every 64-bit ABI passes exactly like pointers.
+    ``returns`` and ``arguments`` are ``"void"``, ``"int"`` (int32) or ``"ptr"``;
+    pointers are passed as pointer-sized integers (``intp``), which every
+    64-bit ABI passes exactly like pointers.
     """
     try:
         from numba import types
     except ImportError:
-        fn = _LIB.daqp_quadprog
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-        fn.restype = None
+        c_types = {"void": None, "int": ctypes.c_int32, "ptr": ctypes.c_void_p}
+        fn = getattr(_LIB, name)
+        fn.argtypes = [c_types[a] for a in arguments]
+        fn.restype = c_types[returns]
         return fn
-    return types.ExternalFunction("daqp_quadprog", types.void(types.intp, types.intp, types.intp))
+    nb_types = {"void": types.void, "int": types.int32, "ptr": types.intp}
+    return types.ExternalFunction(name, nb_types[returns](*(nb_types[a] for a in arguments)))
 
 
 _LIB = _library()
-_quadprog = _external_quadprog()
+_quadprog = _external("daqp_quadprog", "void", ("ptr", "ptr", "ptr"))
+_update_ldp = _external("daqp_update_ldp", "int", ("int", "ptr", "ptr"))
+_solve = _external("daqp_solve", "void", ("ptr", "ptr"))
 _default_settings = _LIB.daqp_default_settings
 _default_settings.argtypes = [ctypes.c_void_p]
 _default_settings.restype = None
@@ -93,6 +115,102 @@ def settings_buffer(primal_tol: float = 1e-9, iter_limit: int = 1000) -> np.ndar
 def struct_buffers() -> tuple[np.ndarray, np.ndarray]:
     """Zeroed ``DAQPProblem`` and ``DAQPResult`` buffers, as int64 words (little-endian)."""
     return np.zeros(PROBLEM_BYTES // 8, dtype=np.int64), np.zeros(RESULT_BYTES // 8, dtype=np.int64)
+
+
+def _release(buffer: ctypes.Array, settings: np.ndarray) -> None:
+    """Free what ``setup_daqp_main`` allocated in the workspace ``buffer`` (not the caller's settings)."""
+    words = np.frombuffer(buffer, dtype=np.int64)
+    if words[_W_CAPACITY] == 0:
+        return
+    words[_W_CAPACITY:] = 0  # a kernel that still holds the buffer falls back to daqp_quadprog
+    words[_W_SETTINGS] = 0  # the settings are ours: DAQP frees only those it allocated
+    address = ctypes.addressof(buffer)
+    _LIB.free_daqp_workspace(ctypes.c_void_p(address))
+    _LIB.free_daqp_ldp(ctypes.c_void_p(address))
+
+
+def workspace_buffer(n: int, m: int, settings: np.ndarray) -> np.ndarray:
+    """A ``DAQPWorkspace`` set up for QPs of up to ``n`` variables (all simple bounds) and ``m`` constraints.
+
+    Returns its words (int64); :func:`solve_reusing` forms and solves a QP in
+    it. DAQP's memory is freed when the returned array is collected; ``settings``
+    (:func:`settings_buffer`) is the workspace's and is kept alive with it.
+    """
+    import weakref
+
+    if n < 1 or m < n:
+        raise ValueError(f"a DAQP workspace needs n >= 1 variables and m >= n constraints, not n={n}, m={m}")
+    buffer = ctypes.create_string_buffer(WORKSPACE_WORDS * 8)
+    words = np.frombuffer(buffer, dtype=np.int64)
+    # a positive-definite placeholder of the largest size: every later update forms the LDP anew
+    H, f, A = np.eye(n).ravel(), np.zeros(n), np.zeros((m - n) * n)
+    bupper, blower = np.ones(m), -np.ones(m)
+    sense = np.zeros(m, dtype=np.int32)
+    problem, _result = struct_buffers()
+    problem[_P_SIZES] = n | (m << 32)
+    problem[_P_MS] = n
+    for slot, array in ((_P_H, H), (_P_F, f), (_P_A, A), (_P_BU, bupper), (_P_BL, blower), (_P_SENSE, sense)):
+        problem[slot] = array.ctypes.data
+    words[_W_SETTINGS] = settings.ctypes.data  # DAQP keeps a settings pointer it did not allocate
+    setup = _LIB.setup_daqp_main
+    setup.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    setup.restype = ctypes.c_int
+    flag = setup(problem.ctypes.data, ctypes.addressof(buffer), None, _SETUP_MASK)
+    read_back = (words[_W_SIZES] & 0xFFFFFFFF, words[_W_SIZES] >> 32, words[_W_MS] & 0xFFFFFFFF)
+    if flag < 0 or read_back != (n, m, n):
+        raise RuntimeError(f"daqp's workspace for {n} variables and {m} constraints: setup flag {flag}")
+    words[_W_CAPACITY], words[_W_CAPACITY + 1] = n, m
+    weakref.finalize(words, _release, buffer, settings)
+    return words
+
+
+@njit_inline
+def _fill(qp: tuple, sizes: tuple, raw: tuple) -> None:
+    """Point DAQP's problem and result structs at ``qp``'s arrays (see :func:`quadprog`)."""
+    H, f, A, bupper, blower, sense, x, lam = qp
+    n, m, ms = sizes
+    problem, result = raw[0], raw[1]
+    sense[:m] = 0
+    problem[_P_SIZES] = n | (m << 32)
+    problem[_P_MS] = ms
+    problem[_P_H] = H.ctypes.data
+    problem[_P_F] = f.ctypes.data
+    problem[_P_A] = A.ctypes.data
+    problem[_P_BU] = bupper.ctypes.data
+    problem[_P_BL] = blower.ctypes.data
+    problem[_P_SENSE] = sense.ctypes.data
+    problem[_P_BREAK] = 0
+    problem[_P_TAIL] = 0
+    result[_R_X] = x.ctypes.data
+    result[_R_LAM] = lam.ctypes.data
+
+
+@njit_inline
+def _flag_and_iterations(result: np.ndarray) -> tuple[int, int]:
+    word = result[_R_FLAG_ITER]
+    flag = word & 0xFFFFFFFF
+    if flag >= 0x80000000:  # a negative int32
+        flag -= 0x100000000
+    return flag, (word >> 32) & 0xFFFFFFFF
+
+
+@njit_inline
+def solve_reusing(qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> tuple[int, int]:
+    """:func:`quadprog` in the set-up workspace ``work`` (:func:`workspace_buffer`) when the QP fits it.
+
+    A QP with more variables or constraints than ``work`` was set up for, or
+    with fewer simple bounds than variables, goes to ``daqp_quadprog``.
+    """
+    n, m, ms = sizes
+    if ms != n or n > work[_W_CAPACITY] or m > work[_W_CAPACITY + 1]:
+        return quadprog(qp, sizes, raw)
+    problem, result = raw[0], raw[1]
+    _fill(qp, sizes, raw)
+    flag = _update_ldp(_UPDATE_ALL, work.ctypes.data, problem.ctypes.data)
+    if flag < 0:  # daqp_quadprog reports a failed setup as its exit flag
+        return flag, 0
+    _solve(result.ctypes.data, work.ctypes.data)
+    return _flag_and_iterations(result)
 
 
 @njit_inline
@@ -117,28 +235,10 @@ def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
     (int, int)
         DAQP's exit flag (1 optimal, 2 soft optimal, < 0 failure) and its iterations.
     """
-    H, f, A, bupper, blower, sense, x, lam = qp
-    n, m, ms = sizes
-    problem, result, settings = raw
-    sense[:m] = 0
-    problem[_P_SIZES] = n | (m << 32)
-    problem[_P_MS] = ms
-    problem[_P_H] = H.ctypes.data
-    problem[_P_F] = f.ctypes.data
-    problem[_P_A] = A.ctypes.data
-    problem[_P_BU] = bupper.ctypes.data
-    problem[_P_BL] = blower.ctypes.data
-    problem[_P_SENSE] = sense.ctypes.data
-    problem[_P_BREAK] = 0
-    problem[_P_TAIL] = 0
-    result[_R_X] = x.ctypes.data
-    result[_R_LAM] = lam.ctypes.data
+    problem, result, settings = raw[0], raw[1], raw[2]
+    _fill(qp, sizes, raw)
     _quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
-    word = result[_R_FLAG_ITER]
-    flag = word & 0xFFFFFFFF
-    if flag >= 0x80000000:  # a negative int32
-        flag -= 0x100000000
-    return flag, (word >> 32) & 0xFFFFFFFF
+    return _flag_and_iterations(result)
 
 
 def check_layout() -> None:
@@ -180,6 +280,18 @@ def check_layout() -> None:
         problems.append("DAQPProblem/DAQPResult")
     if abs(result.view(np.float64)[_R_FVAL] - fval) > 1e-12:
         problems.append("DAQPResult.fval")
+    if not problems:  # the same QP in a workspace set up for a larger one gives the same bits
+        reused, lam = np.zeros(3), np.zeros(4)
+        try:
+            work = workspace_buffer(6, 10, settings_buffer(1e-9, 1000))
+            reused_flag, _ = solve_reusing(
+                (H.ravel(), f, A.ravel(), bu, bl, np.zeros(4, dtype=np.int32), reused, lam), (3, 4, 3),
+                (problem, result, settings_buffer(1e-9, 1000)), work,
+            )
+        except RuntimeError:
+            reused_flag = None
+        if reused_flag != got_flag or not np.array_equal(reused, x):
+            problems.append("DAQPWorkspace")
     if problems:
         raise ImportError(
             f"daqp {version}: its C structs do not have the layout formation-mpc was verified against "

@@ -101,9 +101,10 @@ def realtime_factor(
 
 
 def qp_floor(samples: int = 200) -> dict[str, float]:
-    """One QP through ``DenseBackend.solve`` and DAQP's C solve alone, on QPs logged from dual curved."""
+    """One QP through ``DenseBackend.solve`` and DAQP's C solve alone (in a set-up workspace, as the
+    core solves), on QPs logged from dual curved."""
     from formation_mpc.core.condense_kernels import condense_qp
-    from formation_mpc.core.daqp_c import quadprog
+    from formation_mpc.core.daqp_c import solve_reusing
     from formation_mpc.core.jit import njit
     from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
     from formation_mpc.qp.dense import DaqpBuffers, DenseBackend
@@ -125,9 +126,9 @@ def qp_floor(samples: int = 200) -> dict[str, float]:
         solve_s.append((time.process_time() - t) / 20)
 
     @njit
-    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple) -> None:
+    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> None:
         for _ in range(reps):
-            quadprog(qp, sizes, raw)
+            solve_reusing(qp, sizes, raw, work)
 
     floor_s = []
     for p in problems:
@@ -135,8 +136,9 @@ def qp_floor(samples: int = 200) -> dict[str, float]:
         ws = DenseWorkspace.for_sizes(p.horizon, terms[1].shape[1], terms[5].shape[1])
         daqp = DaqpBuffers.for_workspace(ws, backend.primal_tol, backend.iter_limit)
         n, m_g, _ = condense_qp(kernel_dynamics(p), terms, kernel_params(p), ws.buffers())
-        sense, x, lam, prob, res, sett = daqp.as_tuple()
-        args = ((ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam), (n, n + m_g, n), (prob, res, sett))
+        sense, x, lam, prob, res, sett, work = daqp.as_tuple()
+        qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)
+        args = (qp, (n, n + m_g, n), (prob, res, sett), work)
         repeat(1, *args)
         t = time.process_time()
         repeat(200, *args)

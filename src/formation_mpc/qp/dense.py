@@ -46,8 +46,14 @@ class DaqpBuffers:
         The solution.
     lam : ndarray, shape (rows,)
         The multipliers.
-    problem, result, settings : ndarray of uint8
+    problem, result : ndarray of int64
         The C structs (:mod:`formation_mpc.core.daqp_c`).
+    settings : ndarray of uint8
+        DAQP's settings struct.
+    work : ndarray of int64
+        A DAQP workspace set up once for QPs of this size
+        (:func:`formation_mpc.core.daqp_c.workspace_buffer`), its memory freed
+        with the array.
     """
 
     sense: np.ndarray
@@ -56,22 +62,25 @@ class DaqpBuffers:
     problem: np.ndarray
     result: np.ndarray
     settings: np.ndarray
+    work: np.ndarray
 
     @classmethod
     def for_workspace(cls, ws: DenseWorkspace, primal_tol: float, iter_limit: int) -> DaqpBuffers:
         """Buffers matching the sizes of ``ws``."""
-        from formation_mpc.core.daqp_c import settings_buffer, struct_buffers
+        from formation_mpc.core.daqp_c import settings_buffer, struct_buffers, workspace_buffer
 
         problem, result = struct_buffers()
         rows = ws.upper.size
+        settings = settings_buffer(primal_tol, iter_limit)
         return cls(
             sense=np.zeros(rows, dtype=np.int32), x=np.zeros(ws.f.size), lam=np.zeros(rows),
-            problem=problem, result=result, settings=settings_buffer(primal_tol, iter_limit),
+            problem=problem, result=result, settings=settings,
+            work=workspace_buffer(ws.f.size, rows, settings),
         )
 
     def as_tuple(self) -> tuple:
-        """``(sense, x, lam, problem, result, settings)``, the kernel's ``solver`` argument."""
-        return (self.sense, self.x, self.lam, self.problem, self.result, self.settings)
+        """``(sense, x, lam, problem, result, settings, work)``, the kernel's ``solver`` argument."""
+        return (self.sense, self.x, self.lam, self.problem, self.result, self.settings, self.work)
 
 
 class DenseBackend:
