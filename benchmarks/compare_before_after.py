@@ -37,6 +37,17 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = [(s, p) for s in ("single", "dual") for p in ("straight", "curved", "turn")]
 
 
+def copy_step_arguments(args: tuple) -> tuple:
+    """A team-step call's arguments, deep-copied but for its QP buffers (the last one).
+
+    The team step overwrites those buffers at every QP, and DAQP's set-up
+    workspace among them must stay the run's own: a copy of its words is never
+    used (the solve falls back to ``daqp_quadprog``), so a replay on copies
+    would time another solve than the run's.
+    """
+    return (*copy.deepcopy(args[:-1]), args[-1])
+
+
 def team_step_module(package: str):  # noqa: ANN201 - a module
     """``package``'s module of ``team_step``: ``control.team_step`` (``core.team_step`` before)."""
     try:
@@ -89,7 +100,7 @@ class Version:
         real, calls = module.team_step, []
 
         def recording(*args):  # noqa: ANN002, ANN202
-            calls.append(copy.deepcopy(args))
+            calls.append(copy_step_arguments(args))
             return real(*args)
 
         module.team_step = recording
@@ -104,7 +115,7 @@ class Version:
         step = team_step_module(self.name).team_step
         out = []
         for args in calls:
-            fresh = copy.deepcopy(args)
+            fresh = copy_step_arguments(args)
             t = time.process_time_ns()
             step(*fresh)
             out.append((time.process_time_ns() - t) * 1e-9 / args[2][0].shape[0])

@@ -74,6 +74,14 @@ def differences(a, b) -> list[str]:  # noqa: ANN001
     return out
 
 
+def _largest(a, b, name: str) -> str:  # noqa: ANN001
+    """``name``, with the largest absolute difference when both are float arrays of one shape."""
+    x, y = np.asarray(getattr(a, name, None)), np.asarray(getattr(b, name, None))
+    if x.shape != y.shape or x.dtype.kind != "f" or y.dtype.kind != "f":
+        return name
+    return f"{name} (up to {np.nanmax(np.abs(x - y)):.1e})"
+
+
 def run(version: Version, case: tuple, seed: int = 7):  # noqa: ANN001, ANN201
     """One case's log in one version (the run's generator seeded with ``seed``)."""
     _name, strategy, path, overrides, duration = case
@@ -95,7 +103,7 @@ def main() -> int:
             a, b = run(before, case), run(now, case)
             diff = differences(a, b)
             failed += bool(diff)
-            status = "identical" if not diff else "DIFFERENT: " + ", ".join(diff)
+            status = "DIFFERENT: " + ", ".join(_largest(a, b, name) for name in diff) if diff else "identical"
             print(f"{case[0]:<40} {b.steps:>5} steps  {b.outcome:<10} {status}")
     print(f"\n{len(CASES) - failed} of {len(CASES)} logs bit-identical to {ns.before}")
     return 1 if failed else 0

@@ -26,6 +26,7 @@ import time
 
 import numba
 import numpy as np
+from compare_before_after import copy_step_arguments
 
 from formation_mpc.control import team_step as team_step_module
 from formation_mpc.core import daqp_c
@@ -117,7 +118,7 @@ def record(strategy: str, path: str, overrides: list[str], duration_s: float | N
     real = team_step_module.team_step
 
     def recording(*args):  # noqa: ANN002, ANN202
-        calls.append(copy.deepcopy(args))
+        calls.append(copy_step_arguments(args))
         return real(*args)
 
     team_step_module.team_step = recording
@@ -146,7 +147,7 @@ def replay_team_step(calls: list, repeats: int) -> float:
     times = []
     for _ in range(repeats):
         for args in calls:
-            fresh = copy.deepcopy(args)
+            fresh = copy_step_arguments(args)
             t = time.process_time_ns()
             step(*fresh)
             times.append((time.process_time_ns() - t) * 1e-9)

@@ -108,6 +108,37 @@ def test_a_qp_larger_than_the_workspace_or_one_after_its_release_goes_to_daqp_qu
     _assert_same(*_both(data, sizes, words))
 
 
+def _solved_in(data: tuple, sizes: tuple, words: np.ndarray) -> bool:
+    """Solve through ``solve_reusing`` with fresh structs; whether DAQP's workspace in ``words`` took the QP
+    (``daqp_update_ldp`` points its first word, ``DAQPWorkspace.qp``, cleared here, at the problem struct)."""
+    problem, result = daqp_c.struct_buffers()
+    raw = (problem, result, daqp_c.settings_buffer(1e-9, 1000))
+    m = sizes[1]
+    x = np.zeros(sizes[0])
+    words[0] = 0  # DAQPWorkspace.qp, which every update sets
+    flag, _ = daqp_c.solve_reusing((*data, np.zeros(m, dtype=np.int32), x, np.zeros(m)), sizes, raw, words)
+    want = _both(data, sizes, daqp_c.workspace_buffer(sizes[0], m, daqp_c.settings_buffer(1e-9, 1000)))[0]
+    assert flag == want[0] == 1 and np.array_equal(x, want[2])
+    return int(words[0]) == problem.ctypes.data
+
+
+def test_a_copy_of_the_workspace_words_or_a_qp_with_an_equality_goes_to_daqp_quadprog() -> None:
+    import copy
+    import pickle
+
+    data, sizes = _condensed(random_problem(np.random.default_rng(4), 5))
+    work = daqp_c.workspace_buffer(10, 20, daqp_c.settings_buffer(1e-9, 1000))
+    assert _solved_in(data, sizes, work)
+    for words in (copy.deepcopy(work), pickle.loads(pickle.dumps(work))):
+        assert not _solved_in(data, sizes, words)  # its pointers are the original's: never used
+    upper, lower = data[3].copy(), data[4].copy()
+    n = sizes[0]
+    solution = _both(data, sizes, work)[0][2]
+    lower[n + 1] = upper[n + 1] = data[2][n : 2 * n] @ solution  # a speed row pinned where it is: an equality
+    assert not _solved_in((*data[:3], upper, lower), sizes, work)
+    assert _solved_in(data, sizes, work)
+
+
 def test_a_workspace_of_impossible_sizes_is_refused() -> None:
     with pytest.raises(ValueError, match="m >= n"):
         daqp_c.workspace_buffer(4, 2, daqp_c.settings_buffer(1e-9, 1000))  # fewer constraints than bounds

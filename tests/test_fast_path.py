@@ -229,3 +229,24 @@ def test_daqp_structs_written_as_words_match_daqp_solve() -> None:
     )
     assert flag == -1  # infeasible
     assert problem[0] == 2 | (3 << 32) and problem[1] == 2
+
+
+def test_rows_that_cannot_bind_within_the_box_are_dropped_and_the_rest_keep_their_order() -> None:
+    from formation_mpc.core.qp_kernel import drop_rows_that_cannot_bind
+
+    n = 2  # box [-1, 1] x [-1, 2]
+    rows = np.array([[1.0, 1.0], [1.0, 0.0], [-1.0, 2.0], [0.0, 1.0], [1.0, -1.0]])
+    row_upper = np.array([3.0 + 1e-3, 0.5, 10.0, 2.0, 10.0])  # 0: x0 + x1 <= 3 at most: cannot bind
+    row_lower = np.array([-5.0, -5.0, -5.0 - 1e-3, -5.0, -3.0 + 1e-3])
+    # 1 binds (x0 <= 0.5); 2 ranges over [-3, 5]: cannot bind; 3 reaches its bound 2 exactly (kept:
+    # within the margin); 4 reaches -3, below its bound -3 + 1e-3 (kept)
+    for drop in (drop_rows_that_cannot_bind, _interpreted(drop_rows_that_cannot_bind)):
+        A_g = rows.ravel().copy()
+        upper = np.concatenate([[1.0, 2.0], row_upper])
+        lower = np.concatenate([[-1.0, -1.0], row_lower])
+        kept = drop((A_g, upper, lower), n, 5)
+        assert kept == 3
+        np.testing.assert_array_equal(A_g[: 3 * n].reshape(3, n), rows[[1, 3, 4]])
+        np.testing.assert_array_equal(upper[n : n + 3], row_upper[[1, 3, 4]])
+        np.testing.assert_array_equal(lower[n : n + 3], row_lower[[1, 3, 4]])
+        np.testing.assert_array_equal(upper[:n], [1.0, 2.0])

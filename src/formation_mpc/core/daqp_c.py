@@ -55,7 +55,10 @@ _S_PRIMAL_TOL = 0  # float64 slot of DAQPSettings
 _S_CYCLE_TOL, _S_ITER_LIMIT = 10, 11  # int32 slots
 WORKSPACE_WORDS = 64  # DAQPWorkspace is 328 bytes in daqp 0.11; 512 leave room
 _W_SIZES, _W_MS, _W_SETTINGS = 1, 2, 28  # int n @8 | int m @12; int ms @16; DAQPSettings* @224
-_W_CAPACITY = WORKSPACE_WORDS - 2  # our own words past the struct: the largest n and m it was set up for
+# our own words past the struct: its own address (a copy of the words, by pickle or deepcopy, has another
+# and is not used: DAQP's pointers in it are the original's), then the largest n and m it was set up for
+_W_SELF = WORKSPACE_WORDS - 3
+_W_CAPACITY = WORKSPACE_WORDS - 2
 # daqp_update_ldp's mask (constants.h): Rinv, M, v, d and sense new, as a fresh setup_daqp_main forms them,
 # with daqp_quadprog's unconstrained check and equality elimination
 _UPDATE_ALL = 1 | 2 | 4 | 8 | 16 | 64 | 128
@@ -122,7 +125,7 @@ def _release(buffer: ctypes.Array, settings: np.ndarray) -> None:
     words = np.frombuffer(buffer, dtype=np.int64)
     if words[_W_CAPACITY] == 0:
         return
-    words[_W_CAPACITY:] = 0  # a kernel that still holds the buffer falls back to daqp_quadprog
+    words[_W_SELF:] = 0  # a kernel that still holds the buffer falls back to daqp_quadprog
     words[_W_SETTINGS] = 0  # the settings are ours: DAQP frees only those it allocated
     address = ctypes.addressof(buffer)
     _LIB.free_daqp_workspace(ctypes.c_void_p(address))
@@ -159,6 +162,7 @@ def workspace_buffer(n: int, m: int, settings: np.ndarray) -> np.ndarray:
     read_back = (words[_W_SIZES] & 0xFFFFFFFF, words[_W_SIZES] >> 32, words[_W_MS] & 0xFFFFFFFF)
     if flag < 0 or read_back != (n, m, n):
         raise RuntimeError(f"daqp's workspace for {n} variables and {m} constraints: setup flag {flag}")
+    words[_W_SELF] = words.ctypes.data
     words[_W_CAPACITY], words[_W_CAPACITY + 1] = n, m
     weakref.finalize(words, _release, buffer, settings)
     return words
@@ -198,12 +202,20 @@ def _flag_and_iterations(result: np.ndarray) -> tuple[int, int]:
 def solve_reusing(qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> tuple[int, int]:
     """:func:`quadprog` in the set-up workspace ``work`` (:func:`workspace_buffer`) when the QP fits it.
 
-    A QP with more variables or constraints than ``work`` was set up for, or
-    with fewer simple bounds than variables, goes to ``daqp_quadprog``.
+    These go to ``daqp_quadprog`` instead: a QP with more variables or
+    constraints than ``work`` was set up for, or with fewer simple bounds than
+    variables; one with an equality (a constraint whose bounds are equal:
+    DAQP would allocate for their elimination in the workspace); and any QP
+    when ``work`` is a copy of the set-up words (pickled or deep-copied) or was
+    released.
     """
     n, m, ms = sizes
-    if ms != n or n > work[_W_CAPACITY] or m > work[_W_CAPACITY + 1]:
+    if ms != n or n > work[_W_CAPACITY] or m > work[_W_CAPACITY + 1] or work[_W_SELF] != work.ctypes.data:
         return quadprog(qp, sizes, raw)
+    bupper, blower = qp[3], qp[4]
+    for i in range(m):
+        if bupper[i] == blower[i]:
+            return quadprog(qp, sizes, raw)
     problem, result = raw[0], raw[1]
     _fill(qp, sizes, raw)
     flag = _update_ldp(_UPDATE_ALL, work.ctypes.data, problem.ctypes.data)

@@ -17,6 +17,43 @@ from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.daqp_c import solve_reusing
 from formation_mpc.core.jit import njit_inline
 
+_MARGIN = 1e-6  # a row whose range over the box stays this far inside its bounds cannot bind (rows' units)
+
+
+@njit_inline
+def drop_rows_that_cannot_bind(qp: tuple, n: int, m_g: int) -> int:
+    """Remove from ``qp = (A_g, upper, lower)`` the general rows no point within the simple bounds violates.
+
+    Row ``r`` stays when its range over the box of the simple bounds,
+    ``[sum min(a l, a u), sum max(a l, a u)]``, comes within :data:`_MARGIN` of
+    its own bounds; the rows kept move up in order. Such a
+    row never constrains the solution, so the QP's optimum is unchanged; at the
+    paper's speeds most speed rows are of this kind (``a_max`` keeps a horizon's
+    speed inside ``[v_min, v_max]`` from cruise). Returns the rows kept.
+    """
+    A_g, upper, lower = qp
+    kept = 0
+    for r in range(m_g):
+        high = 0.0
+        low = 0.0
+        for c in range(n):
+            a = A_g[r * n + c]
+            if a > 0.0:
+                high += a * upper[c]
+                low += a * lower[c]
+            elif a < 0.0:
+                high += a * lower[c]
+                low += a * upper[c]
+        if high < upper[n + r] - _MARGIN and low > lower[n + r] + _MARGIN:
+            continue
+        if kept != r:
+            for c in range(n):
+                A_g[kept * n + c] = A_g[r * n + c]
+            upper[n + kept] = upper[n + r]
+            lower[n + kept] = lower[n + r]
+        kept += 1
+    return kept
+
 
 @njit_inline
 def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tuple) -> tuple[int, int, int]:
@@ -33,6 +70,7 @@ def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tu
     H, f, A_g, upper, lower = ws[1], ws[2], ws[3], ws[4], ws[5]
     sense, x, lam, problem, result, settings, work = solver
     n, m_g, _constant = condense_qp(dyn, terms, params, ws)
+    m_g = drop_rows_that_cannot_bind((A_g, upper, lower), n, m_g)
     qp = (H, f, A_g, upper, lower, sense, x, lam)
     flag, iterations = solve_reusing(qp, (n, n + m_g, n), (problem, result, settings), work)
     if flag == 1 or flag == 2:
