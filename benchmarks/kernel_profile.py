@@ -43,6 +43,10 @@ _robot_terms = team_step_module._robot_terms
 scratch_for = team_step_module.scratch_for
 OWN = team_step_module.OWN
 try:
+    from formation_mpc.core.qp_kernel import drop_rows_that_cannot_bind as drop_rows
+except ImportError:  # a tree before the rows that cannot bind were dropped
+    drop_rows = None
+try:
     from formation_mpc.core.separation_kernel import neighbour_grid
 
     GRID = True
@@ -176,6 +180,8 @@ def piece_times(calls: list, problems: list, reps: int) -> dict[str, float]:
         buffers = ws.buffers()
         out["condense"].append(_cpu_per_call(_repeat_condense, (dyn, terms, params, buffers), reps))
         n_var, m_g, _ = condense_qp(dyn, terms, params, buffers)
+        if drop_rows is not None:  # as the core's solve_qp does
+            m_g = drop_rows((ws.A_g, ws.upper, ws.lower), n_var, m_g)
         daqp = DaqpBuffers.for_workspace(ws, 1e-9, 1000)
         sense, x, lam, prob, res, sett = daqp.as_tuple()[:6]
         qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)

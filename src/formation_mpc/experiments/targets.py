@@ -13,6 +13,9 @@ time; the wall-clock figure is recorded beside it.
   DAQP, called from Python); the floor: DAQP's C solve alone on the same
   condensed QPs, called in a compiled loop;
 * distance to the floor: per-robot step over (mean QPs per robot step x floor);
+* the ceiling at each horizon: simulated time over DAQP's C solves of every QP
+  of the run alone, the real-time factor no implementation solving the same
+  QPs with DAQP can pass;
 * sweep throughput: the six paper runs through ``simulate()``, runs per CPU second;
 * fixed cost of a run: the CPU time of ``simulate()`` apart from
   ``Simulation.run`` (settings, scenario, the simulation's construction,
@@ -100,21 +103,54 @@ def realtime_factor(
     }
 
 
-def qp_floor(samples: int = 200) -> dict[str, float]:
-    """One QP through ``DenseBackend.solve`` and DAQP's C solve alone (in a set-up workspace, as the
-    core solves), on QPs logged from dual curved."""
-    from formation_mpc.core.condense_kernels import condense_qp
-    from formation_mpc.core.daqp_c import solve_reusing
-    from formation_mpc.core.jit import njit
-    from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
-    from formation_mpc.qp.dense import DaqpBuffers, DenseBackend
+def _logged_qps(horizon: int) -> tuple[list, Any]:
+    """Every QP a run of dual curved at ``horizon`` solves (robot by robot, problems kept), and its log."""
     from formation_mpc.sim.simulation import Simulation
 
-    sim = Simulation(build_scenario(resolve_settings("dual", None, []), "curved"))
+    sim = Simulation(build_scenario(resolve_settings("dual", None, [f"mpc.horizon={horizon}"]), "curved"))
     for c in sim.controllers:
         c.keep_problems = True
     log = sim.run()
-    problems = [p for c in sim.controllers for p in c.problems]
+    return [p for c in sim.controllers for p in c.problems], log
+
+
+def _daqp_c_seconds(problems: list, reps: int, primal_tol: float, iter_limit: int) -> list[float]:
+    """CPU seconds of DAQP's C solve of each problem, condensed first, called ``reps`` times in a compiled
+    loop in a set-up workspace (as the core solves them)."""
+    from formation_mpc.core.condense_kernels import condense_qp
+    from formation_mpc.core.daqp_c import solve_reusing
+    from formation_mpc.core.jit import njit
+    from formation_mpc.core.qp_kernel import drop_rows_that_cannot_bind
+    from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
+    from formation_mpc.qp.dense import DaqpBuffers
+
+    @njit
+    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> None:
+        for _ in range(reps):
+            solve_reusing(qp, sizes, raw, work)
+
+    out = []
+    for p in problems:
+        terms = kernel_terms(p)
+        ws = DenseWorkspace.for_sizes(p.horizon, terms[1].shape[1], terms[5].shape[1])
+        daqp = DaqpBuffers.for_workspace(ws, primal_tol, iter_limit)
+        n, m_g, _ = condense_qp(kernel_dynamics(p), terms, kernel_params(p), ws.buffers())
+        m_g = drop_rows_that_cannot_bind((ws.A_g, ws.upper, ws.lower), n, m_g)  # as solve_qp does
+        sense, x, lam, prob, res, sett, work = daqp.as_tuple()
+        qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)
+        args = (qp, (n, n + m_g, n), (prob, res, sett), work)
+        repeat(1, *args)
+        t = time.process_time()
+        repeat(reps, *args)
+        out.append((time.process_time() - t) / reps)
+    return out
+
+
+def qp_floor(samples: int = 200) -> dict[str, float]:
+    """One QP through ``DenseBackend.solve`` and DAQP's C solve alone, on QPs logged from dual curved."""
+    from formation_mpc.qp.dense import DenseBackend
+
+    problems, log = _logged_qps(5)
     problems = problems[:: max(1, len(problems) // samples)]
     backend = DenseBackend()
     solve_s = []
@@ -124,30 +160,36 @@ def qp_floor(samples: int = 200) -> dict[str, float]:
         for _ in range(20):
             backend.solve(p)
         solve_s.append((time.process_time() - t) / 20)
-
-    @njit
-    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> None:
-        for _ in range(reps):
-            solve_reusing(qp, sizes, raw, work)
-
-    floor_s = []
-    for p in problems:
-        terms = kernel_terms(p)
-        ws = DenseWorkspace.for_sizes(p.horizon, terms[1].shape[1], terms[5].shape[1])
-        daqp = DaqpBuffers.for_workspace(ws, backend.primal_tol, backend.iter_limit)
-        n, m_g, _ = condense_qp(kernel_dynamics(p), terms, kernel_params(p), ws.buffers())
-        sense, x, lam, prob, res, sett, work = daqp.as_tuple()
-        qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)
-        args = (qp, (n, n + m_g, n), (prob, res, sett), work)
-        repeat(1, *args)
-        t = time.process_time()
-        repeat(200, *args)
-        floor_s.append((time.process_time() - t) / 200)
+    floor_s = _daqp_c_seconds(problems, 200, backend.primal_tol, backend.iter_limit)
     return {
         "qp_us": float(np.median(solve_s)) * 1e6,
         "daqp_c_floor_us": float(np.median(floor_s)) * 1e6,
         "qps_per_robot_step": float(np.mean(log.iterations)),
         "problems": len(problems),
+    }
+
+
+def horizon_ceiling(horizon: int, reps: int = 3) -> dict[str, float]:
+    """The real-time factor dual curved at ``horizon`` could reach if only DAQP's C solves cost time.
+
+    Every QP of the run is replayed through DAQP's C routine alone (the best of
+    three passes of ``reps`` solves each); the ceiling is the simulated time over
+    their sum, an upper bound on the real-time factor of any implementation
+    that solves the same QPs with DAQP.
+    """
+    from formation_mpc.qp.dense import DenseBackend
+
+    problems, log = _logged_qps(horizon)
+    backend = DenseBackend()
+    passes = [sum(_daqp_c_seconds(problems, reps, backend.primal_tol, backend.iter_limit)) for _ in range(3)]
+    daqp_s = min(passes)
+    robots = log.inputs.shape[1]
+    sim_s = log.steps * float(log.t[1] - log.t[0])
+    return {
+        "ceiling_rtf": sim_s / daqp_s if daqp_s > 0 else float("inf"),
+        "daqp_c_us_per_step": daqp_s / log.steps * 1e6,
+        "daqp_c_us_per_qp": daqp_s / max(1, len(problems)) * 1e6,
+        "qps_per_robot_step": len(problems) / max(1, log.steps * robots),
     }
 
 
@@ -216,6 +258,8 @@ def measure_targets(quick: bool = False, progress: Callable[[str], None] | None 
         horizons[T] = realtime_factor(
             "dual", "curved", [f"mpc.horizon={T}"], max(1, repeats // 2), through_api=True
         )
+    say("targets: what DAQP's C solves alone leave at each horizon")
+    ceilings = {T: horizon_ceiling(T, 1 if quick else 3) for T in horizons}
     say("targets: team size on a straight aisle")
     robots = {}
     teams = {4: "square", 16: "grid:4x4:0.5", 100: "grid:10x10:0.5", 1000: "grid:25x40:0.5"}
@@ -253,6 +297,7 @@ def measure_targets(quick: bool = False, progress: Callable[[str], None] | None 
         "dual_curved": {"simulate": api, "simulation_run": run},
         "paper_robot_step_us": steps,
         "horizons": {str(k): v for k, v in horizons.items()},
+        "horizon_ceilings": {str(k): v for k, v in ceilings.items()},
         "robots": {str(k): v for k, v in robots.items()},
         "qp": {**qp, "distance_to_floor": paper_step / (qp["qps_per_robot_step"] * qp["daqp_c_floor_us"])},
         "sweep_runs_per_s": sweep,
@@ -281,6 +326,13 @@ def format_targets(data: dict[str, Any]) -> str:
         "horizons (simulate()): "
         + ", ".join(f"T={k}: {v['rtf_cpu']:.0f}x" for k, v in data["horizons"].items())
     )
+    ceilings = data.get("horizon_ceilings")
+    if ceilings:
+        lines.append(
+            "DAQP's C solves alone (ceiling: simulated time over their sum): "
+            + ", ".join(f"T={k}: {v['ceiling_rtf']:.0f}x ({v['daqp_c_us_per_step']:.0f} us/step)"
+                        for k, v in ceilings.items())
+        )
     lines.append(
         "robots (Simulation.run, straight aisle): "
         + ", ".join(
