@@ -53,3 +53,26 @@ def test_prepare_simulation_takes_its_parameters_by_name_or_position_as_simulate
         prepare_simulation(strategy="dual", progress=None)
     with pytest.raises(TypeError):
         prepare_simulation("dual", strategy="dual")
+
+
+def test_the_horizon_ceiling_counts_every_qp_of_the_run_and_is_reported() -> None:
+    import numpy as np
+
+    from formation_mpc.experiments.targets import horizon_ceiling
+    from formation_mpc.settings.schema import resolve_settings
+    from formation_mpc.sim.simulation import Simulation
+    from formation_mpc.world.scenarios import build_scenario
+
+    ceiling = horizon_ceiling(3, reps=1)
+    log = Simulation(build_scenario(resolve_settings("dual", None, ["mpc.horizon=3"]), "curved")).run()
+    assert ceiling["qps_per_robot_step"] == np.mean(log.iterations)  # the same QPs as the core's run
+    sim_s = log.steps * float(log.t[1] - log.t[0])
+    per_step_s = ceiling["daqp_c_us_per_step"] * 1e-6
+    assert abs(ceiling["ceiling_rtf"] * per_step_s * log.steps - sim_s) < 1e-9 * sim_s
+    data = {
+        "targets": [],
+        "dual_curved": {k: {"rtf_cpu": 1, "rtf_wall": 1} for k in ("simulate", "simulation_run")},
+        "horizons": {}, "horizon_ceilings": {"3": ceiling}, "robots": {},
+        "qp": {"qp_us": 1, "daqp_c_floor_us": 1, "qps_per_robot_step": 1, "distance_to_floor": 1},
+    }
+    assert f"T=3: {ceiling['ceiling_rtf']:.0f}x" in format_targets(data)
