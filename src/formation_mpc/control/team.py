@@ -283,7 +283,7 @@ class TeamPlanner:
         m = term_rows(others.size, self.settings)
         out = (
             np.empty((horizon, m, 4)), np.empty((horizon, m)), np.empty((horizon, m)), np.empty((horizon, m)),
-            np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64),
+            np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64), np.empty(horizon),
         )
         leader = self.graph.unlock_leader.get(i)
         boost_leader = self.graph.boost_leader.get(i)
@@ -301,7 +301,7 @@ class TeamPlanner:
         self.nearest[i] = self._fill_terms(
             self.measured[i], self._track_packs[i], nav, coupling, self._terms_settings, out, scripts
         )
-        rows, targets, weights, deadband, ref, idx = out
+        rows, targets, weights, deadband, ref, idx, _path_yaw = out
         terms = StateTerms(rows=rows, targets=targets, weights=weights,
                            deadband=deadband if self.settings.formation.deadband_m > 0 else None)
         return terms, ref, idx

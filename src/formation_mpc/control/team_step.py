@@ -85,11 +85,12 @@ def shift_shared(preds: np.ndarray, plans: np.ndarray, dt: float) -> None:
 
 @njit
 def scratch_for(horizon: int, rows: int, couplings: int) -> tuple:
-    """One robot's term buffers ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,))``
-    and its couplings' ``(other_pred (K, T + 1, 4), other_idx (K, T), other_last (K,), rel (K, 2),
-    weights (K, 3))`` for up to ``m`` rows and ``K`` couplings: written afresh for every robot."""
+    """One robot's term buffers ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,),
+    path_yaw (T,))`` and its couplings' ``(other_pred (K, T + 1, 4), other_idx (K, T), other_last (K,),
+    rel (K, 2), weights (K, 3))`` for up to ``m`` rows and ``K`` couplings: written afresh for every robot."""
     terms = (np.empty((horizon, rows, 4)), np.empty((horizon, rows)), np.empty((horizon, rows)),
-             np.empty((horizon, rows)), np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64))
+             np.empty((horizon, rows)), np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64),
+             np.empty(horizon))
     coupling = (np.empty((couplings, horizon + 1, 4)), np.empty((couplings, horizon), dtype=np.int64),
                 np.empty(couplings, dtype=np.int64), np.empty((couplings, 2)), np.empty((couplings, 3)))
     return terms, coupling
@@ -161,7 +162,7 @@ def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: 
     for i in range(order.shape[0]):
         most = max(most, c_ptr[i + 1] - c_ptr[i])
     scratch = scratch_for(horizon, OWN + 3 * most, most)
-    rows, targets, weights, deadband, ref, idx = scratch[0]
+    rows, targets, weights, deadband, ref, idx, _path_yaw = scratch[0]
     no_rows, no_upper = np.zeros((horizon, 0, 4)), np.zeros((horizon, 0))
     shift_shared(preds, plans, loop[0])
     grid = neighbour_grid(measured, separation[3])  # the robots within reach of each other, found by cells

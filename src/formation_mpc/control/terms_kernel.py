@@ -224,7 +224,7 @@ def _own_rows(x: np.ndarray, boost: float, track: tuple, nav: tuple, scripts: tu
     """
     cfg, icfg = settings[0], settings[1]
     px, py, pyaw, speed, speed_cap, center_yaw = track[0], track[1], track[2], track[3], track[4], track[5]
-    rows, targets, weights, _deadband, ref, idx = out
+    rows, targets, weights, _deadband, ref, idx, _path_yaw = out
     has_match, match_xy, d = scripts[4], scripts[5], nav[7]
     horizon = idx.shape[0]
     lat, vel = icfg[ROW_LATERAL], icfg[ROW_VELOCITY]
@@ -266,12 +266,16 @@ def _own_rows(x: np.ndarray, boost: float, track: tuple, nav: tuple, scripts: tu
             weights[k, vel] = cfg[W_VELOCITY]
 
 
-@njit
+@njit_borrowing
 def _stage_term_rows(track: tuple, settings: tuple, out: tuple) -> None:
-    """Every registered stage term that is on: its writer at its first row, every stage."""
-    rows, targets, weights, _deadband, ref, idx = out
+    """Every registered stage term that is on: its writer at its first row, every stage.
+
+    The path's heading at the reference samples is gathered into ``out[6]`` first.
+    """
+    rows, targets, weights, _deadband, ref, idx, path_yaw = out
     cfg, icfg = settings[0], settings[1]
-    path_yaw = track[5][idx]
+    for k in range(idx.shape[0]):
+        path_yaw[k] = track[5][idx[k]]
     j = 0
     for write in literal_unroll(STAGE_WRITERS):
         r = icfg[STAGE_R0 + j]
@@ -287,7 +291,7 @@ def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, settings: tupl
     cfg, icfg = settings[0], settings[1]
     center_yaw, center_kappa = track[5], track[6]
     other_pred, other_idx, other_last, rel_offset, coupling_w = coupling
-    rows, targets, weights, deadband, ref, idx = out
+    rows, targets, weights, deadband, ref, idx, _path_yaw = out
     last = track[0].shape[0] - 1
     two_pi = 2.0 * np.pi
     # settings read once: the loops below store into arrays the compiler cannot tell apart from them
@@ -327,7 +331,7 @@ def _formation_rows(x: np.ndarray, track: tuple, coupling: tuple, settings: tupl
             deadband[k, r + 1] = band
 
 
-@njit
+@njit_borrowing
 def fill_terms(x: np.ndarray, track: tuple, nav: tuple, coupling: tuple, settings: tuple, out: tuple,
                scripts: tuple | None = None) -> int:
     """Fill one robot's reference and state terms; return its nearest sample.
@@ -348,8 +352,9 @@ def fill_terms(x: np.ndarray, track: tuple, nav: tuple, coupling: tuple, setting
     settings : tuple
         ``(cfg, icfg)`` from :func:`pack_settings`.
     out : tuple
-        ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,))``,
-        ``m = term_rows(K, settings)``.
+        ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,),
+        path_yaw (T,))``, ``m = term_rows(K, settings)``; ``path_yaw`` is scratch
+        (the path's heading at the samples, for the stage terms' writers).
     scripts : tuple, optional
         The scripts' per-robot links, ``(front, lead_nearest, offset_norm,
         behind, has_match, match_xy (T, 2))``: whether the robot is in the front
@@ -361,7 +366,7 @@ def fill_terms(x: np.ndarray, track: tuple, nav: tuple, coupling: tuple, setting
         predicted positions (m) (the offset to it is ``nav[7]``). None (the
         team step): none of them.
     """
-    rows, _targets, weights, deadband, ref, idx = out
+    rows, _targets, weights, deadband, ref, idx, _path_yaw = out
     if scripts is None:  # decided when compiled: no per-robot links (ref stands in, never read)
         links = (False, -1, 0.0, False, False, ref)
     else:
