@@ -26,6 +26,7 @@ import numpy as np
 
 from formation_mpc.core.sim_kernels import add_gap, expect_speeds, team_scan
 from formation_mpc.sim.contacts import contact_text
+from formation_mpc.sim.pair_chunks import all_pair_index
 from formation_mpc.world.bodies import contact_distances
 from formation_mpc.world.formation import Formation
 
@@ -55,7 +56,7 @@ class TeamMonitor:
 
     def __init__(self, formation: Formation, radii: np.ndarray, faults, dt: float) -> None:
         # every pair (i < j) in the order of formation.all_pairs, as arrays (a 1000-robot team has 499500)
-        self._i, self._j = (a.astype(int) for a in np.triu_indices(formation.size, 1))
+        self._i, self._j = all_pair_index(formation.size)  # shared, read-only
         gap = formation.offsets[self._i] - formation.offsets[self._j]
         self.nominal = np.hypot(gap[:, 0], gap[:, 1])  # formation.nominal_distance of each pair
         self.touch = contact_distances(radii)[self._i, self._j]
