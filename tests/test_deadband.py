@@ -319,13 +319,15 @@ def test_dense_solution_is_optimal(seed: int, demanding: bool) -> None:
     # SLSQP on the closed-form cost (continuously differentiable) under the bounds
     g_mat, e_vec = linear_constraints(problem)
     start = hold_inputs(problem).ravel()
-    scale = 1.0 / problem.cost(start.reshape(horizon, 2))  # SLSQP's ftol is absolute: a cost of order one
+    # SLSQP's ftol is absolute: a cost of order one; 1e-14 is a few ulp of it (at 1e-15, below that,
+    # the SLSQP of scipy >= 1.16 can stop at the optimum with "positive directional derivative")
+    scale = 1.0 / problem.cost(start.reshape(horizon, 2))
     result = minimize(
         lambda z: scale * problem.cost(z.reshape(horizon, 2)),
         start,
         method="SLSQP",
         constraints=[{"type": "ineq", "fun": lambda z: g_mat @ z + e_vec, "jac": lambda z: g_mat}],
-        options={"ftol": 1e-15, "maxiter": 2000},
+        options={"ftol": 1e-14, "maxiter": 2000},
     )
     assert result.success, result.message
     slsqp_u = result.x.reshape(horizon, 2)
