@@ -296,39 +296,269 @@ def _bounds_and_rows(qp: tuple, params: np.ndarray, G: np.ndarray, u_prev: np.nd
 
 
 @njit_inline
-def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tuple[int, int, float]:
-    """Condense one MPC problem into DAQP's form, in place.
+def is_unicycle(A: np.ndarray, B: np.ndarray) -> bool:
+    """Whether every stage has the unicycle's sparsity, the structure :func:`_condense_unicycle` relies on.
 
-    Parameters
-    ----------
-    dyn : tuple
-        ``(A (T, 4, 4), B (T, 4, 2), C (T, 4), x0 (4,), u_prev (2,))``.
-    terms : tuple
-        ``(rows (T, m, 4), targets (T, m), weights (T, m), deadband (T, m),
-        ineq_rows (T, c, 4), ineq_upper (T, c))``; ``c`` may be 0.
-    params : ndarray, shape (11,)
-        See :data:`PARAMS`.
-    ws : tuple
-        ``(G (T, 4, 2T), H (>= n*n,), f (>= n,), A_g (>= m_g*n,), upper, lower (>= n + m_g,),
-        slack_rows (>= T m,), stages (T, 4, 5), work (4, 16))``; the last two are scratch.
+    ``A_k`` (T, 4, 4) must be the identity but in its entries ``(0, 2), (0, 3), (1, 2), (1, 3)``
+    (``d px / d(theta, v)``, ``d py / d(theta, v)``: any value), and ``B_k`` (T, 4, 2) zero but in
+    ``(2, 1)`` and ``(3, 0)`` (``d theta / d omega``, ``d v / d a``: any value), exactly: what
+    :func:`formation_mpc.core.model_kernels.linearize_into` and ``input_jacobian`` write.
+    """
+    for k in range(A.shape[0]):
+        if (
+            A[k, 0, 0] != 1.0 or A[k, 0, 1] != 0.0 or A[k, 1, 0] != 0.0 or A[k, 1, 1] != 1.0
+            or A[k, 2, 0] != 0.0 or A[k, 2, 1] != 0.0 or A[k, 2, 2] != 1.0 or A[k, 2, 3] != 0.0
+            or A[k, 3, 0] != 0.0 or A[k, 3, 1] != 0.0 or A[k, 3, 2] != 0.0 or A[k, 3, 3] != 1.0
+            or B[k, 0, 0] != 0.0 or B[k, 0, 1] != 0.0 or B[k, 1, 0] != 0.0 or B[k, 1, 1] != 0.0
+            or B[k, 2, 0] != 0.0 or B[k, 3, 1] != 0.0
+        ):
+            return False
+    return True
 
-    Returns
-    -------
-    (int, int, float)
-        Variables ``n = 2T + n_z + n_s``, general rows ``m_g = 2T + n_s`` (``n_s``
-        present inequality rows, those with ``g < NO_BOUND``), and
-        the constant of the cost (``0.5 y'Hy + f'y + constant`` is
-        :meth:`MpcProblem.cost` at the optimal slacks).
+
+@njit_inline
+def _unicycle_stage(
+    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, work: np.ndarray
+) -> None:
+    """:func:`_state_map_stage` for a unicycle (:func:`is_unicycle`): ``h <- A_k h + C_k``
+    (``h = work[:, 0]``, ``work[:, 1]`` scratch) and the position rows ``G[k, :2, :2k+2]`` only.
+
+    The heading and speed rows of ``G[k]`` are ``B``'s (``G[k, 2, 2j+1] = B[j, 2, 1]``,
+    ``G[k, 3, 2j] = B[j, 3, 0]`` for ``j <= k``, zero elsewhere), so a position row adds
+    ``A_k[i, 3] B[j, 3, 0]`` to its column ``2j`` and ``A_k[i, 2] B[j, 2, 1]`` to ``2j + 1``: the
+    generic loop's nonzero terms in its order. Columns from ``2k + 2`` on are not written (never read).
+    """
+    for i in range(4):
+        acc = C[k, i]
+        for s in range(4):
+            acc += A[k, i, s] * work[s, 0]
+        work[i, 1] = acc
+    for s in range(4):
+        work[s, 0] = work[s, 1]
+    for i in range(2):
+        a_theta, a_v = A[k, i, 2], A[k, i, 3]
+        for j in range(k):
+            G[k, i, 2 * j] = G[k - 1, i, 2 * j] + a_v * B[j, 3, 0]
+            G[k, i, 2 * j + 1] = G[k - 1, i, 2 * j + 1] + a_theta * B[j, 2, 1]
+        G[k, i, 2 * k] = B[k, i, 0]
+        G[k, i, 2 * k + 1] = B[k, i, 1]
+
+
+@njit_inline
+def _constant_rows(k: int, B: np.ndarray, G: np.ndarray) -> None:
+    """The heading and speed rows ``G[k, 2:, :2k+2]`` of a unicycle (``B``'s rows 2 and 3, stage by stage),
+    for the dead-band and inequality rows that read ``G`` generically."""
+    for j in range(k + 1):
+        for i in range(2, 4):
+            G[k, i, 2 * j] = B[j, i, 0]
+            G[k, i, 2 * j + 1] = B[j, i, 1]
+
+
+@njit_inline
+def _unicycle_recursion(i: int, A: np.ndarray, stages: np.ndarray, work: np.ndarray) -> None:
+    """One backward step of :func:`_input_blocks` for a unicycle: ``P_i = Q_i + A' P_{i+1} A``,
+    ``lam_i = q_i + A' lam_{i+1}`` (``A = A_{i+1}``) with only ``A``'s nonzero entries.
+
+    ``P`` is ``work[:, 2:6]``, ``P A`` goes to ``work[:, 6:10]``, ``lam`` is ``work[:, 10]``; each
+    entry is the generic loop's sum of nonzero terms in its order (``A``'s ones multiply exactly).
+    """
+    p0, ap0, lam0 = 2, 6, 10
+    a02, a03, a12, a13 = A[i + 1, 0, 2], A[i + 1, 0, 3], A[i + 1, 1, 2], A[i + 1, 1, 3]
+    for r in range(4):
+        work[r, ap0] = work[r, p0]
+        work[r, ap0 + 1] = work[r, p0 + 1]
+        work[r, ap0 + 2] = work[r, p0] * a02 + work[r, p0 + 1] * a12 + work[r, p0 + 2]
+        work[r, ap0 + 3] = work[r, p0] * a03 + work[r, p0 + 1] * a13 + work[r, p0 + 3]
+    l0, l1, l2, l3 = work[0, lam0], work[1, lam0], work[2, lam0], work[3, lam0]
+    work[0, lam0] = stages[i, 0, 4] + l0
+    work[1, lam0] = stages[i, 1, 4] + l1
+    work[2, lam0] = stages[i, 2, 4] + (a02 * l0 + a12 * l1 + l2)
+    work[3, lam0] = stages[i, 3, 4] + (a03 * l0 + a13 * l1 + l3)
+    for c in range(4):
+        x0, x1 = work[0, ap0 + c], work[1, ap0 + c]
+        work[0, p0 + c] = stages[i, 0, c] + x0
+        work[1, p0 + c] = stages[i, 1, c] + x1
+        work[2, p0 + c] = stages[i, 2, c] + a02 * x0 + a12 * x1 + work[2, ap0 + c]
+        work[3, p0 + c] = stages[i, 3, c] + a03 * x0 + a13 * x1 + work[3, ap0 + c]
+
+
+@njit_inline
+def _input_columns(i: int, G: np.ndarray, B: np.ndarray, work: np.ndarray, H: np.ndarray, n: int) -> None:
+    """Columns ``2i``, ``2i + 1`` of the input block (rows ``a <= `` column), doubled, into both triangles
+    of ``H``: ``2 (B_i' P_i G_i)[:, a]`` with ``(P_i B_i)`` in ``work[:, 12:14]``.
+
+    ``G_i``'s column ``a`` is ``(G[i, 0, a], G[i, 1, a], 0, B[j, 3, 0])`` for ``a = 2j`` and
+    ``(G[i, 0, a], G[i, 1, a], B[j, 2, 1], 0)`` for ``a = 2j + 1`` (:func:`_unicycle_stage`).
+    """
+    bp0 = 12
+    v0, v1, v2, v3 = work[0, bp0], work[1, bp0], work[2, bp0], work[3, bp0]
+    w0, w1, w2, w3 = work[0, bp0 + 1], work[1, bp0 + 1], work[2, bp0 + 1], work[3, bp0 + 1]
+    b0, b1 = 2 * i, 2 * i + 1
+    for j in range(i + 1):
+        a = 2 * j
+        g0, g1, beta = G[i, 0, a], G[i, 1, a], B[j, 3, 0]
+        x = 2.0 * (v0 * g0 + v1 * g1 + v3 * beta)
+        y = 2.0 * (w0 * g0 + w1 * g1 + w3 * beta)
+        H[a * n + b0] = x
+        H[b0 * n + a] = x
+        H[a * n + b1] = y
+        H[b1 * n + a] = y
+        a = 2 * j + 1
+        g0, g1, beta = G[i, 0, a], G[i, 1, a], B[j, 2, 1]
+        y = 2.0 * (w0 * g0 + w1 * g1 + w2 * beta)
+        H[a * n + b1] = y
+        H[b1 * n + a] = y
+        if j < i:
+            x = 2.0 * (v0 * g0 + v1 * g1 + v2 * beta)
+            H[a * n + b0] = x
+            H[b0 * n + a] = x
+
+
+@njit_inline
+def _unicycle_blocks(
+    dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: int, work: np.ndarray
+) -> None:
+    """:func:`_input_blocks` for a unicycle, the input block doubled into both triangles of ``H``.
+
+    Writes every entry of ``H``'s input block (``H[a, b]``, ``a, b < 2T``) and adds ``-B_i' lam_i``
+    to ``f`` (not doubled). ``qp = (H, f)``; ``work`` (4, 16) is scratch.
+    """
+    A, B = dyn[0], dyn[1]
+    H, f = qp
+    p0, lam0, bp0 = 2, 10, 12
+    horizon = A.shape[0]
+    for i in range(horizon - 1, -1, -1):
+        if i == horizon - 1:
+            for r in range(4):
+                work[r, lam0] = stages[i, r, 4]
+                for c in range(4):
+                    work[r, p0 + c] = stages[i, r, c]
+        else:
+            _unicycle_recursion(i, A, stages, work)
+        b_v, b_w = B[i, 3, 0], B[i, 2, 1]
+        f[2 * i] -= b_v * work[3, lam0]
+        f[2 * i + 1] -= b_w * work[2, lam0]
+        for c in range(4):
+            work[c, bp0] = b_v * work[3, p0 + c]
+            work[c, bp0 + 1] = b_w * work[2, p0 + c]
+        _input_columns(i, G, B, work, H, n)
+
+
+@njit_inline
+def _doubled_input_costs(
+    qp: tuple, params: np.ndarray, u_prev: np.ndarray, n_u: int, n: int, constant: float
+) -> float:
+    """:func:`_input_costs` into an ``H`` already doubled and symmetric (``2 (x + y) = 2x + 2y`` exactly):
+    the diagonal and the band ``(a, a + 2)`` in both triangles; ``f`` not doubled."""
+    H, f = qp
+    for a in range(n_u):
+        c = a % 2
+        H[a * n + a] += 2.0 * (params[c] + params[2 + c])
+        if a + 2 < n_u:
+            H[a * n + a] += 2.0 * params[2 + c]
+            H[a * n + a + 2] -= 2.0 * params[2 + c]
+            H[(a + 2) * n + a] = H[a * n + a + 2]
+    for c in range(2):
+        f[c] -= params[2 + c] * u_prev[c]
+        constant += params[2 + c] * u_prev[c] * u_prev[c]
+    return constant
+
+
+@njit_inline
+def _doubled_slacks(qp: tuple, params: np.ndarray, sizes: tuple) -> None:
+    """:func:`_symmetric_with_slacks` when the input block of ``H`` is doubled and mirrored already:
+    ``f``'s first ``n_y``, the dead-band slacks' rows and columns, and the inequality slacks.
+
+    ``qp = (H, f, A_g, upper, lower)``; ``sizes = (n, n_u, n_y, n_s, T)``.
+    """
+    H, f, A_g, upper, lower = qp
+    n, n_u, n_y, n_s, horizon = sizes
+    for a in range(n_y):
+        f[a] *= 2.0
+    for a in range(n_u):
+        for b in range(n_u, n_y):
+            H[a * n + b] *= 2.0
+            H[b * n + a] = H[a * n + b]
+    for a in range(n_u, n_y):  # the slacks' block is diagonal
+        H[a * n + a] *= 2.0
+    for r in range(n_s):
+        A_g[(2 * horizon + r) * n + n_y + r] = -1.0
+    for a in range(n_y, n):
+        H[a * n + a] = 2.0 * params[10]
+        f[a] = params[9]
+        lower[a] = 0.0
+        upper[a] = NO_BOUND
+
+
+@njit_inline
+def _unicycle_rows(qp: tuple, params: np.ndarray, B: np.ndarray, u_prev: np.ndarray, n: int) -> None:
+    """:func:`_bounds_and_rows` with the speed rows ``G[k, 3]`` read from ``B`` (``B[j, 3, 0]`` in
+    columns ``2j``, ``j <= k``) into ``qp = (A_g, upper, lower)``, ``A_g`` zero before."""
+    A_g, upper, lower = qp
+    horizon = B.shape[0]
+    for k in range(horizon):
+        upper[2 * k] = params[4]
+        upper[2 * k + 1] = params[5]
+        lower[2 * k] = -params[4]
+        lower[2 * k + 1] = -params[5]
+        for j in range(k + 1):
+            A_g[k * n + 2 * j] = B[j, 3, 0]
+        A_g[(horizon + k) * n + 2 * k + 1] = 1.0
+        if k > 0:
+            A_g[(horizon + k) * n + 2 * k - 1] = -1.0
+        offset = u_prev[1] if k == 0 else 0.0
+        upper[n + horizon + k] = offset + params[8]
+        lower[n + horizon + k] = offset - params[8]
+
+
+@njit_inline
+def _condense_unicycle(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, sizes: tuple) -> float:
+    """:func:`condense_qp` for dynamics with the unicycle's structure (:func:`is_unicycle`); the constant.
+
+    The same values as :func:`_condense_general` (the generic loops' nonzero terms, in their
+    order), with the constant heading and speed rows of ``G`` read from ``B``, and the input
+    block written once, doubled, into both triangles. ``sizes = (n_z, n_s, n, m_g)``.
     """
     A, B, C, x0, u_prev = dyn
-    weights, deadband, ineq_upper = terms[2], terms[3], terms[5]
-    G, H, f, A_g, upper, lower, slack_rows, stages, work = ws
+    G, H, f, A_g, upper, lower, _slack_rows, stages, work = ws
+    n_z, n_s, n, n_gen = sizes
     horizon = A.shape[0]
     n_u = 2 * horizon
-    n_z = _count_deadband(weights, deadband, slack_rows)
-    n_s = count_inequalities(ineq_upper)
-    n = n_u + n_z + n_s
-    n_gen = 2 * horizon + n_s
+    slacks = n > n_u
+    if slacks:  # without slacks, _unicycle_blocks writes every entry of H
+        H[: n * n] = 0.0
+    f[:n] = 0.0
+    A_g[: n_gen * n] = 0.0
+    for s in range(4):
+        work[s, 0] = x0[s]  # h = x_{k+1}(u = 0), from x_0
+    constant = 0.0
+    z = n_u
+    r = 2 * horizon
+    for k in range(horizon):
+        _unicycle_stage(k, A, B, C, G, work)
+        if slacks:
+            _constant_rows(k, B, G)
+        upper[n + k] = params[7] - work[3, 0]  # v_max - v_{k+1}(u = 0)
+        lower[n + k] = params[6] - work[3, 0]  # v_min - v_{k+1}(u = 0)
+        part, z = _fold_stage(k, work, G, terms, (H, f), n, z, stages)
+        constant += part
+        if n_s:
+            r = _inequality_stage(k, work, G, terms, (A_g, upper, lower), n, r)
+    _unicycle_blocks(dyn, G, stages, (H, f), n, work)
+    constant = _doubled_input_costs((H, f), params, u_prev, n_u, n, constant)
+    _doubled_slacks((H, f, A_g, upper, lower), params, (n, n_u, n_u + n_z, n_s, horizon))
+    _unicycle_rows((A_g, upper, lower), params, B, u_prev, n)
+    return constant
+
+
+@njit_inline
+def _condense_general(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, sizes: tuple) -> float:
+    """:func:`condense_qp` for any ``A``, ``B``; returns the constant. ``sizes = (n_z, n_s, n, m_g)``."""
+    A, B, C, x0, u_prev = dyn
+    G, H, f, A_g, upper, lower, _slack_rows, stages, work = ws
+    n_z, n_s, n, n_gen = sizes
+    horizon = A.shape[0]
+    n_u = 2 * horizon
     H[: n * n] = 0.0
     f[:n] = 0.0
     A_g[: n_gen * n] = 0.0
@@ -349,6 +579,52 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     constant = _input_costs((H, f), params, u_prev, n_u, n, constant)
     _symmetric_with_slacks((H, f, A_g, upper, lower), params, (n, n_u + n_z, n_s, horizon))
     _bounds_and_rows((A_g, upper, lower), params, G, u_prev, n)
+    return constant
+
+
+@njit_inline
+def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tuple[int, int, float]:
+    """Condense one MPC problem into DAQP's form, in place.
+
+    Dynamics with the unicycle's structure (:func:`is_unicycle`: what the controller's
+    linearization writes) take :func:`_condense_unicycle`, any others :func:`_condense_general`;
+    both write the same values (the unicycle's path skips only terms that are exactly zero).
+
+    Parameters
+    ----------
+    dyn : tuple
+        ``(A (T, 4, 4), B (T, 4, 2), C (T, 4), x0 (4,), u_prev (2,))``.
+    terms : tuple
+        ``(rows (T, m, 4), targets (T, m), weights (T, m), deadband (T, m),
+        ineq_rows (T, c, 4), ineq_upper (T, c))``; ``c`` may be 0.
+    params : ndarray, shape (11,)
+        See :data:`PARAMS`.
+    ws : tuple
+        ``(G (T, 4, 2T), H (>= n*n,), f (>= n,), A_g (>= m_g*n,), upper, lower (>= n + m_g,),
+        slack_rows (>= T m,), stages (T, 4, 5), work (4, 16))``; the last two are scratch, and
+        so is ``G`` (the unicycle's path writes only the part it reads).
+
+    Returns
+    -------
+    (int, int, float)
+        Variables ``n = 2T + n_z + n_s``, general rows ``m_g = 2T + n_s`` (``n_s``
+        present inequality rows, those with ``g < NO_BOUND``), and
+        the constant of the cost (``0.5 y'Hy + f'y + constant`` is
+        :meth:`MpcProblem.cost` at the optimal slacks).
+    """
+    A, B = dyn[0], dyn[1]
+    weights, deadband, ineq_upper = terms[2], terms[3], terms[5]
+    upper, lower, slack_rows = ws[4], ws[5], ws[6]
+    horizon = A.shape[0]
+    n_u = 2 * horizon
+    n_z = _count_deadband(weights, deadband, slack_rows)
+    n_s = count_inequalities(ineq_upper)
+    n = n_u + n_z + n_s
+    n_gen = 2 * horizon + n_s
+    if is_unicycle(A, B):
+        constant = _condense_unicycle(dyn, terms, params, ws, (n_z, n_s, n, n_gen))
+    else:
+        constant = _condense_general(dyn, terms, params, ws, (n_z, n_s, n, n_gen))
     m = weights.shape[1]
     for i in range(n_z):
         half = deadband[slack_rows[i] // m, slack_rows[i] % m]
