@@ -13,6 +13,20 @@ caller-owned flat buffers in DAQP's layout (row-major ``H`` (n, n) and general
 rows ``A`` (m_g, n), simple bounds first), so a control step allocates
 nothing here.
 
+Dynamics with the unicycle's structure (:func:`is_unicycle`, checked at every
+call: what :func:`formation_mpc.core.model_kernels.linearize_into` and
+``input_jacobian`` write) take a path of their own,
+:func:`_condense_unicycle`: the heading and speed rows of ``G`` are ``B``'s
+entries (``A``'s rows 2 and 3 are the identity's), so they are read from ``B``,
+not computed; the backward recursion uses ``A``'s eight nonzero entries only;
+the input block of ``H`` takes ``G``'s position rows as it goes, row by row, and
+writes each entry once, doubled, into both triangles (``2 (x + y)`` is
+``2x + 2y`` exactly); ``G`` is built (in part) only for inequality and
+dead-band rows. Each value is the sum the generic loops form, over the same
+nonzero terms in the same order, so both paths give the same QP (a zero term
+left out can change only the sign of a zero). Any other dynamics take the
+generic loops, :func:`_condense_general`.
+
 The arguments are four tuples (see :func:`condense_qp`):
 
 * ``dyn = (A, B, C, x0, u_prev)``: what changes at every QP;
@@ -317,17 +331,8 @@ def is_unicycle(A: np.ndarray, B: np.ndarray) -> bool:
 
 
 @njit_inline
-def _unicycle_stage(
-    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, work: np.ndarray
-) -> None:
-    """:func:`_state_map_stage` for a unicycle (:func:`is_unicycle`): ``h <- A_k h + C_k``
-    (``h = work[:, 0]``, ``work[:, 1]`` scratch) and the position rows ``G[k, :2, :2k+2]`` only.
-
-    The heading and speed rows of ``G[k]`` are ``B``'s (``G[k, 2, 2j+1] = B[j, 2, 1]``,
-    ``G[k, 3, 2j] = B[j, 3, 0]`` for ``j <= k``, zero elsewhere), so a position row adds
-    ``A_k[i, 3] B[j, 3, 0]`` to its column ``2j`` and ``A_k[i, 2] B[j, 2, 1]`` to ``2j + 1``: the
-    generic loop's nonzero terms in its order. Columns from ``2k + 2`` on are not written (never read).
-    """
+def _predict_free(k: int, A: np.ndarray, C: np.ndarray, work: np.ndarray) -> None:
+    """``h <- A_k h + C_k`` (``h = work[:, 0]``, ``work[:, 1]`` scratch): the state at ``u = 0``."""
     for i in range(4):
         acc = C[k, i]
         for s in range(4):
@@ -335,6 +340,18 @@ def _unicycle_stage(
         work[i, 1] = acc
     for s in range(4):
         work[s, 0] = work[s, 1]
+
+
+@njit_inline
+def _position_rows(k: int, A: np.ndarray, B: np.ndarray, G: np.ndarray) -> None:
+    """The position rows ``G[k, :2, :2k+2]`` of a unicycle (:func:`is_unicycle`), for the inequality rows.
+
+    The heading and speed rows of ``G[k]`` are ``B``'s (``G[k, 2, 2j+1] = B[j, 2, 1]``,
+    ``G[k, 3, 2j] = B[j, 3, 0]`` for ``j <= k``, zero elsewhere), so a position row adds
+    ``A_k[i, 3] B[j, 3, 0]`` to its column ``2j`` and ``A_k[i, 2] B[j, 2, 1]`` to ``2j + 1``: the
+    nonzero terms of :func:`_state_map_stage`, in its order. Columns from ``2k + 2`` on are not
+    written (never read).
+    """
     for i in range(2):
         a_theta, a_v = A[k, i, 2], A[k, i, 3]
         for j in range(k):
@@ -346,12 +363,36 @@ def _unicycle_stage(
 
 @njit_inline
 def _constant_rows(k: int, B: np.ndarray, G: np.ndarray) -> None:
-    """The heading and speed rows ``G[k, 2:, :2k+2]`` of a unicycle (``B``'s rows 2 and 3, stage by stage),
-    for the dead-band and inequality rows that read ``G`` generically."""
+    """The heading and speed rows ``G[k, 2:, :2k+2]`` of a unicycle (``B``'s rows 2 and 3, stage by
+    stage), for the dead-band rows, which read ``G`` as :func:`_fold_stage` does for any dynamics."""
     for j in range(k + 1):
         for i in range(2, 4):
             G[k, i, 2 * j] = B[j, i, 0]
             G[k, i, 2 * j + 1] = B[j, i, 1]
+
+
+@njit_inline
+def _unicycle_inequality_stage(
+    k: int, work: np.ndarray, B: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int
+) -> int:
+    """:func:`_inequality_stage` with ``N G[k]`` from the position rows of ``G`` and from ``B``
+    (:func:`_position_rows`): the same nonzero terms in the same order. ``h = work[:, 0]``."""
+    ineq_rows, ineq_upper = terms[4], terms[5]
+    A_g, upper, lower = qp
+    h0, h1, h2, h3 = work[0, 0], work[1, 0], work[2, 0], work[3, 0]
+    r = r0
+    for j in range(ineq_upper.shape[1]):
+        if ineq_upper[k, j] >= NO_BOUND:
+            continue
+        n0, n1, n2, n3 = ineq_rows[k, j, 0], ineq_rows[k, j, 1], ineq_rows[k, j, 2], ineq_rows[k, j, 3]
+        for col in range(k + 1):
+            a = 2 * col
+            A_g[r * n + a] = n0 * G[k, 0, a] + n1 * G[k, 1, a] + n3 * B[col, 3, 0]
+            A_g[r * n + a + 1] = n0 * G[k, 0, a + 1] + n1 * G[k, 1, a + 1] + n2 * B[col, 2, 1]
+        upper[n + r] = ineq_upper[k, j] - (n0 * h0 + n1 * h1 + n2 * h2 + n3 * h3)
+        lower[n + r] = -NO_BOUND
+        r += 1
+    return r
 
 
 @njit_inline
@@ -383,49 +424,14 @@ def _unicycle_recursion(i: int, A: np.ndarray, stages: np.ndarray, work: np.ndar
 
 
 @njit_inline
-def _input_columns(i: int, G: np.ndarray, B: np.ndarray, work: np.ndarray, H: np.ndarray, n: int) -> None:
-    """Columns ``2i``, ``2i + 1`` of the input block (rows ``a <= `` column), doubled, into both triangles
-    of ``H``: ``2 (B_i' P_i G_i)[:, a]`` with ``(P_i B_i)`` in ``work[:, 12:14]``.
+def _unicycle_backward(dyn: tuple, stages: np.ndarray, f: np.ndarray, work: np.ndarray) -> None:
+    """The backward recursion of :func:`_input_blocks` for a unicycle: adds ``-B_i' lam_i`` to ``f``
+    (not doubled) and leaves ``2 P_i B_i`` (4, 2) in ``stages[i, :, :2]`` (``Q_i`` is spent by then).
 
-    ``G_i``'s column ``a`` is ``(G[i, 0, a], G[i, 1, a], 0, B[j, 3, 0])`` for ``a = 2j`` and
-    ``(G[i, 0, a], G[i, 1, a], B[j, 2, 1], 0)`` for ``a = 2j + 1`` (:func:`_unicycle_stage`).
-    """
-    bp0 = 12
-    v0, v1, v2, v3 = work[0, bp0], work[1, bp0], work[2, bp0], work[3, bp0]
-    w0, w1, w2, w3 = work[0, bp0 + 1], work[1, bp0 + 1], work[2, bp0 + 1], work[3, bp0 + 1]
-    b0, b1 = 2 * i, 2 * i + 1
-    for j in range(i + 1):
-        a = 2 * j
-        g0, g1, beta = G[i, 0, a], G[i, 1, a], B[j, 3, 0]
-        x = 2.0 * (v0 * g0 + v1 * g1 + v3 * beta)
-        y = 2.0 * (w0 * g0 + w1 * g1 + w3 * beta)
-        H[a * n + b0] = x
-        H[b0 * n + a] = x
-        H[a * n + b1] = y
-        H[b1 * n + a] = y
-        a = 2 * j + 1
-        g0, g1, beta = G[i, 0, a], G[i, 1, a], B[j, 2, 1]
-        y = 2.0 * (w0 * g0 + w1 * g1 + w2 * beta)
-        H[a * n + b1] = y
-        H[b1 * n + a] = y
-        if j < i:
-            x = 2.0 * (v0 * g0 + v1 * g1 + v2 * beta)
-            H[a * n + b0] = x
-            H[b0 * n + a] = x
-
-
-@njit_inline
-def _unicycle_blocks(
-    dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: int, work: np.ndarray
-) -> None:
-    """:func:`_input_blocks` for a unicycle, the input block doubled into both triangles of ``H``.
-
-    Writes every entry of ``H``'s input block (``H[a, b]``, ``a, b < 2T``) and adds ``-B_i' lam_i``
-    to ``f`` (not doubled). ``qp = (H, f)``; ``work`` (4, 16) is scratch.
+    ``work`` (4, 16) is scratch.
     """
     A, B = dyn[0], dyn[1]
-    H, f = qp
-    p0, lam0, bp0 = 2, 10, 12
+    p0, lam0 = 2, 10
     horizon = A.shape[0]
     for i in range(horizon - 1, -1, -1):
         if i == horizon - 1:
@@ -438,10 +444,51 @@ def _unicycle_blocks(
         b_v, b_w = B[i, 3, 0], B[i, 2, 1]
         f[2 * i] -= b_v * work[3, lam0]
         f[2 * i + 1] -= b_w * work[2, lam0]
-        for c in range(4):
-            work[c, bp0] = b_v * work[3, p0 + c]
-            work[c, bp0 + 1] = b_w * work[2, p0 + c]
-        _input_columns(i, G, B, work, H, n)
+        for c in range(4):  # doubled (exactly) for H = 2 (...)
+            stages[i, c, 0] = 2.0 * (b_v * work[3, p0 + c])
+            stages[i, c, 1] = 2.0 * (b_w * work[2, p0 + c])
+
+
+@njit_inline
+def _input_rows(j: int, dyn: tuple, stages: np.ndarray, H: np.ndarray, n: int) -> None:
+    """Rows ``2j``, ``2j + 1`` of the input block from the diagonal on, and their mirrors:
+    ``H[a, 2i + d] = 2 (B_i' P_i G_i)[d, a]``, ``i >= j``, with ``2 P_i B_i`` in ``stages[i, :, :2]``.
+
+    Column ``a`` of ``G_i`` is ``(g_0, g_1, 0, B[j, 3, 0])`` for ``a = 2j`` and
+    ``(g_0, g_1, B[j, 2, 1], 0)`` for ``a = 2j + 1``; the position entries ``g`` run down the
+    stages as :func:`_position_rows` computes them (``g <- g + A_i[., 3] B[j, 3, 0]``,
+    ``g <- g + A_i[., 2] B[j, 2, 1]``).
+    """
+    A, B = dyn[0], dyn[1]
+    beta_v, beta_w = B[j, 3, 0], B[j, 2, 1]
+    e0, e1, o0, o1 = B[j, 0, 0], B[j, 1, 0], B[j, 0, 1], B[j, 1, 1]  # G_j's columns 2j, 2j + 1
+    v0, v1, v3 = stages[j, 0, 0], stages[j, 1, 0], stages[j, 3, 0]
+    w0, w1, w2, w3 = stages[j, 0, 1], stages[j, 1, 1], stages[j, 2, 1], stages[j, 3, 1]
+    diagonal = 2 * j * n + 2 * j
+    H[diagonal] = v0 * e0 + v1 * e1 + v3 * beta_v
+    H[diagonal + 1] = H[diagonal + n] = w0 * e0 + w1 * e1 + w3 * beta_v
+    H[diagonal + n + 1] = w0 * o0 + w1 * o1 + w2 * beta_w
+    for i in range(j + 1, A.shape[0]):
+        e0 = e0 + A[i, 0, 3] * beta_v
+        e1 = e1 + A[i, 1, 3] * beta_v
+        o0 = o0 + A[i, 0, 2] * beta_w
+        o1 = o1 + A[i, 1, 2] * beta_w
+        v0, v1, v2, v3 = stages[i, 0, 0], stages[i, 1, 0], stages[i, 2, 0], stages[i, 3, 0]
+        w0, w1, w2, w3 = stages[i, 0, 1], stages[i, 1, 1], stages[i, 2, 1], stages[i, 3, 1]
+        even_v = v0 * e0 + v1 * e1 + v3 * beta_v  # H[2j, 2i]
+        even_w = w0 * e0 + w1 * e1 + w3 * beta_v  # H[2j, 2i + 1]
+        odd_v = v0 * o0 + v1 * o1 + v2 * beta_w  # H[2j + 1, 2i]
+        odd_w = w0 * o0 + w1 * o1 + w2 * beta_w  # H[2j + 1, 2i + 1]
+        row = 2 * j * n + 2 * i
+        H[row] = even_v
+        H[row + 1] = even_w
+        H[row + n] = odd_v
+        H[row + n + 1] = odd_w
+        col = 2 * i * n + 2 * j
+        H[col] = even_v
+        H[col + 1] = odd_v
+        H[col + n] = even_w
+        H[col + n + 1] = odd_w
 
 
 @njit_inline
@@ -516,17 +563,20 @@ def _condense_unicycle(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, 
     """:func:`condense_qp` for dynamics with the unicycle's structure (:func:`is_unicycle`); the constant.
 
     The same values as :func:`_condense_general` (the generic loops' nonzero terms, in their
-    order), with the constant heading and speed rows of ``G`` read from ``B``, and the input
-    block written once, doubled, into both triangles. ``sizes = (n_z, n_s, n, m_g)``.
+    order), with the constant heading and speed rows of ``G`` read from ``B``: ``G`` is built
+    only for the dead-band and inequality rows, the input block of ``H`` takes the position
+    rows of ``G`` as it goes (:func:`_input_rows`), row by row, each entry written once, doubled,
+    into both triangles (``2 (x + y)`` is ``2x + 2y`` exactly). ``sizes = (n_z, n_s, n, m_g)``.
     """
     A, B, C, x0, u_prev = dyn
     G, H, f, A_g, upper, lower, _slack_rows, stages, work = ws
     n_z, n_s, n, n_gen = sizes
     horizon = A.shape[0]
     n_u = 2 * horizon
-    slacks = n > n_u
-    if slacks:  # without slacks, _unicycle_blocks writes every entry of H
-        H[: n * n] = 0.0
+    if n > n_u:  # _input_rows writes every entry of H's input block
+        for a in range(n_u):
+            H[a * n + n_u : (a + 1) * n] = 0.0
+        H[n_u * n : n * n] = 0.0
     f[:n] = 0.0
     A_g[: n_gen * n] = 0.0
     for s in range(4):
@@ -535,16 +585,20 @@ def _condense_unicycle(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, 
     z = n_u
     r = 2 * horizon
     for k in range(horizon):
-        _unicycle_stage(k, A, B, C, G, work)
-        if slacks:
+        _predict_free(k, A, C, work)
+        if n > n_u:
+            _position_rows(k, A, B, G)
+        if n_z:
             _constant_rows(k, B, G)
         upper[n + k] = params[7] - work[3, 0]  # v_max - v_{k+1}(u = 0)
         lower[n + k] = params[6] - work[3, 0]  # v_min - v_{k+1}(u = 0)
         part, z = _fold_stage(k, work, G, terms, (H, f), n, z, stages)
         constant += part
         if n_s:
-            r = _inequality_stage(k, work, G, terms, (A_g, upper, lower), n, r)
-    _unicycle_blocks(dyn, G, stages, (H, f), n, work)
+            r = _unicycle_inequality_stage(k, work, B, G, terms, (A_g, upper, lower), n, r)
+    _unicycle_backward(dyn, stages, f, work)
+    for j in range(horizon):
+        _input_rows(j, dyn, stages, H, n)
     constant = _doubled_input_costs((H, f), params, u_prev, n_u, n, constant)
     _doubled_slacks((H, f, A_g, upper, lower), params, (n, n_u, n_u + n_z, n_s, horizon))
     _unicycle_rows((A_g, upper, lower), params, B, u_prev, n)
