@@ -93,6 +93,16 @@ def _count_deadband(weights: np.ndarray, deadband: np.ndarray, slack_rows: np.nd
 
 
 @njit_inline
+def _add_row(w: float, row: tuple, i: int, e: float, q: tuple) -> tuple:
+    """``q = (Q_k[i, :4], q_k[i])`` plus one least-squares row's part, ``w M_i (M, -e)``; ``q`` itself
+    when ``w M_i`` is zero (most rows have one or two nonzero entries; a zero adds nothing)."""
+    wm = w * row[i]
+    if wm == 0.0:
+        return q
+    return (q[0] + wm * row[0], q[1] + wm * row[1], q[2] + wm * row[2], q[3] + wm * row[3], q[4] - wm * e)
+
+
+@njit_inline
 def _fold_stage(
     k: int, work: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, z0: int, stages: np.ndarray
 ) -> tuple[float, int]:
@@ -102,29 +112,31 @@ def _fold_stage(
     (``e = M h - t``, the residual at ``u = 0``; ``h = work[:, 0]``) into ``stages[k, :, 4]``; a
     dead-band row's slack ``z`` (cost ``w (M x - t - z)^2``) gets ``H_zz = w``,
     ``H_uz = -w M G`` and ``f_z = -w e`` in ``qp = (H, f)`` (upper triangle).
-    Returns the stage's constant ``sum w e^2`` and the next free slack index.
+    Returns the stage's constant ``sum w e^2`` and the next free slack index. The sums run in
+    local values (:func:`_add_row`), written to ``stages`` once.
     """
     rows, targets, weights, deadband = terms[0], terms[1], terms[2], terms[3]
     H, f = qp
     width = 2 * (k + 1)  # x_{k+1} depends on u_0 .. u_k only
-    stages[k] = 0.0
     constant = 0.0
     z = z0
+    h0, h1, h2, h3 = work[0, 0], work[1, 0], work[2, 0], work[3, 0]
+    q0 = q1 = q2 = q3 = (0.0, 0.0, 0.0, 0.0, 0.0)
     for j in range(rows.shape[1]):
         w = weights[k, j]
         if w == 0.0:
             continue
+        row = (rows[k, j, 0], rows[k, j, 1], rows[k, j, 2], rows[k, j, 3])
         e = -targets[k, j]
-        for s in range(4):
-            e += rows[k, j, s] * work[s, 0]
+        e += row[0] * h0
+        e += row[1] * h1
+        e += row[2] * h2
+        e += row[3] * h3
         constant += w * e * e
-        for i in range(4):
-            wm = w * rows[k, j, i]
-            if wm == 0.0:  # most rows have one or two nonzero entries; a zero adds nothing
-                continue
-            stages[k, i, 4] -= wm * e
-            for s in range(4):
-                stages[k, i, s] += wm * rows[k, j, s]
+        q0 = _add_row(w, row, 0, e, q0)
+        q1 = _add_row(w, row, 1, e, q1)
+        q2 = _add_row(w, row, 2, e, q2)
+        q3 = _add_row(w, row, 3, e, q3)
         if deadband[k, j] > 0.0:
             for col in range(width):
                 acc = 0.0
@@ -134,6 +146,11 @@ def _fold_stage(
             H[z * n + z] += w
             f[z] -= w * e
             z += 1
+    for c in range(5):
+        stages[k, 0, c] = q0[c]
+        stages[k, 1, c] = q1[c]
+        stages[k, 2, c] = q2[c]
+        stages[k, 3, c] = q3[c]
     return constant, z
 
 
