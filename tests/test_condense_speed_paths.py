@@ -1,14 +1,13 @@
-"""The two paths of the compiled condensing (``core/condense_kernels.py``) against each other.
+"""The compiled condensing's reliance on the unicycle's structure (``core/condense_kernels.py``).
 
-:func:`condense_qp` takes :func:`_condense_unicycle` when the dynamics have the
-unicycle's sparsity (:func:`is_unicycle`) and the generic loops of
-:func:`_condense_general` otherwise. The unicycle's path relies on that
-structure, so: the structure holds for what the controller's linearizations
-write (the compiled ``linearize_into`` and the readable ``linearize`` of a
-real run's logged problems), any entry off the structure sends a problem to
-the generic path, and on unicycle problems both paths write the same QP value
-for value (random problems with and without inequality rows and dead-bands,
-and the problems a real run solves).
+:func:`condense_qp` condenses dynamics with the unicycle's sparsity
+(:func:`is_unicycle`) and refuses any other. So: the structure holds for what
+the controller's linearizations write (the compiled ``linearize_into`` and the
+readable ``linearize`` of a real run's logged problems), any entry off the
+structure is refused (a flag, never a wrong QP), and the QP it writes equals
+the readable :func:`condense`'s, every entry written (buffers NaN-filled
+first), on random problems with and without inequality rows and dead-bands
+and on the problems a real run solves.
 """
 
 from __future__ import annotations
@@ -50,30 +49,22 @@ def _with_rows(problem, rng: np.random.Generator, c: int = 2):  # noqa: ANN001, 
     return replace(problem, inequalities=StateInequalities(rows, upper, 50.0, 0.5))
 
 
-def _both_paths(problem) -> tuple[tuple, tuple]:  # noqa: ANN001
-    """What the unicycle's path and the generic path write for ``problem`` (buffers NaN-filled first)."""
+def _compiled_and_readable(problem) -> tuple:  # noqa: ANN001
+    """The compiled condensing of ``problem`` into NaN-filled buffers, and the readable one."""
     terms = kernel_terms(problem)
-    dyn, params = kernel_dynamics(problem), kernel_params(problem)
-    out = []
-    for path in (ck._condense_unicycle, ck._condense_general):
-        ws = DenseWorkspace.for_sizes(problem.horizon, terms[1].shape[1], terms[5].shape[1])
-        for buffer in (ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower, ws.stages, ws.work):
-            buffer[...] = np.nan
-        n_z = ck._count_deadband(terms[2], terms[3], ws.slack_rows)
-        n_s = ck.count_inequalities(terms[5])
-        n_u = 2 * problem.horizon
-        n, m_g = n_u + n_z + n_s, n_u + n_s
-        constant = path(dyn, terms, params, ws.buffers(), (n_z, n_s, n, m_g))
-        slack_bounds = np.r_[n_u : n_u + n_z]  # written by condense_qp after either path
-        ws.upper[slack_bounds] = ws.lower[slack_bounds] = 0.0
-        out.append((n, m_g, constant, ws.H[: n * n].copy(), ws.f[:n].copy(), ws.A_g[: m_g * n].copy(),
-                    ws.upper[: n + m_g].copy(), ws.lower[: n + m_g].copy()))
-    return out[0], out[1]
+    ws = DenseWorkspace.for_sizes(problem.horizon, terms[1].shape[1], terms[5].shape[1])
+    for buffer in (ws.G, ws.H, ws.f, ws.A_g, ws.upper, ws.lower, ws.stages, ws.work):
+        buffer[...] = np.nan
+    fast = condense_fast(problem, ws)
+    return fast, condense(problem)
 
 
-def _assert_same_values(a: tuple, b: tuple) -> None:
-    for x, y in zip(a, b, strict=True):
-        assert np.array_equal(x, y)  # equal values (a zero's sign aside); no NaN: every entry written
+def _assert_same_qp(fast, reference) -> None:  # noqa: ANN001
+    for name in QP_FIELDS:
+        got = getattr(fast, name)
+        assert not np.isnan(got).any(), name  # every entry written
+        np.testing.assert_allclose(got, getattr(reference, name), rtol=1e-10, atol=1e-10, err_msg=name)
+    assert fast.constant == pytest.approx(reference.constant, rel=1e-10, abs=1e-10)
 
 
 def test_the_linearizations_have_the_unicycle_structure() -> None:
@@ -92,7 +83,7 @@ def test_the_linearizations_have_the_unicycle_structure() -> None:
     assert ck.is_unicycle(A, np.array(input_jacobian(2, 0.05)))
 
 
-def test_any_entry_off_the_structure_takes_the_generic_path() -> None:
+def test_any_entry_off_the_structure_is_refused() -> None:
     problem = random_problem(np.random.default_rng(6), 4)
     assert ck.is_unicycle(problem.A, problem.B)
     for (i, j), k in product(OFF_STRUCTURE_A, (0, 3)):
@@ -110,33 +101,35 @@ def test_any_entry_off_the_structure_takes_the_generic_path() -> None:
     assert not ck.is_unicycle(A, problem.B)
 
 
-@pytest.mark.parametrize("horizon", (1, 2, 5, 20))
-def test_generic_dynamics_condense_like_the_readable_condense(horizon: int) -> None:
-    rng = np.random.default_rng(horizon)
-    for rows in (False, True):
-        problem = random_problem(rng, horizon)
-        A = problem.A + rng.normal(scale=0.05, size=problem.A.shape)
-        B = problem.B + rng.normal(scale=0.05, size=problem.B.shape)
-        problem = replace(problem, A=A, B=B)
-        if rows:
-            problem = _with_rows(problem, rng)
-        assert not ck.is_unicycle(problem.A, problem.B)
-        fast, reference = condense_fast(problem), condense(problem)
-        for name in QP_FIELDS:
-            np.testing.assert_allclose(getattr(fast, name), getattr(reference, name), rtol=1e-10, atol=1e-10)
+def test_dynamics_of_another_structure_are_refused_by_the_kernel_and_reported_by_the_backend() -> None:
+    from formation_mpc.qp.dense import DenseBackend
+
+    rng = np.random.default_rng(3)
+    problem = random_problem(rng, 5)
+    problem = replace(problem, A=problem.A + rng.normal(scale=0.05, size=problem.A.shape))
+    assert not ck.is_unicycle(problem.A, problem.B)
+    terms = kernel_terms(problem)
+    ws = DenseWorkspace.for_sizes(5, terms[1].shape[1], terms[5].shape[1])
+    n, m_g, constant = ck.condense_qp(kernel_dynamics(problem), terms, kernel_params(problem), ws.buffers())
+    assert (n, m_g) == (-1, 0) and np.isnan(constant)
+    with pytest.raises(ValueError, match="unicycle"):
+        condense_fast(problem)
+    solution = DenseBackend().solve(problem)  # a solver failure, counted, never a crash
+    assert not solution.ok and solution.status == "unsupported_dynamics"
+    assert condense(problem).H.shape == (10, 10)  # the readable condensing takes any dynamics
 
 
 @pytest.mark.parametrize("horizon", (1, 2, 3, 5, 8, 20))
 @pytest.mark.parametrize("seed", range(4))
-def test_both_paths_write_the_same_values(horizon: int, seed: int) -> None:
+def test_the_kernel_writes_the_readable_qp(horizon: int, seed: int) -> None:
     rng = np.random.default_rng(100 + seed)
     plain = random_problem(rng, horizon)
     with_rows = _with_rows(plain, rng)
     for problem in (plain, with_rows, with_random_deadband(plain, rng), with_random_deadband(with_rows, rng)):
-        _assert_same_values(*_both_paths(problem))
+        _assert_same_qp(*_compiled_and_readable(problem))
 
 
-def test_both_paths_write_the_same_values_on_a_real_runs_problems() -> None:
+def test_the_kernel_writes_the_readable_qp_on_a_real_runs_problems() -> None:
     problems = []
     for path, overrides in (("curved", []), ("turn", ["formation.deadband_m=0.05"])):
         sim = Simulation(build_scenario(resolve_settings("dual", None, overrides), path), duration_s=1.5)
@@ -148,4 +141,4 @@ def test_both_paths_write_the_same_values_on_a_real_runs_problems() -> None:
     assert any(p.state_terms.has_deadband() for p in problems)
     for problem in problems:
         assert ck.is_unicycle(problem.A, problem.B)
-        _assert_same_values(*_both_paths(problem))
+        _assert_same_qp(*_compiled_and_readable(problem))

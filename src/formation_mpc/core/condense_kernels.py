@@ -2,30 +2,31 @@
 
 :func:`condense_qp` builds the same dense QP as the readable
 :func:`~formation_mpc.qp.condense.condense` (see that module for the maths:
-inputs, then dead-band slacks, then inequality slacks), but exploits what the
-readable version leaves to numpy: the state map ``G`` is block lower
-triangular (``x_{k+1}`` depends on ``u_0 .. u_k`` only), the least-squares
-rows of one stage fold into one 4 x 4 weight ``Q_k = M' W M`` before they meet
-``G``, the stage sums ``sum_{k >= i}`` of the Hessian's input blocks come from
-one backward recursion (:func:`_input_blocks`: ``O(T^2)`` work instead of
-``O(T^3)``), and the input-rate cost is banded. Everything is written into
-caller-owned flat buffers in DAQP's layout (row-major ``H`` (n, n) and general
-rows ``A`` (m_g, n), simple bounds first), so a control step allocates
-nothing here.
+inputs, then dead-band slacks, then inequality slacks) for the unicycle's
+linearized dynamics, exploiting what the readable version leaves to numpy:
 
-Dynamics with the unicycle's structure (:func:`is_unicycle`, checked at every
-call: what :func:`formation_mpc.core.model_kernels.linearize_into` and
-``input_jacobian`` write) take a path of their own,
-:func:`_condense_unicycle`: the heading and speed rows of ``G`` are ``B``'s
-entries (``A``'s rows 2 and 3 are the identity's), so they are read from ``B``,
-not computed; the backward recursion uses ``A``'s eight nonzero entries only;
-the input block of ``H`` takes ``G``'s position rows as it goes, row by row, and
-writes each entry once, doubled, into both triangles (``2 (x + y)`` is
-``2x + 2y`` exactly); ``G`` is built (in part) only for inequality and
-dead-band rows. Each value is the sum the generic loops form, over the same
-nonzero terms in the same order, so both paths give the same QP (a zero term
-left out can change only the sign of a zero). Any other dynamics take the
-generic loops, :func:`_condense_general`.
+* the structure (:func:`is_unicycle`, checked at every call: what
+  :func:`formation_mpc.core.model_kernels.linearize_into` and
+  ``input_jacobian`` write): ``A``'s rows for the heading and the speed are the
+  identity's, so the heading and speed rows of the state map ``G`` are ``B``'s
+  entries, read, not computed, and ``G`` (block lower triangular: ``x_{k+1}``
+  depends on ``u_0 .. u_k`` only) is built, in part, only for dead-band and
+  inequality rows;
+* the least-squares rows of one stage fold into one 4 x 4 weight
+  ``Q_k = M' W M`` before they meet ``G``;
+* the stage sums ``sum_{k >= i}`` of the Hessian's input blocks come from one
+  backward recursion ``P_i = Q_i + A_{i+1}' P_{i+1} A_{i+1}`` over ``A``'s eight
+  nonzero entries (:func:`_unicycle_backward`: ``O(T^2)`` work instead of
+  ``O(T^3)``), and the input block of ``H`` takes ``G``'s position rows as it
+  goes, row by row, each entry written once, doubled, into both triangles
+  (``2 (x + y)`` is ``2x + 2y`` exactly);
+* the input-rate cost is banded.
+
+Everything is written into caller-owned flat buffers in DAQP's layout
+(row-major ``H`` (n, n) and general rows ``A`` (m_g, n), simple bounds first),
+so a control step allocates nothing here. Dynamics of another structure are
+refused (:func:`condense_qp` returns ``n = -1``); the readable
+:func:`~formation_mpc.qp.condense.condense` takes any.
 
 The arguments are four tuples (see :func:`condense_qp`):
 
@@ -48,35 +49,6 @@ PARAMS = (
     "r_a", "r_omega", "rd_a", "rd_omega", "a_max", "omega_max", "v_min", "v_max", "domega_step_max",
     "inequality_l1", "inequality_quadratic",
 )
-
-
-@njit_inline
-def _state_map_stage(
-    k: int, A: np.ndarray, B: np.ndarray, C: np.ndarray, G: np.ndarray, work: np.ndarray
-) -> None:
-    """``G[k] = A_k G[k-1] + [0 .. B_k .. 0]`` and ``h <- A_k h + C_k`` in place (``h = work[:, 0]``).
-
-    ``work[:, 1]`` is scratch.
-    """
-    n_u = G.shape[2]
-    for i in range(4):
-        acc = C[k, i]
-        for s in range(4):
-            acc += A[k, i, s] * work[s, 0]
-        work[i, 1] = acc
-        for n in range(2 * k):
-            G[k, i, n] = 0.0
-        for s in range(4):
-            a = A[k, i, s]
-            if a != 0.0:  # a unicycle's A has 8 nonzero entries of 16
-                for n in range(2 * k):
-                    G[k, i, n] += a * G[k - 1, s, n]
-        G[k, i, 2 * k] = B[k, i, 0]
-        G[k, i, 2 * k + 1] = B[k, i, 1]
-        for n in range(2 * (k + 1), n_u):
-            G[k, i, n] = 0.0
-    for s in range(4):
-        work[s, 0] = work[s, 1]
 
 
 @njit_inline
@@ -155,102 +127,6 @@ def _fold_stage(
 
 
 @njit_inline
-def _input_blocks(dyn: tuple, G: np.ndarray, stages: np.ndarray, qp: tuple, n: int, work: np.ndarray) -> None:
-    """Add the state cost's input blocks to ``H`` (upper triangle) and ``f``, in ``O(T^2)``.
-
-    With ``x_{k+1} = G_k u + h_k`` and stage weights ``Q_k``, ``q_k``
-    (:func:`_fold_stage`), the input block ``(i, j)``, ``i >= j``, of
-    ``sum_k G_k' Q_k G_k`` is ``B_i' P_i G_i^(j)`` and the input part of
-    ``-sum_k G_k' q_k`` at stage ``i`` is ``-B_i' lam_i``, where the backward
-    recursions ``P_i = Q_i + A_{i+1}' P_{i+1} A_{i+1}`` and
-    ``lam_i = q_i + A_{i+1}' lam_{i+1}`` (``P_{T-1} = Q_{T-1}``) sum the
-    stages ``k >= i`` once. ``qp = (H, f)``; ``work`` (4, 16) is scratch.
-    """
-    A, B = dyn[0], dyn[1]
-    H, f = qp
-    # work's columns (indexed, not sliced: a view would cost a reference count at every use)
-    p0, ap0, lam0, tmp0, bp0 = 2, 6, 10, 11, 12  # P (4, 4), A'P (4, 4), lam, scratch, (B_i' P_i)' (4, 2)
-    horizon = A.shape[0]
-    for i in range(horizon - 1, -1, -1):
-        if i == horizon - 1:
-            for r in range(4):
-                work[r, lam0] = stages[i, r, 4]
-                for c in range(4):
-                    work[r, p0 + c] = stages[i, r, c]
-        else:  # zero entries of A (most of a unicycle's) and B are skipped: they add nothing
-            for r in range(4):
-                work[r, tmp0] = 0.0
-                for c in range(4):
-                    work[r, ap0 + c] = 0.0
-            for s in range(4):
-                for c in range(4):
-                    a = A[i + 1, s, c]
-                    if a != 0.0:
-                        work[c, tmp0] += a * work[s, lam0]
-                        for r in range(4):
-                            work[r, ap0 + c] += work[r, p0 + s] * a
-            for r in range(4):
-                work[r, lam0] = stages[i, r, 4] + work[r, tmp0]
-                for c in range(4):
-                    work[r, p0 + c] = stages[i, r, c]
-            for s in range(4):
-                for r in range(4):
-                    a = A[i + 1, s, r]
-                    if a != 0.0:
-                        for c in range(4):
-                            work[r, p0 + c] += a * work[s, ap0 + c]
-        for r in range(4):
-            work[r, bp0] = 0.0
-            work[r, bp0 + 1] = 0.0
-        for r in range(4):
-            for d in range(2):
-                b_rd = B[i, r, d]
-                if b_rd != 0.0:
-                    f[2 * i + d] -= b_rd * work[r, lam0]
-                    for c in range(4):
-                        work[c, bp0 + d] += b_rd * work[r, p0 + c]
-        for a in range(2 * i + 2):
-            for d in range(2):
-                b = 2 * i + d
-                if a <= b:
-                    acc = 0.0
-                    for s in range(4):
-                        acc += work[s, bp0 + d] * G[i, s, a]
-                    H[a * n + b] += acc
-
-
-@njit_inline
-def _inequality_stage(
-    k: int, work: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int
-) -> int:
-    """Stage ``k``'s present inequality rows ``N G u - s <= g - N h`` into ``A_g`` and the bounds.
-
-    ``h = work[:, 0]``, ``qp = (A_g, upper, lower)``; the next present row is general row ``r0``
-    (the slacks' ``-1`` entries are written by the caller). A row with
-    ``g >= NO_BOUND`` is absent. Returns the next free row.
-    """
-    ineq_rows, ineq_upper = terms[4], terms[5]
-    A_g, upper, lower = qp
-    width = 2 * (k + 1)
-    r = r0
-    for j in range(ineq_upper.shape[1]):
-        if ineq_upper[k, j] >= NO_BOUND:
-            continue
-        nh = 0.0
-        for s in range(4):
-            nh += ineq_rows[k, j, s] * work[s, 0]
-        for col in range(width):
-            acc = 0.0
-            for s in range(4):
-                acc += ineq_rows[k, j, s] * G[k, s, col]
-            A_g[r * n + col] = acc
-        upper[n + r] = ineq_upper[k, j] - nh
-        lower[n + r] = -NO_BOUND
-        r += 1
-    return r
-
-
-@njit_inline
 def count_inequalities(ineq_upper: np.ndarray) -> int:
     """Present inequality rows: those with an upper bound below :data:`NO_BOUND`."""
     count = 0
@@ -259,71 +135,6 @@ def count_inequalities(ineq_upper: np.ndarray) -> int:
             if ineq_upper[k, j] < NO_BOUND:
                 count += 1
     return count
-
-
-@njit_inline
-def _input_costs(
-    qp: tuple, params: np.ndarray, u_prev: np.ndarray, n_u: int, n: int, constant: float
-) -> float:
-    """Add the input cost ``r`` and the input-rate cost ``(D u + d)' diag(rd) (D u + d)``,
-    ``d = [-u_prev, 0, ...]``, to ``qp = (H, f)`` (upper triangle); returns ``constant`` plus its constant."""
-    H, f = qp
-    for a in range(n_u):
-        c = a % 2
-        H[a * n + a] += params[c] + params[2 + c]
-        if a + 2 < n_u:
-            H[a * n + a] += params[2 + c]
-            H[a * n + a + 2] -= params[2 + c]
-    for c in range(2):
-        f[c] -= params[2 + c] * u_prev[c]
-        constant += params[2 + c] * u_prev[c] * u_prev[c]
-    return constant
-
-
-@njit_inline
-def _symmetric_with_slacks(qp: tuple, params: np.ndarray, sizes: tuple) -> None:
-    """Double and mirror the inputs' and dead-band slacks' part of ``H`` and ``f`` (DAQP's ``0.5 y'Hy``),
-    and add the inequality slacks: ``-s`` in each present row, cost ``rho s + mu s^2``, ``0 <= s``.
-
-    ``qp = (H, f, A_g, upper, lower)``; ``sizes = (n, n_y, n_s, T)`` with ``n_y`` inputs and dead-band slacks.
-    """
-    H, f, A_g, upper, lower = qp
-    n, n_y, n_s, horizon = sizes
-    for a in range(n_y):
-        f[a] *= 2.0
-        H[a * n + a] *= 2.0
-        for b in range(a + 1, n_y):
-            H[a * n + b] *= 2.0
-            H[b * n + a] = H[a * n + b]
-    for r in range(n_s):
-        A_g[(2 * horizon + r) * n + n_y + r] = -1.0
-    for a in range(n_y, n):
-        H[a * n + a] = 2.0 * params[10]
-        f[a] = params[9]
-        lower[a] = 0.0
-        upper[a] = NO_BOUND
-
-
-@njit_inline
-def _bounds_and_rows(qp: tuple, params: np.ndarray, G: np.ndarray, u_prev: np.ndarray, n: int) -> None:
-    """The inputs' simple bounds, the speed rows ``G[k, 3]`` and the yaw-rate change rows into
-    ``qp = (A_g, upper, lower)`` (the speed rows' bounds are written while condensing)."""
-    A_g, upper, lower = qp
-    horizon = G.shape[0]
-    n_u = 2 * horizon
-    for k in range(horizon):
-        upper[2 * k] = params[4]
-        upper[2 * k + 1] = params[5]
-        lower[2 * k] = -params[4]
-        lower[2 * k + 1] = -params[5]
-        for col in range(n_u):
-            A_g[k * n + col] = G[k, 3, col]
-        A_g[(horizon + k) * n + 2 * k + 1] = 1.0
-        if k > 0:
-            A_g[(horizon + k) * n + 2 * k - 1] = -1.0
-        offset = u_prev[1] if k == 0 else 0.0
-        upper[n + horizon + k] = offset + params[8]
-        lower[n + horizon + k] = offset - params[8]
 
 
 @njit_inline
@@ -366,7 +177,7 @@ def _position_rows(k: int, A: np.ndarray, B: np.ndarray, G: np.ndarray) -> None:
     The heading and speed rows of ``G[k]`` are ``B``'s (``G[k, 2, 2j+1] = B[j, 2, 1]``,
     ``G[k, 3, 2j] = B[j, 3, 0]`` for ``j <= k``, zero elsewhere), so a position row adds
     ``A_k[i, 3] B[j, 3, 0]`` to its column ``2j`` and ``A_k[i, 2] B[j, 2, 1]`` to ``2j + 1``: the
-    nonzero terms of :func:`_state_map_stage`, in its order. Columns from ``2k + 2`` on are not
+    nonzero terms of ``A_k G_{k-1} + B_k``, in order. Columns from ``2k + 2`` on are not
     written (never read).
     """
     for i in range(2):
@@ -392,7 +203,8 @@ def _constant_rows(k: int, B: np.ndarray, G: np.ndarray) -> None:
 def _unicycle_inequality_stage(
     k: int, work: np.ndarray, B: np.ndarray, G: np.ndarray, terms: tuple, qp: tuple, n: int, r0: int
 ) -> int:
-    """:func:`_inequality_stage` with ``N G[k]`` from the position rows of ``G`` and from ``B``
+    """Stage ``k``'s present inequality rows ``N G u - s <= g - N h`` into ``A_g`` and the bounds
+    (a row with ``g >= NO_BOUND`` is absent), with ``N G[k]`` from the position rows of ``G`` and from ``B``
     (:func:`_position_rows`): the same nonzero terms in the same order. ``h = work[:, 0]``."""
     ineq_rows, ineq_upper = terms[4], terms[5]
     A_g, upper, lower = qp
@@ -414,7 +226,7 @@ def _unicycle_inequality_stage(
 
 @njit_inline
 def _unicycle_recursion(i: int, A: np.ndarray, stages: np.ndarray, work: np.ndarray) -> None:
-    """One backward step of :func:`_input_blocks` for a unicycle: ``P_i = Q_i + A' P_{i+1} A``,
+    """One backward step of the recursion for a unicycle: ``P_i = Q_i + A' P_{i+1} A``,
     ``lam_i = q_i + A' lam_{i+1}`` (``A = A_{i+1}``) with only ``A``'s nonzero entries.
 
     ``P`` is ``work[:, 2:6]``, ``P A`` goes to ``work[:, 6:10]``, ``lam`` is ``work[:, 10]``; each
@@ -442,7 +254,7 @@ def _unicycle_recursion(i: int, A: np.ndarray, stages: np.ndarray, work: np.ndar
 
 @njit_inline
 def _unicycle_backward(dyn: tuple, stages: np.ndarray, f: np.ndarray, work: np.ndarray) -> None:
-    """The backward recursion of :func:`_input_blocks` for a unicycle: adds ``-B_i' lam_i`` to ``f``
+    """The backward recursion for a unicycle: adds ``-B_i' lam_i`` to ``f``
     (not doubled) and leaves ``2 P_i B_i`` (4, 2) in ``stages[i, :, :2]`` (``Q_i`` is spent by then).
 
     ``work`` (4, 16) is scratch.
@@ -512,7 +324,9 @@ def _input_rows(j: int, dyn: tuple, stages: np.ndarray, H: np.ndarray, n: int) -
 def _doubled_input_costs(
     qp: tuple, params: np.ndarray, u_prev: np.ndarray, n_u: int, n: int, constant: float
 ) -> float:
-    """:func:`_input_costs` into an ``H`` already doubled and symmetric (``2 (x + y) = 2x + 2y`` exactly):
+    """The input cost ``r`` and the input-rate cost ``(D u + d)' diag(rd) (D u + d)``,
+    ``d = [-u_prev, 0, ...]``, into an ``H`` already doubled and symmetric (``2 (x + y) = 2x + 2y``
+    exactly):
     the diagonal and the band ``(a, a + 2)`` in both triangles; ``f`` not doubled."""
     H, f = qp
     for a in range(n_u):
@@ -530,7 +344,9 @@ def _doubled_input_costs(
 
 @njit_inline
 def _doubled_slacks(qp: tuple, params: np.ndarray, sizes: tuple) -> None:
-    """:func:`_symmetric_with_slacks` when the input block of ``H`` is doubled and mirrored already:
+    """Double and mirror the dead-band slacks' part of ``H`` and ``f`` (DAQP's ``0.5 y'Hy``; the input block
+    is doubled and mirrored already), and add the inequality slacks (``-s`` in each present row, cost
+    ``rho s + mu s^2``, ``0 <= s``):
     ``f``'s first ``n_y``, the dead-band slacks' rows and columns, and the inequality slacks.
 
     ``qp = (H, f, A_g, upper, lower)``; ``sizes = (n, n_u, n_y, n_s, T)``.
@@ -556,8 +372,9 @@ def _doubled_slacks(qp: tuple, params: np.ndarray, sizes: tuple) -> None:
 
 @njit_inline
 def _unicycle_rows(qp: tuple, params: np.ndarray, B: np.ndarray, u_prev: np.ndarray, n: int) -> None:
-    """:func:`_bounds_and_rows` with the speed rows ``G[k, 3]`` read from ``B`` (``B[j, 3, 0]`` in
-    columns ``2j``, ``j <= k``) into ``qp = (A_g, upper, lower)``, ``A_g`` zero before."""
+    """The inputs' simple bounds, the speed rows ``G[k, 3]`` (read from ``B``: ``B[j, 3, 0]`` in
+    columns ``2j``, ``j <= k``) and the yaw-rate change rows into ``qp = (A_g, upper, lower)``,
+    ``A_g`` zero before."""
     A_g, upper, lower = qp
     horizon = B.shape[0]
     for k in range(horizon):
@@ -579,8 +396,7 @@ def _unicycle_rows(qp: tuple, params: np.ndarray, B: np.ndarray, u_prev: np.ndar
 def _condense_unicycle(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, sizes: tuple) -> float:
     """:func:`condense_qp` for dynamics with the unicycle's structure (:func:`is_unicycle`); the constant.
 
-    The same values as :func:`_condense_general` (the generic loops' nonzero terms, in their
-    order), with the constant heading and speed rows of ``G`` read from ``B``: ``G`` is built
+    The constant heading and speed rows of ``G`` are read from ``B``: ``G`` is built
     only for the dead-band and inequality rows, the input block of ``H`` takes the position
     rows of ``G`` as it goes (:func:`_input_rows`), row by row, each entry written once, doubled,
     into both triangles (``2 (x + y)`` is ``2x + 2y`` exactly). ``sizes = (n_z, n_s, n, m_g)``.
@@ -623,43 +439,12 @@ def _condense_unicycle(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, 
 
 
 @njit_inline
-def _condense_general(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, sizes: tuple) -> float:
-    """:func:`condense_qp` for any ``A``, ``B``; returns the constant. ``sizes = (n_z, n_s, n, m_g)``."""
-    A, B, C, x0, u_prev = dyn
-    G, H, f, A_g, upper, lower, _slack_rows, stages, work = ws
-    n_z, n_s, n, n_gen = sizes
-    horizon = A.shape[0]
-    n_u = 2 * horizon
-    H[: n * n] = 0.0
-    f[:n] = 0.0
-    A_g[: n_gen * n] = 0.0
-    for s in range(4):
-        work[s, 0] = x0[s]  # h = x_{k+1}(u = 0), from x_0
-    constant = 0.0
-    z = n_u
-    r = 2 * horizon
-    for k in range(horizon):
-        _state_map_stage(k, A, B, C, G, work)
-        upper[n + k] = params[7] - work[3, 0]  # v_max - v_{k+1}(u = 0)
-        lower[n + k] = params[6] - work[3, 0]  # v_min - v_{k+1}(u = 0)
-        part, z = _fold_stage(k, work, G, terms, (H, f), n, z, stages)
-        constant += part
-        if n_s:
-            r = _inequality_stage(k, work, G, terms, (A_g, upper, lower), n, r)
-    _input_blocks(dyn, G, stages, (H, f), n, work)
-    constant = _input_costs((H, f), params, u_prev, n_u, n, constant)
-    _symmetric_with_slacks((H, f, A_g, upper, lower), params, (n, n_u + n_z, n_s, horizon))
-    _bounds_and_rows((A_g, upper, lower), params, G, u_prev, n)
-    return constant
-
-
-@njit_inline
 def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tuple[int, int, float]:
     """Condense one MPC problem into DAQP's form, in place.
 
-    Dynamics with the unicycle's structure (:func:`is_unicycle`: what the controller's
-    linearization writes) take :func:`_condense_unicycle`, any others :func:`_condense_general`;
-    both write the same values (the unicycle's path skips only terms that are exactly zero).
+    The dynamics must have the unicycle's structure (:func:`is_unicycle`: what the
+    controller's linearization writes); others are refused with ``n = -1`` and nothing
+    written.
 
     Parameters
     ----------
@@ -681,9 +466,12 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
         Variables ``n = 2T + n_z + n_s``, general rows ``m_g = 2T + n_s`` (``n_s``
         present inequality rows, those with ``g < NO_BOUND``), and
         the constant of the cost (``0.5 y'Hy + f'y + constant`` is
-        :meth:`MpcProblem.cost` at the optimal slacks).
+        :meth:`MpcProblem.cost` at the optimal slacks); ``(-1, 0, nan)`` for
+        dynamics of another structure.
     """
     A, B = dyn[0], dyn[1]
+    if not is_unicycle(A, B):
+        return -1, 0, np.nan
     weights, deadband, ineq_upper = terms[2], terms[3], terms[5]
     upper, lower, slack_rows = ws[4], ws[5], ws[6]
     horizon = A.shape[0]
@@ -692,10 +480,7 @@ def condense_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> tupl
     n_s = count_inequalities(ineq_upper)
     n = n_u + n_z + n_s
     n_gen = 2 * horizon + n_s
-    if is_unicycle(A, B):
-        constant = _condense_unicycle(dyn, terms, params, ws, (n_z, n_s, n, n_gen))
-    else:
-        constant = _condense_general(dyn, terms, params, ws, (n_z, n_s, n, n_gen))
+    constant = _condense_unicycle(dyn, terms, params, ws, (n_z, n_s, n, n_gen))
     m = weights.shape[1]
     for i in range(n_z):
         half = deadband[slack_rows[i] // m, slack_rows[i] % m]

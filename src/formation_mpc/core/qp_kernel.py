@@ -17,6 +17,9 @@ from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.daqp_c import solve_reusing
 from formation_mpc.core.jit import njit_inline
 
+UNSUPPORTED_DYNAMICS = -101
+""":func:`solve_qp`'s flag for dynamics without the unicycle's structure (:func:`condense_qp` refuses
+them)."""
 _MARGIN = 1e-6  # a row whose range over the box stays this far inside its bounds cannot bind (rows' units)
 
 
@@ -63,13 +66,16 @@ def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tu
     -------
     (int, int, int)
         DAQP's exit flag (``1`` or ``2`` optimal; ``-100`` when the solution is
-        not finite), the number of variables ``n`` (the inputs are
-        ``solver[1][:2T]``) and DAQP's iterations.
+        not finite; :data:`UNSUPPORTED_DYNAMICS` when nothing was solved), the
+        number of variables ``n`` (the inputs are ``solver[1][:2T]``) and DAQP's
+        iterations.
     """
     G = ws[0]
     H, f, A_g, upper, lower = ws[1], ws[2], ws[3], ws[4], ws[5]
     sense, x, lam, problem, result, settings, work = solver
     n, m_g, _constant = condense_qp(dyn, terms, params, ws)
+    if n < 0:  # dynamics the compiled condensing does not take
+        return UNSUPPORTED_DYNAMICS, 0, 0
     m_g = drop_rows_that_cannot_bind((A_g, upper, lower), n, m_g)
     qp = (H, f, A_g, upper, lower, sense, x, lam)
     flag, iterations = solve_reusing(qp, (n, n + m_g, n), (problem, result, settings), work)

@@ -39,8 +39,9 @@ after the speed and yaw-rate change rows.
 :func:`condense` is the readable reference. :func:`condense_fast` builds the
 same QP with the compiled kernel of :mod:`formation_mpc.core.condense_kernels`
 into the reusable buffers of a :class:`DenseWorkspace`; the two agree to
-rounding (``tests/test_fast_path.py``). The kernel knows no dead-bands:
-:func:`condense_fast` hands a problem with one to :func:`condense`.
+rounding (``tests/test_fast_path.py``). The kernel takes the unicycle's
+linearized dynamics (its structure is checked at every call); :func:`condense`
+takes any.
 """
 
 from __future__ import annotations
@@ -360,5 +361,8 @@ def condense_fast(problem: MpcProblem, workspace: DenseWorkspace | None = None) 
         workspace = DenseWorkspace.for_sizes(problem.horizon, m, c)
     dyn, params = kernel_dynamics(problem), kernel_params(problem)
     n, m_g, constant = condense_qp(dyn, terms, params, workspace.buffers())
+    if n < 0:
+        raise ValueError("condense_fast takes the unicycle's linearized dynamics only "
+                         "(formation_mpc.core.model_kernels); condense() takes any")
     n_z = n - m_g  # n = 2T + n_z + n_s and m_g = 2T + n_s
     return workspace.qp(n, m_g, constant, n_z)

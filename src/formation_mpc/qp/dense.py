@@ -31,6 +31,7 @@ DAQP_STATUS = {
     -5: "nonconvex",
     -6: "initial_infeasible",
     -100: "not_finite",
+    -101: "unsupported_dynamics",  # core.qp_kernel.UNSUPPORTED_DYNAMICS: not the unicycle's structure
 }
 
 
