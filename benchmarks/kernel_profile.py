@@ -9,7 +9,10 @@ over the logged inputs):
 * ``separation``: the separation rows (``fill_separation``);
 * ``rollout+linearize``: one rollout and one linearization;
 * ``condense``: ``condense_qp`` on the logged QPs;
-* ``daqp``: DAQP's C solve alone on the condensed QPs (the floor);
+* ``daqp``: DAQP's C solve alone on the condensed QPs, as the core solves them
+  (in a set-up workspace, rows that cannot bind left out; the floor), and
+  ``1-shot``: the same QPs through ``daqp_quadprog``, which sets up and frees a
+  workspace per call, timed alternately with it;
 * ``team_step / robot``: the whole compiled team step replayed on the logged
   arguments, over the number of robots.
 
@@ -162,7 +165,7 @@ def piece_times(calls: list, problems: list, reps: int) -> dict[str, float]:
     """Per-robot CPU seconds of each compiled piece (medians over logged inputs)."""
     n = calls[0][2][0].shape[0]
     out: dict[str, list[float]] = {"terms": [], "separation": [], "rollout+linearize": [], "condense": [],
-                                   "daqp": []}
+                                   "daqp": [], "daqp_quadprog": []}
     for args in calls[:: max(1, len(calls) // 20)]:
         static, couplings, team, shared = copy.deepcopy(args[:4])
         out["terms"].append(_cpu_per_call(_repeat_terms, (static, couplings, team, shared), reps) / n)
@@ -189,6 +192,7 @@ def piece_times(calls: list, problems: list, reps: int) -> dict[str, float]:
         if hasattr(daqp, "work"):  # the core solves in a set-up workspace
             args = (qp, sizes, (prob, res, sett), daqp.work)
             out["daqp"].append(_cpu_per_call(_repeat_reusing, args, reps))
+            out["daqp_quadprog"].append(_cpu_per_call(_repeat_quadprog, args[:3], reps))
         else:
             out["daqp"].append(_cpu_per_call(_repeat_quadprog, (qp, sizes, (prob, res, sett)), reps))
     return {k: float(np.median(v)) if v else 0.0 for k, v in out.items()}
@@ -204,7 +208,8 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=None)
     ns = parser.parse_args()
     print(f"{ns.strategy} {ns.path} {ns.overrides}: microseconds per robot step (CPU, medians)")
-    head = f"{'T':>3} {'terms':>7} {'sep':>6} {'roll+lin':>9} {'cond':>7} {'daqp':>6} {'QPs':>5} {'sum':>7}"
+    head = (f"{'T':>3} {'terms':>7} {'sep':>6} {'roll+lin':>9} {'cond':>7} {'daqp':>6} {'1-shot':>7}"
+            f" {'QPs':>5} {'sum':>7}")
     print(head + f" {'team_step/robot':>16}")
     for T in ns.horizons:
         overrides = [*ns.overrides, f"mpc.horizon={T}"]
@@ -217,7 +222,8 @@ def main() -> None:
         us = {k: v * 1e6 for k, v in pieces.items()}
         total = us["terms"] + us["separation"] + qps * (us["rollout+linearize"] + us["condense"] + us["daqp"])
         print(f"{T:>3} {us['terms']:>7.2f} {us['separation']:>6.2f} {us['rollout+linearize']:>9.2f} "
-              f"{us['condense']:>7.2f} {us['daqp']:>6.2f} {qps:>5.2f} {total:>7.2f} {step * 1e6:>16.2f}")
+              f"{us['condense']:>7.2f} {us['daqp']:>6.2f} {us['daqp_quadprog']:>7.2f} {qps:>5.2f}"
+              f" {total:>7.2f} {step * 1e6:>16.2f}")
 
 
 if __name__ == "__main__":
