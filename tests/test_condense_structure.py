@@ -34,8 +34,8 @@ from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import build_scenario
 from problem_factory import random_problem
 from test_deadband import with_random_deadband
+from test_fast_path import QP_FIELDS
 
-QP_FIELDS = ("H", "f", "lower", "upper", "A_g", "lower_g", "upper_g")
 OFF_STRUCTURE_A = [(i, j) for i, j in product(range(4), range(4)) if not (i < 2 and j >= 2)]
 OFF_STRUCTURE_B = [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (3, 1)]
 

@@ -148,9 +148,11 @@ class TeamPlanner:
         # the compiled term builder follows the backends (the readable one is the oracle of the tests)
         self.fast_terms = all(bool(getattr(b, "compiled", False)) for b in backends)
         if self.fast_terms:
+            from formation_mpc.control.team_step import scratch_for
             from formation_mpc.control.terms_kernel import fill_terms
 
             self._fill_terms = fill_terms
+            self._term_buffers = scratch_for  # the team step's own buffers, (terms, couplings)
             self._no_match = np.zeros((s.mpc.horizon, 2))
             self._pack_terms_static()
         self._last_index = np.array([tr.last_index for tr in scenario.tracks])
@@ -281,10 +283,7 @@ class TeamPlanner:
         horizon = self.settings.mpc.horizon
         others, rel, cw, others_last = self._couplings_as_arrays(i)
         m = term_rows(others.size, self.settings)
-        out = (
-            np.empty((horizon, m, 4)), np.empty((horizon, m)), np.empty((horizon, m)), np.empty((horizon, m)),
-            np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64), np.empty(horizon),
-        )
+        out = self._term_buffers(horizon, m, 0)[0]
         leader = self.graph.unlock_leader.get(i)
         boost_leader = self.graph.boost_leader.get(i)
         lead = i if leader is None else leader

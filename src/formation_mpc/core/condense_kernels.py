@@ -230,7 +230,8 @@ def _unicycle_recursion(i: int, A: np.ndarray, stages: np.ndarray, work: np.ndar
     ``lam_i = q_i + A' lam_{i+1}`` (``A = A_{i+1}``) with only ``A``'s nonzero entries.
 
     ``P`` is ``work[:, 2:6]``, ``P A`` goes to ``work[:, 6:10]``, ``lam`` is ``work[:, 10]``; each
-    entry is the generic loop's sum of nonzero terms in its order (``A``'s ones multiply exactly).
+    entry is the sum of the nonzero terms of the dense products, in their order (``A``'s ones
+    multiply exactly).
     """
     p0, ap0, lam0 = 2, 6, 10
     a02, a03, a12, a13 = A[i + 1, 0, 2], A[i + 1, 0, 3], A[i + 1, 1, 2], A[i + 1, 1, 3]

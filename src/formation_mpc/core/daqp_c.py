@@ -104,6 +104,9 @@ _solve = _external("daqp_solve", "void", ("ptr", "ptr"))
 _default_settings = _LIB.daqp_default_settings
 _default_settings.argtypes = [ctypes.c_void_p]
 _default_settings.restype = None
+_setup_main = _LIB.setup_daqp_main  # (problem, workspace, setup_time, mask), from Python only
+_setup_main.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+_setup_main.restype = ctypes.c_int
 
 
 def settings_buffer(primal_tol: float = 1e-9, iter_limit: int = 1000) -> np.ndarray:
@@ -155,10 +158,7 @@ def workspace_buffer(n: int, m: int, settings: np.ndarray) -> np.ndarray:
     for slot, array in ((_P_H, H), (_P_F, f), (_P_A, A), (_P_BU, bupper), (_P_BL, blower), (_P_SENSE, sense)):
         problem[slot] = array.ctypes.data
     words[_W_SETTINGS] = settings.ctypes.data  # DAQP keeps a settings pointer it did not allocate
-    setup = _LIB.setup_daqp_main
-    setup.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
-    setup.restype = ctypes.c_int
-    flag = setup(problem.ctypes.data, ctypes.addressof(buffer), None, _SETUP_MASK)
+    flag = _setup_main(problem.ctypes.data, ctypes.addressof(buffer), None, _SETUP_MASK)
     read_back = (words[_W_SIZES] & 0xFFFFFFFF, words[_W_SIZES] >> 32, words[_W_MS] & 0xFFFFFFFF)
     if flag < 0 or read_back != (n, m, n):
         raise RuntimeError(f"daqp's workspace for {n} variables and {m} constraints: setup flag {flag}")
