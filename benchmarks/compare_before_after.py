@@ -105,7 +105,9 @@ class Version:
 
         module.team_step = recording
         try:
-            self.simulation.Simulation(scenario).run()
+            sim = self.simulation.Simulation(scenario)
+            sim.compiled_loop = False  # (the compiled loop calls the team step from compiled code)
+            sim.run()
         finally:
             module.team_step = real
         return calls

@@ -132,6 +132,7 @@ def record(strategy: str, path: str, overrides: list[str], duration_s: float | N
     try:
         scenario = build_scenario(resolve_settings(strategy, None, overrides), path)
         sim = Simulation(scenario, duration_s=duration_s)
+        sim.compiled_loop = False  # every team-step call from Python, so that it is recorded
         sim.run()
     finally:
         team_step_module.team_step = real

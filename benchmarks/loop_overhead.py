@@ -7,15 +7,19 @@ medians of ``--repeats`` runs in one process, measured in CPU time
 * ``run_ms``: one ``Simulation(scenario).run()`` (the scenario built once);
 * ``simulate_ms``: one ``simulate(strategy, path)`` (scenario build and metrics included);
 * the real-time factors of both (simulated time over CPU time);
-* ``loop_us_per_step``: the loop's own Python per control step, that is the
+* ``loop_us_per_step``: the loop's own cost per control step, that is the
   run's CPU time less the time inside the compiled team step and inside the
-  safety layer's filter, over the number of steps (both timed by wrapping
-  them, so the wrappers' own cost, about 1 us a step each, is counted in
-  those two, not in the loop);
+  safety filter, over the number of steps. A tree with the compiled loop
+  (``sim/run_kernel.py``) times both itself, per step, on the clock of
+  ``time.perf_counter`` (the log's ``step_times_s`` and ``filter_times_s``); its
+  loop is then the plant and log kernel, the Python of the few calls into
+  the compiled loop, the planner's construction of the core at the first step
+  and the log's copies. An older tree's are timed by wrapping them (the
+  wrappers' own cost, about 1 us a step each, is counted in those two);
 * ``planner_us``, part of the loop: the planner's Python around the team step
-  (``TeamPlanner.plan`` less the team step, timed by a third wrapper), and
-  ``simulation_us``, the rest: the simulation's own (plant, monitor, recorder,
-  end checks).
+  (``TeamPlanner.plan`` less the team step, timed by a third wrapper; 0 in the
+  compiled loop), and ``simulation_us``, the rest: the simulation's own
+  (plant, monitor, recorder, end checks).
 
 With ``--before REF`` the same figures of an older commit (exported as the
 package ``formation_mpc_before``, as ``compare_before_after.py`` does) are
@@ -64,7 +68,23 @@ class Tree:
         return time.process_time() - start
 
     def split(self) -> tuple[float, float, float, float, int]:
-        """One run's CPU seconds: in all, in the team step, in the filter, in the planner; and its steps."""
+        """One run's CPU seconds: in all, in the team step, in the filter, in the planner; and its steps.
+
+        A tree with the compiled loop times its team steps and filter calls
+        itself (the log's ``step_times_s`` and ``filter_times_s``, on the
+        clock of ``time.perf_counter``): its planner has no Python left. An
+        older tree's are timed by wrapping them.
+        """
+        sim = self.Simulation(self.scenario)
+        if getattr(sim, "compiled_loop", False):
+            start = time.process_time()
+            log = sim.run()
+            total = time.process_time() - start
+            team = float(log.step_times_s.sum())
+            return total, team, float(log.filter_times_s.sum()), team, log.steps
+        return self._split_wrapped()
+
+    def _split_wrapped(self) -> tuple[float, float, float, float, int]:
         spent = {"team": 0.0, "filter": 0.0, "plan": 0.0}
         plain = self.team_step.team_step
         planner = importlib.import_module(f"{self.package}.control.team").TeamPlanner

@@ -16,7 +16,13 @@ import daqp
 import numpy as np
 
 from formation_mpc.sim.neighbours import all_pairs
-from formation_mpc.sim.safety_filter import JACOBIAN_STEP, SafetyFilter, braking_inputs, next_rows
+from formation_mpc.sim.safety_filter import (
+    JACOBIAN_STEP,
+    SafetyFilter,
+    braking_blend,
+    braking_inputs,
+    next_rows,
+)
 
 
 def rows(f: SafetyFilter, x: np.ndarray, u: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -104,4 +110,4 @@ def sqp(f: SafetyFilter, x, u_nom, u_prev, floor) -> np.ndarray | None:
 
 def blend(f: SafetyFilter, x, u_nom, u_prev, floor) -> np.ndarray:
     """The braking blend (the runtime's own, which only the pair list feeds) over every pair."""
-    return f._braking_blend(x, u_nom, u_prev, all_pairs(x.shape[0]), floor)[0]
+    return braking_blend(x, u_nom, u_prev, f.geo, all_pairs(x.shape[0]), floor, f.bisections)[0]

@@ -85,15 +85,10 @@ def test_the_compiled_call_returns_what_the_pieces_return(n: int, spacing: float
     f = make_filter(n)
     object.__setattr__(f, "sqp_iterations", iterations)
     seen = {"passed": 0, "doomed": 0, "changed": 0, "blends": 0}
-    blend = sf.SafetyFilter._braking_blend
-
-    def counted(*args):  # noqa: ANN002, ANN202
-        seen["blends"] += 1
-        return blend(f, *args)
-
-    object.__setattr__(f, "_braking_blend", counted)
     for _ in range(60 if n < 60 else 8):
         x, u, u_prev = random_dense_team(rng, n, spacing)
+        done = sf.filter_call(x, u, u_prev, f.geo, f.fixed_pairs, f._raw, iterations, np.empty(0))[3]
+        seen["blends"] += not done  # apply goes on to the braking blend
         got = f.apply(x, u, u_prev)
         want = apply_by_pieces(f, x, u, u_prev)
         assert np.array_equal(got[0], want[0])

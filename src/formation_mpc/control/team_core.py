@@ -113,13 +113,17 @@ class TeamCore:
         self._couplings = table
         return table
 
-    def plan(self, measured: np.ndarray, u_prev: np.ndarray, out: TeamPlan) -> None:
-        """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2).
+    def arguments(self, measured: np.ndarray, u_prev: np.ndarray, out: TeamPlan) -> tuple:
+        """The six arguments of :func:`~formation_mpc.control.team_step.team_step` planning into ``out``.
 
-        Every array entry of ``out`` is written; its QP times and failures are added to.
+        ``measured`` (n, 4) and ``u_prev`` (n, 2) are handed on as they are
+        (C-contiguous float64, read when the team step runs); ``out``'s arrays,
+        the planner's shared predictions and this core's buffers are written
+        by it. The last two entries of the ``out`` tuple are this core's
+        per-robot failures and fallback kinds, which
+        :func:`~formation_mpc.core.sim_kernels.plan_totals` folds into ``out``.
         """
         p = self.planner
-        start = time.perf_counter()
         blend = None if p.hybrid is None else p.hybrid.blend  # the coupling table follows the blend alone
         if self._static is None or self._static[0] != blend:
             ptr, other, rel, weights, links, order = self._coupling_table()
@@ -129,19 +133,27 @@ class TeamCore:
             self._static = (blend, static, (ptr, other, rel, weights),
                             (self.B, self.ws.buffers(), self.daqp.as_tuple()))
         _, static, couplings, qp = self._static
-        n = measured.shape[0]
-        failures, fallback = self._failures, self._fallback
-        team = (np.ascontiguousarray(measured, dtype=float), np.ascontiguousarray(u_prev, dtype=float),
-                p.nearest, self.in_row, self.has_plan)
+        team = (measured, u_prev, p.nearest, self.in_row, self.has_plan)
         sh = p.shared
-        self._team_step(
+        return (
             static, couplings, team, (sh.predictions, sh.indices, sh.plans),
-            (out.inputs, out.references, out.predictions, out.iterations, failures, fallback), qp,
+            (out.inputs, out.references, out.predictions, out.iterations, self._failures, self._fallback), qp,
         )
+
+    def plan(self, measured: np.ndarray, u_prev: np.ndarray, out: TeamPlan) -> None:
+        """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2).
+
+        Every array entry of ``out`` is written; its QP times and failures are added to.
+        """
+        start = time.perf_counter()
+        args = self.arguments(np.ascontiguousarray(measured, dtype=float),
+                              np.ascontiguousarray(u_prev, dtype=float), out)
+        self._team_step(*args)
         elapsed = time.perf_counter() - start
+        n = measured.shape[0]
         # one call for the team: its time shared evenly
-        total, failed = self._totals((out.iterations, failures, fallback, out.fallbacks, out.step_times_s),
-                                     elapsed / max(n, 1))
+        total, failed = self._totals((out.iterations, self._failures, self._fallback, out.fallbacks,
+                                      out.step_times_s), elapsed / max(n, 1))
         if total:
             out.qp_times_s.extend([elapsed / total] * total)
         out.qp_failures += failed

@@ -115,8 +115,14 @@ def _logged_qps(horizon: int) -> tuple[list, Any]:
 
 
 def _daqp_c_seconds(problems: list, reps: int, primal_tol: float, iter_limit: int) -> list[float]:
-    """CPU seconds of DAQP's C solve of each problem, condensed first, called ``reps`` times in a compiled
-    loop in a set-up workspace (as the core solves them)."""
+    """Seconds of DAQP's C solve of each problem, condensed first, called ``reps`` times in a compiled
+    loop in a set-up workspace (as the core solves them), timed inside that loop.
+
+    The clock is read in the compiled loop (:func:`~formation_mpc.core.clock.now_s`,
+    ``time.perf_counter``'s), so the call into it is not counted: at horizon 5
+    that call costs more than the few solves it times.
+    """
+    from formation_mpc.core.clock import clock_buffer, now_s
     from formation_mpc.core.condense_kernels import condense_qp
     from formation_mpc.core.daqp_c import solve_reusing
     from formation_mpc.core.jit import njit
@@ -125,10 +131,13 @@ def _daqp_c_seconds(problems: list, reps: int, primal_tol: float, iter_limit: in
     from formation_mpc.qp.dense import DaqpBuffers
 
     @njit
-    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> None:
+    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray, clock: np.ndarray) -> float:
+        start = now_s(clock)
         for _ in range(reps):
             solve_reusing(qp, sizes, raw, work)
+        return now_s(clock) - start
 
+    clock = clock_buffer()
     out = []
     for p in problems:
         terms = kernel_terms(p)
@@ -138,11 +147,9 @@ def _daqp_c_seconds(problems: list, reps: int, primal_tol: float, iter_limit: in
         m_g = drop_rows_that_cannot_bind((ws.A_g, ws.upper, ws.lower), n, m_g)  # as solve_qp does
         sense, x, lam, prob, res, sett, work = daqp.as_tuple()
         qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)
-        args = (qp, (n, n + m_g, n), (prob, res, sett), work)
+        args = (qp, (n, n + m_g, n), (prob, res, sett), work, clock)
         repeat(1, *args)
-        t = time.process_time()
-        repeat(reps, *args)
-        out.append((time.process_time() - t) / reps)
+        out.append(repeat(reps, *args) / reps)
     return out
 
 

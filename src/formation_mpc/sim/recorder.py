@@ -157,6 +157,23 @@ class Recorder:
         self.qp_failures += plan.qp_failures
         self.steps = k + 1
 
+    def recorded_steps(self, first: int, last: int, mode: str, blend: float, records: tuple) -> None:
+        """Finish the rows ``first`` to ``last - 1`` that the compiled loop wrote; ``last`` steps then.
+
+        ``records`` are :func:`~formation_mpc.sim.run_kernel.run_steps`'s: each
+        step's time (s), its team step's time (s), QPs solved and failed; a
+        step's QP times are its team step's time shared among its QPs, as
+        :meth:`TeamCore.plan` shares it.
+        """
+        step_s, team_s, qps, failed = records[:4]
+        self.modes[first:last] = mode
+        self.blend[first:last] = blend
+        self.sim_step_times_s[first:last] = step_s[first:last]
+        counts = qps[first:last]
+        self._qp_times.append(np.repeat(team_s[first:last] / np.maximum(counts, 1), counts))
+        self.qp_failures += int(failed[first:last].sum())
+        self.steps = last
+
     def plan_row(self) -> TeamPlan:
         """A :class:`TeamPlan` whose arrays are the log's rows of the next step (not yet written).
 

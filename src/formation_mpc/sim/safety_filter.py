@@ -831,6 +831,22 @@ def _blended(u_brake, u_nom, members, factor) -> np.ndarray:
 
 
 @njit
+def resolve_inputs(x, u_nom, u_prev, filt: tuple, limits: tuple, screened) -> tuple:
+    """:meth:`SafetyFilter.resolve` in one compiled call: :func:`filter_call`, then the braking blend if due.
+
+    ``filt`` is ``(geo, fixed_pairs, raw)`` of the filter, ``limits``
+    ``(sqp_iterations, bisections)``, ``screened`` as for :func:`filter_call`.
+    Returns ``(u, h, infeasible)`` as :meth:`SafetyFilter.apply` does.
+    """
+    geo, fixed, raw = filt
+    u, h, doomed, done, pairs, floor = filter_call(x, u_nom, u_prev, geo, fixed, raw, limits[0], screened)
+    if done:
+        return u, h, doomed
+    u, h, infeasible = braking_blend(x, u, u_prev, geo, pairs, floor, limits[1])
+    return u, h, infeasible or doomed
+
+
+@njit
 def braking_blend(x, u_nom, u_prev, geo, pairs, floor, bisections) -> tuple[np.ndarray, float, bool]:
     """The last resort: the robots of violated rows toward braking, by the largest safe blend factor.
 
@@ -1012,23 +1028,15 @@ class SafetyFilter:
         The arrays as :meth:`apply` takes them, C-contiguous float64;
         ``screened`` the floors :func:`screen` kept of that test, if any.
         """
-        u, h, doomed, done, pairs, floor = filter_call(
-            x, u_nom, u_prev, self.geo, self.fixed_pairs, self._raw, self.sqp_iterations,
+        u, h, infeasible = resolve_inputs(
+            x, u_nom, u_prev, (self.geo, self.fixed_pairs, self._raw), (self.sqp_iterations, self.bisections),
             np.empty(0) if screened is None else screened,
         )
-        if done:
-            return u, float(h), doomed
-        u, h, infeasible = self._braking_blend(x, u, u_prev, pairs, floor)
-        return u, h, infeasible or doomed
+        return u, float(h), infeasible
 
     def _lowest(self, x, u, u_prev, pairs, floor) -> float:
         """Smallest row above its floor after ``u`` (m)."""
         return float(np.min(next_rows(x, u, u_prev, self.geo, pairs, ACTIVE_M)[0] - floor))
-
-    def _braking_blend(self, x, u_nom, u_prev, pairs, floor) -> tuple[np.ndarray, float, bool]:
-        """:func:`braking_blend` of this filter (the last resort)."""
-        u, h, infeasible = braking_blend(x, u_nom, u_prev, self.geo, pairs, floor, self.bisections)
-        return u, float(h), infeasible
 
 
 def _arrays(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:

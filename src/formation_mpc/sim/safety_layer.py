@@ -75,6 +75,8 @@ class SafetyLayer:
         self.times_s: list[float] = []
         self._stopped = np.zeros(scenario.formation.size, dtype=bool)
         self._commanded: np.ndarray | None = None
+        self._scenario = scenario
+        self._placeholder: SafetyFilter | None = None  # (screen_arguments with the filter off)
 
     def braking(self, state: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The team's braking inputs: each robot to rest at up to ``a_max``, yaw rate to 0 (the backup)."""
@@ -105,6 +107,41 @@ class SafetyLayer:
         self.infeasible.append(infeasible)
         self._commanded = u
         return u
+
+    def filter_arguments(self) -> tuple:
+        """``(on, (geo, fixed_pairs, raw), (sqp_iterations, bisections), floor)`` of the filter, for the
+        compiled loop (:func:`~formation_mpc.sim.run_kernel.run_steps`).
+
+        With the filter off, ``on`` is False and the rest are a filter's of
+        this scenario's shapes, never read (the loop keeps one compiled form).
+        The filter's estimate must be the measurement (no noise).
+        """
+        f = self.safety_filter
+        if f is None:
+            if self._placeholder is None:
+                self._placeholder = make_filter(self._scenario, self.radii)
+            f = self._placeholder
+        on = self.safety_filter is not None
+        return on, (f.geo, f.fixed_pairs, f._raw), (f.sqp_iterations, f.bisections), f._floor
+
+    def filtered_steps(self, nominal: np.ndarray, records: tuple, first: int, applied: np.ndarray) -> None:
+        """Keep what :meth:`filter` keeps, for steps the compiled loop filtered.
+
+        ``nominal`` (K, n, 2) the inputs asked at steps ``first`` to
+        ``first + K - 1``; ``records`` the loop's ``(filter_s, margin,
+        infeasible)`` per step index; ``applied`` (n, 2) the inputs of the
+        last of those steps.
+        """
+        steps = len(nominal)
+        self.nominal.extend(np.array(nominal, dtype=float))
+        if steps:
+            self._commanded = applied.copy()
+        if self.safety_filter is None:
+            return
+        times_s, margins, infeasible = (r[first : first + steps] for r in records)
+        self.times_s.extend(times_s.tolist())
+        self.barrier.extend(margins.tolist())
+        self.infeasible.extend(infeasible.tolist())
 
     def commanded(self, taken: np.ndarray) -> np.ndarray:
         """What the robots commanded this step (the filter's output, before any fault), else ``taken``."""

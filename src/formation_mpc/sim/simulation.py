@@ -25,7 +25,7 @@ import numpy as np
 
 from formation_mpc.control.protocol import Controller
 from formation_mpc.control.team import TeamPlanner
-from formation_mpc.core.sim_kernels import plain_step
+from formation_mpc.core.clock import clock_available
 from formation_mpc.qp import Backend, StateTerms, make_backend
 from formation_mpc.sim.ekf import make_estimator
 from formation_mpc.sim.plant import InputFilter, Plant
@@ -84,6 +84,15 @@ class Simulation:
     input_filter : callable, optional
         ``input_filter(t, measured, inputs) -> inputs`` between the
         controllers and the plant (see :mod:`formation_mpc.sim.plant`).
+
+    Attributes
+    ----------
+    compiled_loop : bool
+        True (the default): a plain run on the compiled core (no noise,
+        delay, fault, estimator or input filter) runs its steps in one compiled
+        call each until something needs deciding
+        (:mod:`formation_mpc.sim.run_kernel`). Set False to run every step in
+        Python (the same results; to record or time each team-step call).
     """
 
     def __init__(
@@ -103,6 +112,8 @@ class Simulation:
         self._backends = backends
         self._user = dict(controllers or {})
         self.input_filter = input_filter
+        # set False before a step to run every step in Python (to record or time the team step's calls)
+        self.compiled_loop = True
         self.max_time_s = s.goal.max_time_s if duration_s is None else min(duration_s, s.goal.max_time_s)
         self.max_steps = int(np.floor(self.max_time_s / s.mpc.dt + 1e-9))
         self._goals = np.array([tr.goal for tr in scenario.tracks])
@@ -146,6 +157,7 @@ class Simulation:
         self.wall_time_s = 0.0
         self._t = 0.0  # round(recorder.steps * dt, 9), kept by _advance
         self._plain = self._plain_step_data()
+        self._filter: tuple | None = None  # the safety layer's filter_arguments, at the first compiled step
         # the graph in force and its blend, fixed unless the strategy is hybrid
         self._mode = None if self.team.hybrid is not None else (self.team.mode, self.team.blend)
         return self.team_state(np.zeros((n, 2)))
@@ -180,52 +192,82 @@ class Simulation:
     def run(self) -> RunLog:
         """Step until every robot is at its goal, the run is aborted or time runs out; the log."""
         while self.outcome is None:
-            self._advance()
+            self._advance(self.max_steps)
         return self.log()
 
     def _plain_step_data(self) -> tuple | None:
-        """What :meth:`_advance_plain` hands the compiled step, or None when the run needs the full step.
+        """What the compiled loop (:meth:`_advance_compiled`) reuses every call, or None when the run
+        needs the step in Python.
 
-        The plain step covers a run without measurement or actuation noise,
-        control delay, stopped robot, state estimator or user input filter:
-        the measured states are the true ones and the inputs the filter
-        returns are the inputs the plant takes.
+        A plain run has no measurement or actuation noise, control delay,
+        stopped robot, state estimator or user input filter: the measured
+        states are the true ones and the inputs the filter returns are the
+        inputs the plant takes.
         """
         s = self.settings
         if self.input_filter is not None or self.estimator is not None or not self.plant.plain:
+            return None
+        if not self.safety.estimator.exact or not clock_available():
             return None
         fa = s.faults
         ends = np.array([s.goal.stop_speed, fa.squeeze_clearance_m, fa.break_tolerance_m, fa.gap_speed_mps])
         monitor = self.safety.monitor
         rec = self.recorder
-        return (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays)
+        n = self.scenario.formation.size
+        from formation_mpc.sim.run_kernel import step_records
 
-    def _advance_plain(self) -> np.ndarray:
-        """:meth:`_advance` of a plain run (:meth:`_plain_step_data`), not braking: one compiled call."""
+        buffers = (np.zeros((n, 4)), np.zeros((n, 2)), step_records(rec.rows.shape[0]))
+        return (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays), buffers
+
+    def _compiled(self) -> bool:
+        """Whether the next step runs in the compiled loop: a plain run, not braking, planned on the core."""
+        return (
+            self._plain is not None and not self.braking and self.compiled_loop and self.team._use_core()
+        )
+
+    def _advance_compiled(self, limit: int) -> np.ndarray:
+        """Up to ``limit`` steps of a plain run in one compiled call
+        (:func:`~formation_mpc.sim.run_kernel.run_steps`), stopping at the first step with something
+        to decide; the inputs (n, 2) the last step took.
+
+        A hybrid team's mode is Python's: it steps one step a call.
+        """
+        from formation_mpc.sim.run_kernel import run_steps
+
         start = time.perf_counter()
-        recorder, plant, team = self.recorder, self.plant, self.team
-        k = recorder.steps
-        measured = plant.measure()  # (a copy of the true states)
-        plan = team.plan(measured, plant.u_prev, self._t, True, recorder.next_plan())
-        inputs = self.safety.filter(measured, plan.inputs, plant.u_prev)
-        dt, monitor, ends, row, log = self._plain
-        quiet = plain_step(k, inputs, measured, plant.state, team.nearest, dt, monitor, ends, row, log)
-        plant.u_prev = inputs
+        recorder, plant, team, safety = self.recorder, self.plant, self.team, self.safety
+        if team.hybrid is not None:
+            team.update_mode()
+            limit = 1
         mode, blend = self._mode or (team.mode, team.blend)
-        recorder.recorded(mode, blend, time.perf_counter() - start)
-        self._t = t = round((k + 1) * dt, 9)
-        if not quiet:
+        plain, (measured, u_prev, records) = self._plain
+        first = recorder.steps
+        last = min(first + limit, self.max_steps)
+        u_prev[:] = plant.u_prev
+        out = recorder.next_plan()
+        assert team.core is not None
+        plan = (team.core.arguments(measured, u_prev, out), (out.fallbacks, out.step_times_s))
+        if self._filter is None:
+            self._filter = safety.filter_arguments()
+        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state), records)
+        recorder.recorded_steps(first, k, mode, blend, records)
+        safety.filtered_steps(recorder.planned[first:k], records[4:7], first, u_prev)
+        plant.u_prev = u_prev.copy()
+        team.measured = measured.copy()
+        self._t = t = round(k * self.settings.mpc.dt, 9)
+        if decide:
             self._decide_end(t)
-        self._end_at_cap(k + 1)
+        self._end_at_cap(k)
         self.wall_time_s += time.perf_counter() - start
-        return inputs
+        return plant.u_prev
 
-    def _advance(self) -> np.ndarray:
-        """One control step of :meth:`step`, without the :class:`TeamState`; the inputs (n, 2) taken."""
+    def _advance(self, limit: int = 1) -> np.ndarray:
+        """Up to ``limit`` control steps of :meth:`step` (one unless the compiled loop runs), without the
+        :class:`TeamState`; the inputs (n, 2) the last step took."""
         if self.outcome is not None:
             raise RuntimeError("the run has ended; call reset() to start again")
-        if self._plain is not None and not self.braking:
-            return self._advance_plain()
+        if self._compiled():
+            return self._advance_compiled(limit)
         start = time.perf_counter()
         recorder, plant, monitor, team = self.recorder, self.plant, self.safety.monitor, self.team
         t_now = self._t

@@ -1,0 +1,109 @@
+"""The steps of a plain run in one compiled call: plan, screen, move, check and log, step after step.
+
+A plain run (:meth:`formation_mpc.sim.simulation.Simulation._plain_step_data`:
+no noise, delay, fault, estimator or user filter) on the compiled core needs
+Python only when the team monitor, the goal check or a contact asks for a
+decision after a step. :func:`run_steps` runs the steps in between in one
+call, each exactly as the step-by-step loop (:meth:`Simulation._advance`)
+runs it, from the same compiled pieces:
+
+1. the measured states are the true ones (``measured[:] = state``);
+2. the team plans (:func:`~formation_mpc.control.team_step.team_step`) into the
+   recorder's plan buffer, and :func:`~formation_mpc.core.sim_kernels.plan_totals`
+   shares the team step's time among the robots;
+3. the safety filter (:meth:`SafetyFilter.apply`'s compiled parts): its screen
+   (:func:`~formation_mpc.sim.safety_filter.screen`) tests the planned inputs
+   and, when they fail it, :func:`~formation_mpc.sim.safety_filter.resolve_inputs`
+   makes them safe;
+4. :func:`~formation_mpc.core.sim_kernels.plain_step` moves the plant, keeps the
+   monitor's books and writes the log's row; when it reports something to
+   decide, the call returns after this step.
+
+Each step is timed on the clock of ``time.perf_counter``
+(:func:`~formation_mpc.core.clock.now_s`) and what Python keeps per step (the
+step's time, the team step's time and QP counts, the filter's time, margin and
+infeasible flag) is written into ``records``; :meth:`Simulation._advance_compiled` hands them on
+to the recorder and the safety layer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation_mpc.control.team_step import team_step
+from formation_mpc.core.clock import now_s
+from formation_mpc.core.jit import njit
+from formation_mpc.core.sim_kernels import plain_step, plan_totals
+from formation_mpc.sim.safety_filter import resolve_inputs, screen
+
+
+@njit
+def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, records: tuple) -> tuple:
+    """Run steps ``first`` to at most ``last - 1``; the index of the step after the last one run, and
+    whether that step left something to decide.
+
+    The call stops early after a step with something to decide (the
+    monitor's or the goal check's: :func:`plain_step` returned False).
+
+    Parameters
+    ----------
+    first, last : int
+        Step indices: the call runs ``first, first + 1, ...`` and stops before ``last``.
+    plan : tuple
+        :func:`team_step`'s six arguments (:meth:`TeamCore.arguments`), whose
+        ``team[0]`` (measured states, n x 4) and ``team[1]`` (last inputs, n x 2)
+        are this loop's buffers, and ``(fallbacks (n,), step_times_s (n,))`` of
+        the plan buffer that ``plan_totals`` writes.
+    safety : tuple
+        ``(on, (geo, fixed_pairs, raw), (sqp_iterations, bisections), floor)``
+        of the run's filter (:meth:`SafetyLayer.filter_arguments`; never read
+        when ``on`` is False).
+    plant : tuple
+        ``(dt, monitor, ends, row, log, state)``: :func:`plain_step`'s arguments
+        and the true states (n, 4), advanced in place.
+    records : tuple
+        Per-step arrays (one entry per step index), written for the steps run:
+        ``(step_s, team_s, qps, failed, filter_s, margin, infeasible, clock)``:
+        the step's time and the team step's (s), QPs solved and failed, the
+        filter's time (s), margin (m) and infeasible flag, and the clock's buffer.
+    """
+    args, totals = plan
+    team = args[2]
+    measured, u_prev, nearest = team[0], team[1], team[2]
+    planned, iterations, failures, fallback = args[4][0], args[4][3], args[4][4], args[4][5]
+    on, filt, limits, floor = safety
+    geo, fixed = filt[0], filt[1]
+    dt, monitor, ends, row, log, state = plant
+    step_s, team_s, qps, failed, filter_s, margin, infeasible, clock = records
+    n = state.shape[0]
+    for k in range(first, last):
+        start = now_s(clock)
+        measured[:] = state
+        team_step(args[0], args[1], team, args[3], args[4], args[5])
+        planned_at = now_s(clock)
+        elapsed = planned_at - start
+        qps[k], failed[k] = plan_totals((iterations, failures, fallback, totals[0], totals[1]),
+                                        elapsed / max(n, 1))
+        team_s[k] = elapsed
+        u = planned
+        if on:
+            h = screen(measured, planned, u_prev, geo, fixed, floor)
+            infeasible[k] = False
+            if h < 0.0:
+                u, h, doomed = resolve_inputs(measured, planned.copy(), u_prev, filt, limits, floor)
+                infeasible[k] = doomed
+            filter_s[k], margin[k] = now_s(clock) - planned_at, h
+        quiet = plain_step(k, u, measured, state, nearest, dt, monitor, ends, row, log)
+        u_prev[:] = u
+        step_s[k] = now_s(clock) - start
+        if not quiet:
+            return k + 1, True
+    return last, False
+
+
+def step_records(rows: int) -> tuple:
+    """Zeroed ``records`` of :func:`run_steps` for ``rows`` step indices."""
+    from formation_mpc.core.clock import clock_buffer
+
+    return (np.zeros(rows), np.zeros(rows), np.zeros(rows, dtype=np.int64), np.zeros(rows, dtype=np.int64),
+            np.zeros(rows), np.zeros(rows), np.zeros(rows, dtype=np.bool_), clock_buffer())

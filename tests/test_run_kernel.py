@@ -1,0 +1,115 @@
+"""The compiled loop of a plain run (sim/run_kernel.py) against the same run stepped in Python.
+
+Truth: ``Simulation.compiled_loop = False`` runs every step through
+``Simulation._advance`` in Python (the team planned by ``TeamPlanner.plan``,
+the filter by ``SafetyLayer.filter``, the plant by ``Plant.advance``, the
+monitor and the end checks at every step). Every array of the two logs must be
+equal bit for bit; only the timings differ.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from formation_mpc.core.clock import clock_available, clock_buffer, now_s
+from formation_mpc.settings.schema import resolve_settings
+from formation_mpc.sim.simulation import Simulation
+from formation_mpc.world.scenarios import build_scenario
+
+FIELDS = ("t", "states", "inputs", "references", "predictions", "progress", "iterations", "fallbacks",
+          "qp_failures", "outcome", "abort_reason", "time_to_goal_s", "goal_reached_s", "modes", "blend",
+          "mode_switches", "nominal_inputs", "filter_infeasible", "radii")
+
+pytestmark = pytest.mark.skipif(not clock_available(), reason="no clock_gettime: every step runs in Python")
+
+
+def _scenario(strategy: str, path: str, overrides: list[str] | None = None):
+    return build_scenario(resolve_settings(strategy, None, overrides or []), path)
+
+
+def _differences(a, b) -> list[str]:  # noqa: ANN001
+    out = []
+    for name in FIELDS:
+        x, y = getattr(a, name), getattr(b, name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            x, y = np.asarray(x), np.asarray(y)
+            same = x.shape == y.shape and np.array_equal(x, y, equal_nan=x.dtype != object)
+        else:
+            same = x == y
+        if not same:
+            out.append(name)
+    return out
+
+
+def _stepped_in_python(scenario, **kwargs):  # noqa: ANN001, ANN003, ANN202
+    sim = Simulation(scenario, **kwargs)
+    sim.compiled_loop = False
+    return sim.run(), sim
+
+
+CASES = [
+    ("dual", "curved", []),  # the filter changes the inputs at about 24 steps
+    ("dual", "turn", []),
+    ("single", "turn", []),
+    ("dual", "curved", ["safety.filter=false"]),
+    ("dual", "curved", ["safety.avoidance=false"]),
+    ("dual", "curved", ["safety.stop_on_contact=false"]),
+    # a formation break: the team brakes (the Python step) after the compiled steps
+    ("dual", "turn", ["faults.break_tolerance_m=0.02"]),
+    ("hybrid", "composite", []),  # the mode is Python's: one step a call
+]
+
+
+@pytest.mark.parametrize("strategy, path, overrides", CASES)
+def test_the_compiled_loop_logs_what_python_steps(strategy: str, path: str, overrides: list[str]) -> None:
+    scenario = _scenario(strategy, path, overrides)
+    sim = Simulation(scenario)
+    compiled = sim.run()
+    assert sim._plain is not None and sim.team.use_core  # the case ran in the compiled loop
+    stepped, _ = _stepped_in_python(scenario)
+    assert _differences(compiled, stepped) == []
+    assert compiled.qp_times_s.shape == stepped.qp_times_s.shape
+    assert compiled.filter_times_s.shape == stepped.filter_times_s.shape
+
+
+def test_the_cases_cover_filtered_steps_braking_and_modes() -> None:
+    """The cases above exercise what the loop hands back to Python (else they would prove less)."""
+    curved = Simulation(_scenario("dual", "curved")).run()
+    assert np.any(curved.inputs != curved.nominal_inputs)  # the filter changed some inputs
+    broken = Simulation(_scenario("dual", "turn", ["faults.break_tolerance_m=0.02"])).run()
+    assert broken.outcome == "aborted"
+    hybrid = Simulation(_scenario("hybrid", "composite")).run()
+    assert hybrid.mode_switches > 0
+
+
+def test_stepping_then_running_equals_one_run() -> None:
+    scenario = _scenario("dual", "curved")
+    whole = Simulation(scenario).run()
+    sim = Simulation(scenario)
+    states = [sim.step().states for _ in range(7)]
+    np.testing.assert_array_equal(np.array(states), whole.states[1:8])
+    assert _differences(sim.run(), whole) == []
+
+
+def test_a_step_of_the_compiled_loop_is_timed() -> None:
+    sim = Simulation(_scenario("dual", "curved"))
+    start = time.perf_counter()
+    log = sim.run()
+    elapsed = time.perf_counter() - start
+    assert np.all(log.sim_step_times_s > 0.0) and np.all(log.step_times_s > 0.0)
+    assert log.sim_step_times_s.sum() <= sim.wall_time_s <= elapsed
+    # a step's time holds its team step's: the robots' shares of it
+    assert np.all(log.step_times_s.sum(axis=1) <= log.sim_step_times_s * (1 + 1e-9))
+    assert log.qp_times_s.size == log.iterations.sum() and np.all(log.qp_times_s > 0.0)
+    assert log.filter_times_s.size == log.steps and np.all(log.filter_times_s > 0.0)
+
+
+def test_the_compiled_clock_is_perf_counter() -> None:
+    buffer = clock_buffer()
+    before = time.perf_counter()
+    read = now_s(buffer)
+    after = time.perf_counter()
+    assert before <= read <= after
