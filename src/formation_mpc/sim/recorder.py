@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 
@@ -237,7 +237,7 @@ class Recorder:
             step_times_s=self.step_times_s[:s].copy(),
             iterations=self.iterations[:s].copy(),
             fallbacks=self.fallbacks[:s].copy(),
-            qp_times_s=np.fromiter(chain.from_iterable(self._qp_times), dtype=float),
+            qp_times_s=_joined(self._qp_times),
             qp_failures=self.qp_failures,
             outcome=outcome,
             abort_reason=abort_reason,
@@ -250,8 +250,13 @@ class Recorder:
         )
 
 
+def _joined(parts: list) -> np.ndarray:
+    """The QP times of every step (lists or arrays, s) as one float array."""
+    return np.concatenate([np.asarray(p, dtype=float) for p in parts]) if parts else np.zeros(0)
+
+
 def _size(shape: tuple[int, ...]) -> int:
-    return int(np.prod(shape))
+    return math.prod(shape)
 
 
 def _blocks(rows: np.ndarray, shapes: tuple[tuple[int, ...], ...]) -> list[np.ndarray]:

@@ -69,7 +69,7 @@ class SafetyLayer:
         self.allowance = noise_allowance(s, self.estimator)
         self.safety_filter = make_filter(scenario, self.radii, self.allowance) if s.safety.filter else None
         self.monitor = TeamMonitor(scenario.formation, self.radii, s.faults, s.mpc.dt)
-        self.nominal: list[np.ndarray] = []
+        self.nominal: list[np.ndarray] = []  # the asked inputs, in blocks (k, n, 2) of consecutive steps
         self.barrier: list[float] = []
         self.infeasible: list[bool] = []
         self.times_s: list[float] = []
@@ -93,7 +93,7 @@ class SafetyLayer:
     def filter(self, measured: np.ndarray, u_nom: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The inputs to apply: ``u_nom`` made safe for the ``measured`` states (as asked with no filter)."""
         u_nom = np.array(u_nom, dtype=float)
-        self.nominal.append(u_nom)
+        self.nominal.append(u_nom[None])
         self._commanded = u_nom
         f = self.safety_filter
         if f is None:
@@ -133,7 +133,7 @@ class SafetyLayer:
         last of those steps.
         """
         steps = len(nominal)
-        self.nominal.extend(np.array(nominal, dtype=float))
+        self.nominal.append(np.array(nominal, dtype=float))
         if steps:
             self._commanded = applied.copy()
         if self.safety_filter is None:
@@ -180,7 +180,7 @@ class SafetyLayer:
     def annotate(self, log):
         """``log`` with what the layer kept: asked inputs, filter timings and infeasible steps, radii."""
         steps, n = log.inputs.shape[:2]
-        nominal = np.array(self.nominal[:steps]).reshape(-1, n, 2)
+        nominal = np.concatenate(self.nominal)[:steps] if self.nominal else np.zeros((0, n, 2))
         log.nominal_inputs = nominal if nominal.shape[0] == steps else None
         log.filter_times_s = np.array(self.times_s)
         log.filter_infeasible = np.array(self.infeasible, dtype=bool)
