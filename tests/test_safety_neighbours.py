@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import safety_allpairs as oracle
-from formation_mpc.api import simulate
+from formation_mpc.api import prepare_simulation
 from formation_mpc.sim import safety_filter as sf
 from formation_mpc.sim.neighbours import all_pairs, clusters, near_pairs
 from formation_mpc.sim.safety_filter import ACTIVE_M, SafetyFilter, braking_reach, filter_pairs
@@ -164,8 +164,11 @@ def logged_steps(monkeypatch, **run) -> list[tuple[SafetyFilter, np.ndarray, np.
         return apply(self, x, u, u_prev)
 
     monkeypatch.setattr(SafetyFilter, "apply", record)
-    simulate(**run)
+    sim = prepare_simulation(**run)
+    sim.compiled_loop = False  # every filter call through SafetyFilter.apply, so that it is recorded
+    sim.run()
     monkeypatch.undo()
+    assert calls, "the run made no filter call"
     return calls
 
 
