@@ -135,9 +135,16 @@ class RobotController:
         self.compiled = bool(getattr(backend, "compiled", False)) and not uses_scripts_loop(settings)
         if uses_input_costs(settings):  # the scripts' jerk and rate terms
             self.backend = InputCostBackend(settings.weights.jerk, settings.weights.rate_from_applied)
-        self._core: CompiledLoop | None = CompiledLoop(self) if self.compiled else None
+        self._loop: CompiledLoop | None = None  # built at the first solve (a team on the core never needs it)
         self.plan: np.ndarray | None = None
         self.consecutive_fallbacks = 0
+
+    @property
+    def _core(self) -> CompiledLoop | None:
+        """The compiled loop of this controller (built when first asked for), None unless :attr:`compiled`."""
+        if self._loop is None and self.compiled:
+            self._loop = CompiledLoop(self)
+        return self._loop
 
     def warm_start(self) -> np.ndarray:
         """The previous plan shifted by one step (last input repeated), or zeros."""

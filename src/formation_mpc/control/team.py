@@ -27,7 +27,8 @@ from formation_mpc.control.separation import ACTIVATION_M, candidate_pairs, sepa
 from formation_mpc.core.separation_kernel import MAX_NEIGHBOURS
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateInequalities, StateTerms
-from formation_mpc.world.model import rollout, step
+from formation_mpc.settings.schema import Settings
+from formation_mpc.world.model import rollout, rollouts_at_rest, step
 from formation_mpc.world.scenarios import Scenario
 from formation_mpc.world.strategies import dual_leader, single_leader
 
@@ -102,6 +103,13 @@ class TeamPlan:
         self.qp_failures = 0
 
 
+def _robot_settings(settings: Settings, i: int) -> Settings:
+    """Robot ``i``'s own settings: the run's, with ``faults.slow_v_max`` as the slow robot's ``v_max``."""
+    if i != settings.faults.slow_robot:
+        return settings
+    return replace(settings, limits=replace(settings.limits, v_max=settings.faults.slow_v_max))
+
+
 class TeamPlanner:
     """Every robot's controller, the shared predictions and the strategy graph in force.
 
@@ -134,10 +142,7 @@ class TeamPlanner:
                 raise InputError(f"controllers: robot {i!r} does not exist in a team of {n} (0..{n - 1})")
             if not callable(getattr(obj, "act", None)):
                 raise InputError(f"controllers: robot {i}'s controller has no act(observation) method")
-        slow = replace(s, limits=replace(s.limits, v_max=s.faults.slow_v_max))
-        self.controllers = [
-            RobotController(slow if i == s.faults.slow_robot else s, b) for i, b in enumerate(backends)
-        ]
+        self.controllers = [RobotController(_robot_settings(s, i), b) for i, b in enumerate(backends)]
         # hybrid: both graphs, blended by the mode state
         self.graph = scenario.strategy
         self.hybrid: HybridState | None = None
@@ -167,7 +172,7 @@ class TeamPlanner:
         self.core = None
         horizon = s.mpc.horizon
         self.shared = SharedPlans(
-            predictions=np.stack([rollout(x, np.zeros((horizon, 2)), s.mpc.dt) for x in self.measured]),
+            predictions=rollouts_at_rest(self.measured, horizon, s.mpc.dt),
             indices=np.zeros((n, horizon), dtype=int),
             plans=np.zeros((n, horizon, 2)),
         )

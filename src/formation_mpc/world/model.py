@@ -56,6 +56,37 @@ def rollout(x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     return states
 
 
+def rollouts_at_rest(x0: np.ndarray, horizon: int, dt: float) -> np.ndarray:
+    """Each robot's :func:`rollout` under zero inputs over ``horizon`` steps: (n, T + 1, 4) from x0 (n, 4).
+
+    The same bits as ``rollout(x0[i], np.zeros((horizon, 2)), dt)`` for each
+    robot, in a few array operations for the team: with no input the heading
+    and the speed after the first step are ``theta + 0 dt`` and ``v + 0 dt``
+    at every later step, so each later step adds the same ``v cos(theta) dt``
+    and ``v sin(theta) dt``, and the positions are the running sums of those
+    additions, taken in the loop's order (``np.cumsum``).
+    """
+    x0 = np.asarray(x0, dtype=float).reshape(-1, 4)
+    n = x0.shape[0]
+    out = np.empty((n, horizon + 1, 4))
+    out[:, 0] = x0
+    if horizon == 0:
+        return out
+    zero = 0.0 * dt  # the zero input's omega dt and a dt
+    theta = np.stack([x0[:, 2], x0[:, 2] + zero])  # (2, n): the heading at step 0, then at every later one
+    speed = np.stack([x0[:, 3], x0[:, 3] + zero])
+    moves = np.empty((n, horizon + 1, 2))
+    moves[:, 0] = x0[:, :2]
+    cos, sin = speed * np.cos(theta) * dt, speed * np.sin(theta) * dt
+    moves[:, 1, 0], moves[:, 1, 1] = cos[0], sin[0]
+    moves[:, 2:, 0] = cos[1][:, None]
+    moves[:, 2:, 1] = sin[1][:, None]
+    np.cumsum(moves, axis=1, out=out[:, :, :2])
+    out[:, 1:, 2] = theta[1][:, None]
+    out[:, 1:, 3] = speed[1][:, None]
+    return out
+
+
 def linearize(
     x_bar: np.ndarray, u_bar: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
