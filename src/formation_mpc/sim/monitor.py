@@ -27,7 +27,6 @@ import numpy as np
 from formation_mpc.core.sim_kernels import add_gap, expect_speeds, team_scan
 from formation_mpc.sim.contacts import contact_text
 from formation_mpc.sim.pair_chunks import all_pair_index
-from formation_mpc.world.bodies import contact_distances
 from formation_mpc.world.formation import Formation
 
 
@@ -59,7 +58,9 @@ class TeamMonitor:
         self._i, self._j = all_pair_index(formation.size)  # shared, read-only
         gap = formation.offsets[self._i] - formation.offsets[self._j]
         self.nominal = np.hypot(gap[:, 0], gap[:, 1])  # formation.nominal_distance of each pair
-        self.touch = contact_distances(radii)[self._i, self._j]
+        # contact_distances(radii)[i, j] of each pair, without the (n, n) table: r_i + r_j + 0.0
+        radii = np.asarray(radii, dtype=float)
+        self.touch = radii[self._i] + radii[self._j] + 0.0
         self.faults = faults
         self.dt = dt
         window = max(1, int(round(faults.gap_window_s / dt)))

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation_mpc.world.memo import pure_cache
+
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Angle(s) wrapped into ``[-pi, pi)`` (rad)."""
@@ -56,6 +58,7 @@ def rollout(x0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     return states
 
 
+@pure_cache(maxsize=8)
 def rollouts_at_rest(x0: np.ndarray, horizon: int, dt: float) -> np.ndarray:
     """Each robot's :func:`rollout` under zero inputs over ``horizon`` steps: (n, T + 1, 4) from x0 (n, 4).
 

@@ -652,8 +652,9 @@ def build_scenario(
         settings.robot.radius_m, settings.formation.offset_paths, settings.speed, settings.limits.v_max,
     )
     tracks = tuple(
-        RobotTrack(path=Path(*own), speed=speed, center_yaw=yaw, center_curvature=kappa, speed_cap=cap)
-        for own, speed, yaw, kappa, cap in tables
+        RobotTrack(path=Path(*rows[:5]), speed=rows[5], center_yaw=rows[6], center_curvature=rows[7],
+                   speed_cap=rows[8])
+        for rows in tables
     )
     if world is not None:
         radii = body_radii(formation, settings.robot.radius_m)
@@ -685,8 +686,14 @@ def _scenario_tables(
     offset_paths: str,
     speed_settings: SpeedSettings,
     v_max: float,
-) -> tuple[tuple[np.ndarray, ...], tuple[TrackTables, ...], np.ndarray]:
-    """The centerline's ``(x, y, yaw, curvature, s)``, each robot's tracks and the start states (n, 4).
+) -> tuple[np.ndarray, tuple[np.ndarray, ...], np.ndarray]:
+    """The centerline's rows ``x, y, yaw, curvature, s`` (5, N), each robot's track (9, N_i) and the start
+    states (n, 4).
+
+    A track's rows are its path's ``x, y, yaw, curvature, s``, then its speed,
+    the centre's yaw and curvature and its speed cap (:data:`TrackTables`,
+    stacked): a run's scenario takes a fresh copy of each table, its arrays
+    are their rows.
 
     A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`)
     of checked waypoints (m), the ``[path]`` sampling, the formation's
@@ -710,8 +717,9 @@ def _scenario_tables(
     initial = np.column_stack([placed, np.full(size, yaw0), np.zeros(size)])
     formation = Formation(offsets=offsets, side_pairs=(), name=formation_name, radii=radii)
     check_formation_fits(formation, body_radii(formation, radius_m), f"formation {formation_name}")
-    line = (centerline.x, centerline.y, centerline.yaw, centerline.curvature, centerline.s)
-    return line, tables, initial
+    line = np.vstack([centerline.x, centerline.y, centerline.yaw, centerline.curvature, centerline.s])
+    stacked = tuple(np.vstack([*own, speed, yaw, kappa, cap]) for own, speed, yaw, kappa, cap in tables)
+    return line, stacked, initial
 
 
 TrackTables = tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
