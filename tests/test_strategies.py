@@ -81,3 +81,21 @@ def test_dual_graph_couples_every_front_row_neighbour_and_is_named_dual() -> Non
     assert graph.name == "dual"
     pairs = {(c.robot, c.other) for c in graph.couplings}
     assert pairs == {(0, 1), (1, 0), (1, 2), (2, 1), (3, 0), (4, 1), (5, 2)}
+
+
+def test_the_memoized_layout_is_the_formation_s_own_rows_and_columns() -> None:
+    import numpy as np
+
+    from formation_mpc.world.formation import make_formation, offsets_formation
+    from formation_mpc.world.strategies import _layout
+
+    rng = np.random.default_rng(4)
+    formations = [make_formation(shape, 0.5) for shape in ("square", "grid:3x2:0.6", "grid:1x4:0.5",
+                                                           "grid:5x1:0.5", "grid:4x5:0.7")]
+    formations += [offsets_formation(np.round(rng.normal(0.0, 1.0, (7, 2)), 1)) for _ in range(5)]
+    for formation in formations:
+        front, ahead, order = _layout(formation.offsets)
+        assert front == formation.front_row()
+        assert ahead == tuple(-1 if (j := formation.ahead_in_column(i)) is None else j
+                              for i in range(formation.size))
+        assert order == tuple(sorted(range(formation.size), key=lambda i: (-formation.offsets[i, 0], i)))

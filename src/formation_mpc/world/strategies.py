@@ -15,9 +15,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from functools import cached_property
 
+import numpy as np
+
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import Settings
 from formation_mpc.world.formation import Formation
+from formation_mpc.world.memo import pure_cache
 
 
 @dataclass(frozen=True)
@@ -84,7 +87,30 @@ class LeaderGraph:
 
 
 def _front_to_back(formation: Formation) -> tuple[int, ...]:
-    return tuple(sorted(range(formation.size), key=lambda i: (-formation.offsets[i, 0], i)))
+    """The robots front row first, then row by row (ties by index)."""
+    return _layout(formation.offsets)[2]
+
+
+@pure_cache(maxsize=8)
+def _layout(offsets: np.ndarray) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]:
+    """The front row (:meth:`Formation.front_row`), the robot ahead of each in its column
+    (:meth:`Formation.ahead_in_column`, -1 for none) and the robots from the front row back (ties by
+    index) of a formation's offsets (n, 2), m.
+
+    A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`) of
+    the offsets: every run of a sweep builds its leader graph from the same
+    formation.
+    """
+    formation = Formation(offsets=offsets, side_pairs=())
+    ahead = tuple(-1 if (j := formation.ahead_in_column(i)) is None else j for i in range(formation.size))
+    order = tuple(sorted(range(formation.size), key=lambda i: (-offsets[i, 0], i)))
+    return formation.front_row(), ahead, order
+
+
+def _ahead(formation: Formation, i: int) -> int | None:
+    """:meth:`Formation.ahead_in_column` of robot ``i``, from the formation's :func:`_layout`."""
+    j = _layout(formation.offsets)[1][i]
+    return None if j < 0 else j
 
 
 def single_leader(settings: Settings, formation: Formation) -> LeaderGraph:
@@ -116,12 +142,12 @@ def scripts_single_leader(settings: Settings, formation: Formation) -> LeaderGra
     matches its speed to the robot it follows.
     """
     w = settings.weights
-    front = set(formation.front_row())
+    front = set(_layout(formation.offsets)[0])
     follows = {}
     for i in range(formation.size):
         if i == 0:
             continue
-        ahead = None if i in front else formation.ahead_in_column(i)
+        ahead = None if i in front else _ahead(formation, i)
         follows[i] = 0 if ahead is None else ahead
     order = (0, *[i for i in _front_to_back(formation) if i != 0])
     return LeaderGraph(
@@ -148,7 +174,7 @@ def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
         peer_x, peer_y = w.formation_y, w.formation_y
     else:
         peer_x, peer_y = w.formation_x, w.formation_y
-    front = formation.front_row()
+    front, ahead, order = _layout(formation.offsets)
     couplings = []
     for a, b in zip(front, front[1:], strict=False):
         couplings += [Coupling(a, b, peer_x, peer_y, heading), Coupling(b, a, peer_x, peer_y, heading)]
@@ -156,7 +182,7 @@ def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
     for i in range(formation.size):
         if i in front:
             continue
-        leader = formation.ahead_in_column(i)
+        leader = None if ahead[i] < 0 else ahead[i]
         if leader is None:  # pragma: no cover - every robot off the front row has one ahead
             raise InputError(f"formation: robot {i} has no robot ahead of it to follow")
         follows[i] = leader
@@ -165,7 +191,7 @@ def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
     return LeaderGraph(
         name="dual",
         couplings=tuple(couplings),
-        solve_order=_front_to_back(formation),
+        solve_order=order,
         unlock_leader=dict(follows),
         boost_leader=dict(follows),
     )
