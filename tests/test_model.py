@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mpc.world.model import linearize, rollout, step, wrap_angle
+from formation_mpc.world.model import linearize, rollout, rollouts_at_rest, step, wrap_angle
 
 DT = 0.05
 N_POINTS = 24
@@ -169,3 +169,19 @@ def test_wrap_angle_range_and_equivalence() -> None:
     assert float(wrap_angle(0.5)) == pytest.approx(0.5)
     assert float(wrap_angle(np.pi)) == pytest.approx(-np.pi)
     assert float(wrap_angle(-np.pi / 2 + 4 * np.pi)) == pytest.approx(-np.pi / 2)
+
+
+def test_rollouts_at_rest_are_each_robot_s_rollout_of_zero_inputs_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n, horizon = int(rng.integers(1, 8)), int(rng.integers(0, 25))
+        dt = float(rng.choice([0.05, 0.1, 1e-3]))
+        x0 = rng.normal(0.0, 10.0, (n, 4))
+        if trial % 3 == 0:
+            x0[:, 3] = rng.choice([0.0, -0.0, 1.5], n)
+        if trial % 5 == 0:
+            x0[:, 2] = rng.choice([0.0, -0.0, np.pi, -np.pi / 2], n)
+        if trial % 7 == 0:
+            x0[:, :2] = rng.choice([0.0, -0.0], (n, 2))
+        want = np.stack([rollout(x, np.zeros((horizon, 2)), dt) for x in x0])
+        assert rollouts_at_rest(x0, horizon, dt).tobytes() == want.tobytes()
