@@ -31,15 +31,15 @@ import numpy as np
 
 from formation_mpc.control.layout import term_rows
 from formation_mpc.control.terms_kernel import fill_robot_terms
-from formation_mpc.core.jit import njit, njit_inline
+from formation_mpc.core.jit import njit, njit_borrowing, njit_inline
 from formation_mpc.core.model_kernels import rollout_into
 from formation_mpc.core.robot_step import iterate
-from formation_mpc.core.separation_kernel import fill_separation, neighbour_grid
+from formation_mpc.core.separation_kernel import MAX_NEIGHBOURS, neighbour_grid, separation_rows_into
 
 OWN = term_rows(0)
 
 
-@njit
+@njit_borrowing
 def fallback_plan(u: np.ndarray, u_prev: np.ndarray, x0: np.ndarray, params: np.ndarray, brake: bool) -> None:
     """Overwrite ``u`` (T, 2) with the clipped shifted plan, or with a braking plan when ``brake``.
 
@@ -63,7 +63,7 @@ def fallback_plan(u: np.ndarray, u_prev: np.ndarray, x0: np.ndarray, params: np.
             u[k, 1] = omega
 
 
-@njit
+@njit_borrowing
 def shift_shared(preds: np.ndarray, plans: np.ndarray, dt: float) -> None:
     """Move every prediction (n, T + 1, 4) on by one step, its last state advanced by its plan's last input.
 
@@ -87,13 +87,37 @@ def shift_shared(preds: np.ndarray, plans: np.ndarray, dt: float) -> None:
 def scratch_for(horizon: int, rows: int, couplings: int) -> tuple:
     """One robot's term buffers ``(rows (T, m, 4), targets, weights, deadband (T, m), ref (T, 4), idx (T,),
     path_yaw (T,))`` and its couplings' ``(other_pred (K, T + 1, 4), other_idx (K, T), other_last (K,),
-    rel (K, 2), weights (K, 3))`` for up to ``m`` rows and ``K`` couplings: written afresh for every robot."""
-    terms = (np.empty((horizon, rows, 4)), np.empty((horizon, rows)), np.empty((horizon, rows)),
-             np.empty((horizon, rows)), np.empty((horizon, 4)), np.empty(horizon, dtype=np.int64),
-             np.empty(horizon))
-    coupling = (np.empty((couplings, horizon + 1, 4)), np.empty((couplings, horizon), dtype=np.int64),
-                np.empty(couplings, dtype=np.int64), np.empty((couplings, 2)), np.empty((couplings, 3)))
+    rel (K, 2), weights (K, 3))`` for up to ``m`` rows and ``K`` couplings: written afresh for every robot.
+
+    Views of two allocations (one of floats, one of integers), not twelve.
+    """
+    a, b = horizon * rows, couplings * (horizon + 1) * 4
+    f = np.empty(7 * a + 5 * horizon + b + 5 * couplings)
+    ints = np.empty(horizon + couplings * (horizon + 1), dtype=np.int64)
+    c = 7 * a + 5 * horizon
+    terms = (f[: 4 * a].reshape((horizon, rows, 4)), f[4 * a : 5 * a].reshape((horizon, rows)),
+             f[5 * a : 6 * a].reshape((horizon, rows)), f[6 * a : 7 * a].reshape((horizon, rows)),
+             f[7 * a : 7 * a + 4 * horizon].reshape((horizon, 4)), ints[:horizon], f[c - horizon : c])
+    k, r = horizon + couplings * horizon, c + b + 2 * couplings
+    coupling = (f[c : c + b].reshape((couplings, horizon + 1, 4)),
+                ints[horizon:k].reshape((couplings, horizon)), ints[k : k + couplings],
+                f[c + b : r].reshape((couplings, 2)), f[r : r + 3 * couplings].reshape((couplings, 3)))
     return terms, coupling
+
+
+@njit
+def robot_buffers(horizon: int) -> tuple:
+    """One robot's model and plan buffers ``(A (T, 4, 4), C (T, 4), x_bar (T + 1, 4), u_bar (T, 2),
+    x0 (4,), u_prev (2,))`` and its separation rows' ``(rows, upper)`` (flat, for up to
+    ``MAX_NEIGHBOURS`` neighbours; :func:`~formation_mpc.core.separation_kernel.separation_rows_into`),
+    views of one allocation: written afresh for every robot."""
+    t = horizon
+    s = t * MAX_NEIGHBOURS
+    f = np.empty(16 * t + 4 * t + 4 * (t + 1) + 2 * t + 6 + 5 * s)
+    c, x, u, z = 16 * t, 20 * t, 24 * t + 4, 26 * t + 4
+    model = (f[:c].reshape((t, 4, 4)), f[c:x].reshape((t, 4)), f[x:u].reshape((t + 1, 4)),
+             f[u:z].reshape((t, 2)), f[z : z + 4], f[z + 4 : z + 6])
+    return model, (f[z + 6 : z + 6 + 4 * s], f[z + 6 + 4 * s : z + 6 + 5 * s])
 
 
 @njit_inline
@@ -142,45 +166,69 @@ def _robot_terms(i: int, static: tuple, couplings: tuple, team: tuple, shared: t
     nearest[i] = fill_robot_terms(measured[i], track, nav, coupling, static[4], out)
 
 
-@njit
-def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: tuple, qp: tuple) -> None:
-    """Advance every robot's plan one control step (see the module docstring for the arguments)."""
-    qp_params, loop, order, separation = static[5], static[6], static[7], static[9]
-    measured, u_prev, _nearest, in_row, has_plan = team
+@njit_inline
+def _warm_start(i: int, team: tuple, shared: tuple, model: tuple) -> None:
+    """Robot ``i``'s measured state and last input into ``model``'s ``x0``, ``u_prev``, and its warm start,
+    the last plan shifted by one step (or zeros), into its ``u_bar``."""
+    measured, u_prev, has_plan = team[0], team[1], team[4]
+    plans = shared[2]
+    u_bar, x0, up = model[3], model[4], model[5]
+    horizon = u_bar.shape[0]
+    for k in range(horizon):
+        src = min(k + 1, horizon - 1)
+        for j in range(2):
+            u_bar[k, j] = plans[i, src, j] if has_plan[i] else 0.0
+    for d in range(4):
+        x0[d] = measured[i, d]
+    up[0], up[1] = u_prev[i, 0], u_prev[i, 1]
+
+
+@njit_inline
+def _publish(i: int, result: tuple, shared: tuple, out: tuple, model: tuple, terms: tuple) -> None:
+    """Robot ``i``'s plan, prediction and samples into ``shared``, and its step's ``result = (iterations,
+    failures, fallback)`` with its first input and reference into ``out``."""
     preds, indices, plans = shared
     u_out, ref_out, pred_out, it_out, fail_out, fb_out = out
+    x_bar, u_bar = model[2], model[3]
+    ref, idx = terms[4], terms[5]
+    for k in range(u_bar.shape[0]):
+        plans[i, k, 0], plans[i, k, 1] = u_bar[k, 0], u_bar[k, 1]
+        indices[i, k] = idx[k]
+    for k in range(x_bar.shape[0]):
+        for d in range(4):
+            preds[i, k, d] = x_bar[k, d]
+            pred_out[i, k, d] = x_bar[k, d]
+    u_out[i, 0], u_out[i, 1] = u_bar[0, 0], u_bar[0, 1]
+    for d in range(4):
+        ref_out[i, d] = ref[0, d]
+    it_out[i], fail_out[i], fb_out[i] = result
+
+
+@njit_borrowing
+def _plan_robots(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: tuple, qp: tuple,
+                 buffers: tuple) -> None:
+    """Every robot in the solve order: terms, separation rows, the re-linearization loop, the fallback
+    when no QP succeeded, and its results published (:func:`_publish`). ``buffers = (scratch, model,
+    separation buffers, grid)`` (:func:`scratch_for`, :func:`robot_buffers`, :func:`neighbour_grid`);
+    nothing is allocated here, so no reference is counted."""
+    qp_params, loop, order, separation = static[5], static[6], static[7], static[9]
+    measured, in_row, has_plan = team[0], team[3], team[4]
+    preds = shared[0]
     B, ws, solver = qp
-    horizon = indices.shape[1]
-    A = np.empty((horizon, 4, 4))
-    C = np.empty((horizon, 4))
-    x_bar = np.empty((horizon + 1, 4))
-    u_bar = np.empty((horizon, 2))
-    x0 = np.empty(4)
-    up = np.empty(2)
-    c_ptr = couplings[0]
-    most = 0
-    for i in range(order.shape[0]):
-        most = max(most, c_ptr[i + 1] - c_ptr[i])
-    scratch = scratch_for(horizon, OWN + 3 * most, most)
-    rows, targets, weights, deadband, ref, idx, _path_yaw = scratch[0]
-    no_rows, no_upper = np.zeros((horizon, 0, 4)), np.zeros((horizon, 0))
-    shift_shared(preds, plans, loop[0])
-    grid = neighbour_grid(measured, separation[3])  # the robots within reach of each other, found by cells
+    scratch, model, sep_buffers, grid = buffers
+    A, C, x_bar, u_bar, x0, up = model
+    rows, targets, weights, deadband = scratch[0][0], scratch[0][1], scratch[0][2], scratch[0][3]
+    horizon = u_bar.shape[0]
     for oi in range(order.shape[0]):
         i = order[oi]
         _robot_terms(i, static, couplings, team, shared, scratch)
         if separation[0] > 0.0:
-            ineq_rows, ineq_upper = fill_separation(i, measured, preds, separation[1:], grid)
+            sep = separation[1:]
+            ineq_rows, ineq_upper = separation_rows_into(i, measured, preds, sep, grid, sep_buffers)
         else:
-            ineq_rows, ineq_upper = no_rows, no_upper
-        # warm start: the last plan shifted by one step, or zeros
-        for k in range(horizon):
-            src = min(k + 1, horizon - 1)
-            for j in range(2):
-                u_bar[k, j] = plans[i, src, j] if has_plan[i] else 0.0
-        for d in range(4):
-            x0[d] = measured[i, d]
-        up[0], up[1] = u_prev[i, 0], u_prev[i, 1]
+            ineq_rows = sep_buffers[0][:0].reshape((horizon, 0, 4))
+            ineq_upper = sep_buffers[1][:0].reshape((horizon, 0))
+        _warm_start(i, team, shared, model)
         params = qp_params[i]
         iterations, failures, solved = iterate(
             (x0, up), (rows, targets, weights, deadband, ineq_rows, ineq_upper), (u_bar, x_bar), (A, B, C),
@@ -195,12 +243,24 @@ def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: 
             fallback_plan(u_bar, up, x0, params, fb == 2)
             rollout_into(x0, u_bar, loop[0], x_bar)
         has_plan[i] = True
-        plans[i] = u_bar
-        preds[i] = x_bar
-        indices[i] = idx
-        u_out[i] = u_bar[0]
-        ref_out[i] = ref[0]
-        pred_out[i] = x_bar
-        it_out[i] = iterations
-        fail_out[i] = failures
-        fb_out[i] = fb
+        _publish(i, (iterations, failures, fb), shared, out, model, scratch[0])
+
+
+@njit
+def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: tuple, qp: tuple) -> None:
+    """Advance every robot's plan one control step (see the module docstring for the arguments).
+
+    Allocates the step's buffers (three arrays and the neighbour grid) and hands them to
+    :func:`_plan_robots`, which counts no references.
+    """
+    preds, indices, plans = shared
+    horizon = indices.shape[1]
+    c_ptr = couplings[0]
+    most = 0
+    for i in range(static[7].shape[0]):
+        most = max(most, c_ptr[i + 1] - c_ptr[i])
+    scratch = scratch_for(horizon, OWN + 3 * most, most)
+    model, sep_buffers = robot_buffers(horizon)
+    shift_shared(preds, plans, static[6][0])
+    grid = neighbour_grid(team[0], static[9][3])  # the robots within reach of each other, found by cells
+    _plan_robots(static, couplings, team, shared, out, qp, (scratch, model, sep_buffers, grid))

@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit_borrowing
 
 
-@njit
+@njit_borrowing
 def rollout_into(x0: np.ndarray, u: np.ndarray, dt: float, out: np.ndarray) -> None:
     """Write the states ``x_0 .. x_T`` of the unicycle under inputs ``u`` into ``out``.
 
@@ -43,7 +43,7 @@ def rollout_into(x0: np.ndarray, u: np.ndarray, dt: float, out: np.ndarray) -> N
         out[k + 1, 0], out[k + 1, 1], out[k + 1, 2], out[k + 1, 3] = px, py, theta, v
 
 
-@njit
+@njit_borrowing
 def linearize_into(x_bar: np.ndarray, dt: float, A: np.ndarray, C: np.ndarray) -> None:
     """Write the Jacobian ``A`` and affine term ``C`` of the unicycle around ``x_bar``.
 

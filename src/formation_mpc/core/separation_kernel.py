@@ -41,6 +41,32 @@ def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
 
 
 @njit_inline
+def _insertion_sort(keys: np.ndarray, count: int) -> None:
+    """Sort ``keys[:count]`` ascending in place (the few candidates of a robot: no call, no allocation)."""
+    for a in range(1, count):
+        key = keys[a]
+        b = a - 1
+        while b >= 0 and keys[b] > key:
+            keys[b + 1] = keys[b]
+            b -= 1
+        keys[b + 1] = key
+
+
+@njit_inline
+def _closest_first(gaps: np.ndarray, chosen: np.ndarray, count: int) -> None:
+    """Reorder ``gaps[:count]`` ascending and ``chosen`` with it, ties kept in their order (a stable sort)."""
+    for a in range(1, count):
+        gap, j = gaps[a], chosen[a]
+        b = a - 1
+        while b >= 0 and gaps[b] > gap:
+            gaps[b + 1] = gaps[b]
+            chosen[b + 1] = chosen[b]
+            b -= 1
+        gaps[b + 1] = gap
+        chosen[b + 1] = j
+
+
+@njit_inline
 def _candidates(i: int, measured: np.ndarray, reach: float, grid: tuple, out: np.ndarray) -> int:
     """The robots other than ``i`` within ``reach`` of it (``<=``), ascending, into ``out``; their number."""
     count = 0
@@ -51,16 +77,16 @@ def _candidates(i: int, measured: np.ndarray, reach: float, grid: tuple, out: np
         if dx * dx + dy * dy <= reach * reach:
             out[count] = j
             count += 1
-    out[:count].sort()
+    _insertion_sort(out, count)
     return count
 
 
-@njit
-def fill_separation(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.ndarray, grid: tuple) -> tuple:
-    """Robot ``i``'s separation rows ``(rows (T, c, 4), upper (T, c))``; ``c = 0`` when none apply.
+@njit_inline
+def _neighbours(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.ndarray, grid: tuple) -> int:
+    """Robot ``i``'s neighbours with rows, closest first (ties by index), into ``grid[4][1]``; their number.
 
-    ``sep = [d, activation, reach]`` (m); ``grid``: :func:`neighbour_grid` of
-    ``measured`` with this ``reach``.
+    The robots within ``reach`` whose predictions come within ``d + activation``
+    (m) of robot ``i``'s at some stage, at most :data:`MAX_NEIGHBOURS`.
     """
     horizon = preds.shape[1] - 1
     d, activation, reach = sep[0], sep[1], sep[2]
@@ -84,12 +110,25 @@ def fill_separation(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.nda
             gaps[count] = best
             chosen[count] = j
             count += 1
-    order = np.argsort(gaps[:count], kind="mergesort")  # closest first, ties by index
-    c = min(count, MAX_NEIGHBOURS)
-    rows = np.zeros((horizon, c, 4))
-    upper = np.full((horizon, c), NO_BOUND)
+    _closest_first(gaps, chosen, count)
+    return min(count, MAX_NEIGHBOURS)
+
+
+@njit_inline
+def separation_rows_into(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.ndarray, grid: tuple,
+                         buffers: tuple) -> tuple:
+    """:func:`fill_separation` into ``buffers = (rows (>= T * MAX_NEIGHBOURS * 4,), upper (>= T *
+    MAX_NEIGHBOURS,))``: the rows ``(T, c, 4)`` and bounds ``(T, c)`` are views of their leading parts."""
+    horizon = preds.shape[1] - 1
+    d, activation = sep[0], sep[1]
+    c = _neighbours(i, measured, preds, sep, grid)
+    chosen = grid[4][1]
+    rows = buffers[0][: horizon * c * 4].reshape((horizon, c, 4))
+    upper = buffers[1][: horizon * c].reshape((horizon, c))
+    rows[:] = 0.0
+    upper[:] = NO_BOUND
     for col in range(c):
-        j = chosen[order[col]]
+        j = chosen[col]
         for k in range(horizon):
             dx = preds[i, k + 1, 0] - preds[j, k + 1, 0]
             dy = preds[i, k + 1, 1] - preds[j, k + 1, 1]
@@ -103,3 +142,16 @@ def fill_separation(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.nda
             rows[k, col, 1] = -ny
             upper[k, col] = -(nx * mx + ny * my) - 0.5 * d
     return rows, upper
+
+
+@njit
+def fill_separation(i: int, measured: np.ndarray, preds: np.ndarray, sep: np.ndarray, grid: tuple) -> tuple:
+    """Robot ``i``'s separation rows ``(rows (T, c, 4), upper (T, c))``; ``c = 0`` when none apply.
+
+    ``sep = [d, activation, reach]`` (m); ``grid``: :func:`neighbour_grid` of
+    ``measured`` with this ``reach``. Fresh arrays (the team step writes them
+    into its own buffers, :func:`separation_rows_into`).
+    """
+    horizon = preds.shape[1] - 1
+    buffers = (np.empty(horizon * MAX_NEIGHBOURS * 4), np.empty(horizon * MAX_NEIGHBOURS))
+    return separation_rows_into(i, measured, preds, sep, grid, buffers)
