@@ -9,6 +9,7 @@ through ctypes, the compiled loop) behind :class:`DenseBackend`.
 from __future__ import annotations
 
 from dataclasses import replace
+from itertools import product
 
 import numpy as np
 import pytest
@@ -250,3 +251,32 @@ def test_rows_that_cannot_bind_within_the_box_are_dropped_and_the_rest_keep_thei
         np.testing.assert_array_equal(upper[n : n + 3], row_upper[[1, 3, 4]])
         np.testing.assert_array_equal(lower[n : n + 3], row_lower[[1, 3, 4]])
         np.testing.assert_array_equal(upper[:n], [1.0, 2.0])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_rows_that_cannot_bind_read_through_the_unicycle_rows_sparsity_drop_the_same_rows(seed: int) -> None:
+    """``drop_rows_that_cannot_bind(..., horizon)`` sums the speed and yaw-rate rows over their nonzero
+    columns only: on condensed QPs (with and without inequality rows) it keeps what the dense sums keep."""
+    from formation_mpc.core.qp_kernel import drop_rows_that_cannot_bind
+
+    rng = np.random.default_rng(seed)
+    dropped = 0
+    for horizon, c in product((1, 5, 10), (0, 2)):
+        problem = random_problem(rng, horizon)
+        problem = _with_rows(problem, rng, c) if c else problem
+        terms = kernel_terms(problem)
+        ws = DenseWorkspace.for_sizes(horizon, terms[1].shape[1], terms[5].shape[1])
+        n, m_g, _ = condense_qp(kernel_dynamics(problem), terms, kernel_params(problem), ws.buffers())
+        ws.upper[n : n + horizon] = rng.uniform(-1.0, 3.0, horizon)  # speed rows that bind, some of them
+        kept = []
+        for drop, columns in product((drop_rows_that_cannot_bind, _interpreted(drop_rows_that_cannot_bind)),
+                                     (0, horizon)):
+            qp = (ws.A_g.copy(), ws.upper.copy(), ws.lower.copy())
+            rows = drop(qp, n, m_g, columns)
+            kept.append((rows, qp[0][: rows * n], qp[1][: n + rows], qp[2][: n + rows]))
+        dropped += m_g - kept[0][0]
+        for other in kept[1:]:
+            assert other[0] == kept[0][0]
+            for a, b in zip(other[1:], kept[0][1:], strict=True):
+                np.testing.assert_array_equal(a, b)
+    assert dropped > 0

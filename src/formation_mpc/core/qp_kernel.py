@@ -24,7 +24,28 @@ _MARGIN = 1e-6  # a row whose range over the box stays this far inside its bound
 
 
 @njit_inline
-def drop_rows_that_cannot_bind(qp: tuple, n: int, m_g: int) -> int:
+def _row_span(A_g: np.ndarray, bounds: tuple, start: int, columns: tuple) -> tuple[float, float]:
+    """The range ``(high, low)`` of the row at ``A_g[start:]`` over the box ``bounds = (upper, lower)``,
+    summed over the columns ``first, first + step, ... < stop`` of ``columns = (first, stop, step)``,
+    in order (a zero entry adds nothing)."""
+    upper, lower = bounds
+    first, stop, step = columns
+    high = 0.0
+    low = 0.0
+    for q in range((stop - first + step - 1) // step):
+        c = first + q * step
+        a = A_g[start + c]
+        if a > 0.0:
+            high += a * upper[c]
+            low += a * lower[c]
+        elif a < 0.0:
+            high += a * lower[c]
+            low += a * upper[c]
+    return high, low
+
+
+@njit_inline
+def drop_rows_that_cannot_bind(qp: tuple, n: int, m_g: int, horizon: int = 0) -> int:
     """Remove from ``qp = (A_g, upper, lower)`` the general rows no point within the simple bounds violates.
 
     Row ``r`` stays when its range over the box of the simple bounds,
@@ -33,20 +54,22 @@ def drop_rows_that_cannot_bind(qp: tuple, n: int, m_g: int) -> int:
     row never constrains the solution, so the QP's optimum is unchanged; at the
     paper's speeds most speed rows are of this kind (``a_max`` keeps a horizon's
     speed inside ``[v_min, v_max]`` from cruise). Returns the rows kept.
+
+    With ``horizon = T > 0`` the first ``2T`` rows are :func:`condense_qp`'s speed and yaw-rate
+    rows, whose entries are zero but in the columns ``2j``, ``j <= k`` (speed row ``k``) and
+    ``2k - 1``, ``2k + 1`` (yaw-rate row ``k``): only those are summed (a zero adds nothing, so the
+    sums are the same).
     """
     A_g, upper, lower = qp
     kept = 0
     for r in range(m_g):
-        high = 0.0
-        low = 0.0
-        for c in range(n):
-            a = A_g[r * n + c]
-            if a > 0.0:
-                high += a * upper[c]
-                low += a * lower[c]
-            elif a < 0.0:
-                high += a * lower[c]
-                low += a * upper[c]
+        if r < horizon:  # speed row r
+            columns = (0, 2 * r + 2, 2)
+        elif r < 2 * horizon:  # yaw-rate row r - T
+            columns = (2 * (r - horizon) - 1 if r > horizon else 1, 2 * (r - horizon) + 2, 2)
+        else:
+            columns = (0, n, 1)
+        high, low = _row_span(A_g, (upper, lower), r * n, columns)
         if high < upper[n + r] - _MARGIN and low > lower[n + r] + _MARGIN:
             continue
         if kept != r:
@@ -76,7 +99,7 @@ def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tu
     n, m_g, _constant = condense_qp(dyn, terms, params, ws)
     if n < 0:  # dynamics the compiled condensing does not take
         return UNSUPPORTED_DYNAMICS, 0, 0
-    m_g = drop_rows_that_cannot_bind((A_g, upper, lower), n, m_g)
+    m_g = drop_rows_that_cannot_bind((A_g, upper, lower), n, m_g, dyn[0].shape[0])
     qp = (H, f, A_g, upper, lower, sense, x, lam)
     flag, iterations = solve_reusing(qp, (n, n + m_g, n), (problem, result, settings), work)
     if flag == 1 or flag == 2:
