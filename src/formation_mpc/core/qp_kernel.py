@@ -26,13 +26,13 @@ _MARGIN = 1e-6  # a row whose range over the box stays this far inside its bound
 @njit_inline
 def _row_span(A_g: np.ndarray, bounds: tuple, start: int, columns: tuple) -> tuple[float, float]:
     """The range ``(high, low)`` of the row at ``A_g[start:]`` over the box ``bounds = (upper, lower)``,
-    summed over the columns ``first, first + step, ... < stop`` of ``columns = (first, stop, step)``,
+    summed over the ``count`` columns ``first, first + step, ...`` of ``columns = (first, count, step)``,
     in order (a zero entry adds nothing)."""
     upper, lower = bounds
-    first, stop, step = columns
+    first, count, step = columns
     high = 0.0
     low = 0.0
-    for q in range((stop - first + step - 1) // step):
+    for q in range(count):
         c = first + q * step
         a = A_g[start + c]
         if a > 0.0:
@@ -64,12 +64,12 @@ def drop_rows_that_cannot_bind(qp: tuple, n: int, m_g: int, horizon: int = 0) ->
     kept = 0
     for r in range(m_g):
         if r < horizon:  # speed row r
-            columns = (0, 2 * r + 2, 2)
+            high, low = _row_span(A_g, (upper, lower), r * n, (0, r + 1, 2))
         elif r < 2 * horizon:  # yaw-rate row r - T
-            columns = (2 * (r - horizon) - 1 if r > horizon else 1, 2 * (r - horizon) + 2, 2)
+            columns = (2 * (r - horizon) - 1, 2, 2) if r > horizon else (1, 1, 2)
+            high, low = _row_span(A_g, (upper, lower), r * n, columns)
         else:
-            columns = (0, n, 1)
-        high, low = _row_span(A_g, (upper, lower), r * n, columns)
+            high, low = _row_span(A_g, (upper, lower), r * n, (0, n, 1))
         if high < upper[n + r] - _MARGIN and low > lower[n + r] + _MARGIN:
             continue
         if kept != r:
