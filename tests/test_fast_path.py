@@ -125,6 +125,22 @@ def test_rollout_and_linearize_kernels_equal_the_model(compiled: bool) -> None:
         np.testing.assert_array_equal(kernels.input_jacobian(horizon, 0.05), B_ref)
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_rollout_and_linearization_in_one_pass_are_the_two_kernels_bit_for_bit(compiled: bool) -> None:
+    rng = np.random.default_rng(4)
+    one_pass = kernels.rollout_linearize_into if compiled else _interpreted(kernels.rollout_linearize_into)
+    for horizon in HORIZONS:
+        x0 = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-40, 40), rng.uniform(-3, 3)])
+        u = rng.uniform(-2, 2, (horizon, 2))
+        states, A, C = (np.full(shape, np.nan) for shape in ((horizon + 1, 4), (horizon, 4, 4), (horizon, 4)))
+        one_pass(x0, u, 0.05, states, A, C)
+        want, A_want, C_want = np.empty((horizon + 1, 4)), np.empty((horizon, 4, 4)), np.empty((horizon, 4))
+        kernels.rollout_into(x0, u, 0.05, want)
+        kernels.linearize_into(want, 0.05, A_want, C_want)
+        for got, expected in ((states, want), (A, A_want), (C, C_want)):
+            np.testing.assert_array_equal(got, expected)
+
+
 @pytest.mark.parametrize("horizon", (3, 5, 10))
 def test_fast_backend_solves_like_the_reference_backend(horizon: int) -> None:
     rng = np.random.default_rng(11)
