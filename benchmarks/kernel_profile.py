@@ -7,7 +7,8 @@ over the logged inputs):
 
 * ``terms``: the reference and cost rows (``team_step._robot_terms``);
 * ``separation``: the separation rows (``fill_separation``);
-* ``rollout+linearize``: one rollout and one linearization;
+* ``rollout+linearize``: one rollout and one linearization (in one pass, as the core takes them,
+  ``rollout_linearize_into``, where the tree has it);
 * ``condense``: ``condense_qp`` on the logged QPs;
 * ``daqp``: DAQP's C solve alone on the condensed QPs, as the core solves them
   (in a set-up workspace, rows that cannot bind left out; the floor), and
@@ -15,6 +16,11 @@ over the logged inputs):
   workspace per call, timed alternately with it;
 * ``team_step / robot``: the whole compiled team step replayed on the logged
   arguments, over the number of robots.
+
+The timing loops count no references (numba's ``_nrt=False``, as the core's per-robot loop
+and ``iterate`` run) where they allocate nothing: a loop that counts them adds the atomic
+reference counting of every array of its tuples to each repetition (about 0.2 us of a T = 5
+condensing), which the core does not pay.
 
 Usage::
 
@@ -30,9 +36,10 @@ import time
 import numba
 import numpy as np
 from compare_before_after import copy_step_arguments
+from numba.core.options import DefaultOptions
 
 from formation_mpc.control import team_step as team_step_module
-from formation_mpc.core import daqp_c
+from formation_mpc.core import daqp_c, model_kernels
 from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.model_kernels import linearize_into, rollout_into
 from formation_mpc.core.separation_kernel import fill_separation
@@ -43,6 +50,9 @@ from formation_mpc.sim.simulation import Simulation
 from formation_mpc.world.scenarios import build_scenario
 
 _robot_terms = team_step_module._robot_terms
+_rollout_linearize = getattr(model_kernels, "rollout_linearize_into", None)
+# not cached: a cached caller would keep stale copies of the kernels it calls
+_borrowing = numba.njit(_nrt=False) if hasattr(DefaultOptions, "_nrt") else numba.njit
 scratch_for = team_step_module.scratch_for
 OWN = team_step_module.OWN
 try:
@@ -58,6 +68,15 @@ except ImportError:
     neighbour_grid = None
 
 
+@_borrowing
+def _repeat_terms_into(reps: int, static: tuple, couplings: tuple, team: tuple, shared: tuple,
+                       scratch: tuple) -> None:
+    order = static[7]
+    for _ in range(reps):
+        for oi in range(order.shape[0]):
+            _robot_terms(order[oi], static, couplings, team, shared, scratch)
+
+
 @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
 def _repeat_terms(reps: int, static: tuple, couplings: tuple, team: tuple, shared: tuple) -> None:
     order = static[7]
@@ -66,9 +85,7 @@ def _repeat_terms(reps: int, static: tuple, couplings: tuple, team: tuple, share
     for i in range(order.shape[0]):
         most = max(most, c_ptr[i + 1] - c_ptr[i])
     scratch = scratch_for(shared[1].shape[1], OWN + 3 * most, most)
-    for _ in range(reps):
-        for oi in range(order.shape[0]):
-            _robot_terms(order[oi], static, couplings, team, shared, scratch)
+    _repeat_terms_into(reps, static, couplings, team, shared, scratch)
 
 
 @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
@@ -84,28 +101,35 @@ def _repeat_separation(reps: int, order: np.ndarray, measured: np.ndarray, preds
                 fill_separation(order[oi], measured, preds, sep)
 
 
-@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
-def _repeat_model(reps: int, x0: np.ndarray, u: np.ndarray, dt: float, x_bar: np.ndarray, A: np.ndarray,
-                  C: np.ndarray) -> None:
-    for _ in range(reps):
-        rollout_into(x0, u, dt, x_bar)
-        linearize_into(x_bar, dt, A, C)
+if _rollout_linearize is not None:
+    @_borrowing
+    def _repeat_model(reps: int, x0: np.ndarray, u: np.ndarray, dt: float, x_bar: np.ndarray, A: np.ndarray,
+                      C: np.ndarray) -> None:
+        for _ in range(reps):
+            _rollout_linearize(x0, u, dt, x_bar, A, C)
+else:  # a tree before the one-pass kernel
+    @_borrowing
+    def _repeat_model(reps: int, x0: np.ndarray, u: np.ndarray, dt: float, x_bar: np.ndarray, A: np.ndarray,
+                      C: np.ndarray) -> None:
+        for _ in range(reps):
+            rollout_into(x0, u, dt, x_bar)
+            linearize_into(x_bar, dt, A, C)
 
 
-@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
+@_borrowing
 def _repeat_condense(reps: int, dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple) -> None:
     for _ in range(reps):
         condense_qp(dyn, terms, params, ws)
 
 
-@numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
+@_borrowing
 def _repeat_quadprog(reps: int, qp: tuple, sizes: tuple, raw: tuple) -> None:
     for _ in range(reps):
         daqp_c.quadprog(qp, sizes, raw)
 
 
 if hasattr(daqp_c, "solve_reusing"):
-    @numba.njit  # not cached: a cached caller would keep stale copies of the kernels it calls
+    @_borrowing
     def _repeat_reusing(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> None:
         for _ in range(reps):
             daqp_c.solve_reusing(qp, sizes, raw, work)
