@@ -112,3 +112,15 @@ def cell_candidates(i: int, grid: tuple, out: np.ndarray) -> int:
                     out[count] = members[m]
                     count += 1
     return count
+
+
+@njit_inline
+def insertion_sort(keys: np.ndarray, count: int) -> None:
+    """Sort ``keys[:count]`` ascending in place (a robot's few candidates: no call, no allocation)."""
+    for a in range(1, count):
+        key = keys[a]
+        b = a - 1
+        while b >= 0 and keys[b] > key:
+            keys[b + 1] = keys[b]
+            b -= 1
+        keys[b + 1] = key

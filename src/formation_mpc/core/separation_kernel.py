@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.core.jit import njit, njit_inline
-from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid
+from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid, insertion_sort
 
 NO_BOUND = 1e30
 SCAN_TEAM = 32
@@ -38,18 +38,6 @@ def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
     n = measured.shape[0]
     cell, start, members, geometry = cell_grid(measured, reach, SCAN_TEAM)
     return cell, start, members, geometry, np.empty((2, n), dtype=np.int64), np.empty(n)
-
-
-@njit_inline
-def _insertion_sort(keys: np.ndarray, count: int) -> None:
-    """Sort ``keys[:count]`` ascending in place (the few candidates of a robot: no call, no allocation)."""
-    for a in range(1, count):
-        key = keys[a]
-        b = a - 1
-        while b >= 0 and keys[b] > key:
-            keys[b + 1] = keys[b]
-            b -= 1
-        keys[b + 1] = key
 
 
 @njit_inline
@@ -77,7 +65,7 @@ def _candidates(i: int, measured: np.ndarray, reach: float, grid: tuple, out: np
         if dx * dx + dy * dy <= reach * reach:
             out[count] = j
             count += 1
-    _insertion_sort(out, count)
+    insertion_sort(out, count)
     return count
 
 

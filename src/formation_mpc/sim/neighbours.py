@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.core.jit import njit
-from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid
+from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid, insertion_sort
 
 SCAN_ALL_BELOW = 48  # robots: below this, every pair is tested directly
 
@@ -69,7 +69,7 @@ def _scan_cells(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
             if j > i and _is_near(points, reach, i, j):
                 mine[size] = j
                 size += 1
-        _insertion_sort(mine, size)
+        insertion_sort(mine, size)
         if count + size > found.shape[0]:
             grown = np.empty((2 * (count + size), 2), dtype=np.int64)
             grown[:count] = found[:count]
@@ -79,18 +79,6 @@ def _scan_cells(points: np.ndarray, reach: np.ndarray) -> np.ndarray:
             found[count, 1] = mine[k]
             count += 1
     return found[:count]
-
-
-@njit
-def _insertion_sort(a: np.ndarray, size: int) -> None:
-    """Sort ``a[:size]`` in place (a robot's few neighbours)."""
-    for k in range(1, size):
-        value = a[k]
-        m = k - 1
-        while m >= 0 and a[m] > value:
-            a[m + 1] = a[m]
-            m -= 1
-        a[m + 1] = value
 
 
 @njit
