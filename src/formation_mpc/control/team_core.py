@@ -35,7 +35,7 @@ class TeamCore:
     """
 
     def __init__(self, planner: TeamPlanner) -> None:
-        from formation_mpc.control.team_step import team_step
+        from formation_mpc.control.team_step import team_buffers, team_step
         from formation_mpc.core.model_kernels import input_jacobian
         from formation_mpc.core.sim_kernels import plan_totals
 
@@ -65,17 +65,26 @@ class TeamCore:
         self.has_plan = np.zeros(n, dtype=np.bool_)
         self.B = input_jacobian(horizon, s.mpc.dt)
         most = max(len(planner.couplings_of(i)) for i in range(n)) if n else 0
-        if planner.hybrid is not None:
-            most = max(most, *(len(g.couplings_of(i)) for g in (planner.dual_graph, planner.single_graph)
-                               for i in range(n)))
-        backend = planner.controllers[0].backend
-        self.ws, self.daqp = backend.buffers_for(horizon, term_rows(most), MAX_NEIGHBOURS)
+        if planner.hybrid is not None:  # while the modes blend, a robot has both graphs' couplings
+            graphs = (planner.dual_graph, planner.single_graph)
+            most = max(most, *(sum(len(g.couplings_of(i)) for g in graphs) for i in range(n)))
+        self._team_buffers = team_buffers
+        self._size_buffers(most)
         self._couplings: tuple | None = None
         self._static: tuple | None = None
         if sorted(planner.graph.solve_order) != list(range(n)):  # (plan() writes every robot's entries)
             raise ValueError(f"the solve order {planner.graph.solve_order} is not every robot once")
         self._failures = np.zeros(n, dtype=np.int64)  # written for every robot at every step
         self._fallback = np.zeros(n, dtype=np.int64)
+
+    def _size_buffers(self, most: int) -> None:
+        """The QP and team-step buffers for up to ``most`` couplings per robot (the compiled step
+        writes into them unchecked, so they are sized for every coupling table it is handed)."""
+        s = self.planner.settings
+        backend = self.planner.controllers[0].backend
+        self.ws, self.daqp = backend.buffers_for(s.mpc.horizon, term_rows(most), MAX_NEIGHBOURS)
+        self.buffers = self._team_buffers(self.planner.scenario.formation.size, s.mpc.horizon, most)
+        self.most_couplings = most
 
     def _links(self) -> tuple:
         """Unlock and boost leaders of the graph in force, as arrays (-1: none)."""
@@ -127,11 +136,14 @@ class TeamCore:
         blend = None if p.hybrid is None else p.hybrid.blend  # the coupling table follows the blend alone
         if self._static is None or self._static[0] != blend:
             ptr, other, rel, weights, links, order = self._coupling_table()
+            most = int(np.max(np.diff(ptr))) if ptr.size > 1 else 0
+            if most > self.most_couplings:
+                self._size_buffers(most)
             pack = p._track_packs[0]
             static = (self.tracks, self.track_ptr, pack[5], pack[6], p._terms_settings, self.params,
                       self.loop, order, links, self.separation)
             self._static = (blend, static, (ptr, other, rel, weights),
-                            (self.B, self.ws.buffers(), self.daqp.as_tuple()))
+                            (self.B, self.ws.buffers(), self.daqp.as_tuple(), self.buffers))
         _, static, couplings, qp = self._static
         team = (measured, u_prev, p.nearest, self.in_row, self.has_plan)
         sh = p.shared

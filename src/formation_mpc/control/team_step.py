@@ -22,7 +22,7 @@ Arguments (packed by :class:`formation_mpc.control.team_core.TeamCore`):
 * ``out``: ``(inputs (n, 2), references (n, 4), predictions (n, T + 1, 4),
   iterations (n,), failures (n,), fallback (n,))`` with fallback 0 none, 1
   shifted, 2 brake;
-* ``qp``: ``(B (T, 4, 2), ws, solver)``.
+* ``qp``: ``(B (T, 4, 2), ws, solver, buffers)``, ``buffers`` from :func:`team_buffers`.
 """
 
 from __future__ import annotations
@@ -34,7 +34,12 @@ from formation_mpc.control.terms_kernel import fill_robot_terms
 from formation_mpc.core.jit import njit, njit_borrowing, njit_inline
 from formation_mpc.core.model_kernels import rollout_into
 from formation_mpc.core.robot_step import iterate
-from formation_mpc.core.separation_kernel import MAX_NEIGHBOURS, neighbour_grid, separation_rows_into
+from formation_mpc.core.separation_kernel import (
+    MAX_NEIGHBOURS,
+    neighbour_buffers,
+    neighbour_grid_into,
+    separation_rows_into,
+)
 
 OWN = term_rows(0)
 
@@ -214,7 +219,7 @@ def _plan_robots(static: tuple, couplings: tuple, team: tuple, shared: tuple, ou
     qp_params, loop, order, separation = static[5], static[6], static[7], static[9]
     measured, in_row, has_plan = team[0], team[3], team[4]
     preds = shared[0]
-    B, ws, solver = qp
+    B, ws, solver = qp[0], qp[1], qp[2]
     scratch, model, sep_buffers, grid = buffers
     A, C, x_bar, u_bar, x0, up = model
     rows, targets, weights, deadband = scratch[0][0], scratch[0][1], scratch[0][2], scratch[0][3]
@@ -247,20 +252,27 @@ def _plan_robots(static: tuple, couplings: tuple, team: tuple, shared: tuple, ou
 
 
 @njit
+def team_buffers(n: int, horizon: int, couplings: int) -> tuple:
+    """The team step's buffers for ``n`` robots, horizon ``T`` and up to ``couplings`` couplings per
+    robot: ``(scratch, model, separation buffers, neighbour buffers)`` (:func:`scratch_for`,
+    :func:`robot_buffers`, :func:`~formation_mpc.core.separation_kernel.neighbour_buffers`),
+    allocated once per run and written afresh at every step."""
+    scratch = scratch_for(horizon, OWN + 3 * couplings, couplings)
+    model, sep_buffers = robot_buffers(horizon)
+    return scratch, model, sep_buffers, neighbour_buffers(n)
+
+
+@njit_borrowing
 def team_step(static: tuple, couplings: tuple, team: tuple, shared: tuple, out: tuple, qp: tuple) -> None:
     """Advance every robot's plan one control step (see the module docstring for the arguments).
 
-    Allocates the step's buffers (three arrays and the neighbour grid) and hands them to
-    :func:`_plan_robots`, which counts no references.
+    Allocates nothing: its buffers are ``qp[3]`` (:func:`team_buffers`), so no reference is
+    counted. Rows past a robot's couplings weigh nothing, so buffers for more couplings than
+    a step's graph has (a hybrid run's largest) plan the same.
     """
-    preds, indices, plans = shared
-    horizon = indices.shape[1]
-    c_ptr = couplings[0]
-    most = 0
-    for i in range(static[7].shape[0]):
-        most = max(most, c_ptr[i + 1] - c_ptr[i])
-    scratch = scratch_for(horizon, OWN + 3 * most, most)
-    model, sep_buffers = robot_buffers(horizon)
+    preds, plans = shared[0], shared[2]
+    scratch, model, sep_buffers, neighbours = qp[3]
     shift_shared(preds, plans, static[6][0])
-    grid = neighbour_grid(team[0], static[9][3])  # the robots within reach of each other, found by cells
+    # the robots within reach of each other, found by cells
+    grid = neighbour_grid_into(team[0], static[9][3], neighbours)
     _plan_robots(static, couplings, team, shared, out, qp, (scratch, model, sep_buffers, grid))

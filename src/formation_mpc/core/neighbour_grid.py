@@ -31,6 +31,69 @@ SIDE_PAD = 1e-9
 """Relative widening of a cell past the cutoff: two points the cutoff apart never land two cells apart."""
 
 
+@njit_inline
+def start_capacity(n: int) -> int:
+    """Entries of :func:`cell_grid_into`'s ``start`` and ``fill`` for ``n`` points: enough for every grid
+    :func:`cell_grid_into` builds (at most ``3 * 4 n + 1`` cells; see there), with room for rounding."""
+    return 12 * max(n, 1) + 8
+
+
+@njit
+def grid_buffers(n: int) -> tuple:
+    """Buffers of :func:`cell_grid_into` for ``n`` points: ``(cell (n,), start, members (n,), geometry (5,),
+    fill)``, ``start`` and ``fill`` of :func:`start_capacity` entries."""
+    size = start_capacity(n)
+    return (np.empty(n, dtype=np.int64), np.empty(size, dtype=np.int64), np.empty(n, dtype=np.int64),
+            np.empty(5), np.empty(size, dtype=np.int64))
+
+
+@njit_inline
+def cell_grid_into(points: np.ndarray, cutoff: float, small: int, buffers: tuple) -> tuple:
+    """:func:`cell_grid` into ``buffers`` (:func:`grid_buffers` of ``len(points)``); the grid, views of them.
+
+    The grid has at most ``nx ny <= (w / side + 1)(h / side + 1) <= 4 n + 2 * 4 n + 1`` cells
+    (``side >= sqrt(w h / 4n)`` and ``side >= max(w, h) / 4n``); a grid that would not fit
+    ``start`` all the same gets no cells, which only makes every robot a candidate.
+    """
+    cell, start, members, geometry, fill = buffers
+    n = points.shape[0]
+    cells_pay = n > small
+    x0, y0 = np.inf, np.inf
+    x1, y1 = -np.inf, -np.inf
+    for i in range(n):
+        if not (math.isfinite(points[i, 0]) and math.isfinite(points[i, 1])):
+            cells_pay = False  # a position not finite has no cell: every robot is a candidate
+        x0, x1 = min(x0, points[i, 0]), max(x1, points[i, 0])
+        y0, y1 = min(y0, points[i, 1]), max(y1, points[i, 1])
+    nx = ny = 0
+    side = 0.0
+    if cells_pay:
+        width, height = x1 - x0, y1 - y0
+        cells = 4.0 * max(n, 1)
+        side = max(cutoff * (1.0 + SIDE_PAD), math.sqrt(width * height / cells), max(width, height) / cells,
+                   1e-9)
+        nx, ny = int(width / side) + 1, int(height / side) + 1
+        if nx * ny + 1 > start.shape[0]:
+            nx = ny = 0
+    geometry[0], geometry[1], geometry[2], geometry[3], geometry[4] = x0, y0, side, float(nx), float(ny)
+    if nx == 0:
+        cell[:] = 0
+        return cell, start[:0], members[:0], geometry
+    start[: nx * ny + 1] = 0
+    for i in range(n):
+        cx = min(int((points[i, 0] - x0) / side), nx - 1)
+        cy = min(int((points[i, 1] - y0) / side), ny - 1)
+        cell[i] = cy * nx + cx
+        start[cell[i] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+        fill[c] = start[c]
+    for i in range(n):  # in index order, so each cell lists its robots by index
+        members[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    return cell, start[: nx * ny + 1], members, geometry
+
+
 @njit
 def cell_grid(points: np.ndarray, cutoff: float, small: int) -> tuple:
     """The robots of ``points`` (n, >= 2; columns x, y in m) in square cells of side ``>= cutoff`` (m).
@@ -50,39 +113,10 @@ def cell_grid(points: np.ndarray, cutoff: float, small: int) -> tuple:
         ``(cell (n,), start (cells + 1,), members (n,), geometry)``: robot
         ``i`` is in cell ``cell[i]``, whose robots are
         ``members[start[c]:start[c + 1]]`` in index order; ``geometry = [x0,
-        y0, side, nx, ny]``, ``nx = ny = 0`` when there are no cells.
+        y0, side, nx, ny]``, ``nx = ny = 0`` when there are no cells. Fresh
+        arrays (:func:`cell_grid_into` on new :func:`grid_buffers`).
     """
-    n = points.shape[0]
-    cells_pay = n > small
-    x0, y0 = np.inf, np.inf
-    x1, y1 = -np.inf, -np.inf
-    for i in range(n):
-        if not (math.isfinite(points[i, 0]) and math.isfinite(points[i, 1])):
-            cells_pay = False  # a position not finite has no cell: every robot is a candidate
-        x0, x1 = min(x0, points[i, 0]), max(x1, points[i, 0])
-        y0, y1 = min(y0, points[i, 1]), max(y1, points[i, 1])
-    if not cells_pay:
-        empty = np.zeros(0, dtype=np.int64)
-        return np.zeros(n, dtype=np.int64), empty, empty, np.zeros(5)
-    width, height = x1 - x0, y1 - y0
-    cells = 4.0 * max(n, 1)
-    side = max(cutoff * (1.0 + SIDE_PAD), math.sqrt(width * height / cells), max(width, height) / cells, 1e-9)
-    nx, ny = int(width / side) + 1, int(height / side) + 1
-    cell = np.empty(n, dtype=np.int64)
-    start = np.zeros(nx * ny + 1, dtype=np.int64)
-    for i in range(n):
-        cx = min(int((points[i, 0] - x0) / side), nx - 1)
-        cy = min(int((points[i, 1] - y0) / side), ny - 1)
-        cell[i] = cy * nx + cx
-        start[cell[i] + 1] += 1
-    for c in range(nx * ny):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    members = np.empty(n, dtype=np.int64)
-    for i in range(n):  # in index order, so each cell lists its robots by index
-        members[fill[cell[i]]] = i
-        fill[cell[i]] += 1
-    return cell, start, members, np.array([x0, y0, side, float(nx), float(ny)])
+    return cell_grid_into(points, cutoff, small, grid_buffers(points.shape[0]))
 
 
 @njit_inline

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.core.jit import njit, njit_inline
-from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid, insertion_sort
+from formation_mpc.core.neighbour_grid import cell_candidates, cell_grid_into, grid_buffers, insertion_sort
 
 NO_BOUND = 1e30
 SCAN_TEAM = 32
@@ -28,16 +28,29 @@ MAX_NEIGHBOURS = 8
 
 
 @njit
-def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
-    """The robots of ``measured`` (n, 4) in the cells of :func:`~formation_mpc.core.neighbour_grid.cell_grid`.
+def neighbour_buffers(n: int) -> tuple:
+    """Buffers of :func:`neighbour_grid_into` for a team of ``n`` robots: the grid's
+    (:func:`~formation_mpc.core.neighbour_grid.grid_buffers`), then ``picks (2, n)`` and ``gaps (n,)``."""
+    return grid_buffers(n), np.empty((2, n), dtype=np.int64), np.empty(n)
+
+
+@njit_inline
+def neighbour_grid_into(measured: np.ndarray, reach: float, buffers: tuple) -> tuple:
+    """The robots of ``measured`` (n, 4) in the cells of :func:`~formation_mpc.core.neighbour_grid.cell_grid`,
+    built in ``buffers`` (:func:`neighbour_buffers`).
 
     Cells at least ``reach`` (m) wide; a team of at most :data:`SCAN_TEAM`
     robots gets none. Returns ``(cell, start, members, geometry, picks (2,
     n), gaps (n,))``: the grid, then scratch for :func:`fill_separation`.
     """
-    n = measured.shape[0]
-    cell, start, members, geometry = cell_grid(measured, reach, SCAN_TEAM)
-    return cell, start, members, geometry, np.empty((2, n), dtype=np.int64), np.empty(n)
+    cell, start, members, geometry = cell_grid_into(measured, reach, SCAN_TEAM, buffers[0])
+    return cell, start, members, geometry, buffers[1], buffers[2]
+
+
+@njit
+def neighbour_grid(measured: np.ndarray, reach: float) -> tuple:
+    """:func:`neighbour_grid_into` on fresh buffers."""
+    return neighbour_grid_into(measured, reach, neighbour_buffers(measured.shape[0]))
 
 
 @njit_inline

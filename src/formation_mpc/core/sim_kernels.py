@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit_borrowing
 
 
-@njit
+@njit_borrowing
 def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.ndarray) -> None:
     """Write the team's states after one forward-Euler step (eqs. 4-7) into ``out`` (n, 4).
 
@@ -45,7 +45,7 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
         out[i, 3] = v + inputs[i, 0] * dt
 
 
-@njit
+@njit_borrowing
 def team_scan(
     state: np.ndarray, first: np.ndarray, second: np.ndarray, touch: np.ndarray, nominal: np.ndarray,
     gaps: np.ndarray,
@@ -100,7 +100,7 @@ def team_scan(
     return p_clear, clear, p_stretch, stretch, robot, lost, speed
 
 
-@njit
+@njit_borrowing
 def plan_totals(plan: tuple, step_time_s: float) -> tuple:
     """Finish one team step's plan in place; its totals ``(iterations.sum(), failures.sum())``.
 
@@ -124,7 +124,7 @@ def plan_totals(plan: tuple, step_time_s: float) -> tuple:
     return total, failed
 
 
-@njit
+@njit_borrowing
 def expect_speeds(out: np.ndarray, measured: np.ndarray, applied: np.ndarray, dt: float) -> None:
     """``out[:] = measured[:, 3] + applied[:, 0] * dt``: each robot's own one-step speed prediction (m/s).
 
@@ -135,14 +135,14 @@ def expect_speeds(out: np.ndarray, measured: np.ndarray, applied: np.ndarray, dt
         out[i] = measured[i, 3] + applied[i, 0] * dt
 
 
-@njit
+@njit_borrowing
 def add_gap(gaps: np.ndarray, row: int, expected: np.ndarray, measured: np.ndarray) -> None:
     """``gaps[row] = expected - measured[:, 3]``: the speed (m/s) each robot lost against its prediction."""
     for i in range(expected.shape[0]):
         gaps[row, i] = expected[i] - measured[i, 3]
 
 
-@njit
+@njit_borrowing
 def watch_and_move(
     u: np.ndarray, measured: np.ndarray, state: np.ndarray, dt: float, watch: tuple, book: np.ndarray,
     ends: np.ndarray,
@@ -199,7 +199,7 @@ def watch_and_move(
     return not (ends[3] > 0 and book[0] > 0 and lost > ends[3])
 
 
-@njit
+@njit_borrowing
 def record_step(
     k: int, row: tuple, log: tuple, u: np.ndarray, state: np.ndarray, progress: np.ndarray
 ) -> None:
@@ -228,7 +228,7 @@ def record_step(
         l_fallbacks[k, i] = fallbacks[i]
 
 
-@njit
+@njit_borrowing
 def plain_step(k: int, u: np.ndarray, measured: np.ndarray, state: np.ndarray, progress: np.ndarray,
                dt: float, monitor: tuple, ends: np.ndarray, row: tuple, log: tuple) -> bool:
     """:func:`watch_and_move` then :func:`record_step` of row ``k``, in one call; the former's answer.

@@ -68,9 +68,11 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         filter's time (s), margin (m) and infeasible flag, and the clock's buffer.
     """
     args, totals = plan
-    team = args[2]
+    # the team step's arguments taken from their tuple once: taking them at each step would count a
+    # reference to each of their arrays, each time (atomic operations, a tenth of a step)
+    static, couplings, team, shared, out, qp = args
     measured, u_prev, nearest = team[0], team[1], team[2]
-    planned, iterations, failures, fallback = args[4][0], args[4][3], args[4][4], args[4][5]
+    planned, iterations, failures, fallback = out[0], out[3], out[4], out[5]
     on, filt, limits, floor = safety
     geo, fixed = filt[0], filt[1]
     dt, monitor, ends, row, log, state = plant
@@ -79,7 +81,7 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     for k in range(first, last):
         start = now_s(clock)
         measured[:] = state
-        team_step(args[0], args[1], team, args[3], args[4], args[5])
+        team_step(static, couplings, team, shared, out, qp)
         planned_at = now_s(clock)
         elapsed = planned_at - start
         qps[k], failed[k] = plan_totals((iterations, failures, fallback, totals[0], totals[1]),

@@ -63,7 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_mpc.core.daqp_c import quadprog, settings_buffer, struct_buffers
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit, njit_borrowing
 from formation_mpc.sim.neighbours import SCAN_ALL_BELOW, all_pairs, clusters, near_pairs
 
 ACTIVE_M = 0.02  # m: a row closer than this to its floor enters the QP
@@ -128,7 +128,7 @@ def _segment_pair_distance_sq(ax, ay, bx, by, cx, cy, dx, dy) -> float:
     return px * px + py * py
 
 
-@njit
+@njit_borrowing
 def _point_rect_distance(px, py, rect) -> float:
     dx = max(max(rect[0] - px, px - rect[2]), 0.0)
     dy = max(max(rect[1] - py, py - rect[3]), 0.0)
@@ -157,7 +157,7 @@ def _clip_edge(p, q, t0, t1):
     return t0, t1, t0 <= t1
 
 
-@njit
+@njit_borrowing
 def segment_rect_distance(ax, ay, bx, by, rect) -> float:
     """Exact distance (m) between the segment a-b and an axis-aligned rectangle ``x0, y0, x1, y1``."""
     dx, dy = bx - ax, by - ay
@@ -200,7 +200,7 @@ def braking_track(
     return track
 
 
-@njit
+@njit_borrowing
 def _brake_into(track: np.ndarray, i: int, state: np.ndarray, w: float, bounds: tuple) -> None:
     """Robot ``i``'s braking track from ``state`` ``[x, y, theta, v]``, yaw rate ``w``, into ``track[:, i]``.
 
@@ -223,7 +223,7 @@ def _brake_into(track: np.ndarray, i: int, state: np.ndarray, w: float, bounds: 
         track[m + 1, i, 1] = py
 
 
-@njit
+@njit_borrowing
 def _pair_on_tracks(ta: np.ndarray, i: int, tb: np.ndarray, j: int) -> float:
     """Smallest distance (m) of robot ``i`` on ``ta`` and robot ``j`` on ``tb``, step segment by segment."""
     best = np.inf
@@ -238,7 +238,7 @@ def _pair_on_tracks(ta: np.ndarray, i: int, tb: np.ndarray, j: int) -> float:
     return np.sqrt(best)
 
 
-@njit
+@njit_borrowing
 def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndarray) -> float:
     best = np.inf
     for m in range(t.shape[0] - 1):
@@ -253,7 +253,7 @@ def _obstacles_on_track(t: np.ndarray, i: int, racks: np.ndarray, arena: np.ndar
     return best
 
 
-@njit
+@njit_borrowing
 def _pair_row(ai, ia, aj, ja, tb, i, j, keep, slack) -> tuple[float, float]:
     """One pair's row and floor: robot ``i`` on track ``ai[:, ia]`` or ``tb[:, i]``, ``j`` likewise (m)."""
     bb = _pair_on_tracks(tb, i, tb, j)
@@ -271,7 +271,7 @@ def _row_of(bb: float, ba: float, ab: float, aa: float, keep: float, slack: floa
     return min(aa - keep, min(mixed, bb) + s)
 
 
-@njit
+@njit_borrowing
 def _robot_row(ai, ia, tb, i, racks, keep, arena, slack) -> tuple[float, float]:
     """One robot's row and floor against racks and walls (m); ``inf`` and 0 without them."""
     ob = _obstacles_on_track(tb, i, racks, arena) - keep
@@ -296,7 +296,7 @@ def _track_boxes(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
     return box
 
 
-@njit
+@njit_borrowing
 def _box_gap(box: np.ndarray, i: int, j: int) -> float:
     """Distance (m) between two robots' boxes: no point of either's tracks is closer to the other's."""
     dx = max(max(box[j, 0] - box[i, 2], box[i, 0] - box[j, 2]), 0.0)
@@ -446,7 +446,7 @@ def filter_pairs(x, u, u_prev, geo) -> np.ndarray:
     return near_pairs(q, reach)
 
 
-@njit
+@njit_borrowing
 def _margin(h: np.ndarray, floor: np.ndarray, slack: float) -> float:
     doom = -max(slack, 1e-3)
     best = np.inf
