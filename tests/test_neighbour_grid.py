@@ -97,3 +97,39 @@ def test_the_grid_lists_every_robot_once_and_ranks_candidates_by_cell() -> None:
     assert 3 not in out[:count] and len(set(out[:count].tolist())) == count
     small = cell_grid(points[:10], 2.0, 32)
     assert small[3][3] == 0 and cell_candidates(4, small, out) == 9
+
+
+@pytest.mark.parametrize("team", range(len(_teams())))
+@pytest.mark.parametrize("cutoff", [0.0, 0.3, 2.0, 50.0])
+def test_every_grid_fits_the_buffers_sized_before_the_points_are_known(team: int, cutoff: float) -> None:
+    # the team step builds its grid into buffers of start_capacity(n) entries, allocated once per run;
+    # a grid that did not fit would lose its cells (correct, slower): each of these teams keeps them
+    from formation_mpc.core.neighbour_grid import cell_grid_into, grid_buffers, start_capacity
+
+    points = _teams()[team]
+    n = points.shape[0]
+    fresh = cell_grid(points, cutoff, 0)
+    nx, ny = int(fresh[3][3]), int(fresh[3][4])
+    assert nx * ny > 0 and nx * ny + 1 <= start_capacity(n)
+    reused = grid_buffers(n)
+    reused[1][:] = -7
+    cell_grid_into(points[::-1] * 1.5, cutoff, 0, reused)  # what an earlier step left in the buffers
+    built = cell_grid_into(points, cutoff, 0, reused)
+    for a, b in zip(fresh, built, strict=True):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 33, 500])
+def test_the_grid_buffers_hold_the_worst_spread(n: int) -> None:
+    # the cell count's bound 3 (4 n) + 1: a side of max(w, h) / 4n along the long axis, sqrt(w h / 4n)
+    # across, over spreads from a line to a square, at the rounding edge of every cell index
+    from formation_mpc.core.neighbour_grid import start_capacity
+
+    rng = np.random.default_rng(n)
+    worst = 0
+    for aspect in np.geomspace(1e-6, 1.0, 40):
+        points = rng.uniform(0.0, 1.0, (n, 2)) * np.array([1e3, 1e3 * aspect])
+        points[0], points[-1] = (0.0, 0.0), (1e3, 1e3 * aspect)
+        grid = cell_grid(points, 0.0, 0)
+        worst = max(worst, int(grid[3][3]) * int(grid[3][4]))
+    assert 0 < worst and worst + 1 <= start_capacity(n)
