@@ -208,7 +208,8 @@ def test_killing_a_local_sweep_leaves_no_worker(tmp_path: Path, sig: signal.Sign
     out = tmp_path / "sweep"
     proc = subprocess.Popen(
         [sys.executable, "-m", "formation_mpc.cli", "sweep", "--strategies", "single", "--paths", "straight",
-         "--runs", "40", "--workers", "2", "--set", "noise.measurement_position_std=0.01", "--out", str(out)],
+         "--runs", "2000", "--workers", "2", "--set", "noise.measurement_position_std=0.01",
+         "--out", str(out)],
         env={**os.environ, "PYTHONPATH": SRC}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
