@@ -60,16 +60,24 @@ CASES = [
     # a formation break: the team brakes (the Python step) after the compiled steps
     ("dual", "turn", ["faults.break_tolerance_m=0.02"]),
     ("hybrid", "composite", []),  # the mode is Python's: one step a call
+    # noise: the loop draws it from the run's generator as the plant does; the filter acts on
+    # the safety layer's estimate
+    ("dual", "curved", ["noise.measurement_position_std=0.01"]),
+    ("dual", "turn", ["noise.actuation_std=0.1"]),
+    ("dual", "curved", ["noise.measurement_position_std=0.02", "noise.measurement_heading_std=0.01",
+                        "noise.measurement_speed_std=0.02", "noise.actuation_std=0.05"]),
+    ("single", "curved", ["noise.measurement_position_std=0.01", "safety.filter=false"]),
 ]
 
 
 @pytest.mark.parametrize("strategy, path, overrides", CASES)
 def test_the_compiled_loop_logs_what_python_steps(strategy: str, path: str, overrides: list[str]) -> None:
     scenario = _scenario(strategy, path, overrides)
-    sim = Simulation(scenario)
+    sim = Simulation(scenario, seed=20261224)
     compiled = sim.run()
     assert sim._plain is not None and sim.team.use_core  # the case ran in the compiled loop
-    stepped, _ = _stepped_in_python(scenario)
+    stepped, python = _stepped_in_python(scenario, seed=20261224)
+    assert python.rng.bit_generator.state == sim.rng.bit_generator.state  # the same draws, no more
     assert _differences(compiled, stepped) == []
     assert compiled.qp_times_s.shape == stepped.qp_times_s.shape
     assert compiled.filter_times_s.shape == stepped.filter_times_s.shape

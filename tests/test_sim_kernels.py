@@ -159,8 +159,8 @@ def test_the_plain_step_is_the_monitor_and_plant_in_numpy_and_writes_the_log_row
         progress = RNG.integers(0, 500, n)
         k = int(RNG.integers(0, steps))
         before = {name: getattr(recorder, name).copy() for name in LOGGED}
-        got = plain_step(k, u, measured, state, progress, 0.05, (watch, book), ends, recorder.row_arrays,
-                         recorder.log_arrays)
+        got = plain_step(k, (u, u), measured, state, progress, 0.05, (watch, book), ends,
+                         recorder.row_arrays, recorder.log_arrays)
         assert got == want
         quiet_seen.add(got)
         assert np.array_equal(state, ref_state) and np.array_equal(book, ref_book)
@@ -175,3 +175,43 @@ def test_the_plain_step_is_the_monitor_and_plant_in_numpy_and_writes_the_log_row
             assert np.array_equal(now[row], state if name == "states" else wrote[name])
             assert np.array_equal(np.delete(now, row, axis=0), np.delete(was, row, axis=0), equal_nan=True)
     assert quiet_seen == {True, False}  # both answers were exercised
+
+
+def _fused_numpy(estimate, measured, applied, dt, gain, std, gate):
+    """The safety estimator's update as it read in numpy: predict with the model, correct, gate."""
+    from formation_mpc.world.model import wrap_angle
+
+    predicted = step(estimate, applied, dt)
+    innovation = measured - predicted
+    innovation[:, 2] = wrap_angle(innovation[:, 2])
+    scale = np.where(std > 0, std, np.inf)
+    jumped = np.any(np.abs(innovation) > gate * scale, axis=1)
+    out = predicted + gain * innovation
+    out[jumped] = measured[jumped]
+    return out, jumped
+
+
+@pytest.mark.parametrize("n", [1, 4, 17])
+def test_the_safety_estimate_is_the_numpy_fusion_bit_for_bit(n: int) -> None:
+    from formation_mpc.core.sim_kernels import fuse_estimate
+
+    dt, gate = 0.05, 5.0
+    jumps = set()
+    for _ in range(300):
+        std = np.abs(RNG.normal(size=4)) * 0.02 * (RNG.uniform(size=4) > 0.2)  # some components exact
+        gain = np.where(std > 0, RNG.uniform(0.05, 1.0, 4), 1.0)
+        estimate = _states(n)
+        applied = RNG.normal(size=(n, 2))
+        predicted = step(estimate, applied, dt)
+        measured = predicted + RNG.normal(size=(n, 4)) * std * RNG.choice([1.0, 8.0], size=(n, 1))
+        measured[:, 2] += RNG.choice([0.0, 2 * np.pi, -4 * np.pi], size=n)  # headings a turn apart
+        want, jumped = _fused_numpy(estimate, measured, applied, dt, gain, std, gate)
+        jumps.update(jumped.tolist())
+        held = np.ones(1, dtype=np.int64)
+        got = estimate.copy()
+        fuse_estimate(got, held, measured, applied, (dt, gain, gate * np.where(std > 0, std, np.inf)))
+        assert np.array_equal(got, want)
+    assert jumps == {True, False}  # both the correction and the reset ran
+    first, held = np.full((n, 4), np.nan), np.zeros(1, dtype=np.int64)
+    fuse_estimate(first, held, measured, applied, (dt, gain, gate * std))
+    assert np.array_equal(first, measured) and held[0] == 1  # the first update takes the measurement

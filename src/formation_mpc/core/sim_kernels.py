@@ -46,6 +46,57 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
 
 
 @njit_borrowing
+def fuse_estimate(estimate: np.ndarray, held: np.ndarray, measured: np.ndarray, applied: np.ndarray,
+                  fusion: tuple) -> None:
+    """One update of :class:`~formation_mpc.sim.estimator.SafetyEstimator` in place.
+
+    Parameters
+    ----------
+    estimate : ndarray, shape (n, 4)
+        The estimates ``[x, y, theta, v]``, replaced by the new ones.
+    held : ndarray of int, shape (1,)
+        1 once ``estimate`` holds an estimate; at 0 the measurement is taken as it is.
+    measured : ndarray, shape (n, 4)
+        The new measurements.
+    applied : ndarray, shape (n, 2)
+        The inputs ``[a, omega]`` the robots applied since (m/s^2, rad/s).
+    fusion : tuple
+        ``(dt, gain (4,), limit (4,))``: the step (s), each component's gain, and
+        the innovation beyond which a robot's estimate resets to its
+        measurement (``gate`` measurement standard deviations; ``inf`` for a
+        component measured without noise).
+
+    The prediction is :func:`formation_mpc.world.model.step` (as
+    :func:`team_step_states` computes it), the heading's innovation is wrapped
+    as :func:`formation_mpc.world.model.wrap_angle` wraps it.
+    """
+    dt, gain, limit = fusion
+    if held[0] == 0:
+        for i in range(estimate.shape[0]):
+            for c in range(4):
+                estimate[i, c] = measured[i, c]
+        held[0] = 1
+        return
+    two_pi = 2.0 * np.pi
+    for i in range(estimate.shape[0]):
+        theta, v = estimate[i, 2], estimate[i, 3]
+        p0 = estimate[i, 0] + v * np.cos(theta) * dt
+        p1 = estimate[i, 1] + v * np.sin(theta) * dt
+        p2 = theta + applied[i, 1] * dt
+        p3 = v + applied[i, 0] * dt
+        d0, d1, d3 = measured[i, 0] - p0, measured[i, 1] - p1, measured[i, 3] - p3
+        d2 = (measured[i, 2] - p2 + np.pi) % two_pi - np.pi
+        if abs(d0) > limit[0] or abs(d1) > limit[1] or abs(d2) > limit[2] or abs(d3) > limit[3]:
+            for c in range(4):
+                estimate[i, c] = measured[i, c]
+            continue
+        estimate[i, 0] = p0 + gain[0] * d0
+        estimate[i, 1] = p1 + gain[1] * d1
+        estimate[i, 2] = p2 + gain[2] * d2
+        estimate[i, 3] = p3 + gain[3] * d3
+
+
+@njit_borrowing
 def team_scan(
     state: np.ndarray, first: np.ndarray, second: np.ndarray, touch: np.ndarray, nominal: np.ndarray,
     gaps: np.ndarray,
@@ -144,7 +195,7 @@ def add_gap(gaps: np.ndarray, row: int, expected: np.ndarray, measured: np.ndarr
 
 @njit_borrowing
 def watch_and_move(
-    u: np.ndarray, measured: np.ndarray, state: np.ndarray, dt: float, watch: tuple, book: np.ndarray,
+    inputs: tuple, measured: np.ndarray, state: np.ndarray, dt: float, watch: tuple, book: np.ndarray,
     ends: np.ndarray,
 ) -> bool:
     """One noise-free, fault-free step of the plant and the monitor, in place; False when a check may fire.
@@ -152,16 +203,18 @@ def watch_and_move(
     What the loop does in numpy between the filter and the end checks, in the
     same order: the monitor adds the speed each robot lost against its last
     prediction (:func:`add_gap` of ``measured``, when it expects one), the
-    team moves under ``u`` (:func:`team_step_states`, ``state`` in place),
-    the monitor records each robot's new prediction (:func:`expect_speeds`),
-    and the new states are scanned (:func:`team_scan`).
+    team moves under the applied inputs (:func:`team_step_states`, ``state`` in place),
+    the monitor records each robot's new prediction from the inputs taken
+    (:func:`expect_speeds`), and the new states are scanned (:func:`team_scan`).
 
     Parameters
     ----------
-    u : ndarray, shape (n, 2)
-        Inputs taken ``[a, omega]`` (m/s^2, rad/s).
+    inputs : tuple
+        ``(u, applied)``, each (n, 2) ``[a, omega]`` (m/s^2, rad/s): the inputs taken (the
+        filter's) and those the actuators applied (``u`` plus actuation noise; ``u`` itself
+        without it).
     measured : ndarray, shape (n, 4)
-        The states the controllers saw (the true states: no noise).
+        The states the controllers saw (the true states plus measurement noise).
     state : ndarray, shape (n, 4)
         True states, moved in place.
     dt : float
@@ -185,10 +238,11 @@ def watch_and_move(
         tolerance. False: the caller runs the end checks.
     """
     first, second, touch, nominal, gaps, expected = watch
+    u, applied = inputs
     if book[1]:
         add_gap(gaps, book[0] % gaps.shape[0], expected, measured)
         book[0] += 1
-    team_step_states(state, u, dt, state)
+    team_step_states(state, applied, dt, state)
     expect_speeds(expected, measured, u, dt)
     book[1] = 1
     _p, clear, _q, stretch, _r, lost, speed = team_scan(state, first, second, touch, nominal, gaps)
@@ -229,12 +283,13 @@ def record_step(
 
 
 @njit_borrowing
-def plain_step(k: int, u: np.ndarray, measured: np.ndarray, state: np.ndarray, progress: np.ndarray,
+def plain_step(k: int, inputs: tuple, measured: np.ndarray, state: np.ndarray, progress: np.ndarray,
                dt: float, monitor: tuple, ends: np.ndarray, row: tuple, log: tuple) -> bool:
     """:func:`watch_and_move` then :func:`record_step` of row ``k``, in one call; the former's answer.
 
-    ``monitor`` is ``(watch, book)`` of :func:`watch_and_move`.
+    ``inputs = (u, applied)`` and ``monitor = (watch, book)`` are :func:`watch_and_move`'s; the log
+    keeps ``u``, the inputs taken.
     """
-    quiet = watch_and_move(u, measured, state, dt, monitor[0], monitor[1], ends)
-    record_step(k, row, log, u, state, progress)
+    quiet = watch_and_move(inputs, measured, state, dt, monitor[0], monitor[1], ends)
+    record_step(k, row, log, inputs[0], state, progress)
     return quiet

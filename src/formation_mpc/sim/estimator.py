@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mpc.world.model import step, wrap_angle
+from formation_mpc.core.sim_kernels import fuse_estimate
 
 
 def steady_gain(q: float, r: float) -> tuple[float, float]:
@@ -83,21 +83,26 @@ class SafetyEstimator:
         self.gate = gate
         self.dt = dt
         self.exact = bool(np.all(self.gain == 1.0))  # noise-free: the measurement is the state
+        scale = np.where(self.measurement_std > 0, self.measurement_std, np.inf)
+        self.fusion = (float(dt), self.gain, gate * scale)
+        """``(dt, gain, limit)`` of :func:`~formation_mpc.core.sim_kernels.fuse_estimate`."""
         self.estimate: np.ndarray | None = None
+        self.held = np.zeros(1, dtype=np.int64)
+        """1 once :attr:`estimate` holds an estimate."""
+
+    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(estimate (n, 4), held (1,))``: the arrays :func:`fuse_estimate` updates, here and in the
+        compiled loop."""
+        if self.estimate is None or self.estimate.shape[0] != n:
+            self.estimate = np.zeros((n, 4))
+            self.held[0] = 0
+        return self.estimate, self.held
 
     def update(self, measured: np.ndarray, applied: np.ndarray) -> np.ndarray:
         """The estimate (n, 4) after new ``measured`` states, given the inputs ``applied`` (n, 2) since."""
         if self.exact:
             return measured
-        measured = np.asarray(measured, dtype=float)
-        if self.estimate is None:
-            self.estimate = measured.copy()
-            return self.estimate.copy()
-        predicted = step(self.estimate, applied, self.dt)
-        innovation = measured - predicted
-        innovation[:, 2] = wrap_angle(innovation[:, 2])
-        scale = np.where(self.measurement_std > 0, self.measurement_std, np.inf)
-        jumped = np.any(np.abs(innovation) > self.gate * scale, axis=1)
-        self.estimate = predicted + self.gain * innovation
-        self.estimate[jumped] = measured[jumped]
-        return self.estimate.copy()
+        measured = np.ascontiguousarray(measured, dtype=float)
+        estimate, held = self.arrays(measured.shape[0])
+        fuse_estimate(estimate, held, measured, np.ascontiguousarray(applied, dtype=float), self.fusion)
+        return estimate.copy()

@@ -82,13 +82,15 @@ class Plant:
         self._stop_fault = settings.faults.stop_robot >= 0
 
     @property
-    def plain(self) -> bool:
-        """True when the plant adds nothing to the inputs it is given: no noise, delay or stopped robot.
+    def noise_only(self) -> bool:
+        """True when the plant adds at most noise to the inputs it is given: no control delay and no
+        stopped robot (the compiled loop draws the noise itself, :mod:`formation_mpc.sim.run_kernel`)."""
+        return not (self._delay or self._stop_fault)
 
-        The measurement is then the true state, and the inputs a step is given
-        are the inputs it takes.
-        """
-        return not (self._measure_noise or self._actuation_std > 0 or self._delay or self._stop_fault)
+    @property
+    def noise_arrays(self) -> tuple:
+        """``(rng, measurement std (4,), actuation std)`` as the compiled loop draws them."""
+        return self.rng, self._std, self._actuation_std
 
     def measure(self) -> np.ndarray:
         """The states the controllers see: the true states plus measurement noise."""

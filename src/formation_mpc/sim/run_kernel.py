@@ -33,8 +33,32 @@ import numpy as np
 from formation_mpc.control.team_step import team_step
 from formation_mpc.core.clock import now_s
 from formation_mpc.core.jit import njit
-from formation_mpc.core.sim_kernels import plain_step, plan_totals
+from formation_mpc.core.sim_kernels import fuse_estimate, plain_step, plan_totals
 from formation_mpc.sim.safety_filter import resolve_inputs, screen
+
+
+@njit
+def _measure(state: np.ndarray, rng: np.random.Generator, std: np.ndarray, measured: np.ndarray) -> None:
+    """``measured`` = the true ``state`` (n, 4) plus measurement noise: :meth:`Plant.measure`'s draws
+    (standard normals, row by row, times ``std`` (4,) per component), none when ``std`` is all zero."""
+    if not (std[0] != 0.0 or std[1] != 0.0 or std[2] != 0.0 or std[3] != 0.0):
+        measured[:] = state
+        return
+    for i in range(state.shape[0]):
+        for c in range(4):
+            measured[i, c] = state[i, c] + rng.normal(0.0, 1.0) * std[c]
+
+
+@njit
+def _actuate(u: np.ndarray, rng: np.random.Generator, std: float, applied: np.ndarray) -> None:
+    """``applied`` = ``u`` (n, 2) plus actuation noise (:meth:`Plant.advance`'s draws); ``u`` when
+    ``std`` is 0."""
+    if std <= 0.0:
+        applied[:] = u
+        return
+    for i in range(u.shape[0]):
+        for c in range(2):
+            applied[i, c] = u[i, c] + rng.normal(0.0, std)
 
 
 @njit
@@ -73,14 +97,16 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     static, couplings, team, shared, out, qp = args
     measured, u_prev, nearest = team[0], team[1], team[2]
     planned, iterations, failures, fallback = out[0], out[3], out[4], out[5]
-    on, filt, limits, floor = safety
+    on, filt, limits, floor, estimation = safety
     geo, fixed = filt[0], filt[1]
-    dt, monitor, ends, row, log, state = plant
+    exact, estimate, held, fusion = estimation
+    dt, monitor, ends, row, log, state, noise = plant
+    rng, measure_std, actuation_std, applied = noise
     step_s, team_s, qps, failed, filter_s, margin, infeasible, clock = records
     n = state.shape[0]
     for k in range(first, last):
         start = now_s(clock)
-        measured[:] = state
+        _measure(state, rng, measure_std, measured)
         team_step(static, couplings, team, shared, out, qp)
         planned_at = now_s(clock)
         elapsed = planned_at - start
@@ -89,13 +115,18 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         team_s[k] = elapsed
         u = planned
         if on:
-            h = screen(measured, planned, u_prev, geo, fixed, floor)
+            seen = measured
+            if not exact:  # the filter acts on the safety layer's estimate
+                fuse_estimate(estimate, held, measured, u_prev, fusion)
+                seen = estimate
+            h = screen(seen, planned, u_prev, geo, fixed, floor)
             infeasible[k] = False
             if h < 0.0:
-                u, h, doomed = resolve_inputs(measured, planned.copy(), u_prev, filt, limits, floor)
+                u, h, doomed = resolve_inputs(seen, planned.copy(), u_prev, filt, limits, floor)
                 infeasible[k] = doomed
             filter_s[k], margin[k] = now_s(clock) - planned_at, h
-        quiet = plain_step(k, u, measured, state, nearest, dt, monitor, ends, row, log)
+        _actuate(u, rng, actuation_std, applied)
+        quiet = plain_step(k, (u, applied), measured, state, nearest, dt, monitor, ends, row, log)
         u_prev[:] = u
         step_s[k] = now_s(clock) - start
         if not quiet:

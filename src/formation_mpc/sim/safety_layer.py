@@ -109,12 +109,13 @@ class SafetyLayer:
         return u
 
     def filter_arguments(self) -> tuple:
-        """``(on, (geo, fixed_pairs, raw), (sqp_iterations, bisections), floor)`` of the filter, for the
-        compiled loop (:func:`~formation_mpc.sim.run_kernel.run_steps`).
+        """``(on, (geo, fixed_pairs, raw), (sqp_iterations, bisections), floor, estimation)`` of the
+        filter, for the compiled loop (:func:`~formation_mpc.sim.run_kernel.run_steps`); ``estimation``
+        is ``(exact, estimate, held, fusion)`` of :attr:`estimator`
+        (:func:`~formation_mpc.core.sim_kernels.fuse_estimate`).
 
         With the filter off, ``on`` is False and the rest are a filter's of
         this scenario's shapes, never read (the loop keeps one compiled form).
-        The filter's estimate must be the measurement (no noise).
         """
         f = self.safety_filter
         if f is None:
@@ -122,7 +123,9 @@ class SafetyLayer:
                 self._placeholder = make_filter(self._scenario, self.radii)
             f = self._placeholder
         on = self.safety_filter is not None
-        return on, (f.geo, f.fixed_pairs, f._raw), (f.sqp_iterations, f.bisections), f._floor
+        n = self.radii.shape[0]
+        estimation = (self.estimator.exact, *self.estimator.arrays(n), self.estimator.fusion)
+        return on, (f.geo, f.fixed_pairs, f._raw), (f.sqp_iterations, f.bisections), f._floor, estimation
 
     def filtered_steps(self, nominal: np.ndarray, records: tuple, first: int, applied: np.ndarray) -> None:
         """Keep what :meth:`filter` keeps, for steps the compiled loop filtered.

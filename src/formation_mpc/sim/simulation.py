@@ -199,15 +199,16 @@ class Simulation:
         """What the compiled loop (:meth:`_advance_compiled`) reuses every call, or None when the run
         needs the step in Python.
 
-        A plain run has no measurement or actuation noise, control delay,
-        stopped robot, state estimator or user input filter: the measured
-        states are the true ones and the inputs the filter returns are the
-        inputs the plant takes.
+        A plain run has no control delay, stopped robot, state estimator or
+        user input filter: the measured states are the true ones plus
+        measurement noise, the inputs the filter returns plus actuation noise
+        move the plant, and the compiled loop draws that noise from the run's
+        generator as the plant would (:mod:`formation_mpc.sim.run_kernel`).
         """
         s = self.settings
-        if self.input_filter is not None or self.estimator is not None or not self.plant.plain:
+        if self.input_filter is not None or self.estimator is not None or not self.plant.noise_only:
             return None
-        if not self.safety.estimator.exact or not clock_available():
+        if not clock_available():
             return None
         fa = s.faults
         ends = np.array([s.goal.stop_speed, fa.squeeze_clearance_m, fa.break_tolerance_m, fa.gap_speed_mps])
@@ -217,7 +218,9 @@ class Simulation:
         from formation_mpc.sim.run_kernel import step_records
 
         buffers = (np.zeros((n, 4)), np.zeros((n, 2)), step_records(rec.rows.shape[0]))
-        return (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays), buffers
+        noise = (*self.plant.noise_arrays, np.zeros((n, 2)))  # and the applied inputs' buffer
+        plain = (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays)
+        return (plain, noise), buffers
 
     def _compiled(self) -> bool:
         """Whether the next step runs in the compiled loop: a plain run, not braking, planned on the core."""
@@ -240,7 +243,7 @@ class Simulation:
             team.update_mode()
             limit = 1
         mode, blend = self._mode or (team.mode, team.blend)
-        plain, (measured, u_prev, records) = self._plain
+        (plain, noise), (measured, u_prev, records) = self._plain
         first = recorder.steps
         last = min(first + limit, self.max_steps)
         u_prev[:] = plant.u_prev
@@ -249,7 +252,7 @@ class Simulation:
         plan = (team.core.arguments(measured, u_prev, out), (out.fallbacks, out.step_times_s))
         if self._filter is None:
             self._filter = safety.filter_arguments()
-        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state), records)
+        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state, noise), records)
         recorder.recorded_steps(first, k, mode, blend, records)
         safety.filtered_steps(recorder.planned[first:k], records[4:7], first, u_prev)
         plant.u_prev = u_prev.copy()
