@@ -81,9 +81,9 @@ class Version:
     def scenario(self, strategy: str, path: str, overrides: list[str]):  # noqa: ANN201
         return self.scenarios.build_scenario(self.schema.resolve_settings(strategy, None, overrides), path)
 
-    def run(self, scenario, duration_s: float | None = None) -> tuple[float, object]:  # noqa: ANN001
-        """CPU seconds of one ``Simulation.run`` and its log."""
-        sim = self.simulation.Simulation(scenario, duration_s=duration_s)
+    def run(self, scenario, duration_s: float | None = None, seed: int | None = None) -> tuple[float, object]:  # noqa: ANN001
+        """CPU seconds of one ``Simulation.run`` (seeded by ``seed``) and its log."""
+        sim = self.simulation.Simulation(scenario, duration_s=duration_s, seed=seed)
         t = time.process_time()
         log = sim.run()
         return time.process_time() - t, log
@@ -140,6 +140,11 @@ def measure(versions: list[Version], repeats: int, quick: bool) -> dict[str, dic
     for T in horizons:
         for v in versions:
             cases[v.name][("dual", f"curved T={T}")] = v.scenario("dual", "curved", [f"mpc.horizon={T}"])
+    noisy = {"measurement noise 1 cm, dual curved": ("curved", ["noise.measurement_position_std=0.01"]),
+             "actuation noise 0.1, dual turn": ("turn", ["noise.actuation_std=0.1"])}
+    for v in versions:
+        for name, (path, overrides) in noisy.items():
+            cases[v.name][("dual", name)] = v.scenario("dual", path, overrides)
     grid = ['formation.shape="grid:25x40:0.5"', "safety.filter=false"]
     big = {v.name: v.scenario("dual", "straight", grid) for v in versions}
     for v in versions:  # warm: compile or load every kernel
@@ -161,6 +166,9 @@ def measure(versions: list[Version], repeats: int, quick: bool) -> dict[str, dic
                 add(v, f"dual curved T={T}, Simulation.run (x real time)", simulated_s(log) / cpu)
             cpu, log = v.simulate("dual", "curved", [])
             add(v, "dual curved, simulate() (x real time)", simulated_s(log) / cpu)
+            for name in noisy:  # seeded: every version draws the same noise
+                cpu, log = v.run(cases[v.name][("dual", name)], seed=7)
+                add(v, f"{name}, Simulation.run (x real time)", simulated_s(log) / cpu)
             if not quick:
                 _cpu, log = v.run(big[v.name], duration_s=0.3)
                 step = float(np.median(np.asarray(log.step_times_s).sum(axis=1)))

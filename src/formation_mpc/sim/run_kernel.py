@@ -1,23 +1,27 @@
 """The steps of a plain run in one compiled call: plan, screen, move, check and log, step after step.
 
 A plain run (:meth:`formation_mpc.sim.simulation.Simulation._plain_step_data`:
-no noise, delay, fault, estimator or user filter) on the compiled core needs
-Python only when the team monitor, the goal check or a contact asks for a
-decision after a step. :func:`run_steps` runs the steps in between in one
-call, each exactly as the step-by-step loop (:meth:`Simulation._advance`)
-runs it, from the same compiled pieces:
+no control delay, stopped robot, ``[estimator]`` or user filter; noise is
+fine) on the compiled core needs Python only when the team monitor, the goal
+check or a contact asks for a decision after a step. :func:`run_steps` runs
+the steps in between in one call, each exactly as the step-by-step loop
+(:meth:`Simulation._advance`) runs it, from the same compiled pieces:
 
-1. the measured states are the true ones (``measured[:] = state``);
+1. the measured states are the true ones plus measurement noise, drawn from
+   the run's generator as :meth:`Plant.measure` draws it (numba's
+   ``Generator.normal`` gives numpy's numbers and advances the same state);
 2. the team plans (:func:`~formation_mpc.control.team_step.team_step`) into the
    recorder's plan buffer, and :func:`~formation_mpc.core.sim_kernels.plan_totals`
    shares the team step's time among the robots;
-3. the safety filter (:meth:`SafetyFilter.apply`'s compiled parts): its screen
-   (:func:`~formation_mpc.sim.safety_filter.screen`) tests the planned inputs
-   and, when they fail it, :func:`~formation_mpc.sim.safety_filter.resolve_inputs`
-   makes them safe;
-4. :func:`~formation_mpc.core.sim_kernels.plain_step` moves the plant, keeps the
-   monitor's books and writes the log's row; when it reports something to
-   decide, the call returns after this step.
+3. the safety filter (:meth:`SafetyFilter.apply`'s compiled parts) on the safety layer's
+   estimate (:func:`~formation_mpc.core.sim_kernels.fuse_estimate`; the measurement
+   itself without noise): its screen (:func:`~formation_mpc.sim.safety_filter.screen`)
+   tests the planned inputs and, when they fail it,
+   :func:`~formation_mpc.sim.safety_filter.resolve_inputs` makes them safe;
+4. actuation noise is added to the filter's inputs (as :meth:`Plant.advance` adds it),
+   and :func:`~formation_mpc.core.sim_kernels.plain_step` moves the plant under them,
+   keeps the monitor's books and writes the log's row (the filter's inputs); when it
+   reports something to decide, the call returns after this step.
 
 Each step is timed on the clock of ``time.perf_counter``
 (:func:`~formation_mpc.core.clock.now_s`) and what Python keeps per step (the
