@@ -67,6 +67,9 @@ CASES = [
     ("dual", "curved", ["noise.measurement_position_std=0.02", "noise.measurement_heading_std=0.01",
                         "noise.measurement_speed_std=0.02", "noise.actuation_std=0.05"]),
     ("single", "curved", ["noise.measurement_position_std=0.01", "safety.filter=false"]),
+    # the control delay: the filter acts on the plan of d steps ago, from the plant's own line
+    ("dual", "curved", ["noise.control_delay_steps=2", "noise.measurement_position_std=0.01"]),
+    ("dual", "turn", ["noise.control_delay_steps=1"]),
 ]
 
 

@@ -215,3 +215,19 @@ def test_the_safety_estimate_is_the_numpy_fusion_bit_for_bit(n: int) -> None:
     first, held = np.full((n, 4), np.nan), np.zeros(1, dtype=np.int64)
     fuse_estimate(first, held, measured, applied, (dt, gain, gate * std))
     assert np.array_equal(first, measured) and held[0] == 1  # the first update takes the measurement
+
+
+@pytest.mark.parametrize("d", [1, 2, 5])
+def test_the_delay_line_is_a_first_in_first_out_queue_of_d_steps(d: int) -> None:
+    from formation_mpc.core.sim_kernels import delay_inputs
+
+    n = 3
+    queue = [np.zeros((n, 2))] * d  # the list the plant kept: append the new, pop the oldest
+    line, at = np.zeros((d, n, 2)), np.zeros(1, dtype=np.int64)
+    for _ in range(4 * d + 3):
+        u = RNG.normal(size=(n, 2))
+        queue.append(u.copy())
+        want = queue.pop(0)
+        out = np.full((n, 2), np.nan)
+        delay_inputs(line, at, u, out)
+        assert np.array_equal(out, want)

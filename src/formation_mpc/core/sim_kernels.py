@@ -46,6 +46,22 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
 
 
 @njit_borrowing
+def delay_inputs(line: np.ndarray, at: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
+    """The control delay's line of ``d`` steps: ``out`` gets the inputs (n, 2) put in ``d`` steps ago
+    (zeros at first), ``u`` takes their place.
+
+    ``line`` (d, n, 2) holds the inputs in flight and ``at`` (1,) the slot of the oldest; ``out`` and
+    ``u`` are distinct arrays. A first-in, first-out queue of ``d`` entries, as a ring.
+    """
+    p = at[0]
+    for i in range(u.shape[0]):
+        for c in range(2):
+            out[i, c] = line[p, i, c]
+            line[p, i, c] = u[i, c]
+    at[0] = (p + 1) % line.shape[0]
+
+
+@njit_borrowing
 def fuse_estimate(estimate: np.ndarray, held: np.ndarray, measured: np.ndarray, applied: np.ndarray,
                   fusion: tuple) -> None:
     """One update of :class:`~formation_mpc.sim.estimator.SafetyEstimator` in place.

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from formation_mpc.core.sim_kernels import team_step_states
+from formation_mpc.core.sim_kernels import delay_inputs, team_step_states
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import Settings
 
@@ -70,7 +70,9 @@ class Plant:
         self.state[:, :2] += rng.normal(0.0, noise.initial_position_std, (n, 2))
         self.state[:, 2] += rng.normal(0.0, noise.initial_heading_std, n)
         self.u_prev = np.zeros((n, 2))
-        self._delay: list[np.ndarray] = [np.zeros((n, 2))] * noise.control_delay_steps
+        # the control delay's inputs in flight, oldest at slot _delay_at[0] (core.sim_kernels.delay_inputs)
+        self._delay = np.zeros((noise.control_delay_steps, n, 2))
+        self._delay_at = np.zeros(1, dtype=np.int64)
         self._std = np.array([
             noise.measurement_position_std, noise.measurement_position_std,
             noise.measurement_heading_std, noise.measurement_speed_std,
@@ -82,15 +84,21 @@ class Plant:
         self._stop_fault = settings.faults.stop_robot >= 0
 
     @property
-    def noise_only(self) -> bool:
-        """True when the plant adds at most noise to the inputs it is given: no control delay and no
-        stopped robot (the compiled loop draws the noise itself, :mod:`formation_mpc.sim.run_kernel`)."""
-        return not (self._delay or self._stop_fault)
+    def compiled_form(self) -> bool:
+        """True when the compiled loop (:mod:`formation_mpc.sim.run_kernel`) can stand in for
+        :meth:`advance`: noise and control delay it draws and holds itself; a stopped robot it does not."""
+        return not self._stop_fault
 
     @property
     def noise_arrays(self) -> tuple:
         """``(rng, measurement std (4,), actuation std)`` as the compiled loop draws them."""
         return self.rng, self._std, self._actuation_std
+
+    @property
+    def delay_line(self) -> tuple:
+        """``(line (d, n, 2), at (1,))`` of :func:`~formation_mpc.core.sim_kernels.delay_inputs`: the
+        control delay's inputs in flight (``d = 0``: no delay)."""
+        return self._delay, self._delay_at
 
     def measure(self) -> np.ndarray:
         """The states the controllers see: the true states plus measurement noise."""
@@ -131,9 +139,10 @@ class Plant:
             The inputs the plant took (the log's inputs), before actuation noise.
         """
         u_now = commanded
-        if not braking and self._delay:
-            self._delay.append(u_now)
-            u_now = self._delay.pop(0)
+        if not braking and self._delay.shape[0]:
+            delayed = np.empty(u_now.shape)
+            delay_inputs(self._delay, self._delay_at, np.ascontiguousarray(u_now, dtype=float), delayed)
+            u_now = delayed
         if self.input_filter is not None:
             u_now = np.asarray(self.input_filter(t, measured, u_now.copy()), dtype=float)
         applied = u_now.copy()

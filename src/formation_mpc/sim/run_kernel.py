@@ -1,8 +1,8 @@
 """The steps of a plain run in one compiled call: plan, screen, move, check and log, step after step.
 
 A plain run (:meth:`formation_mpc.sim.simulation.Simulation._plain_step_data`:
-no control delay, stopped robot, ``[estimator]`` or user filter; noise is
-fine) on the compiled core needs Python only when the team monitor, the goal
+no stopped robot, ``[estimator]`` or user filter; noise and control delay
+are fine) on the compiled core needs Python only when the team monitor, the goal
 check or a contact asks for a decision after a step. :func:`run_steps` runs
 the steps in between in one call, each exactly as the step-by-step loop
 (:meth:`Simulation._advance`) runs it, from the same compiled pieces:
@@ -13,7 +13,9 @@ the steps in between in one call, each exactly as the step-by-step loop
 2. the team plans (:func:`~formation_mpc.control.team_step.team_step`) into the
    recorder's plan buffer, and :func:`~formation_mpc.core.sim_kernels.plan_totals`
    shares the team step's time among the robots;
-3. the safety filter (:meth:`SafetyFilter.apply`'s compiled parts) on the safety layer's
+3. the control delay holds the plan back (:func:`~formation_mpc.core.sim_kernels.delay_inputs`,
+   the plant's own line), and the safety filter (:meth:`SafetyFilter.apply`'s compiled parts)
+   on the safety layer's
    estimate (:func:`~formation_mpc.core.sim_kernels.fuse_estimate`; the measurement
    itself without noise): its screen (:func:`~formation_mpc.sim.safety_filter.screen`)
    tests the planned inputs and, when they fail it,
@@ -37,7 +39,7 @@ import numpy as np
 from formation_mpc.control.team_step import team_step
 from formation_mpc.core.clock import now_s
 from formation_mpc.core.jit import njit
-from formation_mpc.core.sim_kernels import fuse_estimate, plain_step, plan_totals
+from formation_mpc.core.sim_kernels import delay_inputs, fuse_estimate, plain_step, plan_totals
 from formation_mpc.sim.safety_filter import resolve_inputs, screen
 
 
@@ -87,13 +89,18 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         of the run's filter (:meth:`SafetyLayer.filter_arguments`; never read
         when ``on`` is False).
     plant : tuple
-        ``(dt, monitor, ends, row, log, state)``: :func:`plain_step`'s arguments
-        and the true states (n, 4), advanced in place.
+        ``(dt, monitor, ends, row, log, state, noise)``: :func:`plain_step`'s arguments,
+        the true states (n, 4), advanced in place, and ``noise = (rng, measurement std
+        (4,), actuation std, applied (n, 2), line (d, n, 2), at (1,), delayed (n, 2))``: the
+        run's generator and :attr:`Plant.noise_arrays`, the applied inputs' buffer, the
+        control delay's line (:attr:`Plant.delay_line`, ``d = 0`` without delay) and the
+        delayed inputs' buffer.
     records : tuple
         Per-step arrays (one entry per step index), written for the steps run:
-        ``(step_s, team_s, qps, failed, filter_s, margin, infeasible, clock)``:
+        ``(step_s, team_s, qps, failed, filter_s, margin, infeasible, clock, asked)``:
         the step's time and the team step's (s), QPs solved and failed, the
-        filter's time (s), margin (m) and infeasible flag, and the clock's buffer.
+        filter's time (s), margin (m) and infeasible flag, the clock's buffer, and the
+        inputs asked of the filter (the plan, or the delayed plan; (S, n, 2)).
     """
     args, totals = plan
     # the team step's arguments taken from their tuple once: taking them at each step would count a
@@ -105,8 +112,8 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     geo, fixed = filt[0], filt[1]
     exact, estimate, held, fusion = estimation
     dt, monitor, ends, row, log, state, noise = plant
-    rng, measure_std, actuation_std, applied = noise
-    step_s, team_s, qps, failed, filter_s, margin, infeasible, clock = records
+    rng, measure_std, actuation_std, applied, line, line_at, delayed = noise
+    step_s, team_s, qps, failed, filter_s, margin, infeasible, clock, asked = records
     n = state.shape[0]
     for k in range(first, last):
         start = now_s(clock)
@@ -118,15 +125,19 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
                                         elapsed / max(n, 1))
         team_s[k] = elapsed
         u = planned
+        if line.shape[0]:  # the control delay: the plan of d steps ago goes on
+            delay_inputs(line, line_at, planned, delayed)
+            u = delayed
+        asked[k] = u
         if on:
             seen = measured
             if not exact:  # the filter acts on the safety layer's estimate
                 fuse_estimate(estimate, held, measured, u_prev, fusion)
                 seen = estimate
-            h = screen(seen, planned, u_prev, geo, fixed, floor)
+            h = screen(seen, u, u_prev, geo, fixed, floor)
             infeasible[k] = False
             if h < 0.0:
-                u, h, doomed = resolve_inputs(seen, planned.copy(), u_prev, filt, limits, floor)
+                u, h, doomed = resolve_inputs(seen, u.copy(), u_prev, filt, limits, floor)
                 infeasible[k] = doomed
             filter_s[k], margin[k] = now_s(clock) - planned_at, h
         _actuate(u, rng, actuation_std, applied)
@@ -138,9 +149,10 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     return last, False
 
 
-def step_records(rows: int) -> tuple:
-    """Zeroed ``records`` of :func:`run_steps` for ``rows`` step indices."""
+def step_records(rows: int, n: int) -> tuple:
+    """Zeroed ``records`` of :func:`run_steps` for ``rows`` step indices and ``n`` robots."""
     from formation_mpc.core.clock import clock_buffer
 
     return (np.zeros(rows), np.zeros(rows), np.zeros(rows, dtype=np.int64), np.zeros(rows, dtype=np.int64),
-            np.zeros(rows), np.zeros(rows), np.zeros(rows, dtype=np.bool_), clock_buffer())
+            np.zeros(rows), np.zeros(rows), np.zeros(rows, dtype=np.bool_), clock_buffer(),
+            np.zeros((rows, n, 2)))

@@ -199,14 +199,15 @@ class Simulation:
         """What the compiled loop (:meth:`_advance_compiled`) reuses every call, or None when the run
         needs the step in Python.
 
-        A plain run has no control delay, stopped robot, state estimator or
-        user input filter: the measured states are the true ones plus
-        measurement noise, the inputs the filter returns plus actuation noise
-        move the plant, and the compiled loop draws that noise from the run's
-        generator as the plant would (:mod:`formation_mpc.sim.run_kernel`).
+        A plain run has no stopped robot, state estimator or user input
+        filter: the measured states are the true ones plus measurement noise,
+        the filter acts on the plan held back by the control delay, its inputs
+        plus actuation noise move the plant, and the compiled loop draws that
+        noise from the run's generator and holds the delay's inputs in flight
+        as the plant would (:mod:`formation_mpc.sim.run_kernel`).
         """
         s = self.settings
-        if self.input_filter is not None or self.estimator is not None or not self.plant.noise_only:
+        if self.input_filter is not None or self.estimator is not None or not self.plant.compiled_form:
             return None
         if not clock_available():
             return None
@@ -217,8 +218,9 @@ class Simulation:
         n = self.scenario.formation.size
         from formation_mpc.sim.run_kernel import step_records
 
-        buffers = (np.zeros((n, 4)), np.zeros((n, 2)), step_records(rec.rows.shape[0]))
-        noise = (*self.plant.noise_arrays, np.zeros((n, 2)))  # and the applied inputs' buffer
+        buffers = (np.zeros((n, 4)), np.zeros((n, 2)), step_records(rec.rows.shape[0], n))
+        # the noise, the applied inputs' buffer, the delay line and the delayed inputs' buffer
+        noise = (*self.plant.noise_arrays, np.zeros((n, 2)), *self.plant.delay_line, np.zeros((n, 2)))
         plain = (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays)
         return (plain, noise), buffers
 
@@ -254,7 +256,7 @@ class Simulation:
             self._filter = safety.filter_arguments()
         k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state, noise), records)
         recorder.recorded_steps(first, k, mode, blend, records)
-        safety.filtered_steps(recorder.planned[first:k], records[4:7], first, u_prev)
+        safety.filtered_steps(records[8][first:k], records[4:7], first, u_prev)
         plant.u_prev = u_prev.copy()
         team.measured = measured.copy()
         self._t = t = round(k * self.settings.mpc.dt, 9)
