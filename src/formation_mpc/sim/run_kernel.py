@@ -38,12 +38,12 @@ import numpy as np
 
 from formation_mpc.control.team_step import team_step
 from formation_mpc.core.clock import now_s
-from formation_mpc.core.jit import njit
+from formation_mpc.core.jit import njit, njit_inline
 from formation_mpc.core.sim_kernels import delay_inputs, fuse_estimate, plain_step, plan_totals
 from formation_mpc.sim.safety_filter import resolve_inputs, screen
 
 
-@njit
+@njit_inline
 def _measure(state: np.ndarray, rng: np.random.Generator, std: np.ndarray, measured: np.ndarray) -> None:
     """``measured`` = the true ``state`` (n, 4) plus measurement noise: :meth:`Plant.measure`'s draws
     (standard normals, row by row, times ``std`` (4,) per component), none when ``std`` is all zero."""
@@ -55,7 +55,7 @@ def _measure(state: np.ndarray, rng: np.random.Generator, std: np.ndarray, measu
             measured[i, c] = state[i, c] + rng.normal(0.0, 1.0) * std[c]
 
 
-@njit
+@njit_inline
 def _actuate(u: np.ndarray, rng: np.random.Generator, std: float, applied: np.ndarray) -> None:
     """``applied`` = ``u`` (n, 2) plus actuation noise (:meth:`Plant.advance`'s draws); ``u`` when
     ``std`` is 0."""
@@ -128,7 +128,8 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         if line.shape[0]:  # the control delay: the plan of d steps ago goes on
             delay_inputs(line, line_at, planned, delayed)
             u = delayed
-        asked[k] = u
+        for i in range(n):  # (element by element: a slice assignment costs more than the copy)
+            asked[k, i, 0], asked[k, i, 1] = u[i, 0], u[i, 1]
         if on:
             seen = measured
             if not exact:  # the filter acts on the safety layer's estimate
