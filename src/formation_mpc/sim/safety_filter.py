@@ -95,19 +95,20 @@ def braking_inputs(
     n = x.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
-        out[i, 0] = _braking_accel(x[i, 3], a_max, dt)
-        out[i, 1] = _toward_zero(u_prev[i, 1], domega_step)
+        out[i, 0] = braking_accel(x[i, 3], a_max, dt)
+        out[i, 1] = toward_zero(u_prev[i, 1], domega_step)
     return out
 
 
 @njit
-def _braking_accel(v: float, a_max: float, dt: float) -> float:
+def braking_accel(v: float, a_max: float, dt: float) -> float:
     """The backup policy's acceleration at speed ``v`` (m/s): to rest in one step, at most ``a_max``."""
     return min(max(-v / dt, -a_max), a_max)
 
 
 @njit
-def _toward_zero(w: float, step: float) -> float:
+def toward_zero(w: float, step: float) -> float:
+    """``w`` moved toward 0 by ``step`` (rad/s), never past it."""
     if w > step:
         return w - step
     if w < -step:
@@ -214,11 +215,11 @@ def _brake_into(track: np.ndarray, i: int, state: np.ndarray, w: float, bounds: 
     for m in range(track.shape[0] - 1):
         px += v * c * dt
         py += v * s * dt
-        w = _toward_zero(w, domega_step)
+        w = toward_zero(w, domega_step)
         if w != 0.0:  # the heading turns: its cosine and sine anew (else they stand)
             th += w * dt
             c, s = np.cos(th), np.sin(th)
-        v += _braking_accel(v, a_max, dt) * dt
+        v += braking_accel(v, a_max, dt) * dt
         track[m + 1, i, 0] = px
         track[m + 1, i, 1] = py
 
@@ -354,7 +355,7 @@ def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]
     worst = 0.0
     for i in range(n):  # the next speeds under u and under braking
         v = x[i, 3]
-        worst = max(worst, abs(v + u[i, 0] * dt) + extra_speed, abs(v + _braking_accel(v, a_max, dt) * dt))
+        worst = max(worst, abs(v + u[i, 0] * dt) + extra_speed, abs(v + braking_accel(v, a_max, dt) * dt))
     steps = int(np.ceil(worst / (a_max * dt) - 1e-9)) + 1
     ta = np.empty((steps + 1, n, 2))
     tb = np.empty((steps + 1, n, 2))
@@ -364,8 +365,8 @@ def team_tracks(x, u, u_prev, par, extra_speed) -> tuple[np.ndarray, np.ndarray]
         px = x[i, 0] + v * np.cos(th) * dt
         py = x[i, 1] + v * np.sin(th) * dt
         _brake_into(ta, i, (px, py, th + u[i, 1] * dt, v + u[i, 0] * dt), u[i, 1], bounds)
-        w = _toward_zero(u_prev[i, 1], dw)
-        _brake_into(tb, i, (px, py, th + w * dt, v + _braking_accel(v, a_max, dt) * dt), w, bounds)
+        w = toward_zero(u_prev[i, 1], dw)
+        _brake_into(tb, i, (px, py, th + w * dt, v + braking_accel(v, a_max, dt) * dt), w, bounds)
     return ta, tb
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from formation_mpc.sim.estimator import SafetyEstimator
 from formation_mpc.sim.monitor import TeamMonitor
 from formation_mpc.sim.safety_filter import SafetyFilter, braking_inputs
+from formation_mpc.sim.stop_fault import hold_stopped, stop_fault_inputs
 from formation_mpc.world.bodies import body_radii
 
 
@@ -166,19 +167,17 @@ class SafetyLayer:
         r = fa.stop_robot
         if r < 0 or t < fa.stop_time_s:
             return -1
-        dt = self.settings.mpc.dt
-        if fa.stop_decel == 0.0 or self._stopped[r]:
-            state[r, 3] = 0.0
-            applied[r] = 0.0
-        else:
-            applied[r] = braking_inputs(
-                state[r : r + 1],
-                u_prev[r : r + 1],
-                fa.stop_decel,
-                self.settings.limits.domega_max * dt,
-                dt,
-            )[0]
+        stop_fault_inputs(r, state, applied, np.ascontiguousarray(u_prev, dtype=float), self._stopped,
+                          self.stop_fault_data()[1])
         return r
+
+    def stop_fault_data(self) -> tuple:
+        """``(stopped (n,), (stop_decel, domega_step, dt))`` of
+        :func:`~formation_mpc.sim.stop_fault.stop_fault_inputs`: which robots have come to rest, and
+        the fault's deceleration (m/s^2), yaw-rate step (rad/s) and step (s)."""
+        s = self.settings
+        dt = s.mpc.dt
+        return self._stopped, (float(s.faults.stop_decel), float(s.limits.domega_max * dt), float(dt))
 
     def annotate(self, log):
         """``log`` with what the layer kept: asked inputs, filter timings and infeasible steps, radii."""
@@ -194,8 +193,5 @@ class SafetyLayer:
         """Keep a stopped robot at rest where it stopped (in place on ``state``)."""
         if stopped_robot < 0:
             return
-        if self._stopped[stopped_robot] or abs(state[stopped_robot, 3]) < 1e-12:
-            if self._stopped[stopped_robot]:
-                state[stopped_robot] = before[stopped_robot]
-            state[stopped_robot, 3] = 0.0
-            self._stopped[stopped_robot] = True
+        before_r = np.ascontiguousarray(before[stopped_robot], dtype=float)
+        hold_stopped(stopped_robot, before_r, state, self._stopped)
