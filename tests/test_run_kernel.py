@@ -70,6 +70,11 @@ CASES = [
     # the control delay: the filter acts on the plan of d steps ago, from the plant's own line
     ("dual", "curved", ["noise.control_delay_steps=2", "noise.measurement_position_std=0.01"]),
     ("dual", "turn", ["noise.control_delay_steps=1"]),
+    # a stopped robot: it brakes at faults.stop_decel from faults.stop_time_s, or stops at once
+    ("dual", "curved", ["faults.stop_robot=2", "faults.stop_time_s=3.0"]),
+    ("dual", "curved", ["faults.stop_robot=1", "faults.stop_time_s=2.5", "faults.stop_decel=0.0",
+                        "safety.stop_on_contact=false"]),
+    ("dual", "turn", ["faults.stop_robot=0", "faults.stop_time_s=1.07", "noise.actuation_std=0.05"]),
 ]
 
 

@@ -159,7 +159,8 @@ def test_the_plain_step_is_the_monitor_and_plant_in_numpy_and_writes_the_log_row
         progress = RNG.integers(0, 500, n)
         k = int(RNG.integers(0, steps))
         before = {name: getattr(recorder, name).copy() for name in LOGGED}
-        got = plain_step(k, (u, u), measured, state, progress, 0.05, (watch, book), ends,
+        no_hold = (-1, np.zeros(4), np.zeros(n, dtype=np.bool_))
+        got = plain_step(k, (u, u, u, no_hold), measured, state, progress, 0.05, (watch, book), ends,
                          recorder.row_arrays, recorder.log_arrays)
         assert got == want
         quiet_seen.add(got)
@@ -231,3 +232,32 @@ def test_the_delay_line_is_a_first_in_first_out_queue_of_d_steps(d: int) -> None
         out = np.full((n, 2), np.nan)
         delay_inputs(line, at, u, out)
         assert np.array_equal(out, want)
+
+
+def test_the_stop_fault_kernels_are_the_plants_numpy_rules() -> None:
+    from formation_mpc.core.sim_kernels import hold_stopped, stop_fault_inputs
+    from formation_mpc.sim.safety_filter import braking_inputs
+
+    n, dt, dw = 4, 0.05, 0.3 * 0.05
+    for trial in range(200):
+        state, applied, u_prev = _states(n), RNG.normal(size=(n, 2)), RNG.normal(size=(n, 2))
+        stopped = RNG.uniform(size=n) > 0.7
+        r, decel = int(RNG.integers(0, n)), (0.0 if trial % 3 == 0 else float(RNG.uniform(0.5, 4.0)))
+        want_state, want_applied = state.copy(), applied.copy()
+        if decel == 0.0 or stopped[r]:  # the readable rule: speed to 0 at once, inputs 0
+            want_state[r, 3] = 0.0
+            want_applied[r] = 0.0
+        else:  # brake at the fault's deceleration, yaw rate toward 0: the backup policy's inputs
+            want_applied[r] = braking_inputs(state[r : r + 1], u_prev[r : r + 1], decel, dw, dt)[0]
+        stop_fault_inputs(r, state, applied, u_prev, stopped, (decel, dw, dt))
+        assert np.array_equal(state, want_state) and np.array_equal(applied, want_applied)
+        before, after = _states(n), _states(n)
+        after[r, 3] = 0.0 if trial % 2 else after[r, 3]
+        want, want_stopped = after.copy(), stopped.copy()
+        if stopped[r] or abs(after[r, 3]) < 1e-12:
+            if stopped[r]:
+                want[r] = before[r]
+            want[r, 3] = 0.0
+            want_stopped[r] = True
+        hold_stopped(r, before[r].copy(), after, stopped)
+        assert np.array_equal(after, want) and np.array_equal(stopped, want_stopped)

@@ -46,6 +46,56 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
 
 
 @njit_borrowing
+def braking_accel(v: float, a_max: float, dt: float) -> float:
+    """The backup policy's acceleration at speed ``v`` (m/s): to rest in one step, at most ``a_max``."""
+    return min(max(-v / dt, -a_max), a_max)
+
+
+@njit_borrowing
+def toward_zero(w: float, step: float) -> float:
+    """``w`` moved toward 0 by ``step`` (rad/s), never past it."""
+    if w > step:
+        return w - step
+    if w < -step:
+        return w + step
+    return 0.0
+
+
+@njit_borrowing
+def stop_fault_inputs(r: int, state: np.ndarray, applied: np.ndarray, u_prev: np.ndarray,
+                      stopped: np.ndarray, fault: tuple) -> None:
+    """Override robot ``r``'s row of ``applied`` (n, 2) in place (and zero its speed in ``state`` (n, 4)
+    when it stops at once or has stopped).
+
+    ``u_prev`` (n, 2) are the inputs taken the step before, ``stopped`` (n,) which robots have
+    come to rest, ``fault = (stop_decel, domega_step, dt)`` (m/s^2, rad/s, s).
+    """
+    stop_decel, domega_step, dt = fault
+    if stop_decel == 0.0 or stopped[r]:
+        state[r, 3] = 0.0
+        applied[r, 0] = 0.0
+        applied[r, 1] = 0.0
+    else:
+        applied[r, 0] = braking_accel(state[r, 3], stop_decel, dt)
+        applied[r, 1] = toward_zero(u_prev[r, 1], domega_step)
+
+
+@njit_borrowing
+def hold_stopped(r: int, before: np.ndarray, state: np.ndarray, stopped: np.ndarray) -> None:
+    """After the plant's step: robot ``r`` at rest (or stopped before) stays where it was, speed 0.
+
+    ``before`` (4,) is its state before the step, ``state`` (n, 4) the team's after it, ``stopped``
+    (n,) which robots have come to rest (updated).
+    """
+    if stopped[r] or abs(state[r, 3]) < 1e-12:
+        if stopped[r]:
+            for c in range(4):
+                state[r, c] = before[c]
+        state[r, 3] = 0.0
+        stopped[r] = True
+
+
+@njit_borrowing
 def delay_inputs(line: np.ndarray, at: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
     """The control delay's line of ``d`` steps: ``out`` gets the inputs (n, 2) put in ``d`` steps ago
     (zeros at first), ``u`` takes their place.
@@ -226,9 +276,10 @@ def watch_and_move(
     Parameters
     ----------
     inputs : tuple
-        ``(u, applied)``, each (n, 2) ``[a, omega]`` (m/s^2, rad/s): the inputs taken (the
-        filter's) and those the actuators applied (``u`` plus actuation noise; ``u`` itself
-        without it).
+        ``(u, applied, hold)``: ``u`` and ``applied`` (n, 2) ``[a, omega]`` (m/s^2, rad/s) the
+        inputs the robots commanded (the filter's) and those the actuators applied (``u`` plus
+        actuation noise, the stopped robot's overridden); ``hold = (r, before (4,), stopped
+        (n,))`` for :func:`hold_stopped` after the step (``r = -1``: no stopped robot).
     measured : ndarray, shape (n, 4)
         The states the controllers saw (the true states plus measurement noise).
     state : ndarray, shape (n, 4)
@@ -254,11 +305,13 @@ def watch_and_move(
         tolerance. False: the caller runs the end checks.
     """
     first, second, touch, nominal, gaps, expected = watch
-    u, applied = inputs
+    u, applied, hold = inputs
     if book[1]:
         add_gap(gaps, book[0] % gaps.shape[0], expected, measured)
         book[0] += 1
     team_step_states(state, applied, dt, state)
+    if hold[0] >= 0:
+        hold_stopped(hold[0], hold[1], state, hold[2])
     expect_speeds(expected, measured, u, dt)
     book[1] = 1
     _p, clear, _q, stretch, _r, lost, speed = team_scan(state, first, second, touch, nominal, gaps)
@@ -303,9 +356,11 @@ def plain_step(k: int, inputs: tuple, measured: np.ndarray, state: np.ndarray, p
                dt: float, monitor: tuple, ends: np.ndarray, row: tuple, log: tuple) -> bool:
     """:func:`watch_and_move` then :func:`record_step` of row ``k``, in one call; the former's answer.
 
-    ``inputs = (u, applied)`` and ``monitor = (watch, book)`` are :func:`watch_and_move`'s; the log
-    keeps ``u``, the inputs taken.
+    ``inputs = (u, taken, applied, hold)``: ``(u, applied, hold)`` and ``monitor = (watch, book)``
+    are :func:`watch_and_move`'s; the log keeps ``taken`` (n, 2), the inputs the plant took
+    (``u`` but for a stopped robot's).
     """
-    quiet = watch_and_move(inputs, measured, state, dt, monitor[0], monitor[1], ends)
-    record_step(k, row, log, inputs[0], state, progress)
+    quiet = watch_and_move((inputs[0], inputs[2], inputs[3]), measured, state, dt, monitor[0], monitor[1],
+                           ends)
+    record_step(k, row, log, inputs[1], state, progress)
     return quiet

@@ -84,12 +84,6 @@ class Plant:
         self._stop_fault = settings.faults.stop_robot >= 0
 
     @property
-    def compiled_form(self) -> bool:
-        """True when the compiled loop (:mod:`formation_mpc.sim.run_kernel`) can stand in for
-        :meth:`advance`: noise and control delay it draws and holds itself; a stopped robot it does not."""
-        return not self._stop_fault
-
-    @property
     def noise_arrays(self) -> tuple:
         """``(rng, measurement std (4,), actuation std)`` as the compiled loop draws them."""
         return self.rng, self._std, self._actuation_std

@@ -1,8 +1,8 @@
 """The steps of a plain run in one compiled call: plan, screen, move, check and log, step after step.
 
 A plain run (:meth:`formation_mpc.sim.simulation.Simulation._plain_step_data`:
-no stopped robot, ``[estimator]`` or user filter; noise and control delay
-are fine) on the compiled core needs Python only when the team monitor, the goal
+no ``[estimator]`` or user filter; noise, control delay and a stopped
+robot are fine) on the compiled core needs Python only when the team monitor, the goal
 check or a contact asks for a decision after a step. :func:`run_steps` runs
 the steps in between in one call, each exactly as the step-by-step loop
 (:meth:`Simulation._advance`) runs it, from the same compiled pieces:
@@ -20,10 +20,11 @@ the steps in between in one call, each exactly as the step-by-step loop
    itself without noise): its screen (:func:`~formation_mpc.sim.safety_filter.screen`)
    tests the planned inputs and, when they fail it,
    :func:`~formation_mpc.sim.safety_filter.resolve_inputs` makes them safe;
-4. actuation noise is added to the filter's inputs (as :meth:`Plant.advance` adds it),
-   and :func:`~formation_mpc.core.sim_kernels.plain_step` moves the plant under them,
-   keeps the monitor's books and writes the log's row (the filter's inputs); when it
-   reports something to decide, the call returns after this step.
+4. actuation noise is added to the filter's inputs (as :meth:`Plant.advance` adds it), a
+   stopped robot's are overridden (:func:`~formation_mpc.core.sim_kernels.stop_fault_inputs`),
+   and :func:`~formation_mpc.core.sim_kernels.plain_step` moves the plant under them (holding
+   a stopped robot at rest), keeps the monitor's books and writes the log's row (the inputs
+   the plant took); when it reports something to decide, the call returns after this step.
 
 Each step is timed on the clock of ``time.perf_counter``
 (:func:`~formation_mpc.core.clock.now_s`) and what Python keeps per step (the
@@ -39,7 +40,13 @@ import numpy as np
 from formation_mpc.control.team_step import team_step
 from formation_mpc.core.clock import now_s
 from formation_mpc.core.jit import njit, njit_inline
-from formation_mpc.core.sim_kernels import delay_inputs, fuse_estimate, plain_step, plan_totals
+from formation_mpc.core.sim_kernels import (
+    delay_inputs,
+    fuse_estimate,
+    plain_step,
+    plan_totals,
+    stop_fault_inputs,
+)
 from formation_mpc.sim.safety_filter import resolve_inputs, screen
 
 
@@ -94,7 +101,10 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         (4,), actuation std, applied (n, 2), line (d, n, 2), at (1,), delayed (n, 2))``: the
         run's generator and :attr:`Plant.noise_arrays`, the applied inputs' buffer, the
         control delay's line (:attr:`Plant.delay_line`, ``d = 0`` without delay) and the
-        delayed inputs' buffer.
+        delayed inputs' buffer; then ``fault = (step, robot, stopped (n,), params, taken (n, 2),
+        before (4,))``: the first step index of the stopped-robot fault and its robot (-1: none),
+        :meth:`SafetyLayer.stop_fault_data`, and buffers for the inputs taken and the robot's
+        state before the step.
     records : tuple
         Per-step arrays (one entry per step index), written for the steps run:
         ``(step_s, team_s, qps, failed, filter_s, margin, infeasible, clock, asked)``:
@@ -111,8 +121,9 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     on, filt, limits, floor, estimation = safety
     geo, fixed = filt[0], filt[1]
     exact, estimate, held, fusion = estimation
-    dt, monitor, ends, row, log, state, noise = plant
+    dt, monitor, ends, row, log, state, noise, fault = plant
     rng, measure_std, actuation_std, applied, line, line_at, delayed = noise
+    fault_step, fault_robot, stopped, fault_params, taken_buffer, before = fault
     step_s, team_s, qps, failed, filter_s, margin, infeasible, clock, asked = records
     n = state.shape[0]
     for k in range(first, last):
@@ -142,8 +153,21 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
                 infeasible[k] = doomed
             filter_s[k], margin[k] = now_s(clock) - planned_at, h
         _actuate(u, rng, actuation_std, applied)
-        quiet = plain_step(k, (u, applied), measured, state, nearest, dt, monitor, ends, row, log)
-        u_prev[:] = u
+        taken = u
+        holding = -1
+        if fault_robot >= 0 and k >= fault_step:  # the stopped robot's inputs, as the plant overrides them
+            r = fault_robot
+            stop_fault_inputs(r, state, applied, u_prev, stopped, fault_params)
+            for i in range(n):
+                taken_buffer[i, 0], taken_buffer[i, 1] = u[i, 0], u[i, 1]
+            taken_buffer[r, 0], taken_buffer[r, 1] = applied[r, 0], applied[r, 1]
+            for c in range(4):
+                before[c] = state[r, c]
+            taken = taken_buffer
+            holding = r
+        quiet = plain_step(k, (u, taken, applied, (holding, before, stopped)), measured, state, nearest, dt,
+                           monitor, ends, row, log)
+        u_prev[:] = taken
         step_s[k] = now_s(clock) - start
         if not quiet:
             return k + 1, True

@@ -64,6 +64,7 @@ import numpy as np
 
 from formation_mpc.core.daqp_c import quadprog, settings_buffer, struct_buffers
 from formation_mpc.core.jit import njit, njit_borrowing
+from formation_mpc.core.sim_kernels import braking_accel, toward_zero
 from formation_mpc.sim.neighbours import SCAN_ALL_BELOW, all_pairs, clusters, near_pairs
 
 ACTIVE_M = 0.02  # m: a row closer than this to its floor enters the QP
@@ -98,22 +99,6 @@ def braking_inputs(
         out[i, 0] = braking_accel(x[i, 3], a_max, dt)
         out[i, 1] = toward_zero(u_prev[i, 1], domega_step)
     return out
-
-
-@njit
-def braking_accel(v: float, a_max: float, dt: float) -> float:
-    """The backup policy's acceleration at speed ``v`` (m/s): to rest in one step, at most ``a_max``."""
-    return min(max(-v / dt, -a_max), a_max)
-
-
-@njit
-def toward_zero(w: float, step: float) -> float:
-    """``w`` moved toward 0 by ``step`` (rad/s), never past it."""
-    if w > step:
-        return w - step
-    if w < -step:
-        return w + step
-    return 0.0
 
 
 @njit

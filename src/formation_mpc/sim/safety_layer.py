@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
+from formation_mpc.core.sim_kernels import hold_stopped, stop_fault_inputs
 from formation_mpc.sim.estimator import SafetyEstimator
 from formation_mpc.sim.monitor import TeamMonitor
 from formation_mpc.sim.safety_filter import SafetyFilter, braking_inputs
-from formation_mpc.sim.stop_fault import hold_stopped, stop_fault_inputs
 from formation_mpc.world.bodies import body_radii
 
 
@@ -173,7 +173,7 @@ class SafetyLayer:
 
     def stop_fault_data(self) -> tuple:
         """``(stopped (n,), (stop_decel, domega_step, dt))`` of
-        :func:`~formation_mpc.sim.stop_fault.stop_fault_inputs`: which robots have come to rest, and
+        :func:`~formation_mpc.core.sim_kernels.stop_fault_inputs`: which robots have come to rest, and
         the fault's deceleration (m/s^2), yaw-rate step (rad/s) and step (s)."""
         s = self.settings
         dt = s.mpc.dt

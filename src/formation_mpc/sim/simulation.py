@@ -199,15 +199,16 @@ class Simulation:
         """What the compiled loop (:meth:`_advance_compiled`) reuses every call, or None when the run
         needs the step in Python.
 
-        A plain run has no stopped robot, state estimator or user input
-        filter: the measured states are the true ones plus measurement noise,
-        the filter acts on the plan held back by the control delay, its inputs
-        plus actuation noise move the plant, and the compiled loop draws that
-        noise from the run's generator and holds the delay's inputs in flight
-        as the plant would (:mod:`formation_mpc.sim.run_kernel`).
+        A plain run has no state estimator or user input filter: the measured
+        states are the true ones plus measurement noise, the filter acts on the
+        plan held back by the control delay, its inputs plus actuation noise
+        (a stopped robot's overridden) move the plant, and the compiled loop
+        draws that noise from the run's generator, holds the delay's inputs in
+        flight and applies the fault as the plant would
+        (:mod:`formation_mpc.sim.run_kernel`).
         """
         s = self.settings
-        if self.input_filter is not None or self.estimator is not None or not self.plant.compiled_form:
+        if self.input_filter is not None or self.estimator is not None:
             return None
         if not clock_available():
             return None
@@ -221,8 +222,23 @@ class Simulation:
         buffers = (np.zeros((n, 4)), np.zeros((n, 2)), step_records(rec.rows.shape[0], n))
         # the noise, the applied inputs' buffer, the delay line and the delayed inputs' buffer
         noise = (*self.plant.noise_arrays, np.zeros((n, 2)), *self.plant.delay_line, np.zeros((n, 2)))
+        # the stopped-robot fault: its first step, its robot, the safety layer's data, and buffers for the
+        # inputs taken and the robot's state before a step
+        fault = (self._fault_step(), fa.stop_robot, *self.safety.stop_fault_data(), np.zeros((n, 2)),
+                 np.zeros(4))
         plain = (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays)
-        return (plain, noise), buffers
+        return (plain, noise, fault), buffers
+
+    def _fault_step(self) -> int:
+        """The first step index ``k`` at which the stopped-robot fault acts: the first whose time
+        ``round(k dt, 9)`` (:meth:`_advance`'s) reaches ``faults.stop_time_s``; -1 without the fault."""
+        fa, dt = self.settings.faults, self.settings.mpc.dt
+        if fa.stop_robot < 0:
+            return -1
+        k = max(int(fa.stop_time_s / dt) - 2, 0)
+        while round(k * dt, 9) < fa.stop_time_s:
+            k += 1
+        return k
 
     def _compiled(self) -> bool:
         """Whether the next step runs in the compiled loop: a plain run, not braking, planned on the core."""
@@ -245,7 +261,7 @@ class Simulation:
             team.update_mode()
             limit = 1
         mode, blend = self._mode or (team.mode, team.blend)
-        (plain, noise), (measured, u_prev, records) = self._plain
+        (plain, noise, fault), (measured, u_prev, records) = self._plain
         first = recorder.steps
         last = min(first + limit, self.max_steps)
         u_prev[:] = plant.u_prev
@@ -254,7 +270,7 @@ class Simulation:
         plan = (team.core.arguments(measured, u_prev, out), (out.fallbacks, out.step_times_s))
         if self._filter is None:
             self._filter = safety.filter_arguments()
-        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state, noise), records)
+        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state, noise, fault), records)
         recorder.recorded_steps(first, k, mode, blend, records)
         safety.filtered_steps(records[8][first:k], records[4:7], first, u_prev)
         plant.u_prev = u_prev.copy()
