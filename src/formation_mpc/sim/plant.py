@@ -85,8 +85,8 @@ class Plant:
 
     @property
     def noise_arrays(self) -> tuple:
-        """``(rng, measurement std (4,), actuation std)`` as the compiled loop draws them."""
-        return self.rng, self._std, self._actuation_std
+        """``(measurement std (4,), actuation std)`` as the compiled loop draws them (from :attr:`rng`)."""
+        return self._std, self._actuation_std
 
     @property
     def delay_line(self) -> tuple:

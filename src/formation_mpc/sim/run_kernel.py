@@ -75,7 +75,8 @@ def _actuate(u: np.ndarray, rng: np.random.Generator, std: float, applied: np.nd
 
 
 @njit
-def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, records: tuple) -> tuple:
+def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, records: tuple,
+              rng: np.random.Generator) -> tuple:
     """Run steps ``first`` to at most ``last - 1``; the index of the step after the last one run, and
     whether that step left something to decide.
 
@@ -97,9 +98,9 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         when ``on`` is False).
     plant : tuple
         ``(dt, monitor, ends, row, log, state, noise)``: :func:`plain_step`'s arguments,
-        the true states (n, 4), advanced in place, and ``noise = (rng, measurement std
-        (4,), actuation std, applied (n, 2), line (d, n, 2), at (1,), delayed (n, 2))``: the
-        run's generator and :attr:`Plant.noise_arrays`, the applied inputs' buffer, the
+        the true states (n, 4), advanced in place, and ``noise = (measurement std (4,),
+        actuation std, applied (n, 2), line (d, n, 2), at (1,), delayed (n, 2))``:
+        :attr:`Plant.noise_arrays`, the applied inputs' buffer, the
         control delay's line (:attr:`Plant.delay_line`, ``d = 0`` without delay) and the
         delayed inputs' buffer; then ``fault = (step, robot, stopped (n,), params, taken (n, 2),
         before (4,))``: the first step index of the stopped-robot fault and its robot (-1: none),
@@ -111,6 +112,10 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         the step's time and the team step's (s), QPs solved and failed, the
         filter's time (s), margin (m) and infeasible flag, the clock's buffer, and the
         inputs asked of the filter (the plan, or the delayed plan; (S, n, 2)).
+    rng : numpy.random.Generator
+        The run's generator, which the noise is drawn from. An argument of its own: numba
+        types a tuple holding a generator in Python, about 200 us a call, and one of arrays
+        in C.
     """
     args, totals = plan
     # the team step's arguments taken from their tuple once: taking them at each step would count a
@@ -122,7 +127,7 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     geo, fixed = filt[0], filt[1]
     exact, estimate, held, fusion = estimation
     dt, monitor, ends, row, log, state, noise, fault = plant
-    rng, measure_std, actuation_std, applied, line, line_at, delayed = noise
+    measure_std, actuation_std, applied, line, line_at, delayed = noise
     fault_step, fault_robot, stopped, fault_params, taken_buffer, before = fault
     step_s, team_s, qps, failed, filter_s, margin, infeasible, clock, asked = records
     n = state.shape[0]

@@ -270,7 +270,8 @@ class Simulation:
         plan = (team.core.arguments(measured, u_prev, out), (out.fallbacks, out.step_times_s))
         if self._filter is None:
             self._filter = safety.filter_arguments()
-        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state, noise, fault), records)
+        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state, noise, fault), records,
+                              plant.rng)
         recorder.recorded_steps(first, k, mode, blend, records)
         safety.filtered_steps(records[8][first:k], records[4:7], first, u_prev)
         plant.u_prev = u_prev.copy()
