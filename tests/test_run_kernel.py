@@ -129,3 +129,27 @@ def test_the_compiled_clock_is_perf_counter() -> None:
     read = now_s(buffer)
     after = time.perf_counter()
     assert before <= read <= after
+
+
+def _leaves(value):  # noqa: ANN001, ANN202
+    if isinstance(value, tuple):
+        for item in value:
+            yield from _leaves(item)
+    else:
+        yield value
+
+
+@pytest.mark.parametrize("overrides", [[], ["noise.measurement_position_std=0.01", "faults.stop_robot=1"]])
+def test_the_loops_tuples_hold_only_arrays_and_numbers(overrides: list[str]) -> None:
+    # numba types a tuple of arrays and numbers in C at each call into the loop, and one holding any
+    # other object (a generator) in Python: about 200 us a call instead of 16 (a hybrid run calls once a
+    # step); the generator is handed over on its own
+    sim = Simulation(_scenario("dual", "curved", overrides), seed=1)
+    sim.step()
+    (plain, noise, fault), buffers = sim._plain
+    out = sim.recorder.next_plan()
+    plan = (sim.team.core.arguments(buffers[0], buffers[1], out), (out.fallbacks, out.step_times_s))
+    for part in (plan, sim._filter, plain, noise, fault, buffers):
+        odd = [type(v).__name__ for v in _leaves(part)
+               if not isinstance(v, np.ndarray | bool | int | float | np.bool_ | np.integer | np.floating)]
+        assert odd == []
