@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from formation_mpc.errors import InputError
@@ -191,10 +191,26 @@ def waypoint_sets(draw: st.DrawFn) -> np.ndarray:
     return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
 
 
+HOOKING = np.array([[0.0, 0.0], [2.0, 0.0], [2.87758256, -0.47942554], [2.46143573, -1.38872297],
+                    [2.04528889, -2.29802039], [1.62914205, -3.20731782], [1.21299522, -4.11661525]])
+"""Waypoints (a sharp second turn after a long first leg) whose not-a-knot spline hooks at the start."""
+
+
+def test_a_spline_that_hooks_is_refused_and_the_natural_one_is_not() -> None:
+    with pytest.raises(InputError, match="cusp or a loop.*natural spline"):
+        spline_path(HOOKING, DS, "not-a-knot")
+    path = spline_path(HOOKING, DS, "natural")
+    assert np.max(np.abs(np.diff(path.yaw))) < np.pi / 2
+
+
 @settings(max_examples=60, deadline=None)
 @given(waypoint_sets(), st.sampled_from(["natural", "not-a-knot"]))
 def test_random_waypoints_give_evenly_spaced_continuous_paths(waypoints: np.ndarray, bc: str) -> None:
-    path = spline_path(waypoints, DS, bc)
+    try:
+        path = spline_path(waypoints, DS, bc)
+    except InputError as err:  # a spline that hooks or loops is refused, saying so (the test above)
+        assert "cusp or a loop" in str(err)
+        assume(False)
     steps = np.diff(path.s)
     assert np.all(steps > 0)
     np.testing.assert_allclose(steps[:-1], DS, rtol=0, atol=1e-12)
