@@ -93,11 +93,11 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         are this loop's buffers, and ``(fallbacks (n,), step_times_s (n,))`` of
         the plan buffer that ``plan_totals`` writes.
     safety : tuple
-        ``(on, (geo, fixed_pairs, raw), (sqp_iterations, bisections), floor)``
+        ``(on, (geo, fixed_pairs, raw), (sqp_iterations, bisections), floor, estimation)``
         of the run's filter (:meth:`SafetyLayer.filter_arguments`; never read
         when ``on`` is False).
     plant : tuple
-        ``(dt, monitor, ends, row, log, state, noise)``: :func:`plain_step`'s arguments,
+        ``(dt, monitor, ends, row, log, state, noise, fault)``: :func:`plain_step`'s arguments,
         the true states (n, 4), advanced in place, and ``noise = (measurement std (4,),
         actuation std, applied (n, 2), line (d, n, 2), at (1,), delayed (n, 2))``:
         :attr:`Plant.noise_arrays`, the applied inputs' buffer, the
@@ -144,7 +144,7 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         if line.shape[0]:  # the control delay: the plan of d steps ago goes on
             delay_inputs(line, line_at, planned, delayed)
             u = delayed
-        for i in range(n):  # (element by element: a slice assignment costs more than the copy)
+        for i in range(n):
             asked[k, i, 0], asked[k, i, 1] = u[i, 0], u[i, 1]
         if on:
             seen = measured
