@@ -18,7 +18,7 @@ from formation_mpc.core.jit import njit_borrowing, njit_inline
 
 
 @njit_inline
-def _advance(state: tuple, cos_t: float, sin_t: float, u: np.ndarray, k: int, dt: float) -> tuple:
+def euler_step(state: tuple, cos_t: float, sin_t: float, u: np.ndarray, k: int, dt: float) -> tuple:
     """The forward-Euler step (eqs. 4-7) from ``state = (x, y, theta, v)`` under ``u[k]``, with
     ``cos_t, sin_t`` the cosine and sine of its heading."""
     px, py, theta, v = state
@@ -67,7 +67,7 @@ def rollout_into(x0: np.ndarray, u: np.ndarray, dt: float, out: np.ndarray) -> N
     state = (x0[0], x0[1], x0[2], x0[3])
     _store(out, 0, state)
     for k in range(u.shape[0]):
-        state = _advance(state, math.cos(state[2]), math.sin(state[2]), u, k, dt)
+        state = euler_step(state, math.cos(state[2]), math.sin(state[2]), u, k, dt)
         _store(out, k + 1, state)
 
 
@@ -104,7 +104,7 @@ def rollout_linearize_into(x0: np.ndarray, u: np.ndarray, dt: float, out: np.nda
     for k in range(u.shape[0]):
         trig = (math.cos(state[2]), math.sin(state[2]))
         _jacobian_stage(k, state[2], state[3], trig, dt, A, C)
-        state = _advance(state, trig[0], trig[1], u, k, dt)
+        state = euler_step(state, trig[0], trig[1], u, k, dt)
         _store(out, k + 1, state)
 
 

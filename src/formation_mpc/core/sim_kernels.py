@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.core.jit import njit_borrowing
+from formation_mpc.core.model_kernels import euler_step
 
 
 @njit_borrowing
@@ -38,11 +39,10 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
         (``out`` may be ``state`` itself).
     """
     for i in range(state.shape[0]):
-        theta, v = state[i, 2], state[i, 3]
-        out[i, 0] = state[i, 0] + v * np.cos(theta) * dt
-        out[i, 1] = state[i, 1] + v * np.sin(theta) * dt
-        out[i, 2] = theta + inputs[i, 1] * dt
-        out[i, 3] = v + inputs[i, 0] * dt
+        theta = state[i, 2]
+        now = (state[i, 0], state[i, 1], theta, state[i, 3])
+        nxt = euler_step(now, np.cos(theta), np.sin(theta), inputs, i, dt)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = nxt
 
 
 @njit_borrowing
@@ -132,8 +132,9 @@ def fuse_estimate(estimate: np.ndarray, held: np.ndarray, measured: np.ndarray, 
         measurement (``gate`` measurement standard deviations; ``inf`` for a
         component measured without noise).
 
-    The prediction is :func:`formation_mpc.world.model.step` (as
-    :func:`team_step_states` computes it), the heading's innovation is wrapped
+    The prediction is :func:`formation_mpc.world.model.step`
+    (:func:`~formation_mpc.core.model_kernels.euler_step`, as :func:`team_step_states` takes it), the
+    heading's innovation is wrapped
     as :func:`formation_mpc.world.model.wrap_angle` wraps it.
     """
     dt, gain, limit = fusion
@@ -145,11 +146,9 @@ def fuse_estimate(estimate: np.ndarray, held: np.ndarray, measured: np.ndarray, 
         return
     two_pi = 2.0 * np.pi
     for i in range(estimate.shape[0]):
-        theta, v = estimate[i, 2], estimate[i, 3]
-        p0 = estimate[i, 0] + v * np.cos(theta) * dt
-        p1 = estimate[i, 1] + v * np.sin(theta) * dt
-        p2 = theta + applied[i, 1] * dt
-        p3 = v + applied[i, 0] * dt
+        theta = estimate[i, 2]
+        now = (estimate[i, 0], estimate[i, 1], theta, estimate[i, 3])
+        p0, p1, p2, p3 = euler_step(now, np.cos(theta), np.sin(theta), applied, i, dt)
         d0, d1, d3 = measured[i, 0] - p0, measured[i, 1] - p1, measured[i, 3] - p3
         d2 = (measured[i, 2] - p2 + np.pi) % two_pi - np.pi
         if abs(d0) > limit[0] or abs(d1) > limit[1] or abs(d2) > limit[2] or abs(d3) > limit[3]:
@@ -264,7 +263,7 @@ def watch_and_move(
     inputs: tuple, measured: np.ndarray, state: np.ndarray, dt: float, watch: tuple, book: np.ndarray,
     ends: np.ndarray,
 ) -> bool:
-    """One noise-free, fault-free step of the plant and the monitor, in place; False when a check may fire.
+    """One step of the plant and the monitor, in place; False when a check may fire.
 
     What the loop does in numpy between the filter and the end checks, in the
     same order: the monitor adds the speed each robot lost against its last
