@@ -174,7 +174,7 @@ def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
         peer_x, peer_y = w.formation_y, w.formation_y
     else:
         peer_x, peer_y = w.formation_x, w.formation_y
-    front, ahead, order = _layout(formation.offsets)
+    front, _, order = _layout(formation.offsets)
     couplings = []
     for a, b in zip(front, front[1:], strict=False):
         couplings += [Coupling(a, b, peer_x, peer_y, heading), Coupling(b, a, peer_x, peer_y, heading)]
@@ -182,7 +182,7 @@ def dual_leader(settings: Settings, formation: Formation) -> LeaderGraph:
     for i in range(formation.size):
         if i in front:
             continue
-        leader = None if ahead[i] < 0 else ahead[i]
+        leader = _ahead(formation, i)
         if leader is None:  # pragma: no cover - every robot off the front row has one ahead
             raise InputError(f"formation: robot {i} has no robot ahead of it to follow")
         follows[i] = leader
