@@ -32,7 +32,7 @@ import numpy as np
 from formation_mpc.control.layout import term_rows
 from formation_mpc.control.terms_kernel import fill_robot_terms
 from formation_mpc.core.jit import njit, njit_borrowing, njit_inline
-from formation_mpc.core.model_kernels import rollout_into
+from formation_mpc.core.model_kernels import euler_step, rollout_into
 from formation_mpc.core.robot_step import iterate
 from formation_mpc.core.separation_kernel import (
     MAX_NEIGHBOURS,
@@ -77,15 +77,13 @@ def shift_shared(preds: np.ndarray, plans: np.ndarray, dt: float) -> None:
     """
     horizon = plans.shape[1]
     for i in range(preds.shape[0]):
-        px, py = preds[i, horizon, 0], preds[i, horizon, 1]
-        theta, v = preds[i, horizon, 2], preds[i, horizon, 3]
+        theta = preds[i, horizon, 2]
+        last = (preds[i, horizon, 0], preds[i, horizon, 1], theta, preds[i, horizon, 3])
         for k in range(horizon):
             for d in range(4):
                 preds[i, k, d] = preds[i, k + 1, d]
-        preds[i, horizon, 0] = px + v * np.cos(theta) * dt
-        preds[i, horizon, 1] = py + v * np.sin(theta) * dt
-        preds[i, horizon, 2] = theta + plans[i, horizon - 1, 1] * dt
-        preds[i, horizon, 3] = v + plans[i, horizon - 1, 0] * dt
+        nxt = euler_step(last, np.cos(theta), np.sin(theta), plans[i], horizon - 1, dt)
+        preds[i, horizon, 0], preds[i, horizon, 1], preds[i, horizon, 2], preds[i, horizon, 3] = nxt
 
 
 @njit

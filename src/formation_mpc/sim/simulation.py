@@ -88,9 +88,9 @@ class Simulation:
     Attributes
     ----------
     compiled_loop : bool
-        True (the default): a plain run on the compiled core (no noise,
-        delay, fault, estimator or input filter) runs its steps in one compiled
-        call each until something needs deciding
+        True (the default): a plain run on the compiled core (no
+        ``[estimator]`` or input filter) runs its steps in one compiled call
+        each until something needs deciding
         (:mod:`formation_mpc.sim.run_kernel`). Set False to run every step in
         Python (the same results; to record or time each team-step call).
     """
