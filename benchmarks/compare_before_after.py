@@ -141,7 +141,10 @@ def measure(versions: list[Version], repeats: int, quick: bool) -> dict[str, dic
         for v in versions:
             cases[v.name][("dual", f"curved T={T}")] = v.scenario("dual", "curved", [f"mpc.horizon={T}"])
     noisy = {"measurement noise 1 cm, dual curved": ("curved", ["noise.measurement_position_std=0.01"]),
-             "actuation noise 0.1, dual turn": ("turn", ["noise.actuation_std=0.1"])}
+             "actuation noise 0.1, dual turn": ("turn", ["noise.actuation_std=0.1"]),
+             "[estimator] on, 2 cm noise, dual curved": (
+                 "curved", ["estimator.enabled=true", "noise.measurement_position_std=0.02",
+                            "noise.measurement_heading_std=0.02", "noise.actuation_std=0.04"])}
     for v in versions:
         for name, (path, overrides) in noisy.items():
             cases[v.name][("dual", name)] = v.scenario("dual", path, overrides)

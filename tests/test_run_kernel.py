@@ -75,6 +75,12 @@ CASES = [
     ("dual", "curved", ["faults.stop_robot=1", "faults.stop_time_s=2.5", "faults.stop_decel=0.0",
                         "safety.stop_on_contact=false"]),
     ("dual", "turn", ["faults.stop_robot=0", "faults.stop_time_s=1.07", "noise.actuation_std=0.05"]),
+    # the [estimator]: the team sees the filter's estimate, which predicts with the inputs taken
+    ("dual", "curved", ["estimator.enabled=true", "noise.measurement_position_std=0.02",
+                        "noise.measurement_heading_std=0.02", "noise.actuation_std=0.04"]),
+    ("dual", "turn", ["estimator.enabled=true", "noise.control_delay_steps=1", "faults.stop_robot=1",
+                      "faults.stop_time_s=2.0", "noise.measurement_position_std=0.01"]),
+    ("single", "curved", ["estimator.enabled=true", "safety.filter=false"]),
 ]
 
 
@@ -139,17 +145,33 @@ def _leaves(value):  # noqa: ANN001, ANN202
         yield value
 
 
-@pytest.mark.parametrize("overrides", [[], ["noise.measurement_position_std=0.01", "faults.stop_robot=1"]])
+@pytest.mark.parametrize("overrides", [[], ["noise.measurement_position_std=0.01", "faults.stop_robot=1",
+                                       "estimator.enabled=true"]])
 def test_the_loops_tuples_hold_only_arrays_and_numbers(overrides: list[str]) -> None:
     # numba types a tuple of arrays and numbers in C at each call into the loop, and one holding any
     # other object (a generator) in Python: about 200 us a call instead of 16 (a hybrid run calls once a
     # step); the generator is handed over on its own
     sim = Simulation(_scenario("dual", "curved", overrides), seed=1)
     sim.step()
-    (plain, noise, fault), buffers = sim._plain
+    (plain, noise, fault, estimator), buffers = sim._plain
     out = sim.recorder.next_plan()
     plan = (sim.team.core.arguments(buffers[0], buffers[1], out), (out.fallbacks, out.step_times_s))
-    for part in (plan, sim._filter, plain, noise, fault, buffers):
+    for part in (plan, sim._filter, plain, noise, fault, estimator, buffers):
         odd = [type(v).__name__ for v in _leaves(part)
                if not isinstance(v, np.ndarray | bool | int | float | np.bool_ | np.integer | np.floating)]
         assert odd == []
+
+
+def test_a_simulation_that_overrides_measure_steps_in_python() -> None:
+    # a subclass hooking measure() (to record the estimates, say) is called at every step
+    class Counting(Simulation):
+        calls = 0
+
+        def measure(self) -> np.ndarray:
+            Counting.calls += 1
+            return super().measure()
+
+    sim = Counting(_scenario("dual", "curved", ["estimator.enabled=true"]))
+    log = sim.run()
+    assert sim._plain is None
+    assert Counting.calls == log.steps

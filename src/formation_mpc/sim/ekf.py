@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_mpc.settings.schema import Settings
-from formation_mpc.world.model import linearize, step, wrap_angle
 
 _VARIANCE_FLOOR = 1e-12  # keeps R invertible when a noise level is set to 0
 
@@ -65,6 +64,11 @@ class NoiseModel:
 class Ekf:
     """Extended Kalman filter of ``n`` robots' unicycle states.
 
+    The filter's arrays are updated in place by the compiled kernels
+    :func:`~formation_mpc.core.ekf_kernel.ekf_predict` and
+    :func:`~formation_mpc.core.ekf_kernel.ekf_correct`, here and in the
+    compiled run loop (which takes them from :meth:`arrays`).
+
     Parameters
     ----------
     model : NoiseModel
@@ -84,9 +88,30 @@ class Ekf:
         self.model = model
         self.dt = float(dt)
         self.R = model.measurement_covariance()
-        self._input_cov = model.input_covariance()
-        self.x: np.ndarray | None = None
-        self.P: np.ndarray | None = None
+        self.params = np.array([self.dt, model.accel_std**2, model.yaw_rate_std**2])
+        """``[dt, accel variance, yaw-rate variance]`` (s, (m/s^2)^2, (rad/s)^2) of
+        :func:`~formation_mpc.core.ekf_kernel.ekf_predict`."""
+        self.held = np.zeros(1, dtype=np.int64)
+        """1 once the filter holds estimates."""
+        self._x = np.zeros((0, 4))
+        self._P = np.zeros((0, 4, 4))
+        self._scratch = np.zeros((3, 4, 4))
+
+    @property
+    def x(self) -> np.ndarray | None:
+        return self._x if self.held[0] else None
+
+    @property
+    def P(self) -> np.ndarray | None:
+        return self._P if self.held[0] else None
+
+    def arrays(self, n: int) -> tuple[np.ndarray, ...]:
+        """``(x (n, 4), P (n, 4, 4), held (1,), params (3,), R (4, 4), scratch (3, 4, 4))``: what the
+        kernels update and read; new (the filter not started) unless they are of ``n`` robots."""
+        if self._x.shape[0] != n:
+            self._x, self._P = np.zeros((n, 4)), np.zeros((n, 4, 4))
+            self.held[0] = 0
+        return self._x, self._P, self.held, self.params, self.R, self._scratch
 
     def predict(self, u: np.ndarray) -> None:
         """Propagate every estimate one step with commanded inputs ``u`` (n, 2).
@@ -94,12 +119,14 @@ class Ekf:
         ``x <- f(x, u)``, ``P <- F P F^T + B Q_u B^T`` with ``F``, ``B`` the
         Jacobians of :func:`~formation_mpc.world.model.step` at the estimate.
         """
-        if self.x is None or self.P is None:
+        from formation_mpc.core.ekf_kernel import ekf_predict
+
+        if not self.held[0]:
             raise RuntimeError("Ekf.predict: no estimate yet; call correct with a measurement first")
-        u = np.asarray(u, dtype=float)
-        F, B, _ = linearize(self.x, u, self.dt)
-        self.x = step(self.x, u, self.dt)
-        self.P = F @ self.P @ np.swapaxes(F, 1, 2) + B @ self._input_cov @ np.swapaxes(B, 1, 2)
+        u = np.ascontiguousarray(u, dtype=float)
+        if u.shape != (self._x.shape[0], 2):
+            raise ValueError(f"Ekf.predict: inputs of shape {u.shape}, expected ({self._x.shape[0]}, 2)")
+        ekf_predict(self._x, self._P, u, self.params, self._scratch)
 
     def correct(self, z: np.ndarray) -> np.ndarray:
         """Fuse measurements ``z`` (n, 4) and return the new estimates (a copy).
@@ -107,21 +134,14 @@ class Ekf:
         The first call starts the filter at ``z`` with covariance ``R``. The
         heading innovation is wrapped into ``[-pi, pi)``.
         """
-        z = np.asarray(z, dtype=float)
-        if self.x is None or self.P is None:
-            self.x = z.copy()
-            self.P = np.broadcast_to(self.R, (z.shape[0], 4, 4)).copy()
-            return self.x.copy()
-        innovation = z - self.x
-        innovation[:, 2] = wrap_angle(innovation[:, 2])
-        S = self.P + self.R
-        K = np.swapaxes(np.linalg.solve(S, self.P), 1, 2)  # P S^-1, S and P symmetric
-        self.x = self.x + np.einsum("nij,nj->ni", K, innovation)
-        identity = np.eye(4)
-        IK = identity - K
-        # Joseph form: stays symmetric and positive definite
-        self.P = IK @ self.P @ np.swapaxes(IK, 1, 2) + K @ self.R @ np.swapaxes(K, 1, 2)
-        return self.x.copy()
+        from formation_mpc.core.ekf_kernel import ekf_correct
+
+        z = np.ascontiguousarray(z, dtype=float)
+        if z.ndim != 2 or z.shape[1] != 4:
+            raise ValueError(f"Ekf.correct: measurements of shape {z.shape}, expected (n, 4)")
+        x, P, held, _params, R, scratch = self.arrays(z.shape[0])
+        ekf_correct(x, P, held, z, R, scratch)
+        return x.copy()
 
 
 def nees(error: np.ndarray, P: np.ndarray) -> np.ndarray:

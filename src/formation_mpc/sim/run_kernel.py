@@ -1,7 +1,7 @@
 """The steps of a plain run in one compiled call: plan, screen, move, check and log, step after step.
 
 A plain run (:meth:`formation_mpc.sim.simulation.Simulation._plain_step_data`:
-no ``[estimator]`` or user filter; noise, control delay and a stopped
+no user input filter; noise, the ``[estimator]``, control delay and a stopped
 robot are fine) on the compiled core needs Python only when the team monitor, the goal
 check or a contact asks for a decision after a step. :func:`run_steps` runs
 the steps in between in one call, each exactly as the step-by-step loop
@@ -9,7 +9,9 @@ the steps in between in one call, each exactly as the step-by-step loop
 
 1. the measured states are the true ones plus measurement noise, drawn from
    the run's generator as :meth:`Plant.measure` draws it (numba's
-   ``Generator.normal`` gives numpy's numbers and advances the same state);
+   ``Generator.normal`` gives numpy's numbers and advances the same state), and with the
+   ``[estimator]`` on, what the team sees is the filter's estimate after this measurement
+   (:func:`~formation_mpc.core.ekf_kernel.ekf_correct`, on :class:`~formation_mpc.sim.ekf.Ekf`'s arrays);
 2. the team plans (:func:`~formation_mpc.control.team_step.team_step`) into the
    recorder's plan buffer, and :func:`~formation_mpc.core.sim_kernels.plan_totals`
    shares the team step's time among the robots;
@@ -24,7 +26,9 @@ the steps in between in one call, each exactly as the step-by-step loop
    stopped robot's are overridden (:func:`~formation_mpc.core.sim_kernels.stop_fault_inputs`),
    and :func:`~formation_mpc.core.sim_kernels.plain_step` moves the plant under them (holding
    a stopped robot at rest), keeps the monitor's books and writes the log's row (the inputs
-   the plant took); when it reports something to decide, the call returns after this step.
+   the plant took); the ``[estimator]`` predicts with those inputs
+   (:func:`~formation_mpc.core.ekf_kernel.ekf_predict`); when the step reports something to decide,
+   the call returns after it.
 
 Each step is timed on the clock of ``time.perf_counter``
 (:func:`~formation_mpc.core.clock.now_s`) and what Python keeps per step (the
@@ -39,6 +43,7 @@ import numpy as np
 
 from formation_mpc.control.team_step import team_step
 from formation_mpc.core.clock import now_s
+from formation_mpc.core.ekf_kernel import ekf_correct, ekf_predict
 from formation_mpc.core.jit import njit, njit_inline
 from formation_mpc.core.sim_kernels import (
     delay_inputs,
@@ -97,7 +102,7 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         of the run's filter (:meth:`SafetyLayer.filter_arguments`; never read
         when ``on`` is False).
     plant : tuple
-        ``(dt, monitor, ends, row, log, state, noise, fault)``: :func:`plain_step`'s arguments,
+        ``(dt, monitor, ends, row, log, state, noise, fault, estimator)``: :func:`plain_step`'s arguments,
         the true states (n, 4), advanced in place, and ``noise = (measurement std (4,),
         actuation std, applied (n, 2), line (d, n, 2), at (1,), delayed (n, 2))``:
         :attr:`Plant.noise_arrays`, the applied inputs' buffer, the
@@ -105,7 +110,8 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         delayed inputs' buffer; then ``fault = (step, robot, stopped (n,), params, taken (n, 2),
         before (4,))``: the first step index of the stopped-robot fault and its robot (-1: none),
         :meth:`SafetyLayer.stop_fault_data`, and buffers for the inputs taken and the robot's
-        state before the step.
+        state before the step; ``estimator = (on, x, P, held, params, R, scratch)``: whether the
+        ``[estimator]`` is on (1) and its arrays (:meth:`Ekf.arrays`, zero-sized when off).
     records : tuple
         Per-step arrays (one entry per step index), written for the steps run:
         ``(step_s, team_s, qps, failed, filter_s, margin, infeasible, clock, asked)``:
@@ -126,7 +132,8 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     on, filt, limits, floor, estimation = safety
     geo, fixed = filt[0], filt[1]
     exact, estimate, held, fusion = estimation
-    dt, monitor, ends, row, log, state, noise, fault = plant
+    dt, monitor, ends, row, log, state, noise, fault, estimator = plant
+    ekf_on, ekf_x, ekf_P, ekf_held, ekf_params, ekf_R, ekf_scratch = estimator
     measure_std, actuation_std, applied, line, line_at, delayed = noise
     fault_step, fault_robot, stopped, fault_params, taken_buffer, before = fault
     step_s, team_s, qps, failed, filter_s, margin, infeasible, clock, asked = records
@@ -134,6 +141,9 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     for k in range(first, last):
         start = now_s(clock)
         _measure(state, rng, measure_std, measured)
+        if ekf_on:  # the team sees the filter's estimate
+            ekf_correct(ekf_x, ekf_P, ekf_held, measured, ekf_R, ekf_scratch)
+            measured[:] = ekf_x
         team_step(static, couplings, team, shared, out, qp)
         planned_at = now_s(clock)
         elapsed = planned_at - start
@@ -173,6 +183,8 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         quiet = plain_step(k, (u, taken, applied, (holding, before, stopped)), measured, state, nearest, dt,
                            monitor, ends, row, log)
         u_prev[:] = taken
+        if ekf_on:  # odometry: the inputs the plant took
+            ekf_predict(ekf_x, ekf_P, taken, ekf_params, ekf_scratch)
         step_s[k] = now_s(clock) - start
         if not quiet:
             return k + 1, True

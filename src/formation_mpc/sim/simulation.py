@@ -89,7 +89,7 @@ class Simulation:
     ----------
     compiled_loop : bool
         True (the default): a plain run on the compiled core (no
-        ``[estimator]`` or input filter) runs its steps in one compiled call
+        input filter or override of :meth:`measure`) runs its steps in one compiled call
         each until something needs deciding
         (:mod:`formation_mpc.sim.run_kernel`). Set False to run every step in
         Python (the same results; to record or time each team-step call).
@@ -199,8 +199,9 @@ class Simulation:
         """What the compiled loop (:meth:`_advance_compiled`) reuses every call, or None when the run
         needs the step in Python.
 
-        A plain run has no state estimator or user input filter: the measured
-        states are the true ones plus measurement noise, the filter acts on the
+        A plain run has no user input filter and no override of :meth:`measure` (a subclass's
+        steps in Python): the measured states are the true ones plus measurement noise (the
+        ``[estimator]``'s estimate of them when it is on), the filter acts on the
         plan held back by the control delay, its inputs plus actuation noise
         (a stopped robot's overridden) move the plant, and the compiled loop
         draws that noise from the run's generator, holds the delay's inputs in
@@ -208,7 +209,7 @@ class Simulation:
         (:mod:`formation_mpc.sim.run_kernel`).
         """
         s = self.settings
-        if self.input_filter is not None or self.estimator is not None:
+        if self.input_filter is not None or type(self).measure is not Simulation.measure:
             return None
         if not clock_available():
             return None
@@ -227,7 +228,12 @@ class Simulation:
         fault = (self._fault_step(), fa.stop_robot, *self.safety.stop_fault_data(), np.zeros((n, 2)),
                  np.zeros(4))
         plain = (float(s.mpc.dt), (monitor.watch, monitor.book), ends, rec.row_arrays, rec.log_arrays)
-        return (plain, noise, fault), buffers
+        if self.estimator is None:
+            estimator = (0, np.zeros((0, 4)), np.zeros((0, 4, 4)), np.zeros(1, dtype=np.int64), np.zeros(3),
+                         np.zeros((4, 4)), np.zeros((3, 4, 4)))
+        else:
+            estimator = (1, *self.estimator.arrays(n))
+        return (plain, noise, fault, estimator), buffers
 
     def _fault_step(self) -> int:
         """The first step index ``k`` at which the stopped-robot fault acts: the first whose time
@@ -261,7 +267,7 @@ class Simulation:
             team.update_mode()
             limit = 1
         mode, blend = self._mode or (team.mode, team.blend)
-        (plain, noise, fault), (measured, u_prev, records) = self._plain
+        (plain, noise, fault, estimator), (measured, u_prev, records) = self._plain
         first = recorder.steps
         last = min(first + limit, self.max_steps)
         u_prev[:] = plant.u_prev
@@ -270,8 +276,8 @@ class Simulation:
         plan = (team.core.arguments(measured, u_prev, out), (out.fallbacks, out.step_times_s))
         if self._filter is None:
             self._filter = safety.filter_arguments()
-        k, decide = run_steps(first, last, plan, self._filter, (*plain, plant.state, noise, fault), records,
-                              plant.rng)
+        moved = (*plain, plant.state, noise, fault, estimator)
+        k, decide = run_steps(first, last, plan, self._filter, moved, records, plant.rng)
         recorder.recorded_steps(first, k, mode, blend, records)
         safety.filtered_steps(records[8][first:k], records[4:7], first, u_prev)
         plant.u_prev = u_prev.copy()
