@@ -9,7 +9,8 @@ chosen, so importing the package or starting the CLI never imports numba.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from functools import cache
 from importlib.util import find_spec
 from pathlib import Path
@@ -40,7 +41,7 @@ def njit(function: F) -> F:
     except ImportError:
         return function
     _prepare_numba()
-    return numba.njit(cache=True, nogil=True)(function)
+    return numba.njit(cache=True, nogil=True, pipeline_class=_kernel_compiler())(function)
 
 
 PACKAGE = Path(__file__).resolve().parents[1]
@@ -90,22 +91,56 @@ def clear_stale_caches(root: Path) -> bool:
     return True
 
 
+FIRST_CLASS_NOTICE = r".*First-class function type feature is experimental"
+"""The message of numba's notice that first-class function types are experimental (a regular
+expression; numba may wrap the text in terminal highlighting, hence the leading ``.*``)."""
+
+
 @cache
 def _prepare_numba() -> bool:
     """Once per process, before the first kernel is compiled: :func:`clear_stale_caches`
-    on this package (its result returned), and numba's notice that first-class function
-    types are experimental kept off the user's terminal (the term builder calls the
-    registered terms' writers through them, :mod:`formation_mpc.control.terms_kernel`; the
-    warning says nothing a user can act on)."""
+    on this package (its result returned)."""
+    return clear_stale_caches(PACKAGE)
+
+
+@contextmanager
+def _without_first_class_notice() -> Iterator[None]:
+    """numba's notice that first-class function types are experimental ignored in this block.
+
+    The term builder calls the registered terms' writers through them
+    (:mod:`formation_mpc.control.terms_kernel`); the notice says nothing a user
+    can act on. It is issued while a kernel compiles, which is often inside a
+    caller's ``warnings.catch_warnings()`` (every pytest test runs in one) that
+    drops any filter set when the package was imported, so the filter is set
+    around each compilation instead. Every other warning passes as before.
+    """
     import warnings
 
     from numba.core.errors import NumbaExperimentalFeatureWarning
 
-    warnings.filterwarnings(
-        "ignore", message=".*First-class function type feature is experimental",
-        category=NumbaExperimentalFeatureWarning,
-    )
-    return clear_stale_caches(PACKAGE)
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore", message=FIRST_CLASS_NOTICE, category=NumbaExperimentalFeatureWarning
+        )
+        yield
+
+
+@cache
+def _kernel_compiler() -> type:
+    """numba's compiler (``numba.core.compiler.Compiler``, as ``pipeline_class``), compiling
+    under :func:`_without_first_class_notice`; the same passes, so the same machine code and caches."""
+    from numba.core.compiler import Compiler
+
+    class KernelCompiler(Compiler):
+        def compile_extra(self, func):  # noqa: ANN001, ANN202 - numba's signature
+            with _without_first_class_notice():
+                return super().compile_extra(func)
+
+        def compile_ir(self, func_ir, lifted=(), lifted_from=None):  # noqa: ANN001, ANN202
+            with _without_first_class_notice():
+                return super().compile_ir(func_ir, lifted, lifted_from)
+
+    return KernelCompiler
 
 
 def njit_inline(function: F) -> F:
@@ -122,7 +157,7 @@ def njit_inline(function: F) -> F:
     except ImportError:
         return function
     _prepare_numba()
-    return numba.njit(cache=True, nogil=True, inline="always")(function)
+    return numba.njit(cache=True, nogil=True, inline="always", pipeline_class=_kernel_compiler())(function)
 
 
 def borrowing_supported() -> bool:
@@ -152,5 +187,5 @@ def njit_borrowing(function: F) -> F:
         return function
     _prepare_numba()
     if not borrowing_supported():  # an undocumented option: a numba without it counts references
-        return numba.njit(cache=True, nogil=True)(function)
-    return numba.njit(cache=True, nogil=True, _nrt=False)(function)
+        return numba.njit(cache=True, nogil=True, pipeline_class=_kernel_compiler())(function)
+    return numba.njit(cache=True, nogil=True, _nrt=False, pipeline_class=_kernel_compiler())(function)
