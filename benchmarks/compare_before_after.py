@@ -11,6 +11,8 @@ medians (``time.process_time``) over ``--repeats`` alternations:
 * per-robot step (wall): the same from the runs' own ``log.step_times_s``;
 * ``Simulation.run`` real-time factor of dual curved at each horizon;
 * ``simulate()`` real-time factor of dual curved (the default horizon);
+* ``Simulation.run`` real-time factor of seeded noisy runs (measurement noise, actuation
+  noise, the ``[estimator]``) and of the hybrid strategy on the composite path;
 * 1000 robots in a grid on a straight aisle, safety filter off: the team step
   per control step.
 
@@ -148,6 +150,8 @@ def measure(versions: list[Version], repeats: int, quick: bool) -> dict[str, dic
     for v in versions:
         for name, (path, overrides) in noisy.items():
             cases[v.name][("dual", name)] = v.scenario("dual", path, overrides)
+    for v in versions:
+        cases[v.name][("hybrid", "composite")] = v.scenario("hybrid", "composite", [])
     grid = ['formation.shape="grid:25x40:0.5"', "safety.filter=false"]
     big = {v.name: v.scenario("dual", "straight", grid) for v in versions}
     for v in versions:  # warm: compile or load every kernel
@@ -172,6 +176,8 @@ def measure(versions: list[Version], repeats: int, quick: bool) -> dict[str, dic
             for name in noisy:  # seeded: every version draws the same noise
                 cpu, log = v.run(cases[v.name][("dual", name)], seed=7)
                 add(v, f"{name}, Simulation.run (x real time)", simulated_s(log) / cpu)
+            cpu, log = v.run(cases[v.name][("hybrid", "composite")])
+            add(v, "hybrid composite, Simulation.run (x real time)", simulated_s(log) / cpu)
             if not quick:
                 _cpu, log = v.run(big[v.name], duration_s=0.3)
                 step = float(np.median(np.asarray(log.step_times_s).sum(axis=1)))

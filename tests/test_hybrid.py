@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from formation_mpc import simulate
-from formation_mpc.control.hybrid import HybridState, blended_couplings, curvature_ahead, update
+from formation_mpc.control.hybrid import (
+    DUAL,
+    SINGLE,
+    HybridState,
+    blended_couplings,
+    curvature_ahead,
+    update,
+)
 from formation_mpc.settings.schema import StrategySettings
 from formation_mpc.world.strategies import Coupling, LeaderGraph
 
@@ -149,3 +156,42 @@ def test_blended_couplings_at_the_ends_hold_one_graph_only() -> None:
     assert blended_couplings(dual, single, 1.0, 2) == (Coupling(2, 0, 1.0, 3.0, 5.0),)
     assert blended_couplings(dual, single, 0.0, 2) == (Coupling(2, 0, 8.0, 3.0),)
     assert blended_couplings(dual, single, 0.5, 1) == ()
+
+
+def _readable_update(state: HybridState, kappa_ahead: float, settings: StrategySettings,
+                     dt: float) -> HybridState:
+    """The switching rule as it reads (the oracle of the compiled step_mode that update calls)."""
+    mode = state.mode
+    since = state.since_switch_s + dt
+    switches = state.switches
+    if since >= settings.hybrid_min_dwell_s:
+        if mode == DUAL and kappa_ahead > settings.hybrid_enter_curvature:
+            mode, since, switches = SINGLE, 0.0, switches + 1
+        elif mode == SINGLE and kappa_ahead < settings.hybrid_exit_curvature:
+            mode, since, switches = DUAL, 0.0, switches + 1
+    target = 1.0 if mode == SINGLE else 0.0
+    rate = dt / settings.hybrid_blend_s if settings.hybrid_blend_s > 0 else 1.0
+    blend = float(np.clip(state.blend + np.clip(target - state.blend, -rate, rate), 0.0, 1.0))
+    return HybridState(mode=mode, blend=blend, since_switch_s=since, switches=switches)
+
+
+@pytest.mark.parametrize("blend_s", [0.0, 0.35, 2.0])
+def test_update_equals_the_rule_as_it_reads_bit_for_bit(blend_s: float) -> None:
+    rng = np.random.default_rng(int(blend_s * 100))
+    settings = replace(SETTINGS, hybrid_blend_s=blend_s)
+    a = b = HybridState()
+    steps = np.arange(2000)
+    kappa = np.abs(0.45 + 0.4 * np.sin(steps / 40.0) + rng.normal(0.0, 0.05, steps.size))  # across both
+    for value in kappa:
+        a, b = update(a, value, settings, 0.05), _readable_update(b, value, settings, 0.05)
+        assert a == b
+    assert a.switches > 4
+
+
+def test_curvature_ahead_equals_the_window_maximum() -> None:
+    rng = np.random.default_rng(5)
+    kappa = rng.normal(0.0, 0.5, 300)
+    for index, ahead in [(0, 0), (0, 10), (17, 40), (290, 40), (299, 0), (300, 5), (400, 5)]:
+        stop = min(kappa.size, index + ahead + 1)
+        want = float(np.max(np.abs(kappa[index:stop]))) if stop > index else 0.0
+        assert curvature_ahead(kappa, index, ahead) == want

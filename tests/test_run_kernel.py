@@ -59,7 +59,10 @@ CASES = [
     ("dual", "curved", ["safety.stop_on_contact=false"]),
     # a formation break: the team brakes (the Python step) after the compiled steps
     ("dual", "turn", ["faults.break_tolerance_m=0.02"]),
-    ("hybrid", "composite", []),  # the mode is Python's: one step a call
+    # hybrid: the mode steps in the loop, which returns before a step whose mode or blend changes
+    ("hybrid", "composite", []),
+    ("hybrid", "curved", ["strategy.hybrid_blend_s=0"]),  # a switch takes the other graph at once
+    ("hybrid", "turn", ["estimator.enabled=true", "noise.measurement_position_std=0.01"]),
     # noise: the loop draws it from the run's generator as the plant does; the filter acts on
     # the safety layer's estimate
     ("dual", "curved", ["noise.measurement_position_std=0.01"]),
@@ -175,3 +178,19 @@ def test_a_simulation_that_overrides_measure_steps_in_python() -> None:
     log = sim.run()
     assert sim._plain is None
     assert Counting.calls == log.steps
+
+
+def test_a_hybrid_run_steps_its_steady_stretches_in_the_loop() -> None:
+    # a call per step only while the blend moves: the steady stretches run in one call each
+    calls = []
+
+    class Counting(Simulation):
+        def _advance_compiled(self, limit: int) -> np.ndarray:
+            calls.append(self.recorder.steps)
+            return super()._advance_compiled(limit)
+
+    log = Counting(_scenario("hybrid", "composite")).run()
+    moving = int(np.count_nonzero(np.diff(log.blend) != 0.0))
+    assert log.mode_switches > 0 and moving > 0
+    assert moving < len(calls) <= moving + log.mode_switches + 4
+    assert len(calls) < log.steps / 2

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_mpc.core.jit import njit
 from formation_mpc.settings.schema import StrategySettings
 from formation_mpc.world.strategies import Coupling, LeaderGraph
 
@@ -42,26 +43,66 @@ class HybridState:
     switches: int = 0
 
 
+MODE_STATE = ("mode", "blend", "since_switch_s", "switches")
+"""The entries of :func:`step_mode`'s ``state``: mode (0 dual, 1 single), blend, s, count."""
+MODE_PARAMS = ("hybrid_enter_curvature", "hybrid_exit_curvature", "hybrid_min_dwell_s", "hybrid_blend_s")
+"""The entries of :func:`step_mode`'s ``params``: those ``[strategy]`` fields (1/m, 1/m, s, s)."""
+
+
+@njit
 def curvature_ahead(curvature: np.ndarray, index: int, lookahead_samples: int) -> float:
-    """Largest ``|kappa|`` (1/m) of the centerline from sample ``index`` over the look-ahead."""
+    """Largest ``|kappa|`` (1/m) of the centerline from sample ``index`` over the look-ahead (0 past it)."""
     stop = min(curvature.size, index + lookahead_samples + 1)
-    return float(np.max(np.abs(curvature[index:stop]))) if stop > index else 0.0
+    largest = 0.0
+    for j in range(max(index, 0), stop):
+        largest = max(largest, abs(curvature[j]))
+    return largest
+
+
+@njit
+def step_mode(state: np.ndarray, kappa_ahead: float, params: np.ndarray, dt: float) -> None:
+    """Advance the hybrid ``state`` (4,) (:data:`MODE_STATE`) one step of ``dt`` seconds, in place.
+
+    Given the curvature ahead (1/m) and ``params`` (:data:`MODE_PARAMS`): after
+    the dwell time a switch to single leader above the enter threshold, back to
+    dual below the exit threshold (hysteresis), and the blend moving toward its
+    mode by at most ``dt / hybrid_blend_s`` (at once when that is 0), within [0, 1].
+    """
+    mode, blend, switches = state[0], state[1], state[3]
+    since = state[2] + dt
+    enter, leave, dwell, blend_s = params[0], params[1], params[2], params[3]
+    if since >= dwell:
+        if mode == 0.0 and kappa_ahead > enter:
+            mode, since, switches = 1.0, 0.0, switches + 1.0
+        elif mode == 1.0 and kappa_ahead < leave:
+            mode, since, switches = 0.0, 0.0, switches + 1.0
+    target = 1.0 if mode == 1.0 else 0.0
+    rate = dt / blend_s if blend_s > 0 else 1.0
+    move = min(max(target - blend, -rate), rate)
+    state[0], state[1], state[2], state[3] = mode, min(max(blend + move, 0.0), 1.0), since, switches
+
+
+def mode_params(settings: StrategySettings) -> np.ndarray:
+    """``params`` (4,) of :func:`step_mode` from the ``[strategy]`` settings."""
+    return np.array([float(getattr(settings, name)) for name in MODE_PARAMS])
+
+
+def as_array(state: HybridState) -> np.ndarray:
+    """``state`` as :func:`step_mode`'s array (:data:`MODE_STATE`)."""
+    return np.array([float(state.mode == SINGLE), state.blend, state.since_switch_s, float(state.switches)])
+
+
+def from_array(values: np.ndarray) -> HybridState:
+    """The :class:`HybridState` of :func:`step_mode`'s array."""
+    return HybridState(mode=SINGLE if values[0] == 1.0 else DUAL, blend=float(values[1]),
+                       since_switch_s=float(values[2]), switches=int(values[3]))
 
 
 def update(state: HybridState, kappa_ahead: float, settings: StrategySettings, dt: float) -> HybridState:
-    """The state after one step of ``dt`` seconds, given the curvature ahead (1/m)."""
-    mode = state.mode
-    since = state.since_switch_s + dt
-    switches = state.switches
-    if since >= settings.hybrid_min_dwell_s:
-        if mode == DUAL and kappa_ahead > settings.hybrid_enter_curvature:
-            mode, since, switches = SINGLE, 0.0, switches + 1
-        elif mode == SINGLE and kappa_ahead < settings.hybrid_exit_curvature:
-            mode, since, switches = DUAL, 0.0, switches + 1
-    target = 1.0 if mode == SINGLE else 0.0
-    rate = dt / settings.hybrid_blend_s if settings.hybrid_blend_s > 0 else 1.0
-    blend = float(np.clip(state.blend + np.clip(target - state.blend, -rate, rate), 0.0, 1.0))
-    return HybridState(mode=mode, blend=blend, since_switch_s=since, switches=switches)
+    """The state after one step of ``dt`` seconds, given the curvature ahead (1/m) (:func:`step_mode`)."""
+    values = as_array(state)
+    step_mode(values, float(kappa_ahead), mode_params(settings), float(dt))
+    return from_array(values)
 
 
 def blended_couplings(

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation_mpc.control.hybrid import curvature_ahead, step_mode
 from formation_mpc.control.team_step import team_step
 from formation_mpc.core.clock import now_s
 from formation_mpc.core.ekf_kernel import ekf_correct, ekf_predict
@@ -86,7 +87,8 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     whether that step left something to decide.
 
     The call stops early after a step with something to decide (the
-    monitor's or the goal check's: :func:`plain_step` returned False).
+    monitor's or the goal check's: :func:`plain_step` returned False), and before
+    a step whose hybrid mode or blend would change (then that step is not run).
 
     Parameters
     ----------
@@ -95,8 +97,15 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     plan : tuple
         :func:`team_step`'s six arguments (:meth:`TeamCore.arguments`), whose
         ``team[0]`` (measured states, n x 4) and ``team[1]`` (last inputs, n x 2)
-        are this loop's buffers, and ``(fallbacks (n,), step_times_s (n,))`` of
-        the plan buffer that ``plan_totals`` writes.
+        are this loop's buffers, ``(fallbacks (n,), step_times_s (n,))`` of
+        the plan buffer that ``plan_totals`` writes, and ``hybrid = (on, state (4,),
+        candidate (4,), curvature (N,), front (F,), ahead, params (4,))``: whether the
+        strategy is hybrid (1), its mode (:func:`~formation_mpc.control.hybrid.step_mode`'s
+        state, after step ``first``'s update, which the caller makes), a buffer, the
+        centerline's curvature (1/m), the front row's robots, the look-ahead (samples) and
+        :func:`~formation_mpc.control.hybrid.mode_params`. From the second step on, the
+        mode steps here; a step whose mode or blend would change is not run: the call
+        returns before it (the caller updates the mode and the team's graph and calls again).
     safety : tuple
         ``(on, (geo, fixed_pairs, raw), (sqp_iterations, bisections), floor, estimation)``
         of the run's filter (:meth:`SafetyLayer.filter_arguments`; never read
@@ -123,7 +132,8 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
         types a tuple holding a generator in Python, about 200 us a call, and one of arrays
         in C.
     """
-    args, totals = plan
+    args, totals, hybrid = plan
+    mode_on, mode_state, candidate, curvature, front, ahead, mode_params = hybrid
     # the team step's arguments taken from their tuple once: taking them at each step would count a
     # reference to each of their arrays, each time (atomic operations, a tenth of a step)
     static, couplings, team, shared, out, qp = args
@@ -140,6 +150,15 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
     n = state.shape[0]
     for k in range(first, last):
         start = now_s(clock)
+        if mode_on and k > first:  # the hybrid mode moves on: the loop goes on while it holds
+            index = 0
+            for f in front:
+                index = max(index, nearest[f])
+            candidate[:] = mode_state
+            step_mode(candidate, curvature_ahead(curvature, index, ahead), mode_params, dt)
+            if candidate[0] != mode_state[0] or candidate[1] != mode_state[1]:
+                return k, False
+            mode_state[:] = candidate
         _measure(state, rng, measure_std, measured)
         if ekf_on:  # the team sees the filter's estimate
             ekf_correct(ekf_x, ekf_P, ekf_held, measured, ekf_R, ekf_scratch)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_mpc.control.hybrid import as_array, from_array, mode_params
 from formation_mpc.control.protocol import Controller
 from formation_mpc.control.team import TeamPlanner
 from formation_mpc.core.clock import clock_available
@@ -158,6 +159,8 @@ class Simulation:
         self._t = 0.0  # round(recorder.steps * dt, 9), kept by _advance
         self._plain = self._plain_step_data()
         self._filter: tuple | None = None  # the safety layer's filter_arguments, at the first compiled step
+        self._no_hybrid: tuple | None = None  # run_steps' hybrid tuple when the strategy is not hybrid
+        self._hybrid_static: tuple | None = None  # and what it reads of the scenario when it is
         # the graph in force and its blend, fixed unless the strategy is hybrid
         self._mode = None if self.team.hybrid is not None else (self.team.mode, self.team.blend)
         return self.team_state(np.zeros((n, 2)))
@@ -257,7 +260,9 @@ class Simulation:
         (:func:`~formation_mpc.sim.run_kernel.run_steps`), stopping at the first step with something
         to decide; the inputs (n, 2) the last step took.
 
-        A hybrid team's mode is Python's: it steps one step a call.
+        A hybrid team's mode is updated here for the first step and in the loop for the next
+        ones, which stops before a step whose mode or blend changes (:func:`run_steps`): the
+        coupling table follows the blend, so a transition steps one step a call.
         """
         from formation_mpc.sim.run_kernel import run_steps
 
@@ -265,7 +270,6 @@ class Simulation:
         recorder, plant, team, safety = self.recorder, self.plant, self.team, self.safety
         if team.hybrid is not None:
             team.update_mode()
-            limit = 1
         mode, blend = self._mode or (team.mode, team.blend)
         (plain, noise, fault, estimator), (measured, u_prev, records) = self._plain
         first = recorder.steps
@@ -273,11 +277,14 @@ class Simulation:
         u_prev[:] = plant.u_prev
         out = recorder.next_plan()
         assert team.core is not None
-        plan = (team.core.arguments(measured, u_prev, out), (out.fallbacks, out.step_times_s))
+        hybrid = self._hybrid_arguments()
+        plan = (team.core.arguments(measured, u_prev, out), (out.fallbacks, out.step_times_s), hybrid)
         if self._filter is None:
             self._filter = safety.filter_arguments()
         moved = (*plain, plant.state, noise, fault, estimator)
         k, decide = run_steps(first, last, plan, self._filter, moved, records, plant.rng)
+        if team.hybrid is not None:  # the steps the loop ran moved the time since the last switch on
+            team.hybrid = from_array(hybrid[1])
         recorder.recorded_steps(first, k, mode, blend, records)
         safety.filtered_steps(records[8][first:k], records[4:7], first, u_prev)
         plant.u_prev = u_prev.copy()
@@ -288,6 +295,24 @@ class Simulation:
         self._end_at_cap(k)
         self.wall_time_s += time.perf_counter() - start
         return plant.u_prev
+
+    def _hybrid_arguments(self) -> tuple:
+        """:func:`run_steps`'s ``hybrid`` tuple: the team's mode now (after this step's update) and what
+        the loop steps it with; off (zero-sized) unless the strategy is hybrid."""
+        team = self.team
+        if team.hybrid is None:
+            if self._no_hybrid is None:
+                self._no_hybrid = (0, np.zeros(4), np.zeros(4), np.zeros(0), np.zeros(0, dtype=np.int64), 0,
+                                   np.zeros(4))
+            return self._no_hybrid
+        if self._hybrid_static is None:
+            s, sc = self.settings, self.scenario
+            front = np.array(sc.formation.front_row(), dtype=np.int64)
+            ahead = int(round(s.strategy.hybrid_lookahead_m / s.path.ds))
+            curvature = np.ascontiguousarray(sc.centerline.curvature, dtype=float)
+            self._hybrid_static = (curvature, front, ahead, mode_params(s.strategy))
+        curvature, front, ahead, params = self._hybrid_static
+        return (1, as_array(team.hybrid), np.zeros(4), curvature, front, ahead, params)
 
     def _advance(self, limit: int = 1) -> np.ndarray:
         """Up to ``limit`` control steps of :meth:`step` (one unless the compiled loop runs), without the
