@@ -5,7 +5,8 @@ Two kernels, the filter's two halves, over every robot of a team in place:
 * :func:`ekf_predict`: ``x <- f(x, u)`` (the forward-Euler unicycle,
   :func:`~formation_mpc.core.model_kernels.euler_step`) and
   ``P <- F P F^T + B Q_u B^T``, with ``F`` the Jacobian of the step at the
-  estimate (:func:`formation_mpc.world.model.linearize`'s ``A``) and
+  estimate (:func:`~formation_mpc.core.model_kernels.jacobian_stage`, the
+  controller's linearization: :func:`formation_mpc.world.model.linearize`'s ``A``) and
   ``B Q_u B^T`` the input noise, which reaches the heading and the speed only:
   ``dt^2`` times the yaw-rate and acceleration variances on their diagonal;
 * :func:`ekf_correct`: the measurement ``z = x + noise`` fused with gain
@@ -26,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_mpc.core.jit import njit_borrowing, njit_inline
-from formation_mpc.core.model_kernels import euler_step
+from formation_mpc.core.model_kernels import euler_step, jacobian_stage
 
 PREDICT_PARAMS = ("dt", "accel_variance", "yaw_rate_variance")
 """The entries of ``params`` of :func:`ekf_predict`: s, (m/s^2)^2, (rad/s)^2."""
@@ -62,16 +63,11 @@ def ekf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, params: np.ndarray,
     """
     dt, q_a, q_w = params[0], params[1], params[2]
     F, FP = scratch[0], scratch[1]
+    jacobian, affine = scratch[0:1], scratch[2, 0:1]  # F as the one stage of a linearization (its C unused)
     for i in range(x.shape[0]):
         theta, v = x[i, 2], x[i, 3]
         cos_t, sin_t = np.cos(theta), np.sin(theta)
-        for r in range(4):
-            for c in range(4):
-                F[r, c] = 1.0 if r == c else 0.0
-        F[0, 2] = -v * sin_t * dt  # as formation_mpc.world.model.linearize's A
-        F[0, 3] = cos_t * dt
-        F[1, 2] = v * cos_t * dt
-        F[1, 3] = sin_t * dt
+        jacobian_stage(0, theta, v, (cos_t, sin_t), dt, jacobian, affine)
         nxt = euler_step((x[i, 0], x[i, 1], theta, v), cos_t, sin_t, u, i, dt)
         x[i, 0], x[i, 1], x[i, 2], x[i, 3] = nxt
         _product(F, P[i], FP, False)

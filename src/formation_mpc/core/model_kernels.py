@@ -31,7 +31,7 @@ def _store(out: np.ndarray, k: int, state: tuple) -> None:
 
 
 @njit_inline
-def _jacobian_stage(k: int, theta: float, v: float, trig: tuple, dt: float, A: np.ndarray,
+def jacobian_stage(k: int, theta: float, v: float, trig: tuple, dt: float, A: np.ndarray,
                     C: np.ndarray) -> None:
     """Stage ``k`` of :func:`linearize_into` around heading ``theta`` and speed ``v``, ``trig = (cos, sin)``
     of ``theta``."""
@@ -91,7 +91,7 @@ def linearize_into(x_bar: np.ndarray, dt: float, A: np.ndarray, C: np.ndarray) -
     """
     for k in range(A.shape[0]):
         theta, v = x_bar[k, 2], x_bar[k, 3]
-        _jacobian_stage(k, theta, v, (math.cos(theta), math.sin(theta)), dt, A, C)
+        jacobian_stage(k, theta, v, (math.cos(theta), math.sin(theta)), dt, A, C)
 
 
 @njit_borrowing
@@ -103,7 +103,7 @@ def rollout_linearize_into(x0: np.ndarray, u: np.ndarray, dt: float, out: np.nda
     _store(out, 0, state)
     for k in range(u.shape[0]):
         trig = (math.cos(state[2]), math.sin(state[2]))
-        _jacobian_stage(k, state[2], state[3], trig, dt, A, C)
+        jacobian_stage(k, state[2], state[3], trig, dt, A, C)
         state = euler_step(state, trig[0], trig[1], u, k, dt)
         _store(out, k + 1, state)
 
