@@ -37,7 +37,7 @@ import sys
 
 import numpy as np
 
-from formation_mpc.core.jit import njit_inline
+from formation_mpc.core.jit import jit_available, njit_inline
 
 VERIFIED_DAQP = ("0.11",)
 PROBLEM_BYTES = 80
@@ -79,20 +79,22 @@ def _library() -> ctypes.CDLL:
 
 
 def _external(name: str, returns: str, arguments: tuple[str, ...]):  # noqa: ANN202 - numba or ctypes
-    """DAQP's C function ``name`` as numba links it (by symbol name), or as a ctypes function without numba.
+    """DAQP's C function ``name`` as numba links it (by symbol name), or as a ctypes function when
+    the kernels run as Python (numba missing, or its JIT off: ``NUMBA_DISABLE_JIT=1``).
 
     ``returns`` and ``arguments`` are ``"void"``, ``"int"`` (int32) or ``"ptr"``;
     pointers are passed as pointer-sized integers (``intp``), which every
-    64-bit ABI passes exactly like pointers.
+    64-bit ABI passes exactly like pointers. (Python cannot call numba's
+    external function: calling it only builds a signature, and the C code never runs.)
     """
-    try:
-        from numba import types
-    except ImportError:
+    if not jit_available():
         c_types = {"void": None, "int": ctypes.c_int32, "ptr": ctypes.c_void_p}
         fn = getattr(_LIB, name)
         fn.argtypes = [c_types[a] for a in arguments]
         fn.restype = c_types[returns]
         return fn
+    from numba import types
+
     nb_types = {"void": types.void, "int": types.int32, "ptr": types.intp}
     return types.ExternalFunction(name, nb_types[returns](*(nb_types[a] for a in arguments)))
 

@@ -20,14 +20,18 @@ F = TypeVar("F", bound=Callable)
 
 
 def jit_available() -> bool:
-    """True when numba is installed and imports, so the kernels run compiled."""
+    """True when numba is installed, imports and compiles, so the kernels run compiled.
+
+    False with numba's JIT turned off (``NUMBA_DISABLE_JIT=1``): numba then
+    hands every decorated function back as it is, and the kernels run as Python.
+    """
     if find_spec("numba") is None:
         return False
     try:
-        import numba  # noqa: F401
+        import numba
     except ImportError:  # installed but unusable (e.g. built for another numpy)
         return False
-    return True
+    return not numba.config.DISABLE_JIT
 
 
 def njit(function: F) -> F:
