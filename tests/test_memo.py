@@ -159,8 +159,8 @@ def test_built_tracks_equal_those_computed_afresh(offset_paths: str, profile: st
     for _ in range(2):
         built = build_scenario(settings, "turn")
         fresh = scenarios._track_tables.__wrapped__(
-            builtin_waypoints("turn"), 0.1, "natural", settings.path.sampling, built.formation.offsets,
-            offset_paths, settings.speed, settings.limits.v_max,
+            builtin_waypoints("turn"), replace(settings.path, ds=0.1, spline_bc="natural"),
+            built.formation.offsets, offset_paths, settings.speed, settings.limits.v_max,
         )
         for track, (own, speed, yaw, kappa, cap) in zip(built.tracks, fresh, strict=True):
             path = track.path

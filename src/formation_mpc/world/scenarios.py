@@ -14,7 +14,14 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from formation_mpc.errors import InputError, did_you_mean
-from formation_mpc.settings.schema import Settings, SpeedSettings, read_text_file, validate, warn_about
+from formation_mpc.settings.schema import (
+    PathSettings,
+    Settings,
+    SpeedSettings,
+    read_text_file,
+    validate,
+    warn_about,
+)
 from formation_mpc.settings.spec import PLAIN_DECIMAL
 from formation_mpc.world.bodies import body_radii, check_formation_fits
 from formation_mpc.world.formation import Formation, make_formation, path_to_global
@@ -648,7 +655,7 @@ def build_scenario(
     _warn_of(_path_findings(waypoints, source, *_check_keys(settings, formation)))
     p = settings.path
     line, tables, initial = _scenario_tables(
-        waypoints, p.ds, p.spline_bc, p.sampling, formation.offsets, formation.radii, formation.name,
+        waypoints, p, formation.offsets, formation.radii, formation.name,
         settings.robot.radius_m, settings.formation.offset_paths, settings.speed, settings.limits.v_max,
     )
     tracks = tuple(
@@ -676,9 +683,7 @@ def build_scenario(
 @pure_cache(maxsize=8)
 def _scenario_tables(
     waypoints: np.ndarray,
-    ds: float,
-    spline_bc: str,
-    sampling: str,
+    path: PathSettings,
     offsets: np.ndarray,
     radii: np.ndarray | None,
     formation_name: str,
@@ -696,7 +701,7 @@ def _scenario_tables(
     are their rows.
 
     A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`)
-    of checked waypoints (m), the ``[path]`` sampling, the formation's
+    of checked waypoints (m), the ``[path]`` section (its sampling), the formation's
     offsets (n, 2) and radii (m, None for ``robot.radius_m``) and name,
     ``formation.offset_paths``, the ``[speed]`` section and ``limits.v_max``
     (m/s), for :func:`build_scenario`: the formation placed at the path start,
@@ -708,8 +713,8 @@ def _scenario_tables(
         For a path too short or a turn too sharp for the formation
         (:func:`_track_tables`), or bodies that overlap.
     """
-    centerline = spline_path(waypoints, ds, spline_bc, sampling=sampling)
-    tables = _track_tables(waypoints, ds, spline_bc, sampling, offsets, offset_paths, speed_settings, v_max)
+    centerline = spline_path(waypoints, path.ds, path.spline_bc, sampling=path.sampling)
+    tables = _track_tables(waypoints, path, offsets, offset_paths, speed_settings, v_max)
     size = offsets.shape[0]
     yaw0 = float(centerline.yaw[0])
     start = np.array([centerline.x[0], centerline.y[0]])
@@ -730,9 +735,7 @@ speed cap (see :class:`~formation_mpc.world.track.RobotTrack`)."""
 @pure_cache(maxsize=8)
 def _track_tables(
     waypoints: np.ndarray,
-    ds: float,
-    spline_bc: str,
-    sampling: str,
+    path: PathSettings,
     offsets: np.ndarray,
     offset_paths: str,
     speed_settings: SpeedSettings,
@@ -741,7 +744,7 @@ def _track_tables(
     """Each robot's :data:`TrackTables` along the centerline of :func:`spline_path` (for build_scenario).
 
     A cache of a pure function (:func:`~formation_mpc.world.memo.pure_cache`)
-    of checked waypoints (m), the ``[path]`` sampling, the formation
+    of checked waypoints (m), the ``[path]`` section (its sampling), the formation
     offsets (n, 2) (m), ``formation.offset_paths``, the ``[speed]`` section
     and ``limits.v_max`` (m/s): a sweep builds the same tracks for every run.
 
@@ -750,7 +753,8 @@ def _track_tables(
     InputError
         For a path too short for the formation, or a turn too sharp for it.
     """
-    centerline = spline_path(waypoints, ds, spline_bc, sampling=sampling)
+    ds = path.ds
+    centerline = spline_path(waypoints, ds, path.spline_bc, sampling=path.sampling)
     front = float(np.max(offsets[:, 0]))
     centre = offsets.mean(axis=0)
     tracks = []
