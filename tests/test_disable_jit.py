@@ -67,10 +67,5 @@ def test_a_short_run_with_the_jit_off_gives_the_compiled_runs_inputs(interpreted
     np.testing.assert_allclose(states, compiled.states, rtol=0, atol=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core/clock.py calls numba's external clock_gettime from Python when the JIT is off: "
-    "the clock is never read, so every step time is 0",
-)
 def test_the_step_times_are_measured_with_the_jit_off(interpreted: dict) -> None:
     assert np.all(np.array(interpreted["step_times_s"]) > 0.0)

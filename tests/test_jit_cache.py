@@ -49,7 +49,10 @@ def test_borrowing_kernels_compile_without_reference_counting() -> None:
     pytest.importorskip("numba")
     import numpy as np
 
-    from formation_mpc.core.jit import borrowing_supported, njit_borrowing
+    from formation_mpc.core.jit import borrowing_supported, jit_available, njit_borrowing
+
+    if not jit_available():
+        pytest.skip("NUMBA_DISABLE_JIT is set: nothing compiles")
 
     assert borrowing_supported()
 

@@ -21,7 +21,6 @@ run by :func:`pack_settings`, whose slots :data:`FLOAT_SLOTS` and
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -40,8 +39,8 @@ except ImportError:  # pragma: no cover - without numba the kernels run as Pytho
         return items
 
 # numba calls the registered writers through a tuple of compiled functions (its "first-class
-# function" types); each call is resolved when the kernel compiles
-warnings.filterwarnings("ignore", message="First-class function type feature is experimental")
+# function" types; core/jit keeps numba's notice about them quiet); each call is resolved when the
+# kernel compiles
 STAGE_WRITERS = tuple(njit(t.write) for t in STAGE_TERMS)
 """The compiled row writers of the registered stage terms, in :data:`STAGE_TERMS` order."""
 

@@ -5,8 +5,8 @@ step and each team step itself, so a step's time in the log is what that step
 cost, without a return to Python to read a clock. :func:`now_s` reads the C
 library's ``clock_gettime(CLOCK_MONOTONIC)``, which is what ``time.perf_counter``
 reads on Linux and macOS; :func:`clock_buffer` is the two-word ``timespec`` it
-writes into, allocated once by the caller. Without numba the same function runs
-through ctypes. On a platform without ``clock_gettime`` (Windows)
+writes into, allocated once by the caller. Without numba (or with the JIT disabled) the
+same function runs through ctypes. On a platform without ``clock_gettime`` (Windows)
 :func:`clock_available` is False and the simulation steps in Python instead.
 """
 
@@ -46,11 +46,15 @@ def clock_available() -> bool:
 
 
 def _external():  # noqa: ANN202 - numba's external function or ctypes'
-    """``clock_gettime`` as numba links it by name, or the ctypes function without numba."""
-    try:
-        from numba import types
-    except ImportError:
+    """``clock_gettime`` as numba links it by name, or the ctypes function when the kernels run as
+    Python (no numba, or ``NUMBA_DISABLE_JIT=1``: an external function called from Python only
+    builds a signature)."""
+    from formation_mpc.core.jit import jit_available
+
+    if not jit_available():
         return None if _LIBC is None else _LIBC.clock_gettime
+    from numba import types
+
     return types.ExternalFunction("clock_gettime", types.int32(types.int32, types.intp))
 
 
