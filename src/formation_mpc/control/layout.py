@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 from formation_mpc.control import terms
 from formation_mpc.settings.schema import Settings
@@ -57,10 +58,18 @@ BUILT_IN_BLOCKS: tuple[TermBlock, ...] = (
 
 
 def term_blocks() -> tuple[TermBlock, ...]:
-    """The robot's own blocks, in row order: the built-in ones, then the registered stage terms."""
+    """The robot's own blocks, in row order: the built-in ones, then the registered stage terms
+    (:data:`formation_mpc.control.terms.STAGE_TERMS`)."""
+    return _blocks_of(terms.STAGE_TERMS)
+
+
+@cache
+def _blocks_of(stage_terms: tuple) -> tuple[TermBlock, ...]:
+    """:func:`term_blocks` for this tuple of stage terms (built once per tuple)."""
     return BUILT_IN_BLOCKS + tuple(
-        TermBlock(t.name, t.rows, f"control/terms/{t.name}.py", t.enabled) for t in terms.STAGE_TERMS
+        TermBlock(t.name, t.rows, f"control/terms/{t.name}.py", t.enabled) for t in stage_terms
     )
+
 
 COUPLING_ROWS = 3
 """Rows per formation coupling (x, y, theta), after the own blocks, one group per coupling."""
