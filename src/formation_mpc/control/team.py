@@ -146,6 +146,7 @@ class TeamPlanner:
         # hybrid: both graphs, blended by the mode state
         self.graph = scenario.strategy
         self.hybrid: HybridState | None = None
+        self._mode_lookahead: tuple | None = None  # what a hybrid mode update reads (mode_lookahead)
         if s.strategy.name == "hybrid":
             self.dual_graph = dual_leader(s, scenario.formation)
             self.single_graph = single_leader(s, scenario.formation)
@@ -202,16 +203,26 @@ class TeamPlanner:
             return self.graph.couplings_of(i)
         return blended_couplings(self.dual_graph, self.single_graph, self.hybrid.blend, i)
 
+    def mode_lookahead(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """What a hybrid mode update reads: the centerline's curvature (N,) (1/m), the front row's
+        robots (int64) and the look-ahead (samples) (built once)."""
+        if self._mode_lookahead is None:
+            sc, s = self.scenario, self.settings
+            self._mode_lookahead = (
+                np.ascontiguousarray(sc.centerline.curvature, dtype=float),
+                np.array(sc.formation.front_row(), dtype=np.int64),
+                int(round(s.strategy.hybrid_lookahead_m / s.path.ds)),
+            )
+        return self._mode_lookahead
+
     def update_mode(self) -> None:
         """Hybrid: read the curvature ahead of the front row and switch or blend."""
         if self.hybrid is None:
             return
-        sc = self.scenario
         s = self.settings
-        front = sc.formation.front_row()
+        curvature, front, ahead = self.mode_lookahead()
         index = int(max(self.nearest[i] for i in front))
-        ahead = int(round(s.strategy.hybrid_lookahead_m / s.path.ds))
-        kappa = curvature_ahead(sc.centerline.curvature, index, ahead)
+        kappa = curvature_ahead(curvature, index, ahead)
         self.hybrid = hybrid_update(self.hybrid, kappa, s.strategy, s.mpc.dt)
         self.graph = self.single_graph if self.hybrid.blend >= 0.5 else self.dual_graph
 

@@ -160,7 +160,7 @@ class Simulation:
         self._plain = self._plain_step_data()
         self._filter: tuple | None = None  # the safety layer's filter_arguments, at the first compiled step
         self._no_hybrid: tuple | None = None  # run_steps' hybrid tuple when the strategy is not hybrid
-        self._hybrid_static: tuple | None = None  # and what it reads of the scenario when it is
+        self._mode_params: np.ndarray | None = None  # and the mode rule's parameters when it is
         # the graph in force and its blend, fixed unless the strategy is hybrid
         self._mode = None if self.team.hybrid is not None else (self.team.mode, self.team.blend)
         return self.team_state(np.zeros((n, 2)))
@@ -305,14 +305,10 @@ class Simulation:
                 self._no_hybrid = (0, np.zeros(4), np.zeros(4), np.zeros(0), np.zeros(0, dtype=np.int64), 0,
                                    np.zeros(4))
             return self._no_hybrid
-        if self._hybrid_static is None:
-            s, sc = self.settings, self.scenario
-            front = np.array(sc.formation.front_row(), dtype=np.int64)
-            ahead = int(round(s.strategy.hybrid_lookahead_m / s.path.ds))
-            curvature = np.ascontiguousarray(sc.centerline.curvature, dtype=float)
-            self._hybrid_static = (curvature, front, ahead, mode_params(s.strategy))
-        curvature, front, ahead, params = self._hybrid_static
-        return (1, as_array(team.hybrid), np.zeros(4), curvature, front, ahead, params)
+        if self._mode_params is None:
+            self._mode_params = mode_params(self.settings.strategy)
+        curvature, front, ahead = team.mode_lookahead()
+        return (1, as_array(team.hybrid), np.zeros(4), curvature, front, ahead, self._mode_params)
 
     def _advance(self, limit: int = 1) -> np.ndarray:
         """Up to ``limit`` control steps of :meth:`step` (one unless the compiled loop runs), without the
