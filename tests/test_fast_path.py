@@ -296,3 +296,38 @@ def test_rows_that_cannot_bind_read_through_the_unicycle_rows_sparsity_drop_the_
             for a, b in zip(other[1:], kept[0][1:], strict=True):
                 np.testing.assert_array_equal(a, b)
     assert dropped > 0
+
+
+class _Weave:
+    """A user controller that weaves: its input depends on the state, so every step differs."""
+
+    def act(self, observation):  # noqa: ANN001, ANN201
+        _x, _y, theta, v = observation.state
+        return np.array([1.5 * (0.6 - v), 0.8 * np.sin(3.0 * observation.t) - 0.5 * theta])
+
+
+@pytest.mark.parametrize("strategy, path, users", [
+    ("single", "turn", (0,)),  # the leader user-driven: every follower reads its rollout
+    ("dual", "curved", (2,)),  # a follower in the middle of the solve order
+    ("hybrid", "composite", (1, 3)),
+])
+def test_a_team_with_user_controllers_plans_on_the_core_as_robot_by_robot(
+    strategy: str, path: str, users: tuple[int, ...]
+) -> None:
+    scenario = build_scenario(resolve_settings(strategy, None, []), path)
+    logs = []
+    for use_core in (True, False):
+        sim = Simulation(scenario, duration_s=6.0, seed=4, controllers={i: _Weave() for i in users})
+        sim.team.use_core = None if use_core else False
+        logs.append(sim.run())
+        assert (sim.team.core is not None) == use_core and sim._plain is None
+    core, robot_by_robot = logs
+    assert core.outcome == robot_by_robot.outcome and core.steps == robot_by_robot.steps
+    np.testing.assert_allclose(core.states, robot_by_robot.states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(core.inputs, robot_by_robot.inputs, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(core.predictions, robot_by_robot.predictions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(core.references, robot_by_robot.references, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(core.iterations, robot_by_robot.iterations)
+    np.testing.assert_array_equal(core.fallbacks, robot_by_robot.fallbacks)
+    assert np.all(core.iterations[:, list(users)] == 0)
+    assert np.all(core.step_times_s[:10] > 0.0)  # (a braking team plans nothing: 0 then)

@@ -355,6 +355,8 @@ class TeamPlanner:
             out = TeamPlan.empty(measured.shape[0], s.mpc.horizon)
         if solve and self._use_core():
             assert self.core is not None
+            for i in self.user:  # their steps first: they read only the measured states and last inputs
+                self.core.take_user_step(i, self.user_step(i, u_prev, t))
             self.core.plan(measured, u_prev, out)  # writes every entry; shifts the shared predictions
             return out
         out.clear()
@@ -380,16 +382,18 @@ class TeamPlanner:
         return out
 
     def _use_core(self) -> bool:
-        """Plan on the compiled core: every robot an MPC robot on a compiled backend, no problems kept.
+        """Plan on the compiled core: every MPC robot on a compiled backend, no problems kept.
 
-        Decided at the first step and kept for the run (the core holds the plans from then on);
-        set :attr:`use_core` to False before the first step to plan robot by robot.
+        A robot a user controller drives takes its step in Python first (:meth:`user_step`), which
+        the core publishes in the solve order. Decided at the first step and kept for the run (the
+        core holds the plans from then on); set :attr:`use_core` to False before the first step to
+        plan robot by robot.
         """
         if self.use_core is None:
             controllers = self.controllers
             self.use_core = (
                 self.fast_terms and all(c.compiled for c in controllers)
-                and core_supports_terms(self.settings) and not self.user
+                and core_supports_terms(self.settings)
                 and not any(c.keep_problems for c in controllers)
             )
             if self.use_core:
@@ -427,8 +431,14 @@ class TeamPlanner:
         chosen = near[close[np.argsort(gap[close], kind="stable")][:MAX_NEIGHBOURS]]
         return separation_rows(preds[i, 1:, :2], preds[chosen, 1:, :2], self.min_distance_m)
 
-    def _plan_user(self, i: int, u_prev: np.ndarray, t: float, out: TeamPlan) -> None:
-        """Robot ``i``'s input from its user controller, clipped to the limits; its rollout is shared."""
+    def user_step(self, i: int, u_prev: np.ndarray, t: float) -> tuple:
+        """Robot ``i``'s step from its user controller: ``(u (2,), plan (T, 2), prediction (T + 1, 4),
+        reference (4,), seconds)``, its input clipped to the limits, held over the horizon and rolled
+        out, the reference at its nearest sample (which :attr:`nearest` takes), and the time it took.
+
+        The controller sees only the measured states and the last inputs, so its step is the same
+        whenever it is made in the solve order.
+        """
         s = self.settings
         start = time.perf_counter()
         observation = Observation(
@@ -446,12 +456,18 @@ class TeamPlanner:
         self.nearest[i] = progress_index(
             self.scenario.tracks[i], self.measured[i, :2], int(self.nearest[i]), s.path.search_window
         )
+        track = self.scenario.tracks[i]
+        j = int(self.nearest[i])
+        reference = (track.path.x[j], track.path.y[j], track.path.yaw[j], track.speed[j])
+        return u, plan, prediction, reference, time.perf_counter() - start
+
+    def _plan_user(self, i: int, u_prev: np.ndarray, t: float, out: TeamPlan) -> None:
+        """Robot ``i``'s step from its user controller (:meth:`user_step`), shared and into ``out``."""
+        u, plan, prediction, reference, seconds = self.user_step(i, u_prev, t)
         self.shared.predictions[i] = prediction
         self.shared.indices[i] = self.nearest[i]
         self.shared.plans[i] = plan
-        track = self.scenario.tracks[i]
-        j = int(self.nearest[i])
         out.inputs[i] = u
-        out.references[i] = (track.path.x[j], track.path.y[j], track.path.yaw[j], track.speed[j])
+        out.references[i] = reference
         out.predictions[i] = prediction
-        out.step_times_s[i] = time.perf_counter() - start
+        out.step_times_s[i] = seconds

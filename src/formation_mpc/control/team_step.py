@@ -17,7 +17,12 @@ Arguments (packed by :class:`formation_mpc.control.team_core.TeamCore`):
   with ``links = (unlock_leader, unlock_gap, boost_leader, boost_offset, last_index)``
   and ``separation = [on, d, activation, reach]``;
 * ``couplings``: ``(ptr (n + 1,), other (K,), rel (K, 2), weights (K, 3))``;
-* ``team``: ``(measured (n, 4), u_prev (n, 2), nearest (n,), fallbacks_in_row (n,), has_plan (n,))``;
+* ``team``: ``(measured (n, 4), u_prev (n, 2), nearest (n,), fallbacks_in_row (n,), has_plan (n,),
+  users)``, ``users = (is_user (n,), inputs (n, 2), plans (n, T, 2), predictions (n, T + 1, 4),
+  references (n, 4))``: which robots a user controller drives, and their step as Python made it
+  (:meth:`~formation_mpc.control.team.TeamPlanner.user_step`: its input, constant plan, rollout
+  and reference, its nearest sample already in ``nearest``), published in the solve order
+  in place of a QP;
 * ``shared``: ``(predictions (n, T + 1, 4), indices (n, T), plans (n, T, 2))``;
 * ``out``: ``(inputs (n, 2), references (n, 4), predictions (n, T + 1, 4),
   iterations (n,), failures (n,), fallback (n,))`` with fallback 0 none, 1
@@ -222,8 +227,12 @@ def _plan_robots(static: tuple, couplings: tuple, team: tuple, shared: tuple, ou
     A, C, x_bar, u_bar, x0, up = model
     rows, targets, weights, deadband = scratch[0][0], scratch[0][1], scratch[0][2], scratch[0][3]
     horizon = u_bar.shape[0]
+    is_user = team[5][0]
     for oi in range(order.shape[0]):
         i = order[oi]
+        if is_user[i]:
+            _publish_user(i, team[5], team[2], shared, out)
+            continue
         _robot_terms(i, static, couplings, team, shared, scratch)
         if separation[0] > 0.0:
             sep = separation[1:]
@@ -247,6 +256,26 @@ def _plan_robots(static: tuple, couplings: tuple, team: tuple, shared: tuple, ou
             rollout_into(x0, u_bar, loop[0], x_bar)
         has_plan[i] = True
         _publish(i, (iterations, failures, fb), shared, out, model, scratch[0])
+
+
+@njit_inline
+def _publish_user(i: int, users: tuple, nearest: np.ndarray, shared: tuple, out: tuple) -> None:
+    """A user-driven robot ``i``'s step (``users``, see the module docstring) into ``shared`` and ``out``,
+    as :meth:`~formation_mpc.control.team.TeamPlanner.plan` publishes it: no QP, no fallback."""
+    preds, indices, plans = shared
+    u_out, ref_out, pred_out, it_out, fail_out, fb_out = out
+    _is_user, inputs, user_plans, user_preds, references = users
+    for k in range(plans.shape[1]):
+        plans[i, k, 0], plans[i, k, 1] = user_plans[i, k, 0], user_plans[i, k, 1]
+        indices[i, k] = nearest[i]
+    for k in range(preds.shape[1]):
+        for d in range(4):
+            preds[i, k, d] = user_preds[i, k, d]
+            pred_out[i, k, d] = user_preds[i, k, d]
+    u_out[i, 0], u_out[i, 1] = inputs[i, 0], inputs[i, 1]
+    for d in range(4):
+        ref_out[i, d] = references[i, d]
+    it_out[i], fail_out[i], fb_out[i] = 0, 0, 0
 
 
 @njit

@@ -202,7 +202,8 @@ class Simulation:
         """What the compiled loop (:meth:`_advance_compiled`) reuses every call, or None when the run
         needs the step in Python.
 
-        A plain run has no user input filter and no override of :meth:`measure` (a subclass's
+        A plain run has no user input filter, no user controller (Python's ``act``; the team
+        step is still the compiled core's) and no override of :meth:`measure` (a subclass's
         steps in Python): the measured states are the true ones plus measurement noise (the
         ``[estimator]``'s estimate of them when it is on), the filter acts on the
         plan held back by the control delay, its inputs plus actuation noise
@@ -212,7 +213,7 @@ class Simulation:
         (:mod:`formation_mpc.sim.run_kernel`).
         """
         s = self.settings
-        if self.input_filter is not None or type(self).measure is not Simulation.measure:
+        if self.input_filter is not None or type(self).measure is not Simulation.measure or self.team.user:
             return None
         if not clock_available():
             return None
