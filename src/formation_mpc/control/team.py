@@ -355,8 +355,11 @@ class TeamPlanner:
             out = TeamPlan.empty(measured.shape[0], s.mpc.horizon)
         if solve and self._use_core():
             assert self.core is not None
-            for i in self.user:  # their steps first: they read only the measured states and last inputs
-                self.core.take_user_step(i, self.user_step(i, u_prev, t))
+            for i in self.user:  # their steps first (they read only the measured states and last inputs),
+                # into out, which the team step publishes from in the solve order
+                u, _plan, prediction, reference, seconds = self.user_step(i, u_prev, t)
+                out.inputs[i], out.references[i], out.predictions[i] = u, reference, prediction
+                self.core.user_seconds[i] = seconds
             self.core.plan(measured, u_prev, out)  # writes every entry; shifts the shared predictions
             return out
         out.clear()

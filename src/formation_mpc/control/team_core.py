@@ -58,12 +58,11 @@ class TeamCore:
                          SEPARATION_L1, SEPARATION_QUADRATIC, s.mpc.dt)
         self.params = params
         self.loop = (float(s.mpc.dt), int(s.mpc.max_iterations), float(s.mpc.du_tolerance))
-        is_user = np.zeros(n, dtype=np.bool_)
-        is_user[list(planner.user)] = True
-        self.users = (is_user, np.zeros((n, 2)), np.zeros((n, horizon, 2)), np.zeros((n, horizon + 1, 4)),
-                      np.zeros((n, 4)))
-        """The user-driven robots and their steps (the team step's ``users``)."""
-        self._user_seconds = np.zeros(n)
+        self.is_user = np.zeros(n, dtype=np.bool_)
+        self.is_user[list(planner.user)] = True
+        """The robots a user controller drives (the team step's ``static[10]``)."""
+        self.user_seconds = np.zeros(n)
+        """Each user-driven robot's step time this control step (s), which :meth:`plan` logs."""
         reach = 2.0 * max(abs(s.limits.v_max), abs(s.limits.v_min)) * horizon * s.mpc.dt
         self.separation = np.array([float(s.safety.avoidance), planner.min_distance_m, ACTIVATION_M,
                                     planner.min_distance_m + ACTIVATION_M + reach])
@@ -147,44 +146,37 @@ class TeamCore:
                 self._size_buffers(most)
             pack = p._track_packs[0]
             static = (self.tracks, self.track_ptr, pack[5], pack[6], p._terms_settings, self.params,
-                      self.loop, order, links, self.separation)
+                      self.loop, order, links, self.separation, self.is_user)
             self._static = (blend, static, (ptr, other, rel, weights),
                             (self.B, self.ws.buffers(), self.daqp.as_tuple(), self.buffers))
         _, static, couplings, qp = self._static
-        team = (measured, u_prev, p.nearest, self.in_row, self.has_plan, self.users)
+        team = (measured, u_prev, p.nearest, self.in_row, self.has_plan)
         sh = p.shared
         return (
             static, couplings, team, (sh.predictions, sh.indices, sh.plans),
             (out.inputs, out.references, out.predictions, out.iterations, self._failures, self._fallback), qp,
         )
 
-    def take_user_step(self, i: int, step: tuple) -> None:
-        """User-driven robot ``i``'s step of this control step (:meth:`TeamPlanner.user_step`), which
-        the next :meth:`plan` publishes."""
-        u, plan, prediction, reference, seconds = step
-        _is_user, inputs, plans, predictions, references = self.users
-        inputs[i], plans[i], predictions[i], references[i] = u, plan, prediction, reference
-        self._user_seconds[i] = seconds
-
     def plan(self, measured: np.ndarray, u_prev: np.ndarray, out: TeamPlan) -> None:
         """Plan every robot into ``out`` from the measured states (n, 4) and last inputs (n, 2).
 
-        Every array entry of ``out`` is written; its QP times and failures are added to. The
-        team step's time is shared among the MPC robots; a user-driven robot's is its own step's
-        (:meth:`take_user_step`).
+        Every array entry of ``out`` is written (a user-driven robot's input, reference and
+        prediction are its step's, which the caller wrote in ``out`` before: see
+        :meth:`TeamPlanner.plan`); its QP times and failures are added to. The team step's time is
+        shared among the MPC robots; a user-driven robot's is its own step's (:attr:`user_seconds`).
         """
         start = time.perf_counter()
         args = self.arguments(np.ascontiguousarray(measured, dtype=float),
                               np.ascontiguousarray(u_prev, dtype=float), out)
         self._team_step(*args)
         elapsed = time.perf_counter() - start
-        is_user = self.users[0]
+        is_user = self.is_user
         planned = measured.shape[0] - int(np.count_nonzero(is_user))
         # one call for the team: its time shared evenly
         total, failed = self._totals((out.iterations, self._failures, self._fallback, out.fallbacks,
                                       out.step_times_s), elapsed / max(planned, 1))
         if planned < is_user.size:
-            out.step_times_s[is_user] = self._user_seconds[is_user]
+            out.step_times_s[is_user] = self.user_seconds[is_user]
         if total:
             out.qp_times_s.extend([elapsed / total] * total)
         out.qp_failures += failed

@@ -13,16 +13,15 @@ agree at every step).
 Arguments (packed by :class:`formation_mpc.control.team_core.TeamCore`):
 
 * ``static``: ``(tracks (5, L), track_ptr (n + 1,), center_yaw, center_kappa,
-  terms_settings, qp_params (n, 11), loop, order (n,), links, separation)``,
-  with ``links = (unlock_leader, unlock_gap, boost_leader, boost_offset, last_index)``
-  and ``separation = [on, d, activation, reach]``;
+  terms_settings, qp_params (n, 11), loop, order (n,), links, separation, is_user (n,))``,
+  with ``links = (unlock_leader, unlock_gap, boost_leader, boost_offset, last_index)``,
+  ``separation = [on, d, activation, reach]`` and ``is_user`` the robots a user controller
+  drives: their step, made in Python before the call
+  (:meth:`~formation_mpc.control.team.TeamPlanner.user_step`: the input in ``out``'s inputs,
+  held over the horizon, its rollout and reference in ``out``'s, its nearest sample in
+  ``nearest``), is published in the solve order in place of a QP;
 * ``couplings``: ``(ptr (n + 1,), other (K,), rel (K, 2), weights (K, 3))``;
-* ``team``: ``(measured (n, 4), u_prev (n, 2), nearest (n,), fallbacks_in_row (n,), has_plan (n,),
-  users)``, ``users = (is_user (n,), inputs (n, 2), plans (n, T, 2), predictions (n, T + 1, 4),
-  references (n, 4))``: which robots a user controller drives, and their step as Python made it
-  (:meth:`~formation_mpc.control.team.TeamPlanner.user_step`: its input, constant plan, rollout
-  and reference, its nearest sample already in ``nearest``), published in the solve order
-  in place of a QP;
+* ``team``: ``(measured (n, 4), u_prev (n, 2), nearest (n,), fallbacks_in_row (n,), has_plan (n,))``;
 * ``shared``: ``(predictions (n, T + 1, 4), indices (n, T), plans (n, T, 2))``;
 * ``out``: ``(inputs (n, 2), references (n, 4), predictions (n, T + 1, 4),
   iterations (n,), failures (n,), fallback (n,))`` with fallback 0 none, 1
@@ -227,11 +226,11 @@ def _plan_robots(static: tuple, couplings: tuple, team: tuple, shared: tuple, ou
     A, C, x_bar, u_bar, x0, up = model
     rows, targets, weights, deadband = scratch[0][0], scratch[0][1], scratch[0][2], scratch[0][3]
     horizon = u_bar.shape[0]
-    is_user = team[5][0]
+    is_user = static[10]
     for oi in range(order.shape[0]):
         i = order[oi]
         if is_user[i]:
-            _publish_user(i, team[5], team[2], shared, out)
+            _publish_user(i, team[2], shared, out)
             continue
         _robot_terms(i, static, couplings, team, shared, scratch)
         if separation[0] > 0.0:
@@ -259,22 +258,18 @@ def _plan_robots(static: tuple, couplings: tuple, team: tuple, shared: tuple, ou
 
 
 @njit_inline
-def _publish_user(i: int, users: tuple, nearest: np.ndarray, shared: tuple, out: tuple) -> None:
-    """A user-driven robot ``i``'s step (``users``, see the module docstring) into ``shared`` and ``out``,
-    as :meth:`~formation_mpc.control.team.TeamPlanner.plan` publishes it: no QP, no fallback."""
+def _publish_user(i: int, nearest: np.ndarray, shared: tuple, out: tuple) -> None:
+    """A user-driven robot ``i``'s step, already in ``out`` (see ``static`` in the module docstring),
+    into ``shared`` as :meth:`~formation_mpc.control.team.TeamPlanner.plan` publishes it: its input
+    held over the horizon, its rollout, its nearest sample; no QP, no fallback."""
     preds, indices, plans = shared
-    u_out, ref_out, pred_out, it_out, fail_out, fb_out = out
-    _is_user, inputs, user_plans, user_preds, references = users
+    u_out, _ref_out, pred_out, it_out, fail_out, fb_out = out
     for k in range(plans.shape[1]):
-        plans[i, k, 0], plans[i, k, 1] = user_plans[i, k, 0], user_plans[i, k, 1]
+        plans[i, k, 0], plans[i, k, 1] = u_out[i, 0], u_out[i, 1]
         indices[i, k] = nearest[i]
     for k in range(preds.shape[1]):
         for d in range(4):
-            preds[i, k, d] = user_preds[i, k, d]
-            pred_out[i, k, d] = user_preds[i, k, d]
-    u_out[i, 0], u_out[i, 1] = inputs[i, 0], inputs[i, 1]
-    for d in range(4):
-        ref_out[i, d] = references[i, d]
+            preds[i, k, d] = pred_out[i, k, d]
     it_out[i], fail_out[i], fb_out[i] = 0, 0, 0
 
 
