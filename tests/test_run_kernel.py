@@ -194,3 +194,17 @@ def test_a_hybrid_run_steps_its_steady_stretches_in_the_loop() -> None:
     assert log.mode_switches > 0 and moving > 0
     assert moving < len(calls) <= moving + log.mode_switches + 4
     assert len(calls) < log.steps / 2
+
+
+def test_a_measure_set_on_the_instance_is_called_at_every_step() -> None:
+    sim = Simulation(_scenario("dual", "curved", ["estimator.enabled=true"]))
+    calls = []
+    measure = sim.measure
+
+    def counted() -> np.ndarray:
+        calls.append(sim.t)
+        return measure()
+
+    sim.measure = counted  # type: ignore[method-assign]
+    log = sim.run()
+    assert len(calls) == log.steps

@@ -289,18 +289,8 @@ def time_run(
     sim = Simulation(scenario, duration_s=duration_s, backends=[backend() for _ in range(n)])
     for controller in sim.controllers:
         controller.keep_problems = keep_problems
-    stamps: list[float] = []
-    measure = sim.measure
-
-    def stamped_measure() -> np.ndarray:
-        stamps.append(time.perf_counter())
-        return measure()
-
-    sim.measure = stamped_measure  # type: ignore[method-assign]
     log = sim.run()
-    sim_steps = getattr(log, "sim_step_times_s", None)
-    if sim_steps is None:
-        sim_steps = np.diff(stamps)  # the last step has no next stamp and is left out
+    sim_steps = log.sim_step_times_s  # each step's time, measured in the step itself
     dt = scenario.settings.mpc.dt
     worst = np.max(log.step_times_s, axis=1) if log.steps else np.zeros(0)
     problems = [p for c in sim.controllers for p in c.problems] if keep_problems else []

@@ -251,9 +251,11 @@ class Simulation:
         return k
 
     def _compiled(self) -> bool:
-        """Whether the next step runs in the compiled loop: a plain run, not braking, planned on the core."""
+        """Whether the next step runs in the compiled loop: a plain run, not braking, planned on the core,
+        and no :meth:`measure` of this instance's own (one set on it after the reset, say) to call."""
         return (
             self._plain is not None and not self.braking and self.compiled_loop and self.team._use_core()
+            and "measure" not in self.__dict__
         )
 
     def _advance_compiled(self, limit: int) -> np.ndarray:
