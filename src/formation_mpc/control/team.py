@@ -24,11 +24,12 @@ from formation_mpc.control.layout import term_rows
 from formation_mpc.control.protocol import Controller, Observation, clip_input
 from formation_mpc.control.reference import progress_index
 from formation_mpc.control.separation import ACTIVATION_M, candidate_pairs, separation_rows
+from formation_mpc.core.model_kernels import rollout_into
 from formation_mpc.core.separation_kernel import MAX_NEIGHBOURS
 from formation_mpc.errors import InputError
 from formation_mpc.qp import Backend, StateInequalities, StateTerms
 from formation_mpc.settings.schema import Settings
-from formation_mpc.world.model import rollout, rollouts_at_rest, step
+from formation_mpc.world.model import rollouts_at_rest, step
 from formation_mpc.world.scenarios import Scenario
 from formation_mpc.world.strategies import dual_leader, single_leader
 
@@ -455,7 +456,8 @@ class TeamPlanner:
         lim = self.controllers[i].settings.limits
         u = clip_input(raw, u_prev[i], lim.a_max, lim.omega_max, lim.domega_max * s.mpc.dt)
         plan = np.tile(u, (s.mpc.horizon, 1))
-        prediction = rollout(self.measured[i], plan, s.mpc.dt)
+        prediction = np.empty((s.mpc.horizon + 1, 4))
+        rollout_into(np.ascontiguousarray(self.measured[i], dtype=float), plan, s.mpc.dt, prediction)
         self.nearest[i] = progress_index(
             self.scenario.tracks[i], self.measured[i, :2], int(self.nearest[i]), s.path.search_window
         )
