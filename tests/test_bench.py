@@ -50,7 +50,7 @@ def test_report_has_the_documented_sections(quick_report: tuple[dict, str]) -> N
     data, _ = quick_report
     assert set(data) == {
         "machine", "options", "scenarios", "horizon_scaling", "path_length_scaling", "path_length_cost_ratio",
-        "robots_scaling", "targets",
+        "robots_scaling", "targets", "run_kinds",
     }
     assert data["options"]["quick"] is True
     assert data["machine"]["nproc"] >= 1 and data["machine"]["python"]
@@ -147,3 +147,18 @@ def test_targets_table_states_each_target_with_its_figure(quick_report: tuple[di
     qp = data["targets"]["qp"]
     assert 0 < qp["daqp_c_floor_us"] < qp["qp_us"]
     assert qp["distance_to_floor"] > 1.0
+
+
+def test_run_kinds_name_the_code_each_kind_runs_on(quick_report: tuple[dict, str]) -> None:
+    data, text = quick_report
+    kinds = {r["kind"]: r for r in data["run_kinds"]}
+    assert list(kinds)[0] == "plain"
+    for r in kinds.values():
+        assert r["steps"] > 0 and r["cpu_s"] > 0 and r["realtime_factor"] > 0
+        assert r["kind"] in text
+    compiled = {"plain", "measurement noise 1 cm", "[estimator] on, 2 cm noise", "control delay 2 steps",
+                "hybrid strategy"}
+    assert {k for k, r in kinds.items() if r["code"] == "compiled loop"} == compiled
+    assert kinds["a user controller on robot 2"]["code"] == "Python steps, compiled team step"
+    assert kinds["stepping API: step() to the end"]["code"] == "compiled loop, a call per step"
+    assert kinds["a user controller on robot 2"]["outcome"] == "goal"

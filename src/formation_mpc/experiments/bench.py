@@ -197,11 +197,13 @@ class BenchReport:
     path_length_scaling: list[ScalingPoint]
     robots_scaling: list[ScalingPoint]
     targets: dict[str, Any] | None = None
+    run_kinds: list[dict[str, Any]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON layout: ``machine``, ``options``, ``scenarios``, ``horizon_scaling``,
         ``path_length_scaling``, ``path_length_cost_ratio`` (median simulation step on the
-        longest aisle over the shortest) and ``robots_scaling``."""
+        longest aisle over the shortest), ``robots_scaling``, ``targets`` and ``run_kinds``
+        (:mod:`formation_mpc.experiments.run_kinds`)."""
         lengths = self.path_length_scaling
         ratio = None
         if len(lengths) >= 2:
@@ -215,6 +217,7 @@ class BenchReport:
             "path_length_cost_ratio": ratio,
             "robots_scaling": [p.to_dict() for p in self.robots_scaling],
             "targets": self.targets,
+            "run_kinds": self.run_kinds,
         }
 
 
@@ -514,6 +517,10 @@ def run_bench(
     from formation_mpc.experiments.targets import measure_targets
 
     targets = measure_targets(quick=quick, progress=say)
+    say("run kinds: noise, the estimator, the hybrid mode, a user controller, step()")
+    from formation_mpc.experiments.run_kinds import measure_run_kinds
+
+    kinds = measure_run_kinds(repeats)
     return BenchReport(
         machine=machine_info(),
         options={
@@ -527,6 +534,7 @@ def run_bench(
         path_length_scaling=length_points,
         robots_scaling=robot_points,
         targets=targets,
+        run_kinds=kinds,
     )
 
 
@@ -581,6 +589,10 @@ def format_report(report: BenchReport) -> str:
     lines.append(
         f"cost per step, longest over shortest aisle: {_fmt(data['path_length_cost_ratio'], 2)}x"
     )
+    if data.get("run_kinds"):
+        from formation_mpc.experiments.run_kinds import format_run_kinds
+
+        lines += ["", *format_run_kinds(data["run_kinds"])]
     lines += ["", "team size scaling (dual, grid teams 0.5 m apart, straight)", _scaling_header("robots")]
     lines += [
         _scaling_row(str(p["robots"]), p) + f"   {p['sim_step_per_robot_us']:.0f} us per robot"
