@@ -100,7 +100,6 @@ PAPER = {
 }
 
 
-@pytest.mark.slow
 def test_paper_scripts_preset_reproduces_the_papers_results(cli, tmp_path: Path) -> None:
     import csv
 

@@ -171,7 +171,6 @@ def test_formation_file_radii_are_bodies(tmp_path: Path) -> None:
         simulate(strategy="single", path="straight", overrides=[f'formation.shape="{shape}"'])
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_no_contact_in_noise_free_grid_runs(strategy: str, unseen_path: str) -> None:
     for path in ("straight", "turn", "curved", "composite", unseen_path):
@@ -179,7 +178,6 @@ def test_no_contact_in_noise_free_grid_runs(strategy: str, unseen_path: str) -> 
         assert min_centre_distance(r.log.states) >= 0.30, path
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize("horizon", [5, 10])
 def test_no_contact_in_noisy_batches(strategy: str, horizon: int) -> None:
@@ -191,7 +189,6 @@ def test_no_contact_in_noisy_batches(strategy: str, horizon: int) -> None:
             assert m["contact_steps"] == 0, (path, seed)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_no_contact_whichever_robot_stops_whenever(strategy: str) -> None:
     for path in ("straight", "turn", "curved", "composite"):
