@@ -261,3 +261,42 @@ def test_the_stop_fault_kernels_are_the_plants_numpy_rules() -> None:
             want_stopped[r] = True
         hold_stopped(r, before[r].copy(), after, stopped)
         assert np.array_equal(after, want) and np.array_equal(stopped, want_stopped)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_noise_draws_are_numpys_bit_for_bit(seed: int) -> None:
+    from formation_mpc.core.sim_kernels import actuate_into, measure_into
+
+    rng = np.random.default_rng(seed)
+    state, u = rng.normal(size=(5, 4)), rng.normal(size=(5, 2))
+    std = np.array([0.02, 0.02, 0.01, 0.03])
+    ours, theirs = np.random.default_rng(100 + seed), np.random.default_rng(100 + seed)
+    measured = np.empty((5, 4))
+    measure_into(state, ours, std, measured)
+    np.testing.assert_array_equal(measured, state + theirs.normal(0.0, 1.0, state.shape) * std)
+    applied = np.empty((5, 2))
+    actuate_into(u, ours, 0.07, applied)
+    np.testing.assert_array_equal(applied, u + theirs.normal(0.0, 0.07, u.shape))
+    assert ours.bit_generator.state == theirs.bit_generator.state
+    before = ours.bit_generator.state  # no noise: no draw
+    measure_into(state, ours, np.zeros(4), measured)
+    actuate_into(u, ours, 0.0, applied)
+    np.testing.assert_array_equal(measured, state)
+    np.testing.assert_array_equal(applied, u)
+    assert ours.bit_generator.state == before
+
+
+def test_the_plants_braking_inputs_are_the_clipped_rule_as_it_reads() -> None:
+    from formation_mpc.settings.schema import resolve_settings
+    from formation_mpc.sim.plant import Plant
+
+    settings = resolve_settings("dual", None, [])
+    rng = np.random.default_rng(4)
+    plant = Plant(settings, np.zeros((6, 4)), rng)
+    plant.state = np.column_stack([np.zeros((6, 3)), np.array([3.0, 0.5, 0.0, -0.2, 1e-3, -4.0])])
+    plant.u_prev = np.column_stack([np.zeros(6), np.array([0.5, -0.5, 0.01, -0.01, 0.0, 2.0])])
+    lim, dt = settings.limits, settings.mpc.dt
+    step_w = lim.domega_max * dt
+    a = np.clip(-plant.state[:, 3] / dt, -lim.a_max, lim.a_max)
+    omega = np.clip(0.0, plant.u_prev[:, 1] - step_w, plant.u_prev[:, 1] + step_w)
+    np.testing.assert_array_equal(plant.braking_inputs(), np.column_stack([a, omega]))

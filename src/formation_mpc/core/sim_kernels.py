@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mpc.core.jit import njit_borrowing
+from formation_mpc.core.jit import njit, njit_borrowing, njit_inline
 from formation_mpc.core.model_kernels import euler_step
 
 
@@ -45,6 +45,33 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = nxt
 
 
+@njit_inline
+def measure_into(state: np.ndarray, rng: np.random.Generator, std: np.ndarray, out: np.ndarray) -> None:
+    """``out`` = the true ``state`` (n, 4) plus measurement noise drawn from ``rng``: a standard
+    normal per entry, row by row, times ``std`` (4,) of its component (m, m, rad, m/s); no draw when
+    ``std`` is all zero. :meth:`~formation_mpc.sim.plant.Plant.measure` and the compiled loop both
+    draw with it."""
+    if not (std[0] != 0.0 or std[1] != 0.0 or std[2] != 0.0 or std[3] != 0.0):
+        out[:] = state
+        return
+    for i in range(state.shape[0]):
+        for c in range(4):
+            out[i, c] = state[i, c] + rng.normal(0.0, 1.0) * std[c]
+
+
+@njit_inline
+def actuate_into(u: np.ndarray, rng: np.random.Generator, std: float, out: np.ndarray) -> None:
+    """``out`` = the inputs ``u`` (n, 2) plus actuation noise of standard deviation ``std`` (m/s^2 and
+    rad/s) drawn from ``rng``, row by row; no draw when ``std`` is 0. :meth:`Plant.advance` and the
+    compiled loop both draw with it."""
+    if std <= 0.0:
+        out[:] = u
+        return
+    for i in range(u.shape[0]):
+        for c in range(2):
+            out[i, c] = u[i, c] + rng.normal(0.0, std)
+
+
 @njit_borrowing
 def braking_accel(v: float, a_max: float, dt: float) -> float:
     """The backup policy's acceleration at speed ``v`` (m/s): to rest in one step, at most ``a_max``."""
@@ -59,6 +86,33 @@ def toward_zero(w: float, step: float) -> float:
     if w < -step:
         return w + step
     return 0.0
+
+
+@njit
+def braking_inputs(
+    x: np.ndarray, u_prev: np.ndarray, a_max: float, domega_step: float, dt: float
+) -> np.ndarray:
+    """The backup policy's inputs (n, 2): brake at up to ``a_max``, yaw rate toward 0 by ``domega_step``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, 4)
+        States ``[x, y, theta, v]``.
+    u_prev : ndarray, shape (n, 2)
+        Inputs applied the step before (the yaw-rate change is bounded from them).
+    a_max : float
+        Largest deceleration (m/s^2).
+    domega_step : float
+        Largest yaw-rate change in one step (rad/s).
+    dt : float
+        Step (s).
+    """
+    n = x.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        out[i, 0] = braking_accel(x[i, 3], a_max, dt)
+        out[i, 1] = toward_zero(u_prev[i, 1], domega_step)
+    return out
 
 
 @njit_borrowing

@@ -19,7 +19,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from formation_mpc.core.sim_kernels import delay_inputs, team_step_states
+from formation_mpc.core.sim_kernels import (
+    actuate_into,
+    braking_inputs,
+    delay_inputs,
+    measure_into,
+    team_step_states,
+)
 from formation_mpc.errors import InputError
 from formation_mpc.settings.schema import Settings
 
@@ -96,9 +102,12 @@ class Plant:
 
     def measure(self) -> np.ndarray:
         """The states the controllers see: the true states plus measurement noise."""
-        if not self._measure_noise:  # no draw at all: a noise-free run uses no random numbers
-            return self.state.copy()
-        return self.state + self.rng.normal(0.0, 1.0, self.state.shape) * self._std
+        out = np.empty(self.state.shape)
+        if not self._measure_noise:  # no draw at all (nor the generator handed to compiled code)
+            out[:] = self.state
+            return out
+        measure_into(self.state, self.rng, self._std, out)
+        return out
 
     def _moved(self, applied: np.ndarray) -> np.ndarray:
         """The true states one step ``dt`` on under the ``applied`` inputs (n, 2), as a new array."""
@@ -112,13 +121,13 @@ class Plant:
         return faults.stop_robot if 0 <= faults.stop_robot and t >= faults.stop_time_s else -1
 
     def braking_inputs(self) -> np.ndarray:
-        """Inputs that brake every robot at up to ``a_max`` and bring its yaw rate to 0."""
+        """Inputs that brake every robot at up to ``a_max`` and bring its yaw rate to 0
+        (:func:`~formation_mpc.core.sim_kernels.braking_inputs`, the safety filter's backup policy)."""
         lim = self.settings.limits
         dt = self.settings.mpc.dt
-        step_w = lim.domega_max * dt
-        a = np.clip(-self.state[:, 3] / dt, -lim.a_max, lim.a_max)
-        omega = np.clip(0.0, self.u_prev[:, 1] - step_w, self.u_prev[:, 1] + step_w)
-        return np.column_stack([a, omega])
+        state = np.ascontiguousarray(self.state, dtype=float)
+        u_prev = np.ascontiguousarray(self.u_prev, dtype=float)
+        return braking_inputs(state, u_prev, lim.a_max, lim.domega_max * dt, dt)
 
     def advance(self, commanded: np.ndarray, t: float, measured: np.ndarray, braking: bool) -> np.ndarray:
         """Move the team one step ``dt`` under the ``commanded`` inputs (n, 2).
@@ -139,9 +148,9 @@ class Plant:
             u_now = delayed
         if self.input_filter is not None:
             u_now = np.asarray(self.input_filter(t, measured, u_now.copy()), dtype=float)
-        applied = u_now.copy()
+        applied = np.array(u_now, dtype=float)
         if self._actuation_std > 0 and not braking:
-            applied += self.rng.normal(0.0, self._actuation_std, applied.shape)
+            actuate_into(np.ascontiguousarray(u_now, dtype=float), self.rng, self._actuation_std, applied)
         if self.safety is not None:
             if not self._stop_fault:  # no stopped robot in this run: the plain step
                 self.state = self._moved(applied)

@@ -45,39 +45,17 @@ from formation_mpc.control.hybrid import curvature_ahead, step_mode
 from formation_mpc.control.team_step import team_step
 from formation_mpc.core.clock import now_s
 from formation_mpc.core.ekf_kernel import ekf_correct, ekf_predict
-from formation_mpc.core.jit import njit, njit_inline
+from formation_mpc.core.jit import njit
 from formation_mpc.core.sim_kernels import (
+    actuate_into,
     delay_inputs,
     fuse_estimate,
+    measure_into,
     plain_step,
     plan_totals,
     stop_fault_inputs,
 )
 from formation_mpc.sim.safety_filter import resolve_inputs, screen
-
-
-@njit_inline
-def _measure(state: np.ndarray, rng: np.random.Generator, std: np.ndarray, measured: np.ndarray) -> None:
-    """``measured`` = the true ``state`` (n, 4) plus measurement noise: :meth:`Plant.measure`'s draws
-    (standard normals, row by row, times ``std`` (4,) per component), none when ``std`` is all zero."""
-    if not (std[0] != 0.0 or std[1] != 0.0 or std[2] != 0.0 or std[3] != 0.0):
-        measured[:] = state
-        return
-    for i in range(state.shape[0]):
-        for c in range(4):
-            measured[i, c] = state[i, c] + rng.normal(0.0, 1.0) * std[c]
-
-
-@njit_inline
-def _actuate(u: np.ndarray, rng: np.random.Generator, std: float, applied: np.ndarray) -> None:
-    """``applied`` = ``u`` (n, 2) plus actuation noise (:meth:`Plant.advance`'s draws); ``u`` when
-    ``std`` is 0."""
-    if std <= 0.0:
-        applied[:] = u
-        return
-    for i in range(u.shape[0]):
-        for c in range(2):
-            applied[i, c] = u[i, c] + rng.normal(0.0, std)
 
 
 @njit
@@ -159,7 +137,7 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
             if candidate[0] != mode_state[0] or candidate[1] != mode_state[1]:
                 return k, False
             mode_state[:] = candidate
-        _measure(state, rng, measure_std, measured)
+        measure_into(state, rng, measure_std, measured)
         if ekf_on:  # the team sees the filter's estimate
             ekf_correct(ekf_x, ekf_P, ekf_held, measured, ekf_R, ekf_scratch)
             measured[:] = ekf_x
@@ -186,7 +164,7 @@ def run_steps(first: int, last: int, plan: tuple, safety: tuple, plant: tuple, r
                 u, h, doomed = resolve_inputs(seen, u.copy(), u_prev, filt, limits, floor)
                 infeasible[k] = doomed
             filter_s[k], margin[k] = now_s(clock) - planned_at, h
-        _actuate(u, rng, actuation_std, applied)
+        actuate_into(u, rng, actuation_std, applied)
         taken = u
         holding = -1
         if fault_robot >= 0 and k >= fault_step:  # the stopped robot's inputs, as the plant overrides them

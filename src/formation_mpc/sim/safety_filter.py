@@ -64,7 +64,7 @@ import numpy as np
 
 from formation_mpc.core.daqp_c import quadprog, settings_buffer, struct_buffers
 from formation_mpc.core.jit import njit, njit_borrowing
-from formation_mpc.core.sim_kernels import braking_accel, toward_zero
+from formation_mpc.core.sim_kernels import braking_accel, braking_inputs, toward_zero
 from formation_mpc.sim.neighbours import SCAN_ALL_BELOW, all_pairs, clusters, near_pairs
 
 ACTIVE_M = 0.02  # m: a row closer than this to its floor enters the QP
@@ -72,33 +72,6 @@ CUTOFF_PAD_M = 1e-6  # m: beyond rounding, the room a pair past the cutoff keeps
 JACOBIAN_STEP = 1e-4  # forward-difference step, as a share of the input's bound
 # the scalars of SafetyFilter.geo[4]
 _MARGIN, _VMIN, _VMAX, _AMAX, _WMAX, _DW, _DT, _SLACK = 0, 1, 2, 3, 4, 5, 6, 7
-
-
-@njit
-def braking_inputs(
-    x: np.ndarray, u_prev: np.ndarray, a_max: float, domega_step: float, dt: float
-) -> np.ndarray:
-    """The backup policy's inputs (n, 2): brake at up to ``a_max``, yaw rate toward 0 by ``domega_step``.
-
-    Parameters
-    ----------
-    x : ndarray, shape (n, 4)
-        States ``[x, y, theta, v]``.
-    u_prev : ndarray, shape (n, 2)
-        Inputs applied the step before (the yaw-rate change is bounded from them).
-    a_max : float
-        Largest deceleration (m/s^2).
-    domega_step : float
-        Largest yaw-rate change in one step (rad/s).
-    dt : float
-        Step (s).
-    """
-    n = x.shape[0]
-    out = np.empty((n, 2))
-    for i in range(n):
-        out[i, 0] = braking_accel(x[i, 3], a_max, dt)
-        out[i, 1] = toward_zero(u_prev[i, 1], domega_step)
-    return out
 
 
 @njit

@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from formation_mpc.core.sim_kernels import hold_stopped, stop_fault_inputs
+from formation_mpc.core.sim_kernels import braking_inputs, hold_stopped, stop_fault_inputs
 from formation_mpc.sim.estimator import SafetyEstimator
 from formation_mpc.sim.monitor import TeamMonitor
-from formation_mpc.sim.safety_filter import SafetyFilter, braking_inputs
+from formation_mpc.sim.safety_filter import SafetyFilter
 from formation_mpc.world.bodies import body_radii
 
 
