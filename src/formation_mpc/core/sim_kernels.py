@@ -49,8 +49,9 @@ def team_step_states(state: np.ndarray, inputs: np.ndarray, dt: float, out: np.n
 def measure_into(state: np.ndarray, rng: np.random.Generator, std: np.ndarray, out: np.ndarray) -> None:
     """``out`` = the true ``state`` (n, 4) plus measurement noise drawn from ``rng``: a standard
     normal per entry, row by row, times ``std`` (4,) of its component (m, m, rad, m/s); no draw when
-    ``std`` is all zero. :meth:`~formation_mpc.sim.plant.Plant.measure` and the compiled loop both
-    draw with it."""
+    ``std`` is all zero. The compiled loop's draws; :meth:`~formation_mpc.sim.plant.Plant.measure`
+    makes the same ones in numpy (bit for bit: ``tests/test_sim_kernels.py``), since handing the
+    generator to compiled code costs about 5 us a call."""
     if not (std[0] != 0.0 or std[1] != 0.0 or std[2] != 0.0 or std[3] != 0.0):
         out[:] = state
         return
@@ -62,8 +63,8 @@ def measure_into(state: np.ndarray, rng: np.random.Generator, std: np.ndarray, o
 @njit_inline
 def actuate_into(u: np.ndarray, rng: np.random.Generator, std: float, out: np.ndarray) -> None:
     """``out`` = the inputs ``u`` (n, 2) plus actuation noise of standard deviation ``std`` (m/s^2 and
-    rad/s) drawn from ``rng``, row by row; no draw when ``std`` is 0. :meth:`Plant.advance` and the
-    compiled loop both draw with it."""
+    rad/s) drawn from ``rng``, row by row; no draw when ``std`` is 0. The compiled loop's draws;
+    :meth:`Plant.advance` makes the same ones in numpy (as :func:`measure_into`)."""
     if std <= 0.0:
         out[:] = u
         return

@@ -20,10 +20,8 @@ from collections.abc import Callable
 import numpy as np
 
 from formation_mpc.core.sim_kernels import (
-    actuate_into,
     braking_inputs,
     delay_inputs,
-    measure_into,
     team_step_states,
 )
 from formation_mpc.errors import InputError
@@ -102,12 +100,11 @@ class Plant:
 
     def measure(self) -> np.ndarray:
         """The states the controllers see: the true states plus measurement noise."""
-        out = np.empty(self.state.shape)
-        if not self._measure_noise:  # no draw at all (nor the generator handed to compiled code)
-            out[:] = self.state
-            return out
-        measure_into(self.state, self.rng, self._std, out)
-        return out
+        if not self._measure_noise:  # no draw at all: a noise-free run uses no random numbers
+            return self.state.copy()
+        # core.sim_kernels.measure_into's draws, in numpy: handing the generator to compiled code costs
+        # about 5 us a call, a fifth of a step stepped in Python (tests/test_sim_kernels.py: bit for bit)
+        return self.state + self.rng.normal(0.0, 1.0, self.state.shape) * self._std
 
     def _moved(self, applied: np.ndarray) -> np.ndarray:
         """The true states one step ``dt`` on under the ``applied`` inputs (n, 2), as a new array."""
@@ -148,9 +145,9 @@ class Plant:
             u_now = delayed
         if self.input_filter is not None:
             u_now = np.asarray(self.input_filter(t, measured, u_now.copy()), dtype=float)
-        applied = np.array(u_now, dtype=float)
-        if self._actuation_std > 0 and not braking:
-            actuate_into(np.ascontiguousarray(u_now, dtype=float), self.rng, self._actuation_std, applied)
+        applied = u_now.copy()
+        if self._actuation_std > 0 and not braking:  # core.sim_kernels.actuate_into's draws, in numpy
+            applied += self.rng.normal(0.0, self._actuation_std, applied.shape)
         if self.safety is not None:
             if not self._stop_fault:  # no stopped robot in this run: the plain step
                 self.state = self._moved(applied)
