@@ -63,6 +63,11 @@ _W_CAPACITY = WORKSPACE_WORDS - 2
 # with daqp_quadprog's unconstrained check and equality elimination
 _UPDATE_ALL = 1 | 2 | 4 | 8 | 16 | 64 | 128
 _SETUP_MASK = 64 | 128
+# a least-distance problem formed outside DAQP: M, d and sense new (the caller checks the unconstrained one)
+_LDP_MASK = 2 | 8 | 16
+_ACTIVE, _LOWER = 1, 2  # constraint states of DAQP's sense (constants.h)
+NO_LEAST_DISTANCE_WORKSPACE = -102
+""":func:`solve_least_distance`'s flag when its workspace cannot take the problem (nothing was solved)."""
 
 
 def _library() -> ctypes.CDLL:
@@ -137,12 +142,16 @@ def _release(buffer: ctypes.Array, settings: np.ndarray) -> None:
     _LIB.free_daqp_ldp(ctypes.c_void_p(address))
 
 
-def workspace_buffer(n: int, m: int, settings: np.ndarray) -> np.ndarray:
+def workspace_buffer(n: int, m: int, settings: np.ndarray, least_distance: bool = False) -> np.ndarray:
     """A ``DAQPWorkspace`` set up for QPs of up to ``n`` variables (all simple bounds) and ``m`` constraints.
 
     Returns its words (int64); :func:`solve_reusing` forms and solves a QP in
     it. DAQP's memory is freed when the returned array is collected; ``settings``
     (:func:`settings_buffer`) is the workspace's and is kept alive with it.
+
+    With ``least_distance`` the workspace is set up without ``H`` and ``f``
+    (DAQP's least-distance problem itself: ``min 0.5 |z|^2``, ``m`` general rows, no
+    simple bounds), for :func:`solve_least_distance`.
     """
     import weakref
 
@@ -151,18 +160,20 @@ def workspace_buffer(n: int, m: int, settings: np.ndarray) -> np.ndarray:
     buffer = ctypes.create_string_buffer(WORKSPACE_WORDS * 8)
     words = np.frombuffer(buffer, dtype=np.int64)
     # a positive-definite placeholder of the largest size: every later update forms the LDP anew
-    H, f, A = np.eye(n).ravel(), np.zeros(n), np.zeros((m - n) * n)
+    H, f = np.eye(n).ravel(), np.zeros(n)
+    A = np.vstack([np.eye(n), np.zeros((m - n, n))]).ravel() if least_distance else np.zeros((m - n) * n)
     bupper, blower = np.ones(m), -np.ones(m)
     sense = np.zeros(m, dtype=np.int32)
+    ms = 0 if least_distance else n
     problem, _result = struct_buffers()
     problem[_P_SIZES] = n | (m << 32)
-    problem[_P_MS] = n
+    problem[_P_MS] = ms
     for slot, array in ((_P_H, H), (_P_F, f), (_P_A, A), (_P_BU, bupper), (_P_BL, blower), (_P_SENSE, sense)):
-        problem[slot] = array.ctypes.data
+        problem[slot] = 0 if least_distance and slot in (_P_H, _P_F) else array.ctypes.data
     words[_W_SETTINGS] = settings.ctypes.data  # DAQP keeps a settings pointer it did not allocate
     flag = _setup_main(problem.ctypes.data, ctypes.addressof(buffer), None, _SETUP_MASK)
     read_back = (words[_W_SIZES] & 0xFFFFFFFF, words[_W_SIZES] >> 32, words[_W_MS] & 0xFFFFFFFF)
-    if flag < 0 or read_back != (n, m, n):
+    if flag < 0 or read_back != (n, m, ms):
         raise RuntimeError(f"daqp's workspace for {n} variables and {m} constraints: setup flag {flag}")
     words[_W_SELF] = words.ctypes.data
     words[_W_CAPACITY], words[_W_CAPACITY + 1] = n, m
@@ -176,7 +187,6 @@ def _fill(qp: tuple, sizes: tuple, raw: tuple) -> None:
     H, f, A, bupper, blower, sense, x, lam = qp
     n, m, ms = sizes
     problem, result = raw[0], raw[1]
-    sense[:m] = 0
     problem[_P_SIZES] = n | (m << 32)
     problem[_P_MS] = ms
     problem[_P_H] = H.ctypes.data
@@ -219,12 +229,54 @@ def solve_reusing(qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> tupl
         if bupper[i] == blower[i]:
             return quadprog(qp, sizes, raw)
     problem, result = raw[0], raw[1]
+    qp[5][:m] = 0  # a cold start
     _fill(qp, sizes, raw)
     flag = _update_ldp(_UPDATE_ALL, work.ctypes.data, problem.ctypes.data)
     if flag < 0:  # daqp_quadprog reports a failed setup as its exit flag
         return flag, 0
     _solve(result.ctypes.data, work.ctypes.data)
     return _flag_and_iterations(result)
+
+
+@njit_inline
+def solve_least_distance(ldp: tuple, sizes: tuple, raw: tuple, work: np.ndarray) -> tuple[int, int]:
+    """Solve DAQP's least-distance problem ``min 0.5 |z|^2`` s.t. ``d_lower <= M z <= d_upper`` in ``work``.
+
+    ``ldp = (M (>= m*n,), d_upper, d_lower (>= m,), sense (int32, >= m), z (>= n,), lam (>= m,))``;
+    ``sense`` is the working set DAQP starts from (:func:`warm_start_sense`; zeros: a cold start),
+    ``sizes = (n, m)``, ``raw = (problem, result, settings)``; ``work`` is a workspace set up with
+    ``least_distance`` (:func:`workspace_buffer`), which DAQP reads as the least-distance problem it
+    forms from a QP (no ``R^-1``, no ``v``). Returns DAQP's exit flag and iterations, or
+    ``(-102, 0)`` when ``work`` cannot take the problem (too large, a copy, released: nothing solved).
+    """
+    M, d_upper, d_lower, sense, z, lam = ldp
+    n, m = sizes
+    if n > work[_W_CAPACITY] or m > work[_W_CAPACITY + 1] or work[_W_SELF] != work.ctypes.data:
+        return NO_LEAST_DISTANCE_WORKSPACE, 0
+    problem, result = raw[0], raw[1]
+    _fill((M, M, M, d_upper, d_lower, sense, z, lam), (n, m, 0), raw)
+    problem[_P_H] = 0
+    problem[_P_F] = 0
+    flag = _update_ldp(_LDP_MASK, work.ctypes.data, problem.ctypes.data)
+    if flag < 0:
+        return flag, 0
+    _solve(result.ctypes.data, work.ctypes.data)
+    return _flag_and_iterations(result)
+
+
+@njit_inline
+def warm_start_sense(lam: np.ndarray, sense: np.ndarray, rows: int, m: int) -> None:
+    """Start DAQP's working set from the multipliers ``lam`` of an earlier solve: the first ``rows`` of
+    ``sense[:m]`` active where their multiplier is nonzero (at the lower bound where it is negative,
+    DAQP's sign), the rest inactive. Only a starting point: DAQP adds and drops constraints from
+    there, and the optimum of a strictly convex QP is the same from any start."""
+    for i in range(m):
+        sense[i] = 0
+    for i in range(min(rows, m)):
+        if lam[i] > 0.0:
+            sense[i] = _ACTIVE
+        elif lam[i] < 0.0:
+            sense[i] = _ACTIVE | _LOWER
 
 
 @njit_inline
@@ -250,6 +302,7 @@ def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
         DAQP's exit flag (1 optimal, 2 soft optimal, < 0 failure) and its iterations.
     """
     problem, result, settings = raw[0], raw[1], raw[2]
+    qp[5][: sizes[1]] = 0  # a cold start
     _fill(qp, sizes, raw)
     _quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
     return _flag_and_iterations(result)

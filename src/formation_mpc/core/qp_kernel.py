@@ -2,9 +2,9 @@
 
 This is what the dense backend does for one problem, as one compiled
 function that the compiled controller loop (:mod:`formation_mpc.core.robot_step`)
-calls too. ``solver = (sense, x, lam, problem, result, settings, work)`` holds
-DAQP's buffers and its set-up workspace (:class:`formation_mpc.qp.dense.DaqpBuffers`;
-:func:`~formation_mpc.core.daqp_c.solve_reusing`).
+calls too. ``solver = (sense, x, lam, problem, result, settings, work, least_distance)`` holds
+DAQP's buffers, its set-up workspace (:func:`~formation_mpc.core.daqp_c.solve_reusing`) and the
+buffers of the QP's least-distance form (:class:`formation_mpc.qp.dense.DaqpBuffers`).
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ import math
 import numpy as np
 
 from formation_mpc.core.condense_kernels import condense_qp
-from formation_mpc.core.daqp_c import solve_reusing
+from formation_mpc.core.daqp_c import solve_least_distance, solve_reusing, warm_start_sense
 from formation_mpc.core.jit import njit_inline
+from formation_mpc.core.ldp_kernel import CONDITION_LIMIT, least_distance_form
 
 UNSUPPORTED_DYNAMICS = -101
 """:func:`solve_qp`'s flag for dynamics without the unicycle's structure (:func:`condense_qp` refuses
@@ -82,6 +83,71 @@ def drop_rows_that_cannot_bind(qp: tuple, n: int, m_g: int, horizon: int = 0) ->
 
 
 @njit_inline
+def _unconstrained_feasible(d_upper: np.ndarray, d_lower: np.ndarray, m: int, tolerance: float) -> bool:
+    """Whether ``z = 0`` meets every shifted bound ``d_lower <= 0 <= d_upper`` to ``tolerance``
+    (DAQP's primal check of the unconstrained optimum)."""
+    for i in range(m):
+        if d_upper[i] < -tolerance or d_lower[i] > tolerance:
+            return False
+    return True
+
+
+@njit_inline
+def solve_condensed(qp: tuple, sizes: tuple, solver: tuple) -> tuple[int, int]:
+    """Solve the condensed ``qp = (H, f, A_g, upper, lower, sense, x, lam)`` (``sizes = (n, m_g)``) with DAQP.
+
+    The least-distance form is built here (:func:`~formation_mpc.core.ldp_kernel.least_distance_form`)
+    and DAQP solves it (:func:`~formation_mpc.core.daqp_c.solve_least_distance`); the unconstrained
+    optimum, when it is feasible, is the solution without a call. A QP of fewer variables than
+    the buffers' ``least_distance_from`` (:data:`~formation_mpc.core.ldp_kernel.MIN_VARIABLES`), one
+    with equal bounds, an
+    ``H`` with ``max H_ii * max (H^-1)_ii`` above :data:`~formation_mpc.core.ldp_kernel.CONDITION_LIMIT`
+    or a pivot too small, one larger than the buffers, and one whose least-distance form DAQP
+    does not solve, go to DAQP's own setup and solve (:func:`~formation_mpc.core.daqp_c.solve_reusing`),
+    which regularizes and refines. Returns DAQP's exit flag and iterations; the solution is in ``x``.
+    """
+    H, f, A_g, upper, lower, sense, x, lam = qp
+    n, m_g = sizes
+    m = n + m_g
+    problem, result, settings, work, least = solver[3], solver[4], solver[5], solver[6], solver[7]
+    M, d_upper, d_lower, z, ldp_work, hint = least[1], least[2], least[3], least[7], least[8], least[10]
+    usable = n >= least[9][1] and n * n <= least[0].size and m * n <= M.size and m <= d_upper.size
+    for i in range(m):
+        usable = usable and upper[i] != lower[i]
+    if usable:
+        condition = least_distance_form((H, f, A_g, upper, lower), (n, m_g), least[:7])
+        if 0.0 < condition <= CONDITION_LIMIT:
+            x_unc = least[5]
+            if _unconstrained_feasible(d_upper, d_lower, m, least[9][0]):
+                for i in range(n):
+                    x[i] = x_unc[i]
+                for i in range(m):
+                    lam[i] = 0.0
+                hint[0], hint[1] = n, m
+                return 1, 1
+            # the working set of the QP solved before (this robot's previous iterate, as a rule): its bounds
+            # when it had as many variables, its general rows too when it had as many rows
+            same_rows = m if hint[1] == m else n
+            warm_start_sense(lam, sense, same_rows if hint[0] == n else 0, m)
+            raw = (problem, result, settings)
+            ldp = (M, d_upper, d_lower, sense, z, lam)
+            flag, iterations = solve_least_distance(ldp, (n, m), raw, ldp_work)
+            if flag == 1 or flag == 2:
+                for i in range(n):  # x = x_unc + U z, U in M's first n rows
+                    total = x_unc[i]
+                    for j in range(i, n):
+                        total += M[i * n + j] * z[j]
+                    x[i] = total
+                hint[0], hint[1] = n, m
+                return flag, iterations
+            # not solved (no workspace for it, or a failure): DAQP's own setup, which regularizes
+    flag, iterations = solve_reusing(qp, (n, m, n), (problem, result, settings), work)
+    solved = flag == 1 or flag == 2
+    hint[0], hint[1] = (n, m) if solved else (0, 0)
+    return flag, iterations
+
+
+@njit_inline
 def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tuple) -> tuple[int, int, int]:
     """Condense the problem ``(dyn, terms, params)`` into ``ws`` and solve it with DAQP.
 
@@ -95,13 +161,12 @@ def solve_qp(dyn: tuple, terms: tuple, params: np.ndarray, ws: tuple, solver: tu
     """
     G = ws[0]
     H, f, A_g, upper, lower = ws[1], ws[2], ws[3], ws[4], ws[5]
-    sense, x, lam, problem, result, settings, work = solver
+    sense, x, lam = solver[0], solver[1], solver[2]
     n, m_g, _constant = condense_qp(dyn, terms, params, ws)
     if n < 0:  # dynamics the compiled condensing does not take
         return UNSUPPORTED_DYNAMICS, 0, 0
     m_g = drop_rows_that_cannot_bind((A_g, upper, lower), n, m_g, dyn[0].shape[0])
-    qp = (H, f, A_g, upper, lower, sense, x, lam)
-    flag, iterations = solve_reusing(qp, (n, n + m_g, n), (problem, result, settings), work)
+    flag, iterations = solve_condensed((H, f, A_g, upper, lower, sense, x, lam), (n, m_g), solver)
     if flag == 1 or flag == 2:
         for i in range(2 * G.shape[0]):
             if not math.isfinite(x[i]):

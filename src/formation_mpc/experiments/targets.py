@@ -145,7 +145,7 @@ def _daqp_c_seconds(problems: list, reps: int, primal_tol: float, iter_limit: in
         daqp = DaqpBuffers.for_workspace(ws, primal_tol, iter_limit)
         n, m_g, _ = condense_qp(kernel_dynamics(p), terms, kernel_params(p), ws.buffers())
         m_g = drop_rows_that_cannot_bind((ws.A_g, ws.upper, ws.lower), n, m_g)  # as solve_qp does
-        sense, x, lam, prob, res, sett, work = daqp.as_tuple()
+        sense, x, lam, prob, res, sett, work = daqp.as_tuple()[:7]
         qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)
         args = (qp, (n, n + m_g, n), (prob, res, sett), work, clock)
         repeat(1, *args)

@@ -55,6 +55,13 @@ class DaqpBuffers:
         A DAQP workspace set up once for QPs of this size
         (:func:`formation_mpc.core.daqp_c.workspace_buffer`), its memory freed
         with the array.
+    least_distance : tuple
+        ``(R (size^2,), M (rows * size,), d_upper, d_lower (rows,), v, x_unc, scratch, z (size,),
+        work, (primal_tol, least_distance_from), warm (int64, (2,)))``: the QP's least-distance
+        form as :func:`formation_mpc.core.ldp_kernel.least_distance_form` builds it, and a DAQP
+        workspace set up for that form
+        (:func:`formation_mpc.core.daqp_c.solve_least_distance`); ``warm`` holds the variables and
+        rows of the QP whose multipliers ``lam`` holds, from which the next solve starts.
     """
 
     sense: np.ndarray
@@ -64,24 +71,46 @@ class DaqpBuffers:
     result: np.ndarray
     settings: np.ndarray
     work: np.ndarray
+    least_distance: tuple
 
     @classmethod
-    def for_workspace(cls, ws: DenseWorkspace, primal_tol: float, iter_limit: int) -> DaqpBuffers:
-        """Buffers matching the sizes of ``ws``."""
-        from formation_mpc.core.daqp_c import settings_buffer, struct_buffers, workspace_buffer
+    def for_workspace(
+        cls, ws: DenseWorkspace, primal_tol: float, iter_limit: int, least_distance_from: int | None = None
+    ) -> DaqpBuffers:
+        """Buffers matching the sizes of ``ws``.
 
+        ``least_distance_from``: the fewest variables of a QP whose least-distance form is built in
+        compiled code (:func:`formation_mpc.core.qp_kernel.solve_condensed`); default
+        :data:`formation_mpc.core.ldp_kernel.MIN_VARIABLES`. Benchmarks set it to time either way.
+        """
+        from formation_mpc.core.daqp_c import settings_buffer, struct_buffers, workspace_buffer
+        from formation_mpc.core.ldp_kernel import MIN_VARIABLES
+
+        if least_distance_from is None:
+            least_distance_from = MIN_VARIABLES
         problem, result = struct_buffers()
-        rows = ws.upper.size
+        rows, size = ws.upper.size, ws.f.size
         settings = settings_buffer(primal_tol, iter_limit)
+        vectors = tuple(np.zeros(size) for _ in range(4))  # v, x_unc, scratch, z
+        least_distance = (
+            np.zeros(size * size), np.zeros(rows * size), np.zeros(rows), np.zeros(rows), *vectors,
+            workspace_buffer(size, rows, settings, least_distance=True),
+            np.array([primal_tol, float(least_distance_from)]),
+            np.zeros(2, dtype=np.int64),
+        )
         return cls(
-            sense=np.zeros(rows, dtype=np.int32), x=np.zeros(ws.f.size), lam=np.zeros(rows),
+            sense=np.zeros(rows, dtype=np.int32), x=np.zeros(size), lam=np.zeros(rows),
             problem=problem, result=result, settings=settings,
-            work=workspace_buffer(ws.f.size, rows, settings),
+            work=workspace_buffer(size, rows, settings), least_distance=least_distance,
         )
 
     def as_tuple(self) -> tuple:
-        """``(sense, x, lam, problem, result, settings, work)``, the kernel's ``solver`` argument."""
-        return (self.sense, self.x, self.lam, self.problem, self.result, self.settings, self.work)
+        """``(sense, x, lam, problem, result, settings, work, least_distance)``, the kernel's ``solver``
+        argument."""
+        return (
+            self.sense, self.x, self.lam, self.problem, self.result, self.settings, self.work,
+            self.least_distance,
+        )
 
 
 class DenseBackend:
