@@ -10,12 +10,16 @@ time; the wall-clock figure is recorded beside it.
 * per-robot step: the team's compiled step over the number of robots, median
   over the six paper scenarios;
 * one QP: ``DenseBackend.solve`` on QPs logged from dual curved (condensing and
-  DAQP, called from Python); the floor: DAQP's C solve alone on the same
-  condensed QPs, called in a compiled loop;
+  DAQP, called from Python); the floor: the core's compiled solve alone on the
+  same condensed QPs (``core/qp_kernel.solve_condensed``: DAQP's C setup and
+  solve, or for QPs of 20 variables and more the least-distance form built in
+  compiled code and DAQP's C solve on it), replayed in order in a compiled loop,
+  mean per QP;
 * distance to the floor: per-robot step over (mean QPs per robot step x floor);
-* the ceiling at each horizon: simulated time over DAQP's C solves of every QP
-  of the run alone, the real-time factor no implementation solving the same
-  QPs with DAQP can pass;
+* the ceiling at each horizon: simulated time over the core's compiled solves of
+  every QP of the run alone (replayed the same way), the real-time factor a run
+  solving the same QPs the same way cannot pass; with DAQP's own setup for every
+  QP beside it;
 * sweep throughput: the six paper runs through ``simulate()``, runs per CPU second;
 * fixed cost of a run: the CPU time of ``simulate()`` apart from
   ``Simulation.run`` (settings, scenario, the simulation's construction,
@@ -114,88 +118,117 @@ def _logged_qps(horizon: int) -> tuple[list, Any]:
     return [p for c in sim.controllers for p in c.problems], log
 
 
-def _daqp_c_seconds(problems: list, reps: int, primal_tol: float, iter_limit: int) -> list[float]:
-    """Seconds of DAQP's C solve of each problem, condensed first, called ``reps`` times in a compiled
-    loop in a set-up workspace (as the core solves them), timed inside that loop.
+def condensed_qps(problems: list) -> tuple[tuple, np.ndarray]:
+    """``problems`` condensed as the core condenses them (the rows that cannot bind dropped), in order:
+    ``(H, f, A, upper, lower)`` as numba typed lists, and the sizes ``(n, m_g)`` of each (int64)."""
+    import numba
 
-    The clock is read in the compiled loop (:func:`~formation_mpc.core.clock.now_s`,
-    ``time.perf_counter``'s), so the call into it is not counted: at horizon 5
-    that call costs more than the few solves it times.
-    """
-    from formation_mpc.core.clock import clock_buffer, now_s
     from formation_mpc.core.condense_kernels import condense_qp
-    from formation_mpc.core.daqp_c import solve_reusing
-    from formation_mpc.core.jit import njit
     from formation_mpc.core.qp_kernel import drop_rows_that_cannot_bind
     from formation_mpc.qp.condense import DenseWorkspace, kernel_dynamics, kernel_params, kernel_terms
-    from formation_mpc.qp.dense import DaqpBuffers
 
-    @njit
-    def repeat(reps: int, qp: tuple, sizes: tuple, raw: tuple, work: np.ndarray, clock: np.ndarray) -> float:
-        start = now_s(clock)
-        for _ in range(reps):
-            solve_reusing(qp, sizes, raw, work)
-        return now_s(clock) - start
-
-    clock = clock_buffer()
-    out = []
-    for p in problems:
+    arrays: list[list[np.ndarray]] = [[], [], [], [], []]
+    sizes = np.zeros((len(problems), 2), dtype=np.int64)
+    for k, p in enumerate(problems):
         terms = kernel_terms(p)
         ws = DenseWorkspace.for_sizes(p.horizon, terms[1].shape[1], terms[5].shape[1])
-        daqp = DaqpBuffers.for_workspace(ws, primal_tol, iter_limit)
         n, m_g, _ = condense_qp(kernel_dynamics(p), terms, kernel_params(p), ws.buffers())
-        m_g = drop_rows_that_cannot_bind((ws.A_g, ws.upper, ws.lower), n, m_g)  # as solve_qp does
-        sense, x, lam, prob, res, sett, work = daqp.as_tuple()[:7]
-        qp = (ws.H, ws.f, ws.A_g, ws.upper, ws.lower, sense, x, lam)
-        args = (qp, (n, n + m_g, n), (prob, res, sett), work, clock)
-        repeat(1, *args)
-        out.append(repeat(reps, *args) / reps)
-    return out
+        m_g = drop_rows_that_cannot_bind((ws.A_g, ws.upper, ws.lower), n, m_g, p.horizon)
+        parts = (ws.H[: n * n], ws.f[:n], ws.A_g[: max(1, m_g * n)], ws.upper[: n + m_g], ws.lower[: n + m_g])
+        for store, part in zip(arrays, parts, strict=True):
+            store.append(part.copy())
+        sizes[k] = n, m_g
+    return tuple(numba.typed.List(a) for a in arrays), sizes
+
+
+def solver_buffers(sizes: np.ndarray, least_distance_from: int | None = None) -> Any:
+    """:class:`~formation_mpc.qp.dense.DaqpBuffers` for the largest of ``sizes`` (:func:`condensed_qps`)."""
+    from types import SimpleNamespace
+
+    from formation_mpc.qp.dense import DaqpBuffers
+
+    n, m = int(sizes[:, 0].max()), int((sizes[:, 0] + sizes[:, 1]).max())
+    shape = SimpleNamespace(f=np.zeros(n), upper=np.zeros(m))
+    return DaqpBuffers.for_workspace(shape, 1e-9, 1000, least_distance_from=least_distance_from)
+
+
+def replay_seconds(qps: tuple, buffers: Any, passes: int) -> tuple[list[float], np.ndarray]:
+    """Seconds of each of ``passes`` passes of the core's solve
+    (:func:`~formation_mpc.core.qp_kernel.solve_condensed`) over ``qps`` (:func:`condensed_qps`) in
+    order, in one set of ``buffers`` (each QP warm-started from the one before, as in the run), timed
+    inside the compiled loop; and the last pass's solutions (one row per QP).
+
+    The clock is read in the compiled loop (:func:`~formation_mpc.core.clock.now_s`, ``time.perf_counter``'s),
+    so no call from Python is counted. A first pass, not counted, compiles and warms.
+    """
+    from formation_mpc.core.clock import clock_buffer, now_s
+    from formation_mpc.core.jit import njit
+    from formation_mpc.core.qp_kernel import solve_condensed
+
+    @njit
+    def replay(data: tuple, sizes: np.ndarray, solver: tuple, out: np.ndarray, clock: np.ndarray) -> float:
+        sense, x, lam = solver[0], solver[1], solver[2]
+        start = now_s(clock)
+        for k in range(sizes.shape[0]):
+            n, m_g = sizes[k, 0], sizes[k, 1]
+            qp = (data[0][k], data[1][k], data[2][k], data[3][k], data[4][k], sense, x, lam)
+            solve_condensed(qp, (n, m_g), solver)
+            for i in range(n):
+                out[k, i] = x[i]
+        return now_s(clock) - start
+
+    data, sizes = qps
+    clock = clock_buffer()
+    solutions = np.zeros((sizes.shape[0], int(sizes[:, 0].max())))
+    seconds = [replay(data, sizes, buffers.as_tuple(), solutions, clock) for _ in range(passes + 1)]
+    return seconds[1:], solutions
 
 
 def qp_floor(samples: int = 200) -> dict[str, float]:
-    """One QP through ``DenseBackend.solve`` and DAQP's C solve alone, on QPs logged from dual curved."""
+    """One QP through ``DenseBackend.solve``, and the core's compiled solve alone, on dual curved's QPs."""
     from formation_mpc.qp.dense import DenseBackend
 
     problems, log = _logged_qps(5)
-    problems = problems[:: max(1, len(problems) // samples)]
+    sampled = problems[:: max(1, len(problems) // samples)]
     backend = DenseBackend()
     solve_s = []
-    for p in problems:
+    for p in sampled:
         backend.solve(p)
         t = time.process_time()
         for _ in range(20):
             backend.solve(p)
         solve_s.append((time.process_time() - t) / 20)
-    floor_s = _daqp_c_seconds(problems, 200, backend.primal_tol, backend.iter_limit)
+    qps = condensed_qps(problems)
+    passes, _ = replay_seconds(qps, solver_buffers(qps[1]), 5)
     return {
         "qp_us": float(np.median(solve_s)) * 1e6,
-        "daqp_c_floor_us": float(np.median(floor_s)) * 1e6,
+        "daqp_c_floor_us": float(np.median(passes)) / len(problems) * 1e6,
         "qps_per_robot_step": float(np.mean(log.iterations)),
         "problems": len(problems),
     }
 
 
 def horizon_ceiling(horizon: int, reps: int = 3) -> dict[str, float]:
-    """The real-time factor dual curved at ``horizon`` could reach if only DAQP's C solves cost time.
+    """The real-time factor dual curved at ``horizon`` could reach if only the QP solves cost time.
 
-    Every QP of the run is replayed through DAQP's C routine alone (the best of
-    three passes of ``reps`` solves each); the ceiling is the simulated time over
-    their sum, an upper bound on the real-time factor of any implementation
-    that solves the same QPs with DAQP.
+    Every QP of the run is replayed, in order, through the core's compiled solve alone
+    (:func:`replay_seconds`: the least-distance form and DAQP's C solve on it, or DAQP's own
+    setup and solve for small QPs; the best of ``reps`` passes); the ceiling is the simulated
+    time over one pass, an upper bound on the real-time factor of the run, which solves the
+    same QPs the same way. ``daqp_own_us_per_qp`` is the same replay with every QP through
+    DAQP's own setup and solve.
     """
-    from formation_mpc.qp.dense import DenseBackend
-
     problems, log = _logged_qps(horizon)
-    backend = DenseBackend()
-    passes = [sum(_daqp_c_seconds(problems, reps, backend.primal_tol, backend.iter_limit)) for _ in range(3)]
-    daqp_s = min(passes)
+    qps = condensed_qps(problems)
+    solver_s = min(replay_seconds(qps, solver_buffers(qps[1]), reps)[0])
+    own_s = min(replay_seconds(qps, solver_buffers(qps[1], int(qps[1][:, 0].max()) + 1), reps)[0])
     robots = log.inputs.shape[1]
     sim_s = log.steps * float(log.t[1] - log.t[0])
     return {
-        "ceiling_rtf": sim_s / daqp_s if daqp_s > 0 else float("inf"),
-        "daqp_c_us_per_step": daqp_s / log.steps * 1e6,
-        "daqp_c_us_per_qp": daqp_s / max(1, len(problems)) * 1e6,
+        "ceiling_rtf": sim_s / solver_s if solver_s > 0 else float("inf"),
+        "daqp_c_us_per_step": solver_s / log.steps * 1e6,
+        "daqp_c_us_per_qp": solver_s / max(1, len(problems)) * 1e6,
+        "daqp_own_us_per_qp": own_s / max(1, len(problems)) * 1e6,
         "qps_per_robot_step": len(problems) / max(1, log.steps * robots),
     }
 
@@ -265,7 +298,7 @@ def measure_targets(quick: bool = False, progress: Callable[[str], None] | None 
         horizons[T] = realtime_factor(
             "dual", "curved", [f"mpc.horizon={T}"], max(1, repeats // 2), through_api=True
         )
-    say("targets: what DAQP's C solves alone leave at each horizon")
+    say("targets: what the QP solves alone leave at each horizon")
     ceilings = {T: horizon_ceiling(T, 1 if quick else 3) for T in horizons}
     say("targets: team size on a straight aisle")
     robots = {}
@@ -336,9 +369,12 @@ def format_targets(data: dict[str, Any]) -> str:
     ceilings = data.get("horizon_ceilings")
     if ceilings:
         lines.append(
-            "DAQP's C solves alone (ceiling: simulated time over their sum): "
-            + ", ".join(f"T={k}: {v['ceiling_rtf']:.0f}x ({v['daqp_c_us_per_step']:.0f} us/step)"
-                        for k, v in ceilings.items())
+            "the QP solves alone (ceiling: simulated time over their sum; per QP, DAQP's own setup for all): "
+            + ", ".join(
+                f"T={k}: {v['ceiling_rtf']:.0f}x ({v['daqp_c_us_per_qp']:.1f} us/QP"
+                + (f"; DAQP's own {v['daqp_own_us_per_qp']:.1f})" if "daqp_own_us_per_qp" in v else ")")
+                for k, v in ceilings.items()
+            )
         )
     lines.append(
         "robots (Simulation.run, straight aisle): "
@@ -350,7 +386,7 @@ def format_targets(data: dict[str, Any]) -> str:
     q = data["qp"]
     lines.append(
         f"one QP: {q['qp_us']:.1f} us through DenseBackend.solve; "
-        f"DAQP C solve alone {q['daqp_c_floor_us']:.2f} us; "
+        f"the compiled solve alone {q['daqp_c_floor_us']:.2f} us; "
         f"{q['qps_per_robot_step']:.2f} QPs per robot step; "
         f"per-robot step {q['distance_to_floor']:.1f}x the floor"
     )
