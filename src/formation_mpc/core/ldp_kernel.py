@@ -41,7 +41,7 @@ _U64 = np.uint64  # loop bounds of unsigned type let the compiler drop the negat
 PIVOT_TOL = 1e-11
 """A pivot of ``H`` at or below this fails :func:`cholesky_upper` (DAQP's ``zero_tol``)."""
 MIN_VARIABLES = 20
-"""The fewest variables for which the LDP is formed here; smaller QPs go to DAQP's own setup, as fast or faster
+"""The fewest variables for which the LDP is formed here; smaller QPs go to DAQP's own setup, as fast or more
 there. Mean time per QP of dual curved, all of a run's QPs replayed in order in a compiled loop, DAQP's own
 setup / this form, medians of 5 alternations (``benchmarks/ldp_crossover.py``, 2026-12-24): 10 variables
 (T = 5) 1.49 / 1.70 us, 16: 2.95 / 2.82, 20: 4.31 / 3.95, 24: 7.68 / 5.90, 30: 12.4 / 8.5, 40: 24.4 / 14.5,
