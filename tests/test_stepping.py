@@ -38,6 +38,20 @@ def test_stepping_to_the_end_equals_run() -> None:
     np.testing.assert_array_equal(sim.run().states, whole.states)
 
 
+def test_a_reset_repeats_a_run_whose_qps_start_from_the_last_working_set_bit_for_bit() -> None:
+    """From 20 variables each QP starts from the working set of the one before in the same buffers; a reset
+    starts the backends it reuses cold, so the run is the same as the first and as a fresh simulation's."""
+    from formation_mpc.qp.dense import DenseBackend
+
+    scenario = _scenario(overrides=["mpc.horizon=20", "noise.measurement_position_std=0.01"])
+    backends = [DenseBackend() for _ in range(scenario.formation.size)]
+    sim = Simulation(scenario, duration_s=1.0, seed=3, backends=backends)
+    first = sim.run()
+    sim.reset(seed=3)
+    np.testing.assert_array_equal(sim.run().inputs, first.inputs)
+    np.testing.assert_array_equal(Simulation(scenario, duration_s=1.0, seed=3).run().inputs, first.inputs)
+
+
 class Crawl:
     """A user controller: accelerate to 0.3 m/s, steer toward heading 0."""
 

@@ -144,6 +144,10 @@ class TeamPlanner:
             if not callable(getattr(obj, "act", None)):
                 raise InputError(f"controllers: robot {i}'s controller has no act(observation) method")
         self.controllers = [RobotController(_robot_settings(s, i), b) for i, b in enumerate(backends)]
+        for b in backends:  # a backend that warm-starts its QPs starts this run cold (reused by reset)
+            start_run = getattr(b, "start_run", None)
+            if start_run is not None:
+                start_run()
         # hybrid: both graphs, blended by the mode state
         self.graph = scenario.strategy
         self.hybrid: HybridState | None = None

@@ -10,7 +10,11 @@ BACKEND_NAMES = ("dense", "cvxpy", "reference")
 
 
 class Backend(Protocol):
-    """What a solver backend provides: a name and ``solve``."""
+    """What a solver backend provides: a name and ``solve``.
+
+    A backend that keeps state between solves (the dense backend starts a QP from the last one's
+    working set) may also provide ``start_run()``, which a planner calls before its run.
+    """
 
     name: str
 

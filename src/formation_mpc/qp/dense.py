@@ -104,6 +104,10 @@ class DaqpBuffers:
             work=workspace_buffer(size, rows, settings), least_distance=least_distance,
         )
 
+    def start_cold(self) -> None:
+        """Forget the working set of the last QP solved in these buffers: the next solve starts cold."""
+        self.least_distance[10][:] = 0
+
     def as_tuple(self) -> tuple:
         """``(sense, x, lam, problem, result, settings, work, least_distance)``, the kernel's ``solver``
         argument."""
@@ -153,6 +157,12 @@ class DenseBackend:
             self._daqp = DaqpBuffers.for_workspace(ws, self.primal_tol, self.iter_limit)
         assert self._daqp is not None
         return ws, self._daqp
+
+    def start_run(self) -> None:
+        """Start the next QP cold, not from the last one's working set: a run's results then do not depend
+        on what this backend solved before it (a planner calls this for each of its backends)."""
+        if self._daqp is not None:
+            self._daqp.start_cold()
 
     def solve(self, problem: MpcProblem) -> QpSolution:
         """Solve ``problem``; never raises on a solver failure."""
