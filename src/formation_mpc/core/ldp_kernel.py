@@ -40,12 +40,14 @@ from formation_mpc.core.jit import njit_inline
 _U64 = np.uint64  # loop bounds of unsigned type let the compiler drop the negative-index check and vectorize
 PIVOT_TOL = 1e-11
 """A pivot of ``H`` at or below this fails :func:`cholesky_upper` (DAQP's ``zero_tol``)."""
-MIN_VARIABLES = 20
-"""The fewest variables for which the LDP is formed here; smaller QPs go to DAQP's own setup, as fast or more
-there. Mean time per QP of dual curved, all of a run's QPs replayed in order in a compiled loop, DAQP's own
-setup / this form, medians of 5 alternations (``benchmarks/ldp_crossover.py``, 2026-12-24): 10 variables
-(T = 5) 1.49 / 1.70 us, 16: 2.95 / 2.82, 20: 4.31 / 3.95, 24: 7.68 / 5.90, 30: 12.4 / 8.5, 40: 24.4 / 14.5,
-60: 62.3 / 30.5 (an earlier run gave 2.20 / 2.40 at 16 and 3.65 / 3.59 at 20)."""
+MIN_VARIABLES = 21
+"""The fewest variables for which the LDP is formed here; smaller QPs, among them those of the paper's
+horizons 5 and 10 without slacks (10 and 20 variables), go to DAQP's own setup. Mean time per QP of dual
+curved, all of a run's QPs replayed in order in a compiled loop, DAQP's own setup / this form, medians of 5
+alternations (``benchmarks/ldp_crossover.py``, 2026-12-24): 10 variables (T = 5) 1.49 / 1.70 us, 16: 2.95 /
+2.82, 20: 4.31 / 3.95, 24: 7.68 / 5.90, 30: 12.4 / 8.5, 40: 24.4 / 14.5, 60: 62.3 / 30.5. At 20 the gain is
+within what two runs of the script differ by (another gave 3.65 / 3.59), and DAQP's own setup keeps those
+runs' results bit for bit what they were (``benchmarks/compare_logs.py``)."""
 CONDITION_LIMIT = 1e5
 """The largest ``max H_ii * max (H^-1)_ii`` (a lower bound on ``cond(H)``) for which the LDP is formed here.
 DAQP refines solutions above ``1e6`` and regularizes a nearly singular ``H``: those go to DAQP's own setup."""

@@ -12,7 +12,7 @@ time; the wall-clock figure is recorded beside it.
 * one QP: ``DenseBackend.solve`` on QPs logged from dual curved (condensing and
   DAQP, called from Python); the floor: the core's compiled solve alone on the
   same condensed QPs (``core/qp_kernel.solve_condensed``: DAQP's C setup and
-  solve, or for QPs of 20 variables and more the least-distance form built in
+  solve, or for QPs of 21 variables and more the least-distance form built in
   compiled code and DAQP's C solve on it), replayed in order in a compiled loop,
   mean per QP;
 * distance to the floor: per-robot step over (mean QPs per robot step x floor);
