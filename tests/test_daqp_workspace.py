@@ -142,3 +142,33 @@ def test_a_copy_of_the_workspace_words_or_a_qp_with_an_equality_goes_to_daqp_qua
 def test_a_workspace_of_impossible_sizes_is_refused() -> None:
     with pytest.raises(ValueError, match="m >= n"):
         daqp_c.workspace_buffer(4, 2, daqp_c.settings_buffer(1e-9, 1000))  # fewer constraints than bounds
+
+
+def test_a_least_distance_workspace_refuses_a_copy_a_released_one_and_a_problem_too_large() -> None:
+    import copy
+    import pickle
+
+    settings = daqp_c.settings_buffer(1e-9, 1000)
+    raw = (*daqp_c.struct_buffers(), settings)
+    M = np.array([[1.0, 1.0], [1.0, 0.0]])  # min 0.5 |z|^2, z0 + z1 >= 1, z0 <= 0.2: z = (0.2, 0.8)
+    upper, lower = np.array([1e30, 0.2]), np.array([1.0, -1e30])
+
+    def solve(words: np.ndarray, n: int = 2) -> tuple[int, np.ndarray]:
+        z = np.full(n, np.nan)
+        flag, _ = daqp_c.solve_least_distance(
+            (M.ravel(), upper, lower, np.zeros(2, dtype=np.int32), z, np.zeros(2)), (n, 2), raw, words
+        )
+        return flag, z
+
+    work = daqp_c.workspace_buffer(2, 2, settings, least_distance=True)
+    flag, z = solve(work)
+    assert flag == 1 and np.allclose(z, [0.2, 0.8], rtol=0, atol=1e-12)
+    refused = daqp_c.NO_LEAST_DISTANCE_WORKSPACE
+    for words in (copy.deepcopy(work), pickle.loads(pickle.dumps(work))):
+        flag, z = solve(words)
+        assert flag == refused and np.isnan(z).all()  # nothing solved, nothing written
+    assert solve(work, n=3)[0] == refused  # more variables than it was set up for
+    words = np.frombuffer(work.base, dtype=np.int64)
+    del work
+    gc.collect()
+    assert solve(words)[0] == refused

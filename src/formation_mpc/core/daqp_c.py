@@ -308,6 +308,25 @@ def quadprog(qp: tuple, sizes: tuple, raw: tuple) -> tuple[int, int]:
     return _flag_and_iterations(result)
 
 
+def _least_distance_agrees(raw: tuple) -> bool:
+    """Whether :func:`solve_least_distance` gives ``daqp.solve``'s solution of a small least-distance problem
+    (``min 0.5 |z|^2`` s.t. ``z0 + z1 >= 1``, ``z0 <= 0.2``: ``z = (0.2, 0.8)``, both rows active)."""
+    import daqp
+
+    M = np.array([[1.0, 1.0], [1.0, 0.0]])
+    upper, lower = np.array([1e30, 0.2]), np.array([1.0, -1e30])
+    want, _fval, flag, _ = daqp.solve(np.eye(2), np.zeros(2), M, upper, lower, np.zeros(2, dtype=np.int32))
+    z, lam = np.zeros(2), np.zeros(2)
+    try:
+        work = workspace_buffer(3, 4, raw[2], least_distance=True)
+        ldp = (M.ravel(), upper, lower, np.zeros(2, dtype=np.int32), z, lam)
+        got, _ = solve_least_distance(ldp, (2, 2), raw, work)
+    except RuntimeError:
+        return False
+    closed_form = np.allclose(z, [0.2, 0.8], rtol=0, atol=1e-12)
+    return got == flag == 1 and closed_form and np.allclose(z, want, rtol=0, atol=1e-12)
+
+
 def check_layout() -> None:
     """Verify the struct layouts against this daqp; raise ImportError when they do not hold."""
     import daqp
@@ -359,6 +378,8 @@ def check_layout() -> None:
             reused_flag = None
         if reused_flag != got_flag or not np.array_equal(reused, x):
             problems.append("DAQPWorkspace")
+        if not _least_distance_agrees((problem, result, settings_buffer(1e-9, 1000))):
+            problems.append("DAQPWorkspace set up without H and f")
     if problems:
         raise ImportError(
             f"daqp {version}: its C structs do not have the layout formation-mpc was verified against "
