@@ -97,53 +97,56 @@ def solve_condensed(qp: tuple, sizes: tuple, solver: tuple) -> tuple[int, int]:
     """Solve the condensed ``qp = (H, f, A_g, upper, lower, sense, x, lam)`` (``sizes = (n, m_g)``) with DAQP.
 
     The least-distance form is built here (:func:`~formation_mpc.core.ldp_kernel.least_distance_form`)
-    and DAQP solves it (:func:`~formation_mpc.core.daqp_c.solve_least_distance`); the unconstrained
-    optimum, when it is feasible, is the solution without a call. A QP of fewer variables than
-    the buffers' ``least_distance_from`` (:data:`~formation_mpc.core.ldp_kernel.MIN_VARIABLES`), one
-    with equal bounds, an
-    ``H`` with ``max H_ii * max (H^-1)_ii`` above :data:`~formation_mpc.core.ldp_kernel.CONDITION_LIMIT`
-    or a pivot too small, one larger than the buffers, and one whose least-distance form DAQP
-    does not solve, go to DAQP's own setup and solve (:func:`~formation_mpc.core.daqp_c.solve_reusing`),
-    which regularizes and refines. Returns DAQP's exit flag and iterations; the solution is in ``x``.
+    and DAQP solves it (:func:`~formation_mpc.core.daqp_c.solve_least_distance`), starting from the
+    working set of the QP solved before in the same buffers; the unconstrained optimum, when it is
+    feasible, is the solution without a call. These go to DAQP's own setup and solve instead
+    (:func:`~formation_mpc.core.daqp_c.solve_reusing`), which regularizes and refines: a QP of fewer
+    variables than the buffers' ``least_distance_from``
+    (:data:`~formation_mpc.core.ldp_kernel.MIN_VARIABLES`), one with equal bounds, one whose ``H`` has
+    a pivot too small or ``max H_ii * max (H^-1)_ii`` above
+    :data:`~formation_mpc.core.ldp_kernel.CONDITION_LIMIT`, one larger than the buffers, and one whose
+    least-distance form DAQP does not solve. Returns DAQP's exit flag and iterations; the solution is
+    in ``x``.
     """
     H, f, A_g, upper, lower, sense, x, lam = qp
     n, m_g = sizes
     m = n + m_g
-    problem, result, settings, work, least = solver[3], solver[4], solver[5], solver[6], solver[7]
-    M, d_upper, d_lower, z, ldp_work, hint = least[1], least[2], least[3], least[7], least[8], least[10]
-    usable = n >= least[9][1] and n * n <= least[0].size and m * n <= M.size and m <= d_upper.size
-    for i in range(m):
+    problem, result, settings, work = solver[3], solver[4], solver[5], solver[6]
+    R, M, d_upper, d_lower, v, x_unc, scratch, z, ldp_work, limits, warm = solver[7]
+    primal_tol, least_distance_from = limits[0], limits[1]
+    usable = n >= least_distance_from and n * n <= R.size and m * n <= M.size and m <= d_upper.size
+    for i in range(m if usable else 0):
         usable = usable and upper[i] != lower[i]
     if usable:
-        condition = least_distance_form((H, f, A_g, upper, lower), (n, m_g), least[:7])
+        ldp = (R, M, d_upper, d_lower, v, x_unc, scratch)
+        condition = least_distance_form((H, f, A_g, upper, lower), (n, m_g), ldp)
         if 0.0 < condition <= CONDITION_LIMIT:
-            x_unc = least[5]
-            if _unconstrained_feasible(d_upper, d_lower, m, least[9][0]):
+            if _unconstrained_feasible(d_upper, d_lower, m, primal_tol):
                 for i in range(n):
                     x[i] = x_unc[i]
                 for i in range(m):
                     lam[i] = 0.0
-                hint[0], hint[1] = n, m
+                warm[0], warm[1] = n, m
                 return 1, 1
             # the working set of the QP solved before (this robot's previous iterate, as a rule): its bounds
             # when it had as many variables, its general rows too when it had as many rows
-            same_rows = m if hint[1] == m else n
-            warm_start_sense(lam, sense, same_rows if hint[0] == n else 0, m)
+            same_rows = m if warm[1] == m else n
+            warm_start_sense(lam, sense, same_rows if warm[0] == n else 0, m)
             raw = (problem, result, settings)
-            ldp = (M, d_upper, d_lower, sense, z, lam)
-            flag, iterations = solve_least_distance(ldp, (n, m), raw, ldp_work)
+            shifted = (M, d_upper, d_lower, sense, z, lam)
+            flag, iterations = solve_least_distance(shifted, (n, m), raw, ldp_work)
             if flag == 1 or flag == 2:
                 for i in range(n):  # x = x_unc + U z, U in M's first n rows
                     total = x_unc[i]
                     for j in range(i, n):
                         total += M[i * n + j] * z[j]
                     x[i] = total
-                hint[0], hint[1] = n, m
+                warm[0], warm[1] = n, m
                 return flag, iterations
             # not solved (no workspace for it, or a failure): DAQP's own setup, which regularizes
     flag, iterations = solve_reusing(qp, (n, m, n), (problem, result, settings), work)
     solved = flag == 1 or flag == 2
-    hint[0], hint[1] = (n, m) if solved else (0, 0)
+    warm[0], warm[1] = (n, m) if solved else (0, 0)
     return flag, iterations
 
 
