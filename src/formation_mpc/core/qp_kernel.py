@@ -15,12 +15,14 @@ import numpy as np
 
 from formation_mpc.core.condense_kernels import condense_qp
 from formation_mpc.core.daqp_c import solve_least_distance, solve_reusing, warm_start_sense
-from formation_mpc.core.jit import njit_inline
+from formation_mpc.core.jit import njit_borrowing, njit_inline
 from formation_mpc.core.ldp_kernel import CONDITION_LIMIT, least_distance_form
 
 UNSUPPORTED_DYNAMICS = -101
 """:func:`solve_qp`'s flag for dynamics without the unicycle's structure (:func:`condense_qp` refuses
 them)."""
+NOT_FORMED = -103
+""":func:`_through_least_distance`'s flag for a QP it leaves to DAQP's own setup (nothing solved)."""
 _MARGIN = 1e-6  # a row whose range over the box stays this far inside its bounds cannot bind (rows' units)
 
 
@@ -92,6 +94,50 @@ def _unconstrained_feasible(d_upper: np.ndarray, d_lower: np.ndarray, m: int, to
     return True
 
 
+@njit_borrowing
+def _through_least_distance(qp: tuple, sizes: tuple, solver: tuple) -> tuple[int, int]:
+    """:func:`solve_condensed`'s least-distance way: the form, the unconstrained optimum when it is feasible,
+    else DAQP on the form from the last working set. Returns DAQP's exit flag and iterations, or
+    ``(NOT_FORMED, 0)`` when the QP is left to DAQP's own setup (larger than the buffers, with equal
+    bounds, ill-conditioned, or not solved; nothing written to ``x``). Not inlined: only QPs large
+    enough for the form call it."""
+    H, f, A_g, upper, lower, sense, x, lam = qp
+    n, m_g = sizes
+    m = n + m_g
+    R, M, d_upper, d_lower, v, x_unc, scratch, z, ldp_work, limits, warm = solver[7]
+    if n * n > R.size or m * n > M.size or m > d_upper.size:
+        return NOT_FORMED, 0
+    for i in range(m):
+        if upper[i] == lower[i]:
+            return NOT_FORMED, 0
+    ldp = (R, M, d_upper, d_lower, v, x_unc, scratch)
+    condition = least_distance_form((H, f, A_g, upper, lower), (n, m_g), ldp)
+    if not 0.0 < condition <= CONDITION_LIMIT:
+        return NOT_FORMED, 0
+    if _unconstrained_feasible(d_upper, d_lower, m, limits[0]):
+        for i in range(n):
+            x[i] = x_unc[i]
+        for i in range(m):
+            lam[i] = 0.0
+        warm[0], warm[1] = n, m
+        return 1, 1
+    # the working set of the QP solved before (this robot's previous iterate, as a rule): its bounds
+    # when it had as many variables, its general rows too when it had as many rows
+    same_rows = m if warm[1] == m else n
+    warm_start_sense(lam, sense, same_rows if warm[0] == n else 0, m)
+    raw = (solver[3], solver[4], solver[5])
+    flag, iterations = solve_least_distance((M, d_upper, d_lower, sense, z, lam), (n, m), raw, ldp_work)
+    if flag != 1 and flag != 2:
+        return NOT_FORMED, 0  # no workspace for it, or a failure: DAQP's own setup, which regularizes
+    for i in range(n):  # x = x_unc + U z, U in M's first n rows
+        total = x_unc[i]
+        for j in range(i, n):
+            total += M[i * n + j] * z[j]
+        x[i] = total
+    warm[0], warm[1] = n, m
+    return flag, iterations
+
+
 @njit_inline
 def solve_condensed(qp: tuple, sizes: tuple, solver: tuple) -> tuple[int, int]:
     """Solve the condensed ``qp = (H, f, A_g, upper, lower, sense, x, lam)`` (``sizes = (n, m_g)``) with DAQP.
@@ -108,45 +154,15 @@ def solve_condensed(qp: tuple, sizes: tuple, solver: tuple) -> tuple[int, int]:
     least-distance form DAQP does not solve. Returns DAQP's exit flag and iterations; the solution is
     in ``x``.
     """
-    H, f, A_g, upper, lower, sense, x, lam = qp
     n, m_g = sizes
-    m = n + m_g
-    problem, result, settings, work = solver[3], solver[4], solver[5], solver[6]
-    R, M, d_upper, d_lower, v, x_unc, scratch, z, ldp_work, limits, warm = solver[7]
-    primal_tol, least_distance_from = limits[0], limits[1]
-    usable = n >= least_distance_from and n * n <= R.size and m * n <= M.size and m <= d_upper.size
-    for i in range(m if usable else 0):
-        usable = usable and upper[i] != lower[i]
-    if usable:
-        ldp = (R, M, d_upper, d_lower, v, x_unc, scratch)
-        condition = least_distance_form((H, f, A_g, upper, lower), (n, m_g), ldp)
-        if 0.0 < condition <= CONDITION_LIMIT:
-            if _unconstrained_feasible(d_upper, d_lower, m, primal_tol):
-                for i in range(n):
-                    x[i] = x_unc[i]
-                for i in range(m):
-                    lam[i] = 0.0
-                warm[0], warm[1] = n, m
-                return 1, 1
-            # the working set of the QP solved before (this robot's previous iterate, as a rule): its bounds
-            # when it had as many variables, its general rows too when it had as many rows
-            same_rows = m if warm[1] == m else n
-            warm_start_sense(lam, sense, same_rows if warm[0] == n else 0, m)
-            raw = (problem, result, settings)
-            shifted = (M, d_upper, d_lower, sense, z, lam)
-            flag, iterations = solve_least_distance(shifted, (n, m), raw, ldp_work)
-            if flag == 1 or flag == 2:
-                for i in range(n):  # x = x_unc + U z, U in M's first n rows
-                    total = x_unc[i]
-                    for j in range(i, n):
-                        total += M[i * n + j] * z[j]
-                    x[i] = total
-                warm[0], warm[1] = n, m
-                return flag, iterations
-            # not solved (no workspace for it, or a failure): DAQP's own setup, which regularizes
-    flag, iterations = solve_reusing(qp, (n, m, n), (problem, result, settings), work)
+    least = solver[7]
+    if n >= least[9][1]:
+        flag, iterations = _through_least_distance(qp, sizes, solver)
+        if flag != NOT_FORMED:
+            return flag, iterations
+    flag, iterations = solve_reusing(qp, (n, n + m_g, n), (solver[3], solver[4], solver[5]), solver[6])
     solved = flag == 1 or flag == 2
-    warm[0], warm[1] = (n, m) if solved else (0, 0)
+    least[10][0], least[10][1] = (n, n + m_g) if solved else (0, 0)
     return flag, iterations
 
 
