@@ -85,7 +85,7 @@ def _ldp_buffers(n: int, m: int) -> tuple:
 
 def test_the_least_distance_form_is_the_definition() -> None:
     rng = np.random.default_rng(7)
-    n, m_g = 24, 9
+    n, m_g = 24, 10
     H = _spd(rng, n, 4)
     f = rng.normal(size=n)
     A = rng.normal(size=(m_g, n)) * (rng.uniform(size=(m_g, n)) < 0.4)
@@ -94,6 +94,11 @@ def test_the_least_distance_form_is_the_definition() -> None:
     A[4] = 0.05 * (np.arange(n) % 2 == 0) * (np.arange(n) < 14)
     A[5] = A[4] + 0.05 * (np.arange(n) == 14)
     A[6] = 0.0  # an empty row
+    A[8] = A[7]  # the row before with one entry removed and one changed: formed from it too
+    nonzero = np.flatnonzero(A[7])
+    assert nonzero.size >= 4
+    A[8, nonzero[0]] = 0.0
+    A[8, nonzero[2]] *= 2.0
     upper, lower = rng.uniform(0.5, 2.0, n + m_g), -rng.uniform(0.5, 2.0, n + m_g)
     ldp = _ldp_buffers(n, n + m_g)
     condition = ldp_kernel.least_distance_form((H.ravel(), f, A.ravel(), upper, lower), (n, m_g), ldp)
