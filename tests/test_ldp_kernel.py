@@ -232,3 +232,22 @@ def test_an_unconstrained_optimum_inside_the_bounds_is_the_solution() -> None:
     assert flag == 1
     np.testing.assert_allclose(x, -np.linalg.solve(H, f), rtol=0, atol=1e-12)
     assert not np.any(buffers.lam[:n])
+
+
+def test_the_forms_buffers_hold_up_to_4t_variables_and_larger_qps_go_to_daqps_own_setup() -> None:
+    from formation_mpc.qp.condense import DenseWorkspace
+
+    rng = np.random.default_rng(8)
+    problem = _with_rows(random_problem(rng, 12), rng, 3)  # 24 inputs and 36 slacks: 60 variables
+    data, sizes = _condensed(problem)
+    assert sizes[0] == 60
+    buffers = DaqpBuffers.for_workspace(DenseWorkspace.for_sizes(12, 4, 3), 1e-9, 1000)
+    R, M, d_upper = buffers.least_distance[:3]
+    assert R.size == 48 * 48 and d_upper.size == 96 and M.size == 96 * 48  # 4T variables, 8T constraints
+    assert buffers.x.size >= 60
+    flag, x = _solve(buffers, data, sizes)
+    want_flag, want = _reference(data, sizes)
+    assert flag == want_flag == 1
+    np.testing.assert_allclose(x, want, rtol=0, atol=1e-9 * max(1.0, np.abs(want).max()))
+    assert not np.any(M)  # the form was not built: DAQP's own setup solved it
+    assert buffers.least_distance[10][0] == 60  # and the next QP may start from its working set

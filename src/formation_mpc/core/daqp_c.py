@@ -161,7 +161,9 @@ def workspace_buffer(n: int, m: int, settings: np.ndarray, least_distance: bool 
     words = np.frombuffer(buffer, dtype=np.int64)
     # a positive-definite placeholder of the largest size: every later update forms the LDP anew
     H, f = np.eye(n).ravel(), np.zeros(n)
-    A = np.vstack([np.eye(n), np.zeros((m - n, n))]).ravel() if least_distance else np.zeros((m - n) * n)
+    A = np.zeros(m * n if least_distance else (m - n) * n)
+    if least_distance:  # the identity in the first n rows
+        A[: n * n : n + 1] = 1.0
     bupper, blower = np.ones(m), -np.ones(m)
     sense = np.zeros(m, dtype=np.int32)
     ms = 0 if least_distance else n

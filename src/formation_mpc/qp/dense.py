@@ -56,8 +56,9 @@ class DaqpBuffers:
         (:func:`formation_mpc.core.daqp_c.workspace_buffer`), its memory freed
         with the array.
     least_distance : tuple
-        ``(R (size^2,), M (rows * size,), d_upper, d_lower (rows,), v, x_unc, scratch, z (size,),
-        work, (primal_tol, least_distance_from), warm (int64, (2,)))``: the QP's least-distance
+        ``(R (n^2,), M (m * n,), d_upper, d_lower (m,), v, x_unc, scratch, z (n,), work, (primal_tol,
+        least_distance_from), warm (int64, (2,)))`` for QPs of up to ``n`` variables and ``m``
+        constraints (:meth:`for_workspace`): the QP's least-distance
         form as :func:`formation_mpc.core.ldp_kernel.least_distance_form` builds it, and a DAQP
         workspace set up for that form
         (:func:`formation_mpc.core.daqp_c.solve_least_distance`); ``warm`` holds the variables and
@@ -82,6 +83,12 @@ class DaqpBuffers:
         ``least_distance_from``: the fewest variables of a QP whose least-distance form is built in
         compiled code (:func:`formation_mpc.core.qp_kernel.solve_condensed`); default
         :data:`formation_mpc.core.ldp_kernel.MIN_VARIABLES`. Benchmarks set it to time either way.
+
+        The form's buffers hold QPs of up to ``4T`` variables (the ``2T`` inputs and as many slacks)
+        and ``8T`` constraints when ``ws`` has a horizon ``T`` (larger QPs go to DAQP's own setup), not
+        every slack ``ws`` has room for (500 variables and 700 constraints at ``T = 20``, three per
+        stage and term row): setting up DAQP's workspace for those and touching its memory took
+        1.5 ms a run there, and 0.13 ms at ``T = 5``, a few percent of a run.
         """
         from formation_mpc.core.daqp_c import settings_buffer, struct_buffers, workspace_buffer
         from formation_mpc.core.ldp_kernel import MIN_VARIABLES
@@ -91,10 +98,12 @@ class DaqpBuffers:
         problem, result = struct_buffers()
         rows, size = ws.upper.size, ws.f.size
         settings = settings_buffer(primal_tol, iter_limit)
-        vectors = tuple(np.zeros(size) for _ in range(4))  # v, x_unc, scratch, z
+        horizon = getattr(ws, "horizon", None)
+        n, m = (size, rows) if horizon is None else (min(size, 4 * horizon), min(rows, 8 * horizon))
+        vectors = tuple(np.zeros(n) for _ in range(4))  # v, x_unc, scratch, z
         least_distance = (
-            np.zeros(size * size), np.zeros(rows * size), np.zeros(rows), np.zeros(rows), *vectors,
-            workspace_buffer(size, rows, settings, least_distance=True),
+            np.zeros(n * n), np.zeros(m * n), np.zeros(m), np.zeros(m), *vectors,
+            workspace_buffer(n, m, settings, least_distance=True),
             np.array([primal_tol, float(least_distance_from)]),
             np.zeros(2, dtype=np.int64),
         )
