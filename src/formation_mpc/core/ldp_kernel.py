@@ -174,6 +174,7 @@ def _general_rows(qp: tuple, sizes: tuple, ldp: tuple) -> None:
     n, m_g, p = sizes
     M, d_upper, d_lower, x_unc = ldp[1], ldp[2], ldp[3], ldp[5]
     U = M  # M's first n rows are U
+    value = 0.0  # the row's product with x_unc
     for r in range(m_g):
         row, a_row = (n + r) * n, r * n
         changed = 0
@@ -188,10 +189,7 @@ def _general_rows(qp: tuple, sizes: tuple, ldp: tuple) -> None:
             delta = ldp[6]  # scratch: this row less the row before
             for c in range(n):
                 delta[c] = A[a_row + c] - A[a_row - n + c]
-            _add_rows(M, row, (delta, 0, x_unc), U, (n, p))
-            value = 0.0
-            for c in range(n):
-                value += A[a_row + c] * x_unc[c]
+            value += _add_rows(M, row, (delta, 0, x_unc), U, (n, p))  # the row before's, and the change
         else:
             for j in range(_U64(row), _U64(row + n)):
                 M[j] = 0.0
